@@ -1,0 +1,1 @@
+"""adapter: the geometry-conditioned reward-model adapter built on rigtools. Never imports calib."""

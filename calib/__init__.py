@@ -1,0 +1,1 @@
+"""calib: calibration procedures (intrinsics, hand-eye) built on rigtools. Never imports adapter."""

@@ -1,0 +1,81 @@
+"""The ``anyview`` command line: a thin layer over library functions.
+
+Sub-commands come from the ``anyview.commands`` entry-point group: each package (rigtools,
+calib, adapter) registers its own, so this shared package never imports the others. A command
+handler returns an exit status; bad input raises ``InputError`` and exits 2 with one line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from importlib.metadata import entry_points
+from typing import Callable
+
+from .errors import InputError
+
+
+class _Parser(argparse.ArgumentParser):
+    """ArgumentParser whose usage errors are one line (exit 2) instead of usage + error."""
+
+    def error(self, message: str):  # noqa: D102 - argparse API
+        self.exit(2, f"{self.prog}: error: {message} (see --help)\n")
+
+
+class CommandLine:
+    """Registry handed to each package's ``register`` function."""
+
+    def __init__(self):
+        self.parser = _Parser(prog="anyview", description="Calibrate a Franka camera rig and adapt a "
+                              "geometry-aware reward model to it.",
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+        self._top = self.parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+        self._groups: dict[str, argparse._SubParsersAction] = {}
+
+    def group(self, name: str, help: str):
+        """Sub-parsers of a command group (``rig``, ``calib``, ...), created on first use."""
+        if name not in self._groups:
+            p = self._top.add_parser(name, help=help, description=help)
+            self._groups[name] = p.add_subparsers(dest="subcommand", metavar="SUBCOMMAND", parser_class=_Parser)
+            p.set_defaults(_group_parser=p)
+        return self._groups[name]
+
+    def command(self, name: str, *, help: str, example: str, handler: Callable[[argparse.Namespace], int],
+                group: str | None = None, group_help: str = "") -> argparse.ArgumentParser:
+        """Add a command; returns its parser for arguments. ``example`` goes into --help."""
+        parent = self._top if group is None else self.group(group, group_help)
+        p = parent.add_parser(name, help=help, description=help, epilog=f"example:\n  {example}",
+                              formatter_class=argparse.RawDescriptionHelpFormatter)
+        p.set_defaults(_handler=handler)
+        return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    cli = CommandLine()
+    for ep in sorted(entry_points(group="anyview.commands"), key=lambda e: e.name):
+        ep.load()(cli)
+    return cli.parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    handler = getattr(args, "_handler", None)
+    if handler is None:
+        (getattr(args, "_group_parser", None) or parser).print_help()
+        return 2
+    try:
+        return int(handler(args) or 0)
+    except InputError as exc:
+        print(f"anyview: error: {exc}", file=sys.stderr)
+        return 2
+    except (FileNotFoundError, PermissionError, IsADirectoryError, NotADirectoryError) as exc:
+        print(f"anyview: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("anyview: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,118 @@
+"""``anyview rig ...`` commands of the shared package: wrist poses, rays, perturbation."""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from .errors import InputError
+from .io import check_output, format_tum, save_npy_atomic, write_text_atomic
+from .logs import read_joint_table
+from .perturb import Perturbation, perturb_rig
+from .rays import TOKEN_STRIDE_PX, camera_token_rays
+from .rig import Rig, load_rig, save_rig
+
+GROUP_HELP = "Rig geometry: camera poses, rays, calibration noise."
+
+
+def _joint_log(rig: Rig, camera: str, path: str):
+    """The joint log rows for the joints that move ``camera`` (validated against the limits)."""
+    cam = rig.camera(camera)
+    robot = rig.robot()
+    return read_joint_table(path, joint_names=robot.joint_names(cam.mount), limits=robot.joint_limits(cam.mount))
+
+
+def cmd_wrist_poses(args: argparse.Namespace) -> int:
+    rig = load_rig(args.rig)
+    out = check_output(args.out, args.rig, args.joints)
+    cam = rig.camera(args.camera)
+    if not cam.is_mounted:
+        raise InputError(f"camera '{args.camera}' is fixed (it has T_world_cam), not mounted; wrist-poses needs "
+                         "a camera with mount + T_link_cam", source=args.rig)
+    log = _joint_log(rig, args.camera, args.joints)
+    T_world_cam = rig.T_world_cam(args.camera, log.q)  # (N, 4, 4)
+    write_text_atomic(out, format_tum(log.t_s, T_world_cam))
+    print(f"wrote {len(log)} poses of T_world_cam for '{args.camera}' (mount {cam.mount}) to {out}")
+    return 0
+
+
+def cmd_rays(args: argparse.Namespace) -> int:
+    rig = load_rig(args.rig)
+    out = check_output(args.out, args.rig, args.joints)
+    if args.image_size <= 0 or args.image_size % TOKEN_STRIDE_PX:
+        raise InputError(f"--image-size must be a positive multiple of {TOKEN_STRIDE_PX}, got {args.image_size}")
+    cam = rig.camera(args.camera)
+    if args.joints is not None:
+        T_world_cam = rig.T_world_cam(args.camera, _joint_log(rig, args.camera, args.joints).q)
+    elif cam.is_mounted:
+        raise InputError(f"camera '{args.camera}' is mounted on {cam.mount}: give --joints LOG.csv for its poses",
+                         source=args.rig)
+    else:
+        T_world_cam = cam.T_world_cam
+    size = (args.image_size, args.image_size)
+    try:
+        rays = camera_token_rays(cam.camera, T_world_cam, image_size=size).numpy()
+    except ValueError as exc:
+        raise InputError(str(exc), source=args.rig, camera=args.camera, key="dist") from None
+    save_npy_atomic(out, rays.astype(np.float32))
+    print(f"wrote rays {tuple(rays.shape)} (d, m) float32 for '{args.camera}' to {out}")
+    return 0
+
+
+def cmd_perturb(args: argparse.Namespace) -> int:
+    rig = load_rig(args.rig)
+    out = check_output(args.out, args.rig)
+    cameras = None if args.camera is None else [args.camera]
+    try:
+        p = None if args.from_covariance else Perturbation(rot_deg=args.rot_deg, trans_mm=args.trans_mm,
+                                                           focal_pct=args.focal_pct,
+                                                           principal_px=args.principal_px, mode=args.mode)
+        if args.from_covariance and args.scale < 0:
+            raise ValueError(f"--scale must be >= 0, got {args.scale}")
+        new = perturb_rig(rig, seed=args.seed, perturbation=p, from_covariance=args.from_covariance,
+                          scale=args.scale, cameras=cameras)
+    except ValueError as exc:
+        raise InputError(str(exc), source=args.rig) from None
+    save_rig(new, out)
+    print(f"wrote perturbed rig ({', '.join(cameras or list(rig.cameras))}; seed {args.seed}) to {out}")
+    return 0
+
+
+def register(cli) -> None:
+    """Entry point of the ``anyview.commands`` group: the ``rig`` commands."""
+    p = cli.command("wrist-poses", group="rig", group_help=GROUP_HELP, handler=cmd_wrist_poses,
+                    help="Write the world pose of a mounted camera for every row of a joint log (TUM format).",
+                    example="anyview rig wrist-poses --rig rig.yaml --camera wrist --joints log.csv --out wrist.tum")
+    p.add_argument("--rig", required=True, help="rig file (YAML)")
+    p.add_argument("--camera", required=True, help="name of a mounted camera in the rig")
+    p.add_argument("--joints", required=True, help="joint log CSV: column t (s) and one column per joint")
+    p.add_argument("--out", required=True, help="output TUM file: 't x y z qx qy qz qw' per row (T_world_cam)")
+
+    p = cli.command("rays", group="rig", group_help=GROUP_HELP, handler=cmd_rays,
+                    help="Write the token-aligned Plücker rays (d, m) of a camera as float32 .npy: (N, 6) "
+                         "for a fixed camera, (T, N, 6) with --joints.",
+                    example="anyview rig rays --rig rig.yaml --camera fixed --image-size 256 --out rays.npy")
+    p.add_argument("--rig", required=True, help="rig file (YAML)")
+    p.add_argument("--camera", required=True, help="camera name")
+    p.add_argument("--joints", help="joint log CSV; gives one set of rays per row")
+    p.add_argument("--image-size", type=int, default=256, help="model input size in pixels, square (default 256)")
+    p.add_argument("--out", required=True, help="output .npy file")
+
+    p = cli.command("perturb", group="rig", group_help=GROUP_HELP, handler=cmd_perturb,
+                    help="Write a copy of a rig with calibration noise of exact magnitude (or Gaussian, or drawn "
+                         "from the calibration covariance). Same seed, same output.",
+                    example="anyview rig perturb --rig rig.yaml --out noisy.yaml --rot-deg 1 --trans-mm 5 --seed 3")
+    p.add_argument("--rig", required=True, help="rig file (YAML)")
+    p.add_argument("--out", required=True, help="output rig file")
+    p.add_argument("--camera", help="perturb only this camera (default: all)")
+    p.add_argument("--rot-deg", type=float, default=0.0, help="rotation about the camera centre, degrees")
+    p.add_argument("--trans-mm", type=float, default=0.0, help="displacement of the camera centre, mm")
+    p.add_argument("--focal-pct", type=float, default=0.0, help="scale fx and fy by (1 +- X/100)")
+    p.add_argument("--principal-px", type=float, default=0.0, help="shift (cx, cy) by X px")
+    p.add_argument("--mode", choices=("exact", "gaussian"), default="exact",
+                   help="exact: magnitudes in random directions; gaussian: the options are standard deviations")
+    p.add_argument("--from-covariance", action="store_true",
+                   help="sample from each camera's calibration.covariance instead")
+    p.add_argument("--scale", type=float, default=1.0, help="standard deviations for --from-covariance")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")

@@ -1,0 +1,100 @@
+"""File IO shared by every command: atomic writes, output-path guards, TUM trajectories.
+
+No output is ever half-written: everything goes to a temporary name in the destination folder
+and is renamed into place only when complete. Nothing the user gave is overwritten.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from .errors import InputError
+from .se3 import tum_row_from_transform
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path``; rename it to ``path`` only if the block succeeds.
+
+    The temporary keeps ``path``'s suffix so that writers which dispatch on it (``np.save``,
+    image writers) behave. On any exception the temporary is removed and ``path`` is untouched.
+    """
+    path = Path(path)
+    parent = path.parent if str(path.parent) else Path(".")
+    if not parent.is_dir():
+        raise InputError("output folder does not exist", source=parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=f".tmp{path.suffix}", dir=parent)
+    os.close(fd)
+    tmp_path = Path(tmp)
+    try:
+        yield tmp_path
+        os.replace(tmp_path, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            tmp_path.unlink()
+        raise
+
+
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """Write a text file atomically."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def save_npy_atomic(path: str | Path, array: np.ndarray) -> None:
+    """``np.save`` atomically (no pickles: ``allow_pickle=False``)."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.save(f, array, allow_pickle=False)
+
+
+def check_output(out: str | Path, *inputs: str | Path | None) -> Path:
+    """Refuse an output path that would overwrite one of the user's inputs, or that is a folder."""
+    out = Path(out)
+    if out.is_dir():
+        raise InputError("is a folder; give a file name for the output", source=out)
+    for given in inputs:
+        if given is not None and Path(given).exists() and out.exists() and out.resolve() == Path(given).resolve():
+            raise InputError("output would overwrite an input file; choose another --out", source=out)
+    return out
+
+
+def format_tum(t_s: np.ndarray, T_world_cam: np.ndarray) -> str:
+    """TUM trajectory text: one ``t x y z qx qy qz qw`` line per pose.
+
+    Args:
+        t_s: (N,) timestamps in seconds.
+        T_world_cam: (N, 4, 4) poses.
+    """
+    rows = tum_row_from_transform(T_world_cam)  # (N, 7)
+    lines = [f"{t:.9f} " + " ".join(f"{v:.12f}" for v in row) for t, row in zip(np.asarray(t_s), rows)]
+    return "\n".join(lines) + "\n"
+
+
+def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a TUM trajectory: returns ``t_s (N,)`` and ``rows (N, 7)`` as ``x y z qx qy qz qw``.
+
+    Lines starting with ``#`` and blank lines are skipped.
+    """
+    t, rows = [], []
+    for lineno, line in enumerate(Path(path).read_text().splitlines(), start=1):
+        s = line.strip()
+        if not s or s.startswith("#"):
+            continue
+        parts = s.split()
+        if len(parts) != 8:
+            raise InputError(f"line {lineno}: a TUM pose has 8 numbers (t x y z qx qy qz qw), got {len(parts)}",
+                             source=path)
+        try:
+            vals = [float(p) for p in parts]
+        except ValueError:
+            raise InputError(f"line {lineno}: not a number", source=path) from None
+        t.append(vals[0])
+        rows.append(vals[1:])
+    return np.array(t), np.array(rows).reshape(-1, 7)

@@ -1,0 +1,317 @@
+"""Rig files (CONTRACT.md "Rig file"): cameras with intrinsics and where they are.
+
+A camera is either fixed (``T_world_cam``) or mounted on a robot link (``mount`` + ``T_link_cam``),
+in which case its pose at joint positions q is ``T_world_cam = FK(q, mount) @ T_link_cam``.
+``world`` is the robot base frame. Unknown keys inside a camera's ``calibration`` mapping are
+kept verbatim; readers ignore keys they do not know.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from .camera import Camera
+from .errors import InputError
+from .io import write_text_atomic
+from .robot import BUILTIN_PREFIX, Robot, load_robot
+from .se3 import compose, transform_problem
+
+RIG_VERSION = 1
+DEFAULT_ROBOT = "builtin:franka_panda"
+
+
+@dataclass(frozen=True, eq=False)
+class RigCamera:
+    """One camera of a rig.
+
+    Attributes:
+        name: camera name (the key under ``cameras``).
+        camera: intrinsic model.
+        T_world_cam: (4, 4) for a fixed camera, else None.
+        mount: robot link the camera moves with, else None.
+        T_link_cam: (4, 4) for a mounted camera, else None.
+        calibration: free mapping describing what produced this camera (kept verbatim).
+    """
+
+    name: str
+    camera: Camera
+    T_world_cam: np.ndarray | None = None
+    mount: str | None = None
+    T_link_cam: np.ndarray | None = None
+    calibration: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self):
+        fixed = self.T_world_cam is not None
+        mounted = self.mount is not None or self.T_link_cam is not None
+        if fixed == mounted:
+            raise ValueError(f"camera '{self.name}' needs either T_world_cam or mount + T_link_cam")
+        if mounted and (self.mount is None or self.T_link_cam is None):
+            raise ValueError(f"camera '{self.name}': a mounted camera needs both mount and T_link_cam")
+        for key in ("T_world_cam", "T_link_cam"):
+            T = getattr(self, key)
+            if T is not None:
+                T = np.array(T, dtype=np.float64)
+                T.setflags(write=False)
+                object.__setattr__(self, key, T)
+
+    @property
+    def is_mounted(self) -> bool:
+        return self.mount is not None
+
+    @property
+    def T_parent_cam(self) -> np.ndarray:
+        """The stored pose: ``T_link_cam`` for a mounted camera, ``T_world_cam`` for a fixed one."""
+        return self.T_link_cam if self.is_mounted else self.T_world_cam
+
+    def with_pose(self, T_parent_cam: np.ndarray) -> "RigCamera":
+        """A copy with the stored pose replaced (in the same parent frame)."""
+        key = "T_link_cam" if self.is_mounted else "T_world_cam"
+        return replace(self, **{key: T_parent_cam})
+
+
+@dataclass(frozen=True, eq=False)
+class Rig:
+    """Cameras and (optionally) the robot they are mounted on.
+
+    Attributes:
+        cameras: ordered mapping name -> RigCamera.
+        urdf: ``builtin:NAME`` or an absolute URDF path; None when the file names no robot (the
+            builtin Franka Panda is then used for mounted cameras).
+        source: the file this rig was read from, if any (for messages).
+    """
+
+    cameras: dict[str, RigCamera]
+    urdf: str | None = None
+    source: Path | None = None
+
+    def camera(self, name: str) -> RigCamera:
+        """The named camera, or an InputError listing the rig's cameras."""
+        if name not in self.cameras:
+            raise InputError(f"no camera '{name}' (rig has: {', '.join(self.cameras) or 'none'})",
+                             source=self.source)
+        return self.cameras[name]
+
+    def robot(self) -> Robot:
+        """The robot of this rig (loaded once and cached)."""
+        return load_robot(self.urdf or DEFAULT_ROBOT)
+
+    def joint_names(self, name: str) -> list[str]:
+        """Joint columns needed to place camera ``name`` (empty for a fixed camera)."""
+        cam = self.camera(name)
+        return self.robot().joint_names(cam.mount) if cam.is_mounted else []
+
+    def T_world_cam(self, name: str, q: np.ndarray | None = None) -> np.ndarray:
+        """Pose of camera ``name``.
+
+        Args:
+            name: camera name.
+            q: (..., n) joint positions for ``joint_names(name)``; required for a mounted camera.
+                With q given, a fixed camera's pose is broadcast to (..., 4, 4).
+
+        Returns:
+            T_world_cam: (4, 4) or (..., 4, 4).
+        """
+        cam = self.camera(name)
+        if not cam.is_mounted:
+            if q is None:
+                return np.array(cam.T_world_cam)
+            return np.broadcast_to(cam.T_world_cam, np.shape(q)[:-1] + (4, 4)).copy()
+        if q is None:
+            raise InputError(f"camera '{name}' is mounted on {cam.mount}: its pose needs joint positions",
+                             source=self.source)
+        return compose(self.robot().fk(q, cam.mount), cam.T_link_cam)
+
+    def with_camera(self, cam: RigCamera) -> "Rig":
+        """A copy with ``cam`` added or replaced (order kept)."""
+        cameras = dict(self.cameras)
+        cameras[cam.name] = cam
+        return replace(self, cameras=cameras)
+
+
+# ---- reading ---------------------------------------------------------------------------------
+
+def _matrix(value: Any, shape: tuple[int, ...], *, src, camera, key) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError(f"must be a {'x'.join(map(str, shape))} matrix of numbers", source=src,
+                         camera=camera, key=key) from None
+    if a.shape != shape:
+        raise InputError(f"must be {'x'.join(map(str, shape))}, got shape {a.shape}", source=src,
+                         camera=camera, key=key)
+    if not np.all(np.isfinite(a)):
+        raise InputError("contains NaN or infinity", source=src, camera=camera, key=key)
+    return a
+
+
+def _positive_int(value: Any, *, src, camera, key) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not float(value).is_integer() \
+            or value <= 0:
+        raise InputError(f"must be a positive integer, got {value!r}", source=src, camera=camera, key=key)
+    return int(value)
+
+
+def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: bool = True) -> Rig:
+    """Build and validate a Rig from parsed YAML (the layout of CONTRACT.md).
+
+    Raises:
+        InputError: naming the file, the camera and the key of the first problem found.
+    """
+    src = None if source is None else Path(source)
+    if not isinstance(data, dict):
+        raise InputError("a rig file must be a YAML mapping with 'version' and 'cameras'", source=src)
+    if data.get("version") != RIG_VERSION:
+        raise InputError(f"unsupported or missing version {data.get('version')!r} (expected {RIG_VERSION})",
+                         source=src, key="version")
+    urdf = None
+    robot = data.get("robot")
+    if robot is not None:
+        if not isinstance(robot, dict) or not isinstance(robot.get("urdf"), str):
+            raise InputError("robot must be a mapping with a 'urdf' string", source=src, key="robot.urdf")
+        urdf = robot["urdf"]
+        if not urdf.startswith(BUILTIN_PREFIX) and not Path(urdf).is_absolute():
+            urdf = str(((src.parent if src else Path.cwd()) / urdf).resolve())
+    cams = data.get("cameras")
+    if not isinstance(cams, dict) or not cams:
+        raise InputError("needs a non-empty 'cameras' mapping", source=src, key="cameras")
+    cameras: dict[str, RigCamera] = {}
+    robot_obj = None
+    for name, c in cams.items():
+        name = str(name)
+        if not isinstance(c, dict):
+            raise InputError("must be a mapping", source=src, camera=name)
+        for req in ("width", "height", "model", "K"):
+            if req not in c:
+                raise InputError("is missing", source=src, camera=name, key=req)
+        width = _positive_int(c["width"], src=src, camera=name, key="width")
+        height = _positive_int(c["height"], src=src, camera=name, key="height")
+        model = c["model"]
+        K = _matrix(c["K"], (3, 3), src=src, camera=name, key="K")
+        dist_raw = c.get("dist")
+        if dist_raw is None:
+            if model != "pinhole":
+                raise InputError(f"is missing (model {model} needs distortion coefficients)", source=src,
+                                 camera=name, key="dist")
+            dist_raw = []
+        if not isinstance(dist_raw, list):
+            raise InputError("must be a list of numbers", source=src, camera=name, key="dist")
+        dist = _matrix(dist_raw, (len(dist_raw),), src=src, camera=name, key="dist")
+        try:
+            camera = Camera(width=width, height=height, model=model, K=K, dist=dist)
+        except ValueError as exc:
+            key, _, msg = str(exc).partition(": ")
+            raise InputError(msg, source=src, camera=name, key=key) from None
+        fixed, mounted = "T_world_cam" in c, ("mount" in c or "T_link_cam" in c)
+        if fixed == mounted:
+            raise InputError("needs either T_world_cam (a fixed camera) or mount + T_link_cam (a mounted one)",
+                             source=src, camera=name)
+        poses = {}
+        for key in ("T_world_cam", "T_link_cam"):
+            if key in c:
+                T = _matrix(c[key], (4, 4), src=src, camera=name, key=key)
+                problem = transform_problem(T)
+                if problem:
+                    raise InputError(problem, source=src, camera=name, key=key)
+                poses[key] = T
+        mount = None
+        if mounted:
+            if "mount" not in c or not isinstance(c["mount"], str):
+                raise InputError("a mounted camera needs a link name", source=src, camera=name, key="mount")
+            if "T_link_cam" not in c:
+                raise InputError("is missing (a mounted camera needs it)", source=src, camera=name, key="T_link_cam")
+            mount = c["mount"]
+            if check_mounts:
+                if robot_obj is None:
+                    robot_obj = load_robot(urdf or DEFAULT_ROBOT)
+                if mount not in robot_obj.links:
+                    raise InputError(f"link '{mount}' is not in the robot {robot_obj.path.name} "
+                                     f"(links: {', '.join(robot_obj.links)})", source=src, camera=name, key="mount")
+        calibration = c.get("calibration") or {}
+        if not isinstance(calibration, dict):
+            raise InputError("must be a mapping", source=src, camera=name, key="calibration")
+        cameras[name] = RigCamera(name=name, camera=camera, T_world_cam=poses.get("T_world_cam"), mount=mount,
+                                  T_link_cam=poses.get("T_link_cam"), calibration=calibration)
+    return Rig(cameras=cameras, urdf=urdf, source=src)
+
+
+def load_rig(path: str | Path) -> Rig:
+    """Read and validate a rig file.
+
+    Raises:
+        InputError: missing or unreadable file, invalid YAML, or any invalid value (naming the
+            camera and key).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError("rig file not found", source=path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise InputError(f"invalid YAML{where}: {getattr(exc, 'problem', None) or exc}", source=path) from None
+    except UnicodeDecodeError:
+        raise InputError("not a text file", source=path) from None
+    return rig_from_dict(data, source=path)
+
+
+# ---- writing ---------------------------------------------------------------------------------
+
+def _plain(value: Any) -> Any:
+    """numpy -> plain Python for YAML; floats stay exact (repr round-trips)."""
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    return value
+
+
+def rig_to_dict(rig: Rig, *, relative_to: str | Path | None = None) -> dict:
+    """The YAML mapping of a rig. A URDF path is written relative to ``relative_to`` if given."""
+    out: dict[str, Any] = {"version": RIG_VERSION}
+    if rig.urdf is not None:
+        urdf = rig.urdf
+        if not urdf.startswith(BUILTIN_PREFIX) and relative_to is not None:
+            import os
+            urdf = os.path.relpath(urdf, Path(relative_to).resolve())
+        out["robot"] = {"urdf": urdf}
+    cams = {}
+    for name, rc in rig.cameras.items():
+        c: dict[str, Any] = {"width": rc.camera.width, "height": rc.camera.height, "model": rc.camera.model,
+                             "K": rc.camera.K}
+        if rc.camera.model != "pinhole":
+            c["dist"] = rc.camera.dist
+        if rc.is_mounted:
+            c["mount"] = rc.mount
+            c["T_link_cam"] = rc.T_link_cam
+        else:
+            c["T_world_cam"] = rc.T_world_cam
+        if rc.calibration:
+            c["calibration"] = rc.calibration
+        cams[name] = c
+    out["cameras"] = cams
+    return _plain(out)
+
+
+def dump_rig(rig: Rig, *, relative_to: str | Path | None = None) -> str:
+    """Rig file text (rows of matrices in flow style)."""
+    return yaml.safe_dump(rig_to_dict(rig, relative_to=relative_to), sort_keys=False, default_flow_style=None,
+                          width=120)
+
+
+def save_rig(rig: Rig, path: str | Path) -> None:
+    """Write a rig file atomically."""
+    path = Path(path)
+    write_text_atomic(path, dump_rig(rig, relative_to=path.parent if str(path.parent) else "."))

@@ -1,0 +1,222 @@
+"""Robot kinematics from a URDF: float64 forward kinematics, single and batched.
+
+``world`` is the robot base frame, the root link of the URDF (``panda_link0`` for the builtin
+Franka Panda). ``builtin:franka_panda`` is a kinematic URDF shipped with this package, written
+from Franka's published modified-DH table, so nothing is downloaded.
+
+Two FK paths, both float64:
+- ``Robot.fk`` (batched, pytorch-kinematics). pytorch-kinematics parses joint origins in float32
+  and keeps the rounding after ``.to(float64)`` (~1e-7 m); the chain's offsets and axes are
+  therefore replaced by the float64 origins yourdfpy reads.
+- ``Robot.fk_reference`` (yourdfpy, one configuration at a time), the reference in tests.
+"""
+
+from __future__ import annotations
+
+import functools
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from .errors import InputError
+
+BUILTIN_PREFIX = "builtin:"
+BUILTIN_URDFS = {"franka_panda": "franka_panda.urdf"}
+# Values this far outside a joint's limits are rejected: real encoders never report them, and a
+# log in degrees or with swapped columns lands there.
+JOINT_LIMIT_TOL = 1e-3
+
+
+def resolve_urdf(spec: str, *, base_dir: str | Path | None = None) -> Path:
+    """Turn a rig file's ``robot.urdf`` (``builtin:NAME`` or a path) into a file path.
+
+    Relative paths are relative to ``base_dir`` (the folder of the rig file).
+    """
+    if spec.startswith(BUILTIN_PREFIX):
+        name = spec[len(BUILTIN_PREFIX):]
+        if name not in BUILTIN_URDFS:
+            raise ValueError(f"unknown builtin robot '{name}' (known: {', '.join(sorted(BUILTIN_URDFS))})")
+        return Path(str(resources.files("rigtools") / "data" / BUILTIN_URDFS[name]))
+    path = Path(spec)
+    if not path.is_absolute() and base_dir is not None:
+        path = Path(base_dir) / path
+    return path
+
+
+@dataclass(frozen=True)
+class JointInfo:
+    """One URDF joint: origin ``T_parent_child`` at zero position, axis in the child frame."""
+
+    name: str
+    type: str            # revolute | continuous | prismatic | fixed
+    parent: str
+    child: str
+    T_parent_child0: np.ndarray
+    axis: np.ndarray
+    lower: float
+    upper: float
+
+    @property
+    def movable(self) -> bool:
+        return self.type != "fixed"
+
+
+class Robot:
+    """A kinematic tree read from a URDF.
+
+    Args:
+        urdf_path: path to the URDF file (meshes are not loaded).
+    """
+
+    def __init__(self, urdf_path: str | Path):
+        import yourdfpy  # local: importing trimesh is slow and only needed here
+
+        self.path = Path(urdf_path)
+        if not self.path.is_file():
+            raise InputError("URDF file not found", source=self.path)
+        try:
+            self._urdf = yourdfpy.URDF.load(str(self.path), load_meshes=False, build_scene_graph=True,
+                                            build_collision_scene_graph=False, load_collision_meshes=False)
+        except Exception as exc:  # yourdfpy raises many kinds on malformed XML
+            raise InputError(f"cannot read URDF: {exc}", source=self.path) from None
+        self.joints: dict[str, JointInfo] = {}
+        for j in self._urdf.robot.joints:
+            origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64)
+            axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.asarray(j.axis, dtype=np.float64)
+            if j.type != "fixed":
+                axis = axis / np.linalg.norm(axis)
+            lim = j.limit
+            if j.type == "continuous" or lim is None or lim.lower is None or lim.upper is None:
+                lower, upper = -np.inf, np.inf
+            else:
+                lower, upper = float(lim.lower), float(lim.upper)
+            if j.type not in ("revolute", "continuous", "prismatic", "fixed"):
+                raise InputError(f"joint '{j.name}' has unsupported type '{j.type}'", source=self.path)
+            self.joints[j.name] = JointInfo(j.name, j.type, j.parent, j.child, origin, axis, lower, upper)
+        self._joint_by_child = {j.child: j for j in self.joints.values()}
+        self.links: tuple[str, ...] = tuple(link.name for link in self._urdf.robot.links)
+        roots = [name for name in self.links if name not in self._joint_by_child]
+        if len(roots) != 1:
+            raise InputError(f"a URDF needs exactly one root link, found {roots}", source=self.path)
+        self.base_link: str = roots[0]
+
+    def __repr__(self) -> str:
+        return f"Robot({self.path.name}, base={self.base_link}, {len(self.links)} links)"
+
+    # -- structure --------------------------------------------------------------------------
+    def chain(self, link: str) -> list[JointInfo]:
+        """The joints from the base link to ``link``, base first."""
+        if link not in self.links:
+            raise KeyError(link)
+        out = []
+        while link != self.base_link:
+            j = self._joint_by_child[link]
+            out.append(j)
+            link = j.parent
+        return out[::-1]
+
+    def joint_names(self, link: str) -> list[str]:
+        """Names of the movable joints that move ``link``, base first: the columns FK needs."""
+        return [j.name for j in self.chain(link) if j.movable]
+
+    def joint_limits(self, link: str) -> np.ndarray:
+        """(n, 2) lower and upper limits of ``joint_names(link)``."""
+        return np.array([[j.lower, j.upper] for j in self.chain(link) if j.movable])
+
+    # -- forward kinematics -----------------------------------------------------------------
+    @functools.lru_cache(maxsize=16)
+    def _pk_chain(self, link: str):
+        import pytorch_kinematics as pk
+        import torch
+
+        chain = pk.build_serial_chain_from_urdf(self.path.read_text(), end_link_name=link,
+                                                root_link_name=self.base_link).to(dtype=torch.float64)
+        # replace float32-rounded origins and axes by yourdfpy's float64 ones
+        for idx, frame_name in chain.idx_to_frame.items():
+            chain.link_offsets[idx] = None
+            joint = self._joint_by_child.get(frame_name)
+            chain.joint_offsets[idx] = (None if joint is None
+                                        else torch.from_numpy(joint.T_parent_child0.copy())[None])
+        names = chain.get_joint_parameter_names()
+        for i, name in enumerate(names):
+            chain.axes[i] = torch.from_numpy(self.joints[name].axis.copy())
+        if names != self.joint_names(link):
+            raise RuntimeError(f"pytorch-kinematics joint order {names} differs from URDF order")
+        return chain
+
+    def fk(self, q: np.ndarray, link: str) -> np.ndarray:
+        """Batched forward kinematics in float64.
+
+        Args:
+            q: (..., n) joint positions for ``joint_names(link)`` (radians / metres).
+            link: the link whose pose is wanted.
+
+        Returns:
+            T_world_link: (..., 4, 4) float64.
+        """
+        import torch
+
+        names = self.joint_names(link)
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape[-1:] != (len(names),):
+            raise ValueError(f"FK of {link} needs {len(names)} joint values ({', '.join(names)}), "
+                             f"got shape {q.shape}")
+        batch = q.shape[:-1]
+        if not names:
+            return np.broadcast_to(self.fk_reference(np.zeros(0), link), batch + (4, 4)).copy()
+        with torch.no_grad():
+            T = self._pk_chain(link).forward_kinematics(torch.from_numpy(q.reshape(-1, len(names)))).get_matrix()
+        return T.numpy().reshape(batch + (4, 4))
+
+    def fk_reference(self, q: np.ndarray, link: str) -> np.ndarray:
+        """FK of one configuration through yourdfpy (the reference implementation).
+
+        Args:
+            q: (n,) joint positions for ``joint_names(link)``.
+
+        Returns:
+            T_world_link: (4, 4).
+        """
+        names = self.joint_names(link)
+        q = np.asarray(q, dtype=np.float64).reshape(-1)
+        cfg = {name: float(v) for name, v in zip(names, q)}
+        self._urdf.update_cfg(cfg)
+        return np.array(self._urdf.get_transform(frame_to=link, frame_from=self.base_link), dtype=np.float64)
+
+
+@functools.lru_cache(maxsize=8)
+def load_robot(spec: str = "builtin:franka_panda", base_dir: str | None = None) -> Robot:
+    """Load (and cache) a robot from a rig file's ``robot.urdf`` value."""
+    try:
+        path = resolve_urdf(spec, base_dir=base_dir)
+    except ValueError as exc:
+        raise InputError(str(exc), key="robot.urdf") from None
+    return Robot(path)
+
+
+def dh_modified_transform(a: float, d: float, alpha: float, theta: float) -> np.ndarray:
+    """Craig's modified-DH link transform ``RotX(alpha) TransX(a) RotZ(theta) TransZ(d)``."""
+    ca, sa, ct, st = np.cos(alpha), np.sin(alpha), np.cos(theta), np.sin(theta)
+    return np.array([[ct, -st, 0.0, a],
+                     [st * ca, ct * ca, -sa, -d * sa],
+                     [st * sa, ct * sa, ca, d * ca],
+                     [0.0, 0.0, 0.0, 1.0]])
+
+
+# Franka's published modified-DH parameters (a, d, alpha) for joints 1..7 and the flange.
+FRANKA_DH = ((0.0, 0.333, 0.0), (0.0, 0.0, -np.pi / 2), (0.0, 0.316, np.pi / 2), (0.0825, 0.0, np.pi / 2),
+             (-0.0825, 0.384, -np.pi / 2), (0.0, 0.0, np.pi / 2), (0.088, 0.0, np.pi / 2), (0.0, 0.107, 0.0))
+
+
+def franka_fk_dh(q: np.ndarray) -> np.ndarray:
+    """T_link0_link8 of the Franka Panda straight from the DH table (an independent reference).
+
+    Args:
+        q: (7,) joint positions.
+    """
+    T = np.eye(4)
+    for (a, d, alpha), theta in zip(FRANKA_DH, list(np.asarray(q, dtype=np.float64)) + [0.0]):
+        T = T @ dh_modified_transform(a, d, alpha, theta)
+    return T
