@@ -1,0 +1,109 @@
+import cv2
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from rigtools.camera import Camera
+
+K = np.array([[600.0, 0, 320.0], [0, 610.0, 240.0], [0, 0, 1]])
+DISTS = {
+    4: [-0.1, 0.02, 0.001, -0.002],
+    5: [-0.1, 0.02, 0.001, -0.002, 0.003],
+    8: [-0.1, 0.02, 0.001, -0.002, 0.003, 0.01, 0.002, 0.001],
+    12: [-0.1, 0.02, 0.001, -0.002, 0.003, 0.01, 0.002, 0.001, 0.001, -0.002, 0.0015, 0.0005],
+    14: [-0.1, 0.02, 0.001, -0.002, 0.003, 0.01, 0.002, 0.001, 0.001, -0.002, 0.0015, 0.0005, 0.01, -0.02],
+}
+FISHEYE = [0.05, -0.01, 0.002, -0.0005]
+
+
+def points(n=300, seed=0):
+    return np.random.default_rng(seed).uniform([-0.5, -0.4, 0.8], [0.5, 0.4, 2.0], (n, 3))
+
+
+@pytest.mark.parametrize("n", sorted(DISTS))
+def test_opencv_projection_matches_cv2(n):
+    cam = Camera(640, 480, "opencv", K, DISTS[n])
+    P = points()
+    ref, _ = cv2.projectPoints(P, np.zeros(3), np.zeros(3), K, np.array(DISTS[n]))
+    assert np.abs(cam.project(P) - ref[:, 0]).max() < 1e-9
+
+
+def test_fisheye_projection_matches_cv2():
+    cam = Camera(640, 480, "fisheye", K, FISHEYE)
+    P = points()
+    ref, _ = cv2.fisheye.projectPoints(P[:, None], np.zeros(3), np.zeros(3), K, np.array(FISHEYE))
+    assert np.abs(cam.project(P) - ref[:, 0]).max() < 1e-9
+
+
+@pytest.mark.parametrize("model,dist", [("pinhole", []), ("fisheye", FISHEYE)] + [("opencv", d) for d in DISTS.values()])
+def test_unproject_inverts_project(model, dist):
+    cam = Camera(640, 480, model, K, dist)
+    P = points()
+    d = cam.unproject(cam.project(P))
+    assert np.allclose(np.linalg.norm(d, axis=-1), 1.0)
+    assert np.abs(d - P / np.linalg.norm(P, axis=-1, keepdims=True)).max() < 1e-11
+
+
+def test_undistort_agrees_with_cv2_undistort_points():
+    cam = Camera(640, 480, "opencv", K, DISTS[5])
+    uv = np.random.default_rng(1).uniform([0, 0], [639, 479], (200, 2))
+    ref = cv2.undistortPointsIter(uv[:, None], K, np.array(DISTS[5]), None, None,
+                                  (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 200, 1e-15))[:, 0]
+    assert np.abs(cam.undistort(cam.pixels_to_normalized(uv)) - ref).max() < 1e-8
+
+
+def test_undistort_refuses_fold_over():
+    # strong barrel distortion folds back beyond its maximum radius: no valid inverse there
+    cam = Camera(640, 480, "opencv", K, [-0.6, 0.0, 0.0, 0.0])
+    r_max = np.sqrt(1 / (3 * 0.6))               # where d(r(1+k1 r^2))/dr = 0
+    rd_max = r_max * (1 - 0.6 * r_max**2)
+    xy = cam.undistort(np.array([[rd_max * 1.05, 0.0], [0.1, 0.05]]))
+    assert np.isnan(xy[0]).all() and np.isfinite(xy[1]).all()
+
+
+def test_behind_camera_is_nan():
+    cam = Camera(640, 480, "opencv", K, DISTS[5])
+    assert np.isnan(cam.project(np.array([[0.1, 0.1, -1.0]]))).all()
+
+
+@settings(max_examples=50, deadline=None)
+@given(st.floats(0.2, 4.0), st.floats(0.2, 4.0))
+def test_resize_maps_pixels_by_contract(sx, sy):
+    """u' = sx*(u+0.5) - 0.5: projecting with the resized camera equals mapping the pixels."""
+    cam = Camera(640, 480, "opencv", K, DISTS[5])
+    P = points(50)
+    uv = cam.project(P)
+    small = cam.scaled(sx, sy)
+    expect = np.stack([sx * (uv[:, 0] + 0.5) - 0.5, sy * (uv[:, 1] + 0.5) - 0.5], axis=-1)
+    assert np.allclose(small.project(P), expect, atol=1e-9)
+    assert np.isclose(small.fx, sx * cam.fx) and np.isclose(small.cx, sx * (cam.cx + 0.5) - 0.5)
+
+
+def test_resized_to_256_and_crop():
+    cam = Camera(640, 480, "pinhole", K)
+    r = cam.resized(256, 256)
+    assert (r.width, r.height) == (256, 256)
+    assert np.isclose(r.fx, 600 * 0.4) and np.isclose(r.cy, (240 + 0.5) * 256 / 480 - 0.5)
+    c = cam.cropped(x0=80, y0=0, width=480, height=480)
+    P = points(20)
+    assert np.allclose(c.project(P), cam.project(P) - [80, 0])
+    with pytest.raises(ValueError):
+        cam.cropped(x0=200, y0=0, width=480, height=480)
+
+
+@pytest.mark.parametrize("kwargs, key", [
+    (dict(width=0), "width"), (dict(height=-3), "height"), (dict(model="kb8"), "model"),
+    (dict(K=np.diag([-1.0, 600, 1])), "K"), (dict(K=np.array([[600, 1.0, 320], [0, 600, 240], [0, 0, 1]])), "K"),
+    (dict(dist=[0.1, 0.2, 0.3]), "dist"), (dict(dist=[np.nan, 0, 0, 0, 0]), "dist"),
+])
+def test_invalid_cameras_name_their_key(kwargs, key):
+    args = dict(width=640, height=480, model="opencv", K=K, dist=DISTS[5])
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=f"^{key}: "):
+        Camera(**args)
+
+
+def test_camera_is_immutable():
+    cam = Camera(640, 480, "opencv", K, DISTS[5])
+    with pytest.raises(ValueError):
+        cam.K[0, 0] = 1.0

@@ -1,0 +1,94 @@
+import numpy as np
+import pytest
+import yaml
+
+from rigtools.errors import InputError
+from rigtools.rig import dump_rig, load_rig, rig_from_dict, save_rig
+
+RIG = "examples/franka_rig.yaml"
+
+
+def test_round_trip_is_exact(tmp_path):
+    rig = load_rig(RIG)
+    out = tmp_path / "sub" / "rig.yaml"
+    out.parent.mkdir()
+    save_rig(rig, out)
+    back = load_rig(out)
+    assert list(back.cameras) == list(rig.cameras)
+    for name, rc in rig.cameras.items():
+        bc = back.cameras[name]
+        assert bc.camera == rc.camera
+        assert np.array_equal(bc.T_parent_cam, rc.T_parent_cam)
+        assert bc.mount == rc.mount
+    assert dump_rig(back) == dump_rig(rig)
+
+
+def test_relative_urdf_path_is_rebased(tmp_path):
+    from rigtools.robot import resolve_urdf
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "panda.urdf").write_text(resolve_urdf("builtin:franka_panda").read_text())
+    data = yaml.safe_load(open(RIG))
+    data["robot"] = {"urdf": "robots/panda.urdf"}
+    (tmp_path / "rig.yaml").write_text(yaml.safe_dump(data))
+    rig = load_rig(tmp_path / "rig.yaml")
+    assert rig.robot().path == (tmp_path / "robots" / "panda.urdf").resolve()
+    (tmp_path / "out").mkdir()
+    save_rig(rig, tmp_path / "out" / "rig.yaml")
+    assert yaml.safe_load(open(tmp_path / "out" / "rig.yaml"))["robot"]["urdf"] == "../robots/panda.urdf"
+    assert load_rig(tmp_path / "out" / "rig.yaml").robot().path == rig.robot().path
+
+
+def test_unknown_calibration_keys_are_kept(tmp_path):
+    data = yaml.safe_load(open(RIG))
+    data["cameras"]["fixed"]["calibration"] = {"rms_px": 0.21, "future_key": {"a": [1, 2]}}
+    rig = rig_from_dict(data)
+    save_rig(rig, tmp_path / "r.yaml")
+    assert yaml.safe_load(open(tmp_path / "r.yaml"))["cameras"]["fixed"]["calibration"]["future_key"] == {"a": [1, 2]}
+
+
+def test_pinhole_without_dist_and_fisheye():
+    data = yaml.safe_load(open(RIG))
+    data["cameras"]["fixed"]["model"] = "pinhole"
+    del data["cameras"]["fixed"]["dist"]
+    data["cameras"]["wrist"]["model"] = "fisheye"
+    data["cameras"]["wrist"]["dist"] = [0.01, 0.0, 0.0, 0.0]
+    rig = rig_from_dict(data)
+    assert rig.cameras["fixed"].camera.model == "pinhole" and len(rig.cameras["fixed"].camera.dist) == 0
+
+
+def mutate(path, fn):
+    data = yaml.safe_load(open(RIG))
+    fn(data)
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+@pytest.mark.parametrize("fn, camera, key, words", [
+    (lambda d: d["cameras"]["fixed"]["T_world_cam"][0].__setitem__(0, 2.0), "fixed", "T_world_cam", "orthonormal"),
+    (lambda d: d["cameras"]["wrist"]["K"][1].__setitem__(1, 0.0), "wrist", "K", "positive"),
+    (lambda d: d["cameras"]["wrist"].__setitem__("width", 0), "wrist", "width", "positive integer"),
+    (lambda d: d["cameras"]["wrist"]["dist"].__setitem__(0, float("nan")), "wrist", "dist", "NaN"),
+    (lambda d: d["cameras"]["wrist"].__setitem__("mount", "panda_link99"), "wrist", "mount", "not in the robot"),
+    (lambda d: d["cameras"]["wrist"].pop("T_link_cam"), "wrist", "T_link_cam", "missing"),
+    (lambda d: d["cameras"]["fixed"].__setitem__("dist", [0.1, 0.2]), "fixed", "dist", "takes 4 or 5"),
+    (lambda d: d["cameras"]["fixed"].__setitem__("mount", "panda_hand"), "fixed", None, "either T_world_cam"),
+])
+def test_errors_name_file_camera_and_key(tmp_path, fn, camera, key, words):
+    path = mutate(tmp_path / "bad.yaml", fn)
+    with pytest.raises(InputError) as err:
+        load_rig(path)
+    msg = str(err.value)
+    assert "bad.yaml" in msg and f"camera '{camera}'" in msg and words in msg and "\n" not in msg
+    if key:
+        assert f"key '{key}'" in msg
+
+
+def test_file_level_errors(tmp_path):
+    with pytest.raises(InputError, match="not found"):
+        load_rig(tmp_path / "nope.yaml")
+    (tmp_path / "a.yaml").write_text("cameras: [unclosed")
+    with pytest.raises(InputError, match="invalid YAML at line"):
+        load_rig(tmp_path / "a.yaml")
+    (tmp_path / "b.yaml").write_text("cameras: {}\n")
+    with pytest.raises(InputError, match="version"):
+        load_rig(tmp_path / "b.yaml")
