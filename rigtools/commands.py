@@ -19,6 +19,8 @@ GROUP_HELP = "Rig geometry: camera poses, rays, calibration noise."
 def _joint_log(rig: Rig, camera: str, path: str):
     """The joint log rows for the joints that move ``camera`` (validated against the limits)."""
     cam = rig.camera(camera)
+    if not cam.is_mounted:  # a fixed camera needs no joints: one (identical) pose per row
+        return read_joint_table(path, joint_names=[])
     robot = rig.robot()
     return read_joint_table(path, joint_names=robot.joint_names(cam.mount), limits=robot.joint_limits(cam.mount))
 
@@ -63,7 +65,7 @@ def cmd_rays(args: argparse.Namespace) -> int:
 def cmd_perturb(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig)
     out = check_output(args.out, args.rig)
-    cameras = None if args.camera is None else [args.camera]
+    cameras = None if args.camera is None else [rig.camera(args.camera).name]
     try:
         p = None if args.from_covariance else Perturbation(rot_deg=args.rot_deg, trans_mm=args.trans_mm,
                                                            focal_pct=args.focal_pct,
@@ -72,8 +74,14 @@ def cmd_perturb(args: argparse.Namespace) -> int:
             raise ValueError(f"--scale must be >= 0, got {args.scale}")
         new = perturb_rig(rig, seed=args.seed, perturbation=p, from_covariance=args.from_covariance,
                           scale=args.scale, cameras=cameras)
+    except InputError:
+        raise
     except ValueError as exc:
-        raise InputError(str(exc), source=args.rig) from None
+        # name the flag, not the field: rot_deg -> --rot-deg
+        msg = str(exc)
+        for field in ("rot_deg", "trans_mm", "focal_pct", "principal_px"):
+            msg = msg.replace(field, "--" + field.replace("_", "-"))
+        raise InputError(msg, source=args.rig) from None
     save_rig(new, out)
     print(f"wrote perturbed rig ({', '.join(cameras or list(rig.cameras))}; seed {args.seed}) to {out}")
     return 0

@@ -19,7 +19,7 @@ import yaml
 from .camera import Camera
 from .errors import InputError
 from .io import write_text_atomic
-from .robot import BUILTIN_PREFIX, Robot, load_robot
+from .robot import BUILTIN_PREFIX, BUILTIN_URDFS, Robot, load_robot
 from .se3 import compose, transform_problem
 
 RIG_VERSION = 1
@@ -175,6 +175,10 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
         if not isinstance(robot, dict) or not isinstance(robot.get("urdf"), str):
             raise InputError("robot must be a mapping with a 'urdf' string", source=src, key="robot.urdf")
         urdf = robot["urdf"]
+        if urdf.startswith(BUILTIN_PREFIX) and urdf[len(BUILTIN_PREFIX):] not in BUILTIN_URDFS:
+            raise InputError(f"unknown builtin robot '{urdf}' (known: "
+                             f"{', '.join(BUILTIN_PREFIX + n for n in sorted(BUILTIN_URDFS))})", source=src,
+                             key="robot.urdf")
         if not urdf.startswith(BUILTIN_PREFIX) and not Path(urdf).is_absolute():
             urdf = str(((src.parent if src else Path.cwd()) / urdf).resolve())
     cams = data.get("cameras")
@@ -228,7 +232,12 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
             mount = c["mount"]
             if check_mounts:
                 if robot_obj is None:
-                    robot_obj = load_robot(urdf or DEFAULT_ROBOT)
+                    try:
+                        robot_obj = load_robot(urdf or DEFAULT_ROBOT)
+                    except InputError as exc:
+                        src_urdf = exc.source or ""
+                        detail = f"{src_urdf}: {exc.detail}" if src_urdf else exc.detail
+                        raise InputError(detail, source=src, key="robot.urdf") from None
                 if mount not in robot_obj.links:
                     raise InputError(f"link '{mount}' is not in the robot {robot_obj.path.name} "
                                      f"(links: {', '.join(robot_obj.links)})", source=src, camera=name, key="mount")
