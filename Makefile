@@ -21,6 +21,7 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	@# torch first: 2.13.0 is the CPU build on local disk; any torch already present is kept.
 	$(PY) -c "import torch" 2>/dev/null || $(PIP) install -q torch==2.13.0
 	$(PIP) install -q -e '.[dev]'
+	$(PIP) install -q --no-deps 'aprilgrid==0.5.0'
 	@# torchvision breaks transformers' imports here (no CPU build): never keep it.
 	$(PIP) uninstall -q -y torchvision 2>/dev/null || true
 	touch $(STAMP)

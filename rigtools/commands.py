@@ -51,7 +51,7 @@ def cmd_rays(args: argparse.Namespace) -> int:
         raise InputError(f"camera '{args.camera}' is mounted on {cam.mount}: give --joints LOG.csv for its poses",
                          source=args.rig)
     else:
-        T_world_cam = cam.T_world_cam
+        T_world_cam = rig.T_world_cam(args.camera)
     size = (args.image_size, args.image_size)
     try:
         rays = camera_token_rays(cam.camera, T_world_cam, image_size=size).numpy()

@@ -1,7 +1,9 @@
 """Rig files (CONTRACT.md "Rig file"): cameras with intrinsics and where they are.
 
 A camera is either fixed (``T_world_cam``) or mounted on a robot link (``mount`` + ``T_link_cam``),
-in which case its pose at joint positions q is ``T_world_cam = FK(q, mount) @ T_link_cam``.
+in which case its pose at joint positions q is ``T_world_cam = FK(q, mount) @ T_link_cam``. A camera
+with neither has intrinsics only (calibrated by ``calib intrinsics``, not yet by ``calib handeye``):
+anything that needs its pose fails with a message saying so.
 ``world`` is the robot base frame. Unknown keys inside a camera's ``calibration`` mapping are
 kept verbatim; readers ignore keys they do not know.
 """
@@ -49,8 +51,8 @@ class RigCamera:
     def __post_init__(self):
         fixed = self.T_world_cam is not None
         mounted = self.mount is not None or self.T_link_cam is not None
-        if fixed == mounted:
-            raise ValueError(f"camera '{self.name}' needs either T_world_cam or mount + T_link_cam")
+        if fixed and mounted:
+            raise ValueError(f"camera '{self.name}' has both T_world_cam and mount + T_link_cam")
         if mounted and (self.mount is None or self.T_link_cam is None):
             raise ValueError(f"camera '{self.name}': a mounted camera needs both mount and T_link_cam")
         for key in ("T_world_cam", "T_link_cam"):
@@ -65,8 +67,15 @@ class RigCamera:
         return self.mount is not None
 
     @property
+    def has_pose(self) -> bool:
+        """False for a camera with intrinsics only (not yet hand-eye calibrated)."""
+        return self.T_world_cam is not None or self.mount is not None
+
+    @property
     def T_parent_cam(self) -> np.ndarray:
         """The stored pose: ``T_link_cam`` for a mounted camera, ``T_world_cam`` for a fixed one."""
+        if not self.has_pose:
+            raise ValueError(f"camera '{self.name}' has intrinsics but no pose yet (run anyview calib handeye)")
         return self.T_link_cam if self.is_mounted else self.T_world_cam
 
     def with_pose(self, T_parent_cam: np.ndarray) -> "RigCamera":
@@ -118,6 +127,9 @@ class Rig:
             T_world_cam: (4, 4) or (..., 4, 4).
         """
         cam = self.camera(name)
+        if not cam.has_pose:
+            raise InputError(f"camera '{name}' has intrinsics but no pose yet: calibrate it with anyview calib "
+                             "handeye", source=self.source)
         if not cam.is_mounted:
             if q is None:
                 return np.array(cam.T_world_cam)
@@ -212,8 +224,8 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
             key, _, msg = str(exc).partition(": ")
             raise InputError(msg, source=src, camera=name, key=key) from None
         fixed, mounted = "T_world_cam" in c, ("mount" in c or "T_link_cam" in c)
-        if fixed == mounted:
-            raise InputError("needs either T_world_cam (a fixed camera) or mount + T_link_cam (a mounted one)",
+        if fixed and mounted:
+            raise InputError("has both T_world_cam (a fixed camera) and mount/T_link_cam (a mounted one)",
                              source=src, camera=name)
         poses = {}
         for key in ("T_world_cam", "T_link_cam"):
@@ -305,7 +317,7 @@ def rig_to_dict(rig: Rig, *, relative_to: str | Path | None = None) -> dict:
         if rc.is_mounted:
             c["mount"] = rc.mount
             c["T_link_cam"] = rc.T_link_cam
-        else:
+        elif rc.T_world_cam is not None:
             c["T_world_cam"] = rc.T_world_cam
         if rc.calibration:
             c["calibration"] = rc.calibration

@@ -71,7 +71,7 @@ def mutate(path, fn):
     (lambda d: d["cameras"]["wrist"].__setitem__("mount", "panda_link99"), "wrist", "mount", "not in the robot"),
     (lambda d: d["cameras"]["wrist"].pop("T_link_cam"), "wrist", "T_link_cam", "missing"),
     (lambda d: d["cameras"]["fixed"].__setitem__("dist", [0.1, 0.2]), "fixed", "dist", "takes 4 or 5"),
-    (lambda d: d["cameras"]["fixed"].__setitem__("mount", "panda_hand"), "fixed", None, "either T_world_cam"),
+    (lambda d: d["cameras"]["fixed"].__setitem__("mount", "panda_hand"), "fixed", None, "has both T_world_cam"),
 ])
 def test_errors_name_file_camera_and_key(tmp_path, fn, camera, key, words):
     path = mutate(tmp_path / "bad.yaml", fn)
@@ -92,3 +92,14 @@ def test_file_level_errors(tmp_path):
     (tmp_path / "b.yaml").write_text("cameras: {}\n")
     with pytest.raises(InputError, match="version"):
         load_rig(tmp_path / "b.yaml")
+
+
+def test_intrinsics_only_camera_round_trips_and_refuses_pose(tmp_path):
+    data = yaml.safe_load(open(RIG))
+    del data["cameras"]["fixed"]["T_world_cam"]
+    rig = rig_from_dict(data, source="x.yaml")
+    assert not rig.cameras["fixed"].has_pose
+    save_rig(rig, tmp_path / "r.yaml")
+    assert "T_world_cam" not in yaml.safe_load(open(tmp_path / "r.yaml"))["cameras"]["fixed"]
+    with pytest.raises(InputError, match="no pose yet"):
+        rig.T_world_cam("fixed")
