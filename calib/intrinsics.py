@@ -254,21 +254,29 @@ def _fit(views, width, height, model, terms, *, init=None):
 
 
 def select_distortion(views: Sequence[View], width: int, height: int, model: str, *, folds: int = 4,
-                      tolerance: float = 0.005, init=None) -> tuple[tuple[str, ...], list[dict]]:
-    """Pick the distortion terms by k-fold cross-validation over views (see module docstring)."""
+                      tolerance: float = 0.005, init: tuple[Camera, list[np.ndarray]] | None = None
+                      ) -> tuple[tuple[str, ...], list[dict]]:
+    """Pick the distortion terms by k-fold cross-validation over views (see module docstring).
+
+    ``init`` (a camera and one pose per view, e.g. the fit on all views) starts every fold's
+    refinement, which then converges in a few iterations.
+    """
     candidates = CANDIDATES[model]
-    if len(candidates) == 1 or len(views) < 2 * MIN_VIEWS:
-        return candidates[-1] if len(views) >= 2 * MIN_VIEWS else candidates[min(1, len(candidates) - 1)], []
+    if len(candidates) == 1:
+        return candidates[0], []
+    if len(views) < 2 * MIN_VIEWS:  # too few views to hold any out: the two-term radial model
+        return candidates[min(1, len(candidates) - 1)], []
     folds = max(2, min(folds, len(views) // MIN_VIEWS))
     fold_of = np.arange(len(views)) % folds
     table = []
     for terms in candidates:
         sq, n = 0.0, 0
         for f in range(folds):
-            train = [v for v, g in zip(views, fold_of) if g != f]
-            test = [v for v, g in zip(views, fold_of) if g == f]
-            cam = _fit(train, width, height, model, terms)[0]
-            for v in test:
+            train = [i for i, g in enumerate(fold_of) if g != f]
+            start = None if init is None else (init[0], [init[1][i] for i in train])
+            cam = _fit([views[i] for i in train], width, height, model, terms, init=start)[0]
+            for i in np.nonzero(fold_of == f)[0]:
+                v = views[i]
                 r = _project(cam, *np.split(fit_pose(cam, v.obj, v.uv), 2), v.obj) - v.uv
                 sq += float(np.sum(r**2))
                 n += len(r)
@@ -345,14 +353,14 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
     terms = richest
     if config.distortion is None:
         terms, selection = select_distortion(views, width, height, config.model, folds=config.cv_folds,
-                                             tolerance=config.selection_tolerance)
+                                             tolerance=config.selection_tolerance, init=(cam, poses))
     cam, poses, resid, jac, ni = _refine(views, cam, poses, terms)
     n_res = 2 * sum(len(v.obj) for v in views)
     dof = max(n_res - jac.shape[1], 1)
     sigma2 = float(np.sum(np.concatenate(resid) ** 2)) / dof
     JtJ = (jac.T @ jac).toarray() if hasattr(jac, "toarray") else jac.T @ jac
     cov_all = sigma2 * np.linalg.pinv(JtJ)
-    cov = cov_all[:ni, :ni]
+    cov = 0.5 * (cov_all[:ni, :ni] + cov_all[:ni, :ni].T)  # pinv is symmetric only to rounding
     names = ["fx", "fy", "cx", "cy"] + [f"dist{_dist_layout(config.model).index(t)}" for t in terms]
     result = IntrinsicsResult(
         camera=cam, distortion_terms=tuple(terms), param_names=names, covariance=cov,
@@ -366,7 +374,7 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
     result.uncertainty_px = projection_uncertainty(cam, terms, cov, grid=config.uncertainty_grid)
     if len(views) >= 2 * MIN_VIEWS:
         result.cross_validation = cross_validation_diff(views, width, height, config.model, terms,
-                                                        grid=config.uncertainty_grid)
+                                                        grid=config.uncertainty_grid, init=(cam, poses))
     return result
 
 
@@ -446,12 +454,14 @@ def projection_difference(cam_a: Camera, cam_b: Camera, *, grid: tuple[int, int]
 
 
 def cross_validation_diff(views: Sequence[View], width: int, height: int, model: str, terms: tuple[str, ...], *,
-                          grid: tuple[int, int] = (32, 24)) -> dict:
+                          grid: tuple[int, int] = (32, 24), init=None) -> dict:
     """mrcal-style cross-validation: fit disjoint halves of the views, compare the two models."""
-    a = [v for i, v in enumerate(views) if i % 2 == 0]
-    b = [v for i, v in enumerate(views) if i % 2 == 1]
-    cam_a = _fit(a, width, height, model, terms)[0]
-    cam_b = _fit(b, width, height, model, terms)[0]
+    halves = []
+    for parity in (0, 1):
+        idx = [i for i in range(len(views)) if i % 2 == parity]
+        start = None if init is None else (init[0], [init[1][i] for i in idx])
+        halves.append(_fit([views[i] for i in idx], width, height, model, terms, init=start)[0])
+    cam_a, cam_b = halves
     diff = projection_difference(cam_a, cam_b, grid=grid)
     finite = diff[np.isfinite(diff)]
     return {"median_px": float(np.median(finite)), "p95_px": float(np.percentile(finite, 95)),

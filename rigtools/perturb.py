@@ -113,7 +113,7 @@ def covariance_of(rc: RigCamera) -> tuple[list[str], np.ndarray] | None:
     if M.shape != (len(names), len(names)) or not np.all(np.isfinite(M)):
         raise ValueError(f"camera '{rc.name}': calibration.covariance.matrix must be "
                          f"{len(names)}x{len(names)} numbers")
-    if not np.allclose(M, M.T, rtol=1e-9, atol=1e-15):
+    if np.abs(M - M.T).max() > 1e-9 * max(np.abs(M).max(), 1e-300):
         raise ValueError(f"camera '{rc.name}': calibration.covariance.matrix is not symmetric")
     if np.linalg.eigvalsh(0.5 * (M + M.T)).min() < -1e-12 * max(1.0, np.abs(M).max()):
         raise ValueError(f"camera '{rc.name}': calibration.covariance.matrix is not positive semi-definite")
