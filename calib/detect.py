@@ -74,14 +74,18 @@ def detect(target: Target, image: np.ndarray, *, border_px: float = 4.0) -> Dete
     return detect_aprilgrid(target, gray, border_px=border_px)
 
 
-def _subpix_window(uv: np.ndarray) -> int:
-    """Half window for cornerSubPix: about a third of the smallest corner spacing, 2..11 px."""
+def _corner_spacing_px(uv: np.ndarray) -> float:
+    """Median distance from each corner to its nearest neighbour, in pixels."""
     if len(uv) < 2:
-        return 3
+        return 9.0
     d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
     d[d == 0] = np.inf
-    spacing = float(np.median(d.min(axis=1)))
-    return int(np.clip(round(spacing / 3.0), 2, 11))
+    return float(np.median(d.min(axis=1)))
+
+
+def _subpix_window(uv: np.ndarray) -> int:
+    """Half window for cornerSubPix: about a third of the corner spacing, 2..11 px."""
+    return int(np.clip(round(_corner_spacing_px(uv) / 3.0), 2, 11))
 
 
 _SUBPIX = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
@@ -140,7 +144,7 @@ def detect_charuco(target: Charuco, gray: np.ndarray) -> DetectResult:
     # on its chessboard X-junction
     # the window must stay inside the white margin between a corner and the markers
     margin = 0.5 * (target.square_size_m - target.marker_size_m) / target.square_size_m
-    w = int(np.clip(round(_subpix_window(uv) * 3.0 * margin * 0.8), 2, 11))
+    w = int(np.clip(round(_corner_spacing_px(uv) * margin * 0.9), 2, 11))
     uv = cv2.cornerSubPix(gray, uv.astype(np.float32).reshape(-1, 1, 2), (w, w), (-1, -1), _SUBPIX)
     return Detection(ids.reshape(-1).astype(int), uv.reshape(-1, 2).astype(np.float64), gray.shape[1], gray.shape[0])
 

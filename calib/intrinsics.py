@@ -289,24 +289,36 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
 
 
 def _reject(views, resid, cfg: IntrinsicsConfig):
-    """Split into kept views (with outlier corners removed) and reasons for rejected views."""
+    """Split into kept views (outlier corners removed) and reasons for rejected views.
+
+    Corners beyond ``corner_outlier_sigma`` robust standard deviations are outliers. A view loses
+    as a whole when most of its corners are outliers (a mis-detection or an image paired with
+    the wrong pose), when its inlier rms is far above the median view's, or when too few corners
+    remain; otherwise only its outlier corners go.
+    """
     allr = np.concatenate(resid)
     sigma = 1.4826 * float(np.median(np.abs(allr))) + 1e-9    # robust per-component std
     limit = cfg.corner_outlier_sigma * sigma * np.sqrt(2.0)
+    good = [np.linalg.norm(r, axis=1) <= limit for r in resid]
+    inlier_rms = np.array([_rms(r[g]) if g.any() else np.inf for r, g in zip(resid, good)])
+    med = float(np.median(inlier_rms[np.isfinite(inlier_rms)])) if np.isfinite(inlier_rms).any() else 0.0
     kept, rejected, dropped = [], {}, {}
-    view_rms = np.array([_rms(r) for r in resid])
-    med = float(np.median(view_rms))
-    for v, r, rms in zip(views, resid, view_rms):
+    for v, g, rms in zip(views, good, inlier_rms):
+        n_bad = int((~g).sum())
+        if n_bad > 0.5 * len(g):
+            rejected[v.name] = (f"{n_bad} of {len(g)} corners are outliers (beyond {limit:.2f} px): a wrong "
+                                "detection or an image of another pose?")
+            continue
         if rms > max(cfg.view_outlier_factor * med, cfg.min_view_rms_px):
-            rejected[v.name] = f"rms {rms:.2f} px is more than {cfg.view_outlier_factor:g}x the median view rms ({med:.2f} px)"
+            rejected[v.name] = (f"rms {rms:.2f} px is more than {cfg.view_outlier_factor:g}x the median view rms "
+                                f"({med:.2f} px)")
             continue
-        good = np.linalg.norm(r, axis=1) <= limit
-        if (~good).sum():
-            dropped[v.name] = int((~good).sum())
-        if good.sum() < cfg.min_view_points:
-            rejected[v.name] = f"only {int(good.sum())} inlier corners (needs {cfg.min_view_points})"
+        if g.sum() < cfg.min_view_points:
+            rejected[v.name] = f"only {int(g.sum())} inlier corners (needs {cfg.min_view_points})"
             continue
-        kept.append(View(v.name, v.ids[good], v.obj[good], v.uv[good]))
+        if n_bad:
+            dropped[v.name] = n_bad
+        kept.append(View(v.name, v.ids[g], v.obj[g], v.uv[g]))
     return kept, rejected, dropped
 
 
@@ -334,21 +346,28 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
     if len(views) < MIN_VIEWS:
         raise ValueError(f"{len(views)} usable views; a {config.model} calibration needs at least {MIN_VIEWS}")
     richest = config.distortion if config.distortion is not None else CANDIDATES[config.model][-1]
-    dropped: dict[str, int] = {}
     cam, poses, resid, _, _ = _fit(views, width, height, config.model, richest)
-    for _ in range(3):  # reject, refit, until stable
-        kept, rej, drop = _reject(views, resid, config)
-        if len(kept) == len(views) and not drop:
+    # reject, refit, until stable; every pass judges ALL corners of ALL views against the current
+    # model, so a corner or view condemned by an early, contaminated fit can come back
+    everything = views
+    pose_of = {v.name: p for v, p in zip(views, poses)}
+    state, early = None, dict(rejected)
+    for _ in range(5):
+        full = [_project(cam, pose_of[v.name][:3], pose_of[v.name][3:], v.obj) - v.uv for v in everything]
+        kept, rej, dropped = _reject(everything, full, config)
+        new_state = tuple((v.name, len(v.obj)) for v in kept)
+        if new_state == state:
             break
-        rejected.update(rej)
-        for k, n in drop.items():
-            dropped[k] = dropped.get(k, 0) + n
-        index = {v.name: i for i, v in enumerate(views)}
-        poses = [poses[index[v.name]] for v in kept]
+        state = new_state
+        rejected = {**early, **rej}
+        if len(kept) < MIN_VIEWS:
+            raise ValueError(f"{len(kept)} usable views after outlier rejection; needs at least {MIN_VIEWS}")
+        cam, poses, resid, _, _ = _refine(kept, cam, [pose_of[v.name] for v in kept], richest)
+        pose_of.update({v.name: p for v, p in zip(kept, poses)})
+        for v in everything:
+            if v.name in rej:  # keep rejected views' poses current, to judge them again
+                pose_of[v.name] = fit_pose(cam, v.obj, v.uv)
         views = kept
-        if len(views) < MIN_VIEWS:
-            raise ValueError(f"{len(views)} usable views after outlier rejection; needs at least {MIN_VIEWS}")
-        cam, poses, resid, _, _ = _refine(views, cam, poses, richest)
     selection: list[dict] = []
     terms = richest
     if config.distortion is None:

@@ -1,0 +1,546 @@
+"""Intrinsics accuracy of ``calib`` against plain OpenCV and mrcal, on the project's own renders.
+
+Run:  python bench/bench_intrinsics.py [--quick] [--out-json results.json]
+
+Prints machine info and Markdown tables on stdout (progress on stderr). This is a benchmark,
+not a test: it asserts nothing and only reports numbers and verdicts against the targets of the
+intrinsics issue ("never worse than plain OpenCV" and "95th-percentile error at most 0.8x
+OpenCV's where OpenCV overfits distortion", i.e. the central-coverage scenario).
+
+Set-up: a true 640x480 OpenCV camera with realistic distortion; for each target type
+(checkerboard 9x6 30 mm; ChArUco 9x7 squares 30/22 mm DICT_5X5_100; Kalibr AprilGrid 6x5 tags
+30 mm spacing 0.3), three noise levels (blur/noise of ``RenderSettings``), two coverage
+scenarios and two seeds, ``N_VIEWS`` exact renders (``calib.render``) at random board poses:
+
+- ``full``: ``calib.synthetic.sample_board_poses`` defaults (board centres over 10-90 % of the
+  image, board width 35-70 % of the image width);
+- ``central``: small boards (width 30-45 % of the image) kept inside the central 60 % of the
+  image in both axes (poses from ``sample_board_poses`` rejected while any target point lands
+  outside that box). Nothing is observed near the image edges, which is where a 5-coefficient
+  OpenCV fit (k3 free) extrapolates badly.
+
+The poses of a (target, coverage, seed) are the same at every noise level; only the image noise
+changes.
+
+Methods (each with its own detections; images where a detector finds nothing are left out):
+
+- ours: ``calib.detect.detect`` + ``calib.intrinsics.calibrate_intrinsics`` (default config:
+  opencv model, distortion terms selected by cross-validation, diagnostics on);
+- plain OpenCV: checkerboard ``findChessboardCorners`` + ``cornerSubPix`` (11x11) +
+  ``calibrateCamera`` (default flags, 5 coefficients); ChArUco ``CharucoDetector.detectBoard``
+  (default parameters) + ``calibrateCamera``; AprilGrid: OpenCV has no AprilGrid detector, so
+  ``ArucoDetector`` (DICT_APRILTAG_36h11, ``markerBorderBits = 2``, otherwise defaults) with
+  aruco corners [1, 0, 3, 2] as Kalibr's (lower-left, lower-right, upper-right, upper-left) --
+  Kalibr prints each code turned by 180 degrees -- + ``calibrateCamera``;
+- mrcal 2.2 (Debian package, system Python, subprocess): ``mrcal-calibrate-cameras`` with
+  ``LENSMODEL_OPENCV5`` on OUR detected corners (a corners-cache vnl, full grid per image with
+  ``-`` for missing corners); checkerboard and ChArUco only, because mrcal's board model is a
+  uniform grid and Kalibr's AprilGrid corners are not (tag size vs gap).
+
+Metric: ``projection_difference(estimated, true, grid=(32, 24), fit_rotation=True)`` over the
+WHOLE image (median and 95th percentile, px), plus |fx - fx_true| and |cx - cx_true|. Seconds
+per image = (detection of all images + calibration) / number of images rendered.
+"""
+
+from __future__ import annotations
+
+import argparse
+import ast
+import json
+import os
+import platform
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
+
+from rigtools.camera import Camera  # noqa: E402
+
+from calib.detect import Detection, detect  # noqa: E402
+from calib.intrinsics import IntrinsicsConfig, calibrate_intrinsics, projection_difference, views_from_detections  # noqa: E402
+from calib.render import RenderSettings, project_points, render_target  # noqa: E402
+from calib.synthetic import sample_board_poses  # noqa: E402
+from calib.targets import AprilGrid, Charuco, Checkerboard, Target  # noqa: E402
+
+TRUE_CAMERA = Camera(640, 480, "opencv", np.array([[600.0, 0.0, 320.5], [0.0, 602.0, 239.5], [0.0, 0.0, 1.0]]),
+                     np.array([-0.12, 0.06, 0.0008, -0.0005, -0.01]))
+TARGETS: dict[str, Target] = {
+    "checkerboard": Checkerboard(cols=9, rows=6, col_spacing_m=0.03, row_spacing_m=0.03),
+    "charuco": Charuco(squares_x=9, squares_y=7, square_size_m=0.03, marker_size_m=0.022, dictionary="DICT_5X5_100"),
+    "aprilgrid": AprilGrid(tag_cols=6, tag_rows=5, tag_size_m=0.03, tag_spacing=0.3),
+}
+NOISE = {
+    "low": RenderSettings(blur_sigma_px=0.5, noise_sigma=1.0),
+    "mid": RenderSettings(blur_sigma_px=0.8, noise_sigma=3.0),
+    "high": RenderSettings(blur_sigma_px=1.2, noise_sigma=6.0),
+}
+COVERAGES = ("full", "central")
+SEEDS = (0, 1)
+N_VIEWS = 16
+CENTRAL_BOX = 0.6            # central fraction of the image (both axes) the boards must stay in
+CENTRAL_FILL = (0.3, 0.45)   # board width / image width in the central scenario
+GRID = (32, 24)
+MIN_VIEW_POINTS = 8          # plain OpenCV: views with fewer corners are not used (as ours)
+MRCAL_TOOL = "/usr/bin/mrcal-calibrate-cameras"
+MRCAL_TARGETS = ("checkerboard", "charuco")
+MRCAL_FOCAL_SEED = 550.0     # mrcal needs a rough focal length to start; deliberately not the truth
+
+
+# ---- scenes ---------------------------------------------------------------------------------
+
+def central_poses(target: Target, camera: Camera, n: int, rng: np.random.Generator) -> list[np.ndarray]:
+    """Board poses whose every target point projects inside the central ``CENTRAL_BOX`` of the image."""
+    lo = (1 - CENTRAL_BOX) / 2
+    umin, umax = lo * camera.width, (1 - lo) * camera.width
+    vmin, vmax = lo * camera.height, (1 - lo) * camera.height
+    poses: list[np.ndarray] = []
+    for _ in range(2000 * n):
+        if len(poses) == n:
+            break
+        T = sample_board_poses(target, camera, 1, rng, fill=CENTRAL_FILL, min_visible=1.0)[0]
+        uv = project_points(target, camera, T)
+        if np.isfinite(uv).all() and (uv[:, 0] >= umin).all() and (uv[:, 0] <= umax).all() \
+                and (uv[:, 1] >= vmin).all() and (uv[:, 1] <= vmax).all():
+            poses.append(T)
+    if len(poses) < n:
+        raise RuntimeError(f"could only place {len(poses)} of {n} central board poses")
+    return poses
+
+
+def scene_poses(target_name: str, coverage: str, seed: int, n: int) -> list[np.ndarray]:
+    target = TARGETS[target_name]
+    rng = np.random.default_rng([seed, list(TARGETS).index(target_name), COVERAGES.index(coverage)])
+    if coverage == "full":
+        return sample_board_poses(target, TRUE_CAMERA, n, rng)
+    return central_poses(target, TRUE_CAMERA, n, rng)
+
+
+def render_images(target_name: str, poses: list[np.ndarray], noise: str, seed: int) -> list[np.ndarray]:
+    rng = np.random.default_rng([seed, list(TARGETS).index(target_name), 100 + list(NOISE).index(noise)])
+    return [render_target(TARGETS[target_name], TRUE_CAMERA, T, settings=NOISE[noise], rng=rng) for T in poses]
+
+
+# ---- metric ---------------------------------------------------------------------------------
+
+def evaluate(camera: Camera) -> dict:
+    d = projection_difference(camera, TRUE_CAMERA, grid=GRID, fit_rotation=True)
+    d = d[np.isfinite(d)]
+    return {"median_px": float(np.median(d)), "p95_px": float(np.percentile(d, 95)),
+            "dfx_px": abs(camera.fx - TRUE_CAMERA.fx), "dcx_px": abs(camera.cx - TRUE_CAMERA.cx),
+            "fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy,
+            "dist": [float(x) for x in camera.dist]}
+
+
+def failed(reason: str, n_views: int, seconds: float, n_images: int) -> dict:
+    return {"ok": False, "reason": reason, "views": n_views, "s_per_image": seconds / n_images}
+
+
+# ---- ours -----------------------------------------------------------------------------------
+
+def run_ours(target: Target, images: list[np.ndarray]) -> tuple[dict, dict[str, Detection], float]:
+    """Returns (result row, detections by name, detection seconds)."""
+    t0 = time.perf_counter()
+    dets = {}
+    for k, img in enumerate(images):
+        d = detect(target, img)
+        if isinstance(d, Detection):
+            dets[f"{k:04d}.png"] = d
+    t_det = time.perf_counter() - t0
+    views = views_from_detections(dets, target.object_points())
+    try:
+        res = calibrate_intrinsics(views, width=TRUE_CAMERA.width, height=TRUE_CAMERA.height,
+                                   config=IntrinsicsConfig())
+    except ValueError as exc:
+        return failed(str(exc), len(views), time.perf_counter() - t0, len(images)), dets, t_det
+    elapsed = time.perf_counter() - t0
+    row = {"ok": True, "views": len(views), "views_used": len(res.views_used), "terms": list(res.distortion_terms),
+           "rms_px": res.rms_px, "s_per_image": elapsed / len(images), "s_calibration": elapsed - t_det,
+           **evaluate(res.camera)}
+    return row, dets, t_det
+
+
+# ---- plain OpenCV ---------------------------------------------------------------------------
+
+_SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS + cv2.TERM_CRITERIA_MAX_ITER, 30, 0.001)
+
+
+def opencv_checkerboard(target: Checkerboard, gray: np.ndarray):
+    found, corners = cv2.findChessboardCorners(gray, (target.cols, target.rows), None)
+    if not found:
+        return None
+    corners = cv2.cornerSubPix(gray, corners, (11, 11), (-1, -1), _SUBPIX_CRITERIA)
+    return target.object_points(), corners.reshape(-1, 2)
+
+
+def opencv_charuco(detector, target: Charuco, gray: np.ndarray):
+    ch_corners, ch_ids, _, _ = detector.detectBoard(gray)
+    if ch_ids is None or len(ch_ids) == 0:
+        return None
+    ids = ch_ids.reshape(-1)
+    return target.object_points()[ids], ch_corners.reshape(-1, 2)
+
+
+def aruco_aprilgrid_detector():
+    params = cv2.aruco.DetectorParameters()
+    params.markerBorderBits = 2
+    return cv2.aruco.ArucoDetector(cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11), params)
+
+
+# aruco corner k of a tag printed by Kalibr (code turned by 180 degrees) -> Kalibr corner order
+ARUCO_TO_KALIBR = [1, 0, 3, 2]   # Kalibr (LL, LR, UR, UL) = aruco corners [1, 0, 3, 2]
+
+
+def opencv_aprilgrid(detector, target: AprilGrid, gray: np.ndarray):
+    corners, ids, _ = detector.detectMarkers(gray)
+    if ids is None or len(ids) == 0:
+        return None
+    ids = ids.reshape(-1)
+    keep = ids < target.tag_cols * target.tag_rows
+    if not keep.any():
+        return None
+    c = np.stack([np.asarray(x).reshape(4, 2) for x in corners])[keep][:, ARUCO_TO_KALIBR]   # (T, 4, 2)
+    pids = target.corner_ids(ids[keep])                                                        # (T, 4)
+    return target.object_points()[pids.reshape(-1)], c.reshape(-1, 2)
+
+
+def run_opencv(target_name: str, images: list[np.ndarray]) -> dict:
+    target = TARGETS[target_name]
+    t0 = time.perf_counter()
+    if target_name == "checkerboard":
+        find = lambda g: opencv_checkerboard(target, g)  # noqa: E731
+    elif target_name == "charuco":
+        det = cv2.aruco.CharucoDetector(target.board())
+        find = lambda g: opencv_charuco(det, target, g)  # noqa: E731
+    else:
+        det = aruco_aprilgrid_detector()
+        find = lambda g: opencv_aprilgrid(det, target, g)  # noqa: E731
+    obj, img = [], []
+    for gray in images:
+        out = find(gray)
+        if out is not None and len(out[0]) >= MIN_VIEW_POINTS:
+            obj.append(out[0].astype(np.float32))
+            img.append(out[1].astype(np.float32).reshape(-1, 1, 2))
+    if len(obj) < 3:
+        return failed(f"{len(obj)} views with >= {MIN_VIEW_POINTS} corners", len(obj),
+                      time.perf_counter() - t0, len(images))
+    try:
+        rms, K, dist, _, _ = cv2.calibrateCamera(obj, img, (TRUE_CAMERA.width, TRUE_CAMERA.height), None, None)
+    except cv2.error as exc:
+        return failed(f"calibrateCamera: {str(exc).strip().splitlines()[-1]}", len(obj),
+                      time.perf_counter() - t0, len(images))
+    elapsed = time.perf_counter() - t0
+    cam = Camera(TRUE_CAMERA.width, TRUE_CAMERA.height, "opencv", K, dist.reshape(-1)[:5])
+    return {"ok": True, "views": len(obj), "rms_px": float(rms), "s_per_image": elapsed / len(images),
+            **evaluate(cam)}
+
+
+# ---- mrcal ----------------------------------------------------------------------------------
+
+def _clean_env() -> dict[str, str]:
+    """The environment without this virtual environment (mrcal runs on the system Python)."""
+    env = {k: v for k, v in os.environ.items() if k not in ("VIRTUAL_ENV", "PYTHONPATH", "PYTHONHOME")}
+    venv = os.environ.get("VIRTUAL_ENV") or sys.prefix
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "/usr/bin:/bin").split(os.pathsep)
+                                  if not p.startswith(venv)) or "/usr/bin:/bin"
+    return env
+
+
+def mrcal_available() -> tuple[bool, str]:
+    """Check for mrcal-calibrate-cameras; try ``apt-get install`` once (3 min limit) if missing."""
+    def probe():
+        if not Path(MRCAL_TOOL).exists():
+            return False, ""
+        r = subprocess.run(["/usr/bin/python3", "-c", "import mrcal"], env=_clean_env(), capture_output=True)
+        if r.returncode != 0:
+            return False, ""
+        v = subprocess.run(["dpkg-query", "-W", "-f", "${Version}", "mrcal"], capture_output=True, text=True)
+        return True, v.stdout.strip() or "?"
+    ok, ver = probe()
+    if ok:
+        return True, ver
+    if shutil.which("apt-get") is None:
+        return False, "no apt-get"
+    print("installing mrcal (apt-get install -y mrcal python3-mrcal) ...", file=sys.stderr, flush=True)
+    try:
+        subprocess.run(["apt-get", "install", "-y", "mrcal", "python3-mrcal"], env=_clean_env(),
+                       capture_output=True, text=True, timeout=180)
+    except subprocess.TimeoutExpired:
+        return False, "apt-get install took more than 3 min"
+    ok, ver = probe()
+    return ok, (ver if ok else "apt-get install mrcal python3-mrcal failed")
+
+
+def mrcal_grid(target: Target) -> tuple[int, int, float]:
+    """(width_n, height_n, spacing) of mrcal's board model; point id = row * width_n + col."""
+    if isinstance(target, Checkerboard):
+        assert target.col_spacing_m == target.row_spacing_m
+        return target.cols, target.rows, target.col_spacing_m
+    if isinstance(target, Charuco):
+        return target.squares_x - 1, target.squares_y - 1, target.square_size_m
+    raise ValueError("mrcal's board model is a uniform grid; Kalibr's AprilGrid is not")
+
+
+def run_mrcal(target_name: str, dets: dict[str, Detection], n_images: int, t_det: float) -> dict:
+    target = TARGETS[target_name]
+    W, H, spacing = mrcal_grid(target)
+    t0 = time.perf_counter()
+    with tempfile.TemporaryDirectory(prefix="bench_mrcal_") as tmp:
+        tmp = Path(tmp)
+        lines = ["# filename x y level"]
+        for k in range(n_images):
+            name = f"{k:04d}.png"
+            d = dets.get(name)
+            if d is None:
+                lines.append(f"{name} - - -")
+                continue
+            uv = np.full((W * H, 2), np.nan)
+            uv[d.ids] = d.uv
+            for x, y in uv:
+                # a missing corner as "nan nan -", not "- - -": mrcal 2.2 reads "- - -" as pixel
+                # (-1, -1) with weight -1, and its PnP seeding (estimate_monocular_calobject_poses_
+                # Rt_tocam) drops only NaN points, so every missing corner would pull the seed
+                # pose towards (-1, -1) and the solve diverges on partial (ChArUco) views
+                lines.append(f"{name} nan nan -" if not np.isfinite(x) else f"{name} {x:.6f} {y:.6f} 0")
+        (tmp / "corners.vnl").write_text("\n".join(lines) + "\n")
+        cmd = ["/usr/bin/python3", MRCAL_TOOL, "--corners-cache", str(tmp / "corners.vnl"),
+               "--lensmodel", "LENSMODEL_OPENCV5", "--focal", f"{MRCAL_FOCAL_SEED:g}",
+               "--imagersize", str(TRUE_CAMERA.width), str(TRUE_CAMERA.height),
+               "--object-spacing", f"{spacing:g}", "--object-width-n", str(W), "--object-height-n", str(H),
+               "--outdir", str(tmp), "*.png"]
+        r = subprocess.run(cmd, cwd=tmp, env=_clean_env(), capture_output=True, text=True)
+        model = tmp / "camera-0.cameramodel"
+        elapsed = time.perf_counter() - t0
+        if r.returncode != 0 or not model.exists():
+            tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["?"]
+            return failed(f"mrcal rc {r.returncode}: {tail[0][:200]}", len(dets), t_det + elapsed, n_images)
+        text = model.read_text()
+    # the .cameramodel is a Python-literal dict with comments; its binary 'optimization_inputs' may
+    # hold '#', so read only the entries needed
+    lens = re.search(r"'lensmodel'\s*:\s*'([^']*)'", text)
+    intr = re.search(r"'intrinsics'\s*:\s*(\[[^\]]*\])", text)
+    if lens is None or intr is None or lens.group(1) != "LENSMODEL_OPENCV5":
+        return failed("cannot read lensmodel/intrinsics from camera-0.cameramodel", len(dets), t_det + elapsed, n_images)
+    intr = np.asarray(ast.literal_eval(intr.group(1)), dtype=float)
+    K = np.array([[intr[0], 0.0, intr[2]], [0.0, intr[1], intr[3]], [0.0, 0.0, 1.0]])
+    cam = Camera(TRUE_CAMERA.width, TRUE_CAMERA.height, "opencv", K, intr[4:9])
+    rms = None
+    for line in r.stdout.splitlines():
+        if line.startswith("RMS reprojection error"):
+            rms = float(line.split(":")[1].split()[0])
+    return {"ok": True, "views": len(dets), "rms_px": rms, "s_per_image": (t_det + elapsed) / n_images,
+            "s_solve": elapsed, **evaluate(cam)}
+
+
+# ---- driver ---------------------------------------------------------------------------------
+
+@dataclass
+class Config:
+    targets: tuple[str, ...]
+    noises: tuple[str, ...]
+    coverages: tuple[str, ...]
+    seeds: tuple[int, ...]
+    n_views: int
+
+
+def run_all(cfg: Config, use_mrcal: bool) -> list[dict]:
+    rows = []
+    for tname in cfg.targets:
+        for coverage in cfg.coverages:
+            for seed in cfg.seeds:
+                poses = scene_poses(tname, coverage, seed, cfg.n_views)
+                for noise in cfg.noises:
+                    t0 = time.perf_counter()
+                    images = render_images(tname, poses, noise, seed)
+                    t_render = time.perf_counter() - t0
+                    ours, dets, t_det = run_ours(TARGETS[tname], images)
+                    cv = run_opencv(tname, images)
+                    mr = run_mrcal(tname, dets, len(images), t_det) if use_mrcal and tname in MRCAL_TARGETS else None
+                    row = {"target": tname, "noise": noise, "coverage": coverage, "seed": seed,
+                           "n_images": len(images), "render_s": t_render, "ours": ours, "opencv": cv, "mrcal": mr}
+                    rows.append(row)
+
+                    def fmt(r):
+                        if r is None:
+                            return "-"
+                        if not r["ok"]:
+                            return f"FAILED ({r['reason']})"
+                        return f"{r['median_px']:.3f}/{r['p95_px']:.3f} px ({r['views']} views)"
+                    print(f"[{time.strftime('%H:%M:%S')}] {tname:12s} {coverage:7s} {noise:4s} seed {seed}: "
+                          f"ours {fmt(ours)} terms {','.join(ours.get('terms', []))}; opencv {fmt(cv)}; "
+                          f"mrcal {fmt(mr)}; load {os.getloadavg()[0]:.2f}", file=sys.stderr, flush=True)
+    return rows
+
+
+def aggregate(rows: list[dict], cfg: Config) -> list[dict]:
+    """Per (target, noise, coverage): means over seeds of each method's metrics."""
+    out = []
+    for tname in cfg.targets:
+        for noise in cfg.noises:
+            for coverage in cfg.coverages:
+                group = [r for r in rows if (r["target"], r["noise"], r["coverage"]) == (tname, noise, coverage)]
+                agg = {"target": tname, "noise": noise, "coverage": coverage, "seeds": len(group)}
+                for m in ("ours", "opencv", "mrcal"):
+                    rs = [r[m] for r in group if r[m] is not None]
+                    if not rs:
+                        agg[m] = None
+                        continue
+                    good = [r for r in rs if r["ok"]]
+                    a = {"runs": len(rs), "failed": len(rs) - len(good),
+                         "reasons": sorted({r["reason"] for r in rs if not r["ok"]}),
+                         "views": float(np.mean([r["views"] for r in rs])),
+                         "s_per_image": float(np.mean([r["s_per_image"] for r in rs]))}
+                    for k in ("median_px", "p95_px", "dfx_px", "dcx_px"):
+                        a[k] = float(np.mean([r[k] for r in good])) if good else float("nan")
+                    if m == "ours":
+                        a["terms"] = sorted({",".join(r["terms"]) for r in good})
+                    agg[m] = a
+                o, c, mr = agg["ours"], agg["opencv"], agg["mrcal"]
+                agg["ratio_cv"] = o["p95_px"] / c["p95_px"] if c and c["failed"] == 0 else float("nan")
+                agg["ratio_mrcal"] = o["p95_px"] / mr["p95_px"] if mr and mr["failed"] == 0 else float("nan")
+                agg["ratio_cv_median"] = o["median_px"] / c["median_px"] if c and c["failed"] == 0 else float("nan")
+                out.append(agg)
+    return out
+
+
+def _num(x, fmt=".3f"):
+    return "n/a" if x is None or not np.isfinite(x) else format(x, fmt)
+
+
+def _acc(a):
+    if a is None:
+        return "-"
+    if a["failed"] == a["runs"]:
+        return "failed"
+    s = f"{_num(a['median_px'])} / {_num(a['p95_px'])}"
+    return s + (f" ({a['failed']} of {a['runs']} failed)" if a["failed"] else "")
+
+
+def noise_label(name: str) -> str:
+    s = NOISE[name]
+    return f"{name} (blur {s.blur_sigma_px:g}, noise {s.noise_sigma:g})"
+
+
+def print_report(agg: list[dict], info: dict, cfg: Config, mrcal_note: str, command: str, t_total: float) -> None:
+    print("## calib: intrinsics accuracy against plain OpenCV and mrcal (bench/bench_intrinsics.py)\n")
+    print(f"Date: {info['date']}\n")
+    print("Machine: " + "; ".join(f"{k} {v}" for k, v in info.items() if k != "date") + "\n")
+    print(f"Command: `{command}`\n")
+    c = TRUE_CAMERA
+    print(f"True camera: 640x480 opencv, fx {c.fx:g}, fy {c.fy:g}, cx {c.cx:g}, cy {c.cy:g}, "
+          f"dist {list(c.dist)}. {cfg.n_views} views per session, seeds {list(cfg.seeds)}; coverage `full` = "
+          f"`sample_board_poses` defaults, `central` = boards {CENTRAL_FILL[0]:g}-{CENTRAL_FILL[1]:g} of the "
+          f"image width kept inside the central {CENTRAL_BOX:.0%} of the image. mrcal: {mrcal_note}.\n")
+    print("Projection difference to the true camera over the whole image (32x24 grid, best-fit rotation), "
+          "median / p95 in px, mean over seeds. Ratio = ours p95 / baseline p95 (< 1: ours better).\n")
+    print("| Target | Noise | Coverage | ours med / p95 | OpenCV med / p95 | mrcal med / p95 | p95 ours/OpenCV "
+          "| p95 ours/mrcal | terms chosen (ours) |")
+    print("|---|---|---|---:|---:|---:|---:|---:|---|")
+    for a in agg:
+        print(f"| {a['target']} | {noise_label(a['noise'])} | {a['coverage']} | {_acc(a['ours'])} | "
+              f"{_acc(a['opencv'])} | {_acc(a['mrcal'])} | {_num(a['ratio_cv'], '.2f')} | "
+              f"{_num(a['ratio_mrcal'], '.2f')} | {'; '.join(a['ours']['terms'])} |")
+    print("\nFocal length and principal point errors |fx - 600| and |cx - 320.5| (px, mean over seeds), views "
+          "used (mean) and seconds per image (detection of every image + calibration, / images rendered):\n")
+    print("| Target | Noise | Coverage | |dfx| ours / OpenCV / mrcal | |dcx| ours / OpenCV / mrcal "
+          "| views ours / OpenCV / mrcal | s/image ours / OpenCV / mrcal |")
+    print("|---|---|---|---:|---:|---:|---:|")
+    for a in agg:
+        ms = [a[m] for m in ("ours", "opencv", "mrcal")]
+
+        def trip(key, fmt):
+            return " / ".join("-" if m is None else _num(m[key], fmt) for m in ms)
+        print(f"| {a['target']} | {a['noise']} | {a['coverage']} | {trip('dfx_px', '.2f')} | {trip('dcx_px', '.2f')} "
+              f"| {trip('views', '.1f')} | {trip('s_per_image', '.3f')} |")
+    for a in agg:
+        for m in ("ours", "opencv", "mrcal"):
+            if a[m] and a[m]["reasons"]:
+                print(f"\nFailures, {m}, {a['target']} {a['noise']} {a['coverage']}: " + "; ".join(a[m]["reasons"]))
+
+    print("\n### Verdict (computed)\n")
+    worse = [a for a in agg if np.isfinite(a["ratio_cv"]) and (a["ratio_cv"] > 1.0 or a["ratio_cv_median"] > 1.0)]
+    n_cmp = sum(np.isfinite(a["ratio_cv"]) for a in agg)
+    print(f"- Never worse than plain OpenCV (median and p95): {'met' if not worse else 'NOT met'} in "
+          f"{n_cmp - len(worse)} of {n_cmp} cells" + ("" if not worse else "; worse in: " + ", ".join(
+              f"{a['target']}/{a['noise']}/{a['coverage']} (p95 {a['ratio_cv']:.2f}x, median "
+              f"{a['ratio_cv_median']:.2f}x)" for a in worse)) + ".")
+    central = [a for a in agg if a["coverage"] == "central" and np.isfinite(a["ratio_cv"])]
+    miss = [a for a in central if a["ratio_cv"] > 0.8]
+    print(f"- p95 <= 0.8x OpenCV where OpenCV overfits (central coverage): {'met' if not miss else 'NOT met'} in "
+          f"{len(central) - len(miss)} of {len(central)} cells" + ("" if not miss else "; missed in: " + ", ".join(
+              f"{a['target']}/{a['noise']} ({a['ratio_cv']:.2f}x)" for a in miss)) + ".")
+    mr = [a for a in agg if np.isfinite(a["ratio_mrcal"])]
+    if mr:
+        print(f"- Against mrcal (p95 ratio ours/mrcal): " + ", ".join(
+            f"{a['target']}/{a['noise']}/{a['coverage']} {a['ratio_mrcal']:.2f}" for a in mr) + ".")
+    print(f"\n(total benchmark time {t_total:.0f} s; 1-min load average at end {os.getloadavg()[0]:.2f})")
+
+
+def cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def machine_info(mrcal_version: str) -> dict[str, str]:
+    import scipy
+    return {
+        "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"),
+        "platform": platform.platform(),
+        "cpu": cpu_model(),
+        "nproc": str(len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()),
+        "load average at start": " ".join(f"{x:.2f}" for x in os.getloadavg()),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "scipy": scipy.__version__,
+        "opencv": cv2.__version__,
+        "mrcal": mrcal_version,
+    }
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="short smoke run: one seed, mid noise, 8 views")
+    ap.add_argument("--out-json", type=Path, help="write per-run rows and aggregates here")
+    ap.add_argument("--no-mrcal", action="store_true", help="skip mrcal")
+    args = ap.parse_args(argv)
+    if args.quick:
+        cfg = Config(tuple(TARGETS), ("mid",), COVERAGES, (0,), 8)
+    else:
+        cfg = Config(tuple(TARGETS), tuple(NOISE), COVERAGES, SEEDS, N_VIEWS)
+    t0 = time.perf_counter()
+    if args.no_mrcal:
+        use_mrcal, mrcal_version = False, "skipped (--no-mrcal)"
+    else:
+        use_mrcal, mrcal_version = mrcal_available()
+        if not use_mrcal:
+            mrcal_version = f"not available ({mrcal_version}); mrcal columns skipped"
+    info = machine_info(mrcal_version)
+    note = (f"`mrcal-calibrate-cameras` {mrcal_version} (Debian package, system Python), LENSMODEL_OPENCV5, "
+            f"default options (outlier rejection, regularization, board-warp solve), --focal "
+            f"{MRCAL_FOCAL_SEED:g} as the seed, on OUR detected corners; checkerboard and ChArUco only "
+            "(its board model is a uniform grid, Kalibr's AprilGrid is not)") if use_mrcal else mrcal_version
+    rows = run_all(cfg, use_mrcal)
+    agg = aggregate(rows, cfg)
+    command = "python bench/bench_intrinsics.py" + (" --quick" if args.quick else "") + \
+        (" --no-mrcal" if args.no_mrcal else "")
+    print_report(agg, info, cfg, note, command, time.perf_counter() - t0)
+    if args.out_json:
+        args.out_json.write_text(json.dumps({"info": info, "rows": rows, "aggregate": agg}, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,120 @@
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+import yaml
+
+from calib.render import RenderSettings
+from calib.synthetic import synthetic_intrinsics_session, write_session
+from calib.targets import target_to_dict
+from rigtools.cli import main
+from rigtools.rig import load_rig
+
+from conftest import TARGETS, TRUE_OPENCV
+
+APRIL = TARGETS["aprilgrid"]
+
+
+@pytest.fixture(scope="module")
+def shots(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("shots")
+    write_session(synthetic_intrinsics_session(APRIL, TRUE_OPENCV, 10, seed=4,
+                                               settings=RenderSettings(supersample=2, noise_sigma=2.0)), folder)
+    (folder / "notes.txt").write_text("not an image, ignored")
+    return folder
+
+
+@pytest.fixture()
+def target_file(tmp_path):
+    p = tmp_path / "april.yaml"
+    p.write_text(yaml.safe_dump(target_to_dict(APRIL)))
+    return p
+
+
+def run(argv, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err.strip().splitlines()
+    return code, [l for l in err if not l.startswith(("detecting", "calibrating"))]
+
+
+def test_calibrates_into_a_rig_and_keeps_the_pose(shots, target_file, tmp_path, capsys):
+    out = tmp_path / "rig.yaml"
+    before = open("examples/franka_rig.yaml", "rb").read()
+    code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "fixed",
+                     "--rig", "examples/franka_rig.yaml", "--out", str(out), "--quiet"], capsys)
+    assert code == 0, err
+    assert open("examples/franka_rig.yaml", "rb").read() == before
+    rig = load_rig(out)
+    cam = rig.cameras["fixed"]
+    assert abs(cam.camera.fx / 600 - 1) < 2e-3 and abs(cam.camera.cx - 320.5) < 1.0
+    assert np.array_equal(cam.T_world_cam, load_rig("examples/franka_rig.yaml").cameras["fixed"].T_world_cam)
+    block = cam.calibration["intrinsics"]
+    for key in ("rms_px", "per_view_rms_px", "std", "views_used", "views_rejected", "coverage_fraction",
+                "cross_validation_diff_px", "images_without_target"):
+        assert key in block
+    assert cam.calibration["covariance"]["names"][:4] == ["fx", "fy", "cx", "cy"]
+    report = tmp_path / "rig_fixed_intrinsics_report"
+    assert (report / "index.html").is_file() and (report / "uncertainty.png").is_file()
+    # a new camera without a rig: intrinsics only, no pose
+    out2 = tmp_path / "only.yaml"
+    code, _ = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "side",
+                   "--out", str(out2), "--model", "pinhole", "--quiet"], capsys)
+    assert code == 0 and not load_rig(out2).cameras["side"].has_pose
+
+
+def bad(tmp_path, shots, what):
+    folder = tmp_path / "imgs"
+    if what == "empty":
+        folder.mkdir()
+    elif what == "unreadable":
+        shutil.copytree(shots, folder)
+        (folder / "0003.png").write_bytes(b"not a png")
+    elif what == "never_found":
+        folder.mkdir()
+        for k in range(4):
+            cv2.imwrite(str(folder / f"{k}.png"), np.full((480, 640), 120, np.uint8))
+    elif what == "too_few":
+        folder.mkdir()
+        for name in sorted(p.name for p in shots.glob("*.png"))[:2]:
+            shutil.copy(shots / name, folder / name)
+    elif what == "sizes":
+        shutil.copytree(shots, folder)
+        cv2.imwrite(str(folder / "0009.png"), np.zeros((240, 320), np.uint8))
+    return folder
+
+
+@pytest.mark.parametrize("what, words", [
+    ("empty", "no images"), ("unreadable", "0003.png: cannot read the image"),
+    ("never_found", "found in none of the 4 images"), ("too_few", "needs at least 3"),
+    ("sizes", "0009.png: image is 320x240"),
+])
+def test_bad_image_folders(shots, target_file, tmp_path, capsys, what, words):
+    folder = bad(tmp_path, shots, what)
+    out = tmp_path / "out" / "rig.yaml"
+    out.parent.mkdir()
+    code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(folder), "--camera", "c",
+                     "--out", str(out), "--quiet"], capsys)
+    assert code == 2 and len(err) == 1 and words in err[0], err
+    assert list(out.parent.iterdir()) == []
+
+
+def test_wrong_target_file(shots, tmp_path, capsys):
+    t = tmp_path / "t.yaml"
+    t.write_text("target_type: aprilgrid\ntagCols: 6\ntagRows: 5\ntagSize: 0.03\n")
+    code, err = run(["calib", "intrinsics", "--target", str(t), "--images", str(shots), "--camera", "c",
+                     "--out", str(tmp_path / "r.yaml"), "--quiet"], capsys)
+    assert code == 2 and len(err) == 1 and "t.yaml" in err[0] and "tagSpacing" in err[0]
+    assert not (tmp_path / "r.yaml").exists()
+
+
+def test_refuses_to_overwrite_the_input_rig(shots, target_file, tmp_path, capsys):
+    rig = tmp_path / "rig.yaml"
+    shutil.copy("examples/franka_rig.yaml", rig)
+    before = rig.read_bytes()
+    code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "fixed",
+                     "--rig", str(rig), "--out", str(rig), "--quiet"], capsys)
+    assert code == 2 and "overwrite" in err[0] and rig.read_bytes() == before

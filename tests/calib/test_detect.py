@@ -1,0 +1,66 @@
+import numpy as np
+import pytest
+
+from calib.detect import Detection, NotFound, detect
+from calib.render import RenderSettings, look_at_board, project_points, render_target
+from calib.targets import Charuco, Checkerboard
+
+from conftest import REALISTIC, TARGETS, TRUE_OPENCV
+
+POSES = [dict(yaw_deg=20, pitch_deg=-15, roll_deg=5, distance_m=0.45),
+         dict(yaw_deg=-30, pitch_deg=10, roll_deg=-20, distance_m=0.5),
+         dict(yaw_deg=5, pitch_deg=35, roll_deg=170, distance_m=0.42),
+         dict(yaw_deg=0, pitch_deg=-40, roll_deg=90, distance_m=0.5)]
+
+
+@pytest.mark.parametrize("kind", sorted(TARGETS))
+def test_corners_match_ground_truth(kind):
+    """Detections against exact projections (never against the detector's own output)."""
+    target = TARGETS[kind]
+    rng = np.random.default_rng(0)
+    for pose in POSES:
+        T = look_at_board(target, **pose)
+        det = detect(target, render_target(target, TRUE_OPENCV, T, settings=REALISTIC, rng=rng))
+        assert isinstance(det, Detection), det
+        err = np.linalg.norm(det.uv - project_points(target, TRUE_OPENCV, T)[det.ids], axis=1)
+        assert np.median(err) < 0.2 and err.max() < 0.7, (kind, pose, np.median(err), err.max())
+        assert np.abs((det.uv - project_points(target, TRUE_OPENCV, T)[det.ids]).mean(0)).max() < 0.05  # unbiased
+
+
+def test_checkerboard_order_is_canonical_when_board_is_turned():
+    target = TARGETS["checkerboard"]
+    assert not target.symmetric
+    for roll in (0, 90, 180, 270):
+        T = look_at_board(target, distance_m=0.45, roll_deg=roll, yaw_deg=10)
+        det = detect(target, render_target(target, TRUE_OPENCV, T, settings=RenderSettings(noise_sigma=0)))
+        assert det.orientation_known
+        assert np.abs(det.uv - project_points(target, TRUE_OPENCV, T)[det.ids]).max() < 0.5
+
+
+def test_partial_aprilgrid_and_charuco():
+    for kind in ("aprilgrid", "charuco"):
+        target = TARGETS[kind]
+        T = look_at_board(target, distance_m=0.35, offset_m=(0.12, 0.05))
+        truth = project_points(target, TRUE_OPENCV, T)
+        det = detect(target, render_target(target, TRUE_OPENCV, T, settings=RenderSettings(noise_sigma=0)))
+        assert isinstance(det, Detection)
+        assert len(det) < target.n_points                      # part of the board is outside
+        assert np.all(np.isfinite(truth[det.ids]))
+        assert np.abs(det.uv - truth[det.ids]).max() < 0.6
+
+
+def test_legacy_pattern_mismatch_is_reported():
+    new = Charuco(6, 6, 0.03, 0.022, "DICT_4X4_50", legacy=False)
+    old = Charuco(6, 6, 0.03, 0.022, "DICT_4X4_50", legacy=True)
+    T = look_at_board(old, distance_m=0.4)
+    img = render_target(old, TRUE_OPENCV, T, settings=RenderSettings(noise_sigma=0))
+    assert isinstance(detect(old, img), Detection)
+    miss = detect(new, img)
+    assert isinstance(miss, NotFound) and "legacyPattern" in miss.reason
+
+
+def test_nothing_found_gives_a_reason():
+    blank = np.full((480, 640), 128, np.uint8)
+    for target in TARGETS.values():
+        out = detect(target, blank)
+        assert isinstance(out, NotFound) and out.reason
