@@ -80,3 +80,121 @@ def write_session(views: list[SyntheticView], folder: str | Path) -> Path:
     for v in views:
         cv2.imwrite(str(folder / v.name), v.image)
     return folder
+
+
+# ---- hand-eye sessions -------------------------------------------------------------------------
+
+@dataclass(frozen=True, eq=False)
+class HandEyeSession:
+    """A simulated Panda hand-eye session with its ground truth.
+
+    Attributes:
+        mode: ``eye-in-hand`` (camera on ``link``, board fixed) or ``eye-to-hand``.
+        T_true: ``T_link_cam`` (eye-in-hand) or ``T_world_cam`` (eye-to-hand).
+        T_nuisance_true: ``T_world_board`` or ``T_link_board``.
+        q_true: (N, 7) joint positions the images were rendered at.
+        q_logged: (N, 7) what the encoders report (with noise).
+        views: rendered images, one per capture.
+    """
+
+    mode: str
+    link: str
+    joint_names: tuple[str, ...]
+    T_true: np.ndarray
+    T_nuisance_true: np.ndarray
+    q_true: np.ndarray
+    q_logged: np.ndarray
+    views: list
+
+
+def default_handeye_geometry(target: Target, mode: str) -> tuple[np.ndarray, np.ndarray]:
+    """A plausible (T, T_nuisance) for each mode: a wrist camera 6 cm off the flange axis looking
+    along it, a board on the table; or a fixed camera 1.1 m in front and a board on the flange."""
+    x0, x1, y0, y1 = target.extent()
+    centre = np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0])
+    faces_z = target.kind == "aprilgrid"           # Kalibr boards' z comes out of the printed side
+    if mode == "eye-in-hand":
+        T = make_transform(Rotation.from_euler("z", 90, degrees=True).as_matrix(), [0.06, 0.0, 0.035])
+        R_board = np.eye(3) if faces_z else np.diag([1.0, -1.0, -1.0])   # printed side up
+        N = make_transform(R_board, np.array([0.5, 0.0, 0.0]) - R_board @ centre)
+        return T, N
+    c = np.array([1.15, 0.1, 0.55])
+    look = np.array([0.45, 0.0, 0.35]) - c
+    z = look / np.linalg.norm(look)
+    x = np.cross(z, [0, 0, 1.0])
+    x /= np.linalg.norm(x)
+    T = make_transform(np.stack([x, np.cross(z, x), z], axis=1), c)
+    R_board = np.diag([1.0, -1.0, -1.0]) if faces_z else np.eye(3)        # printed side along flange z
+    N = make_transform(R_board, np.array([0.0, 0.0, 0.03]) - R_board @ centre)
+    return T, N
+
+
+def synthetic_handeye_session(target: Target, camera: Camera, *, mode: str, n_captures: int = 20, seed: int = 0,
+                              link: str = "panda_link8", encoder_noise_rad: float = 1e-4,
+                              T: np.ndarray | None = None, T_nuisance: np.ndarray | None = None,
+                              settings: RenderSettings = RenderSettings(supersample=2),
+                              min_visible: float | None = None, min_span: float = 0.45) -> HandEyeSession:
+    """Simulate a Panda hand-eye session: random joint configurations within the limits that
+    keep the board in view, facing the camera and large enough (its diagonal at least ``min_span``
+    of the image width), FK, exact renders, noisy encoder readings."""
+    from rigtools.robot import load_robot
+    from rigtools.se3 import compose, invert
+
+    robot = load_robot("builtin:franka_panda")
+    names = robot.joint_names(link)
+    lim = robot.joint_limits(link)
+    rng = np.random.default_rng(seed)
+    T0, N0 = default_handeye_geometry(target, mode)
+    T = T0 if T is None else T
+    N = N0 if T_nuisance is None else T_nuisance
+    if min_visible is None:
+        min_visible = 1.0 if target.kind == "checkerboard" else 0.7
+    x0, x1, y0, y1 = target.extent()
+    probe = np.array([[x0, y0, 0], [x1, y0, 0], [x0, y1, 0], [x1, y1, 0], [(x0 + x1) / 2, (y0 + y1) / 2, 0]])
+    chosen = []
+    for _ in range(50):
+        q = rng.uniform(lim[:, 0], lim[:, 1], (4000, len(names)))
+        L = robot.fk(q, link)                                        # (B, 4, 4)
+        if mode == "eye-in-hand":
+            T_cam_board = compose(invert(T), invert(L), N)
+        else:
+            T_cam_board = compose(invert(T), L, N)
+        p = np.einsum("bij,nj->bni", T_cam_board[:, :3, :3], probe) + T_cam_board[:, None, :3, 3]
+        uv = camera.project(p)
+        inside = np.all(np.isfinite(uv), axis=-1) & (uv[..., 0] > 5) & (uv[..., 0] < camera.width - 6) \
+            & (uv[..., 1] > 5) & (uv[..., 1] < camera.height - 6)
+        normal = T_cam_board[:, :3, 2] * (-1 if target.kind == "aprilgrid" else 1)  # into the board
+        view = p[:, 4] / np.linalg.norm(p[:, 4], axis=-1, keepdims=True)
+        facing = np.einsum("bi,bi->b", normal, view) > 0.45            # within ~63 deg of head-on
+        dist = p[:, 4, 2]
+        span = np.nan_to_num(np.linalg.norm(uv[:, 0] - uv[:, 3], axis=-1))   # board diagonal, px
+        big = span > min_span * camera.width
+        ok = (inside.mean(axis=1) >= min(min_visible, 0.8)) & inside[:, 4] & facing & (dist > 0.2) & (dist < 1.5) & big
+        ok &= L[:, 2, 3] > 0.15                                          # the link stays above the table
+        for b in np.nonzero(ok)[0]:
+            pts = project_points(target, camera, T_cam_board[b])
+            if np.isfinite(pts).all(axis=1).mean() >= min_visible:
+                chosen.append((q[b], T_cam_board[b]))
+            if len(chosen) == n_captures:
+                break
+        if len(chosen) == n_captures:
+            break
+    if len(chosen) < n_captures:
+        raise RuntimeError(f"found only {len(chosen)} of {n_captures} configurations that see the board")
+    q_true = np.stack([c[0] for c in chosen])
+    views = [SyntheticView(f"{k:04d}.png", render_target(target, camera, Tb, settings=settings, rng=rng), Tb)
+             for k, (_, Tb) in enumerate(chosen)]
+    q_logged = q_true + rng.normal(0.0, encoder_noise_rad, q_true.shape)
+    return HandEyeSession(mode, link, tuple(names), T, N, q_true, q_logged, views)
+
+
+def write_handeye_session(session: HandEyeSession, folder: str | Path) -> tuple[Path, Path]:
+    """Write ``folder/images/*.png`` and ``folder/captures.csv`` (image + logged joints)."""
+    folder = Path(folder)
+    images = write_session(session.views, folder / "images")
+    lines = ["image," + ",".join(session.joint_names)]
+    for v, q in zip(session.views, session.q_logged):
+        lines.append(v.name + "," + ",".join(f"{x:.9f}" for x in q))
+    csv = folder / "captures.csv"
+    csv.write_text("\n".join(lines) + "\n")
+    return images, csv
