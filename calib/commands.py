@@ -94,3 +94,140 @@ def register(cli) -> None:
                    help="camera model (default opencv; its distortion terms are selected from the data)")
     p.add_argument("--report", help="report folder (default: beside --out)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    _register_handeye(cli)
+
+
+def cmd_handeye(args: argparse.Namespace) -> int:
+    import datetime as dt
+    import sys
+
+    from rigtools.logs import read_joint_table
+
+    from .detect import Detection, NotFound, detect
+    from .handeye import Capture, HandEyeConfig, HandEyeError, calibrate_handeye
+    from .pipeline import read_gray
+    from .report import write_handeye_report
+    from .targets import load_target, target_to_dict
+
+    rig = load_rig(args.rig)
+    out = check_output(args.out, args.rig, args.captures, args.target)
+    rc = rig.camera(args.camera)
+    target = load_target(args.target)
+    if getattr(target, "symmetric", False):
+        raise InputError(f"a {target.cols}x{target.rows} checkerboard looks the same turned by 180 degrees, so its "
+                         "pose is ambiguous for hand-eye; use an AprilGrid, a ChArUco board, or a checkerboard with "
+                         "targetCols + targetRows odd", source=args.target)
+    robot = rig.robot()
+    if args.link not in robot.links:
+        raise InputError(f"link '{args.link}' is not in the robot {robot.path.name}", source=args.rig)
+    images = Path(args.images)
+    if not images.is_dir():
+        raise InputError("image folder not found", source=images)
+    table = read_joint_table(args.captures, joint_names=robot.joint_names(args.link), time_column=None,
+                             text_columns=("image",), limits=robot.joint_limits(args.link))
+    skipped: dict[str, str] = {}
+    seen_names, seen_q = {}, []
+    rows = []
+    for k, name in enumerate(table.text["image"]):
+        line = int(table.rows[k])
+        if name in seen_names:
+            skipped[f"line {line}: {name}"] = f"duplicate of line {seen_names[name]} (kept the first)"
+            continue
+        if any(np.max(np.abs(table.q[k] - q)) < 1e-9 for q in seen_q):
+            skipped[f"line {line}: {name}"] = "same joint positions as an earlier row (an image paired twice?)"
+            continue
+        seen_names[name] = line
+        seen_q.append(table.q[k])
+        if not (images / name).is_file():
+            skipped[f"line {line}: {name}"] = "image file missing"
+            continue
+        rows.append((k, name))
+    captures = []
+    for k, name in (rows if args.quiet else __import__("tqdm").tqdm(rows, desc="detecting", unit="image",
+                                                                          leave=False)):
+        img = read_gray(images / name)
+        if (img.shape[1], img.shape[0]) != (rc.camera.width, rc.camera.height):
+            raise InputError(f"image is {img.shape[1]}x{img.shape[0]} but camera '{args.camera}' is "
+                             f"{rc.camera.width}x{rc.camera.height}", source=images / name)
+        det = detect(target, img)
+        if isinstance(det, NotFound):
+            skipped[name] = f"no target: {det.reason}"
+            continue
+        captures.append(Capture(name, robot.fk(table.q[k], args.link), target.object_points()[det.ids], det.uv))
+    if not captures:
+        raise InputError(f"no capture has both an image and a detected target ({len(skipped)} skipped)",
+                         source=args.captures)
+    intr = rc.calibration.get("intrinsics", {}) if isinstance(rc.calibration, dict) else {}
+    cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics)
+    if not args.quiet:
+        print(f"solving {args.mode} from {len(captures)} captures (7 closed forms, then gtsam) ...",
+              file=sys.stderr, flush=True)
+    try:
+        res = calibrate_handeye(rc.camera, captures, mode=args.mode, config=cfg,
+                                intrinsics_rms_px=intr.get("rms_px"))
+    except HandEyeError as exc:
+        raise InputError(str(exc), source=args.captures) from None
+    calibration = dict(rc.calibration)
+    std = res.std_deg_mm
+    calibration["handeye"] = {
+        "method": f"{res.method} closed form, then gtsam joint refinement",
+        "mode": args.mode, "link": args.link,
+        "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "captures": str(Path(args.captures).resolve()), "target": target_to_dict(target),
+        "rms_px": res.rms_px, "per_capture_rms_px": res.per_capture_rms_px, "std": std,
+        "closed_forms": res.closed_forms, "captures_used": res.captures_used,
+        "captures_rejected": res.captures_rejected, "captures_skipped": skipped,
+        "refined_intrinsics": res.intrinsics_std is not None, "warnings": res.warnings,
+        "T_nuisance": {"name": "T_world_board" if args.mode == "eye-in-hand" else "T_link_board",
+                       "matrix": res.T_nuisance.tolist()},
+    }
+    old = calibration.get("covariance") or {"names": [], "matrix": []}
+    keep = [n for n in old["names"] if n not in ("rx", "ry", "rz", "tx", "ty", "tz")]
+    names = ["rx", "ry", "rz", "tx", "ty", "tz"] + keep
+    M = np.zeros((len(names), len(names)))
+    M[:6, :6] = res.covariance
+    if keep:
+        idx = [list(old["names"]).index(n) for n in keep]
+        M[6:, 6:] = np.asarray(old["matrix"], dtype=np.float64)[np.ix_(idx, idx)]
+    calibration["covariance"] = {"names": names, "matrix": M.tolist()}
+    if args.mode == "eye-in-hand":
+        cam = RigCamera(args.camera, res.camera, mount=args.link, T_link_cam=res.T, calibration=calibration)
+    else:
+        cam = RigCamera(args.camera, res.camera, T_world_cam=res.T, calibration=calibration)
+    new_rig = rig.with_camera(cam)
+    report_dir = Path(args.report) if args.report else out.parent / f"{out.stem}_{args.camera}_handeye_report"
+    report_dir.mkdir(parents=True, exist_ok=True)
+    page = write_handeye_report(res, report_dir, camera_name=args.camera, skipped=skipped)
+    save_rig(new_rig, out)
+    key = "T_link_cam" if args.mode == "eye-in-hand" else "T_world_cam"
+    t = res.T[:3, 3]
+    print(f"camera '{args.camera}' {args.mode}: {key} translation [{t[0]:.5f}, {t[1]:.5f}, {t[2]:.5f}] m "
+          f"(std {std['tx_mm']:.2f}, {std['ty_mm']:.2f}, {std['tz_mm']:.2f} mm; rotation std "
+          f"{max(std['rx_deg'], std['ry_deg'], std['rz_deg']):.3f} deg)")
+    print(f"best closed form {res.method}; after gtsam rms {res.rms_px:.3f} px over {len(res.captures_used)} captures")
+    for name, reason in sorted({**skipped, **res.captures_rejected}.items()):
+        print(f"skipped: {name}: {reason}")
+    for w in res.warnings:
+        print(f"warning: {w}", file=sys.stderr)
+    print(f"wrote {out} and the report {page}")
+    return 0
+
+
+def _register_handeye(cli) -> None:
+    p = cli.command("handeye", group="calib", group_help=GROUP_HELP, handler=cmd_handeye,
+                    help="Hand-eye calibration of a wrist camera (eye-in-hand) or a fixed camera (eye-to-hand) "
+                         "through the robot's FK: every OpenCV closed form, then a gtsam joint refinement.",
+                    example="anyview calib handeye --rig rig.yaml --camera wrist --mode eye-in-hand --target "
+                            "aprilgrid.yaml --captures captures.csv --images shots/ --out rig_he.yaml")
+    p.add_argument("--rig", required=True, help="rig file with the camera's intrinsics")
+    p.add_argument("--camera", required=True, help="camera name in the rig")
+    p.add_argument("--mode", required=True, choices=("eye-in-hand", "eye-to-hand"),
+                   help="eye-in-hand: camera on --link, board fixed; eye-to-hand: camera fixed, board on --link")
+    p.add_argument("--target", required=True, help="target file")
+    p.add_argument("--captures", required=True, help="CSV: column image plus one column per joint (radians)")
+    p.add_argument("--images", required=True, help="folder of the capture images")
+    p.add_argument("--link", default="panda_link8", help="the link the camera (or board) rides on")
+    p.add_argument("--out", required=True, help="output rig file")
+    p.add_argument("--refine-intrinsics", action="store_true", help="also refine fx, fy, cx, cy")
+    p.add_argument("--report", help="report folder (default: beside --out)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")

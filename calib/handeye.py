@@ -126,7 +126,7 @@ def _rms(r) -> float:
 def fit_nuisance(camera, mode, T, captures, T0: np.ndarray) -> np.ndarray:
     """The board pose (world or link) that best fits the corners for a fixed hand-eye ``T``."""
     def fun(x):
-        r = reprojection(camera, mode, T, T0 @ se3_exp(x), captures)
+        r = reprojection(camera, mode, T, T0 @ se3_exp(x), captures)  # (points behind the camera: NaN)
         out = np.concatenate(r).reshape(-1)
         return np.nan_to_num(out, nan=1e4)
     res = least_squares(fun, np.zeros(6), method="lm", xtol=1e-12, ftol=1e-12)
@@ -362,8 +362,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     check_motion([c.T_world_link for c in captures], min_rotation_deg=config.min_rotation_deg)
     meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:]) for p in (fit_pose(camera, c.obj, c.uv) for c in captures)]
     links = [c.T_world_link for c in captures]
+    captures_all = list(captures)
 
-    def score_all(cands):
+    def score_all(cands, mode):
         table, best = {}, None
         for name, (T, N) in cands.items():
             if T is None:
@@ -375,35 +376,46 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                 continue
             N = fit_nuisance(camera, mode, T, captures, N if N is not None else _nuisance_guess(mode, T, links, meas))
             rms = _rms(reprojection(camera, mode, T, N, captures))
+            rms = rms if np.isfinite(rms) else float("inf")   # corners behind the camera
             table[name] = {"rms_px": rms}
             if best is None or rms < best[0]:
                 best = (rms, name, T, N)
         return table, best
 
-    table, best = score_all(closed_forms(mode, links, meas))
+    meas_of = {c.name: m for c, m in zip(captures, meas)}
+    n0 = len(captures)
+
+    def solve(caps, mode_):
+        return score_all(closed_forms(mode_, [c.T_world_link for c in caps], [meas_of[c.name] for c in caps]), mode_)
+
+    # drop the worst capture while it stands far above the rest (mis-paired rows spoil every
+    # closed form), at most a third of the session
+    while True:
+        table, best = solve(captures, mode)
+        if best is None or not np.isfinite(best[0]):
+            break
+        per = np.array([_rms(r) for r in reprojection(camera, mode, best[2], best[3], captures)])
+        med = float(np.median(per))
+        w = int(np.argmax(per))
+        if med <= config.max_rms_px and per[w] > max(config.capture_outlier_factor * med, 1.0) \
+                and len(captures) > MIN_CAPTURES and len(rejected) < n0 // 3:
+            rejected[captures[w].name] = (f"rms {per[w]:.2f} px is {per[w] / med:.1f}x the median capture "
+                                          "(wrong joint row or a bad detection?)")
+            captures = captures[:w] + captures[w + 1:]
+            check_motion([c.T_world_link for c in captures], min_rotation_deg=config.min_rotation_deg)
+            continue
+        break
     if best is None or not np.isfinite(best[0]) or best[0] > config.max_rms_px:
         other = "eye-to-hand" if mode == "eye-in-hand" else "eye-in-hand"
-        _, alt = score_all(closed_forms(other, links, meas))
+        _, alt = solve(list(captures_all), other)
         hint = (f"; as {other} the corners fit with {alt[0]:.2f} px: use --mode {other}"
                 if alt is not None and alt[0] <= config.max_rms_px else
                 "; check --link, that each image is paired with its own joint row, and the joint units (rad)")
         got = "no closed form gave a rotation" if best is None else \
-            f"the best closed form ({best[1]}) leaves {best[0]:.2f} px rms reprojection error"
+            f"the best closed form ({best[1]}) leaves {best[0]:.2f} px rms reprojection error" if np.isfinite(best[0]) \
+            else "every closed form puts the target behind the camera"
         raise HandEyeError(f"{got} for {mode}{hint}")
     rms0, method, T, N = best
-    # per-capture outliers against the best closed form
-    per = [_rms(r) for r in reprojection(camera, mode, T, N, captures)]
-    med = float(np.median(per))
-    keep = []
-    for c, r in zip(captures, per):
-        if r > max(config.capture_outlier_factor * med, 1.0):
-            rejected[c.name] = f"rms {r:.2f} px is {r / med:.1f}x the median capture (wrong joint row or a bad detection?)"
-        else:
-            keep.append(c)
-    if len(keep) < len(captures):
-        check_motion([c.T_world_link for c in keep], min_rotation_deg=config.min_rotation_deg)
-        captures = keep
-        N = fit_nuisance(camera, mode, T, captures, N)
     r0 = np.concatenate(reprojection(camera, mode, T, N, captures))
     sigma_px = max(1.4826 * float(np.median(np.abs(r0))), 0.02)
     Tr, Nr, cam, cov, kstd, _ = _refine_gtsam(camera, mode, T, N, captures, config, sigma_px)

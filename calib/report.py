@@ -501,3 +501,60 @@ def write_intrinsics_report(result: IntrinsicsResult, out_dir: str | Path, *, ca
     with atomic_path(page) as tmp:
         tmp.write_text(text, encoding="utf-8")
     return page
+
+
+# ---- hand-eye ------------------------------------------------------------------------------
+
+def _handeye_figure(result, path: Path) -> None:
+    fig = _new_figure((11, 3.8))
+    ax1, ax2 = fig.subplots(1, 2, width_ratios=[2, 1])
+    names = sorted(result.per_capture_rms_px)
+    vals = [result.per_capture_rms_px[n] for n in names]
+    ax1.bar(range(len(names)), vals, color="#4c72b0")
+    ax1.axhline(result.rms_px, color="#c44e52", lw=1.2, label=f"overall rms {result.rms_px:.3f} px")
+    ax1.set_xticks(range(len(names)), [_mpl(n) for n in names], rotation=70, fontsize=7)
+    ax1.set_ylabel("rms (px)")
+    ax1.set_title("per-capture reprojection rms after the gtsam refinement")
+    ax1.legend(fontsize=8)
+    forms = [(n, v["rms_px"]) for n, v in result.closed_forms.items() if "rms_px" in v]
+    ax2.barh([_mpl(n) for n, _ in forms], [v for _, v in forms],
+             color=["#55a868" if n == result.method else "#8c8c8c" for n, _ in forms])
+    ax2.axvline(result.rms_px, color="#c44e52", lw=1.2)
+    ax2.set_xlabel("rms (px)")
+    ax2.set_title("closed forms (green: best) vs refined (red)")
+    _save(fig, path)
+
+
+def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipped: dict[str, str]) -> Path:
+    """A one-page hand-eye report (``index.html`` + ``handeye.png``) in ``out_dir``."""
+    if "matplotlib.pyplot" not in sys.modules:
+        matplotlib.use("Agg")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise InputError("is not a folder; give a folder for the report", source=out)
+    out.mkdir(parents=True, exist_ok=True)
+    _handeye_figure(result, out / "handeye.png")
+    key = "T_link_cam" if result.mode == "eye-in-hand" else "T_world_cam"
+    std = result.std_deg_mm
+    forms = [[n, _fmt_px(v["rms_px"]) if "rms_px" in v else v.get("rejected", "")] for n, v in result.closed_forms.items()]
+    body = [f"<h1>Hand-eye calibration: {_e(camera_name)}</h1>",
+            f"<p>{_e(result.mode)}; best closed form <b>{_e(result.method)}</b>, then gtsam; rms "
+            f"{result.rms_px:.3f} px over {len(result.captures_used)} captures.</p>",
+            f"<h2>{_e(key)}</h2><pre>{_e(np.array2string(result.T, precision=6, suppress_small=True))}</pre>",
+            _table(["axis", "std"], [[k, f"{v:.4f}"] for k, v in std.items()], num_cols=(1,)),
+            "<h2>Warnings</h2>" + (_table(["warning"], [[w] for w in result.warnings]) if result.warnings
+                                   else '<p class="none">none</p>'),
+            "<h2>Closed forms</h2>", _table(["method", "rms (px) or why rejected"], forms,
+                                            row_classes=["chosen" if f[0] == result.method else "" for f in forms]),
+            "<h2>Captures rejected</h2>", _table(["capture", "reason"], [[k, v] for k, v in
+                                                                          sorted(result.captures_rejected.items())]),
+            "<h2>Captures skipped</h2>", _table(["row", "reason"], [[k, v] for k, v in sorted(skipped.items())]),
+            '<figure><img src="handeye.png" alt="residuals"><figcaption>Left: reprojection rms of each capture '
+            "after the joint refinement; a capture far above the line was paired with the wrong joint row or "
+            "badly detected. Right: what each OpenCV closed form leaves, before refinement.</figcaption></figure>"]
+    page = out / "index.html"
+    text = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Hand-eye: {_e(camera_name)}</title>"
+            f"<style>{CSS}</style></head><body>" + "\n".join(body) + "</body></html>")
+    with atomic_path(page) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return page

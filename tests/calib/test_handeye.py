@@ -1,0 +1,153 @@
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from calib.detect import Detection, detect
+from calib.handeye import Capture, HandEyeError, calibrate_handeye, check_motion
+from calib.render import project_points
+from calib.synthetic import default_handeye_geometry, synthetic_handeye_session, write_handeye_session
+from calib.targets import AprilGrid, Checkerboard, target_to_dict
+from rigtools.cli import main
+from rigtools.rig import Rig, RigCamera, load_rig, save_rig
+from rigtools.robot import load_robot
+from rigtools.se3 import compose, invert, rotvec_from_matrix
+
+from conftest import TRUE_OPENCV
+
+GRID = AprilGrid(6, 6, 0.04, 0.3)
+ROBOT = load_robot()
+
+
+@pytest.fixture(scope="module", params=["eye-in-hand", "eye-to-hand"])
+def session(request):
+    return synthetic_handeye_session(GRID, TRUE_OPENCV, mode=request.param, n_captures=16, seed=2)
+
+
+def captures_from(session, q=None):
+    q = session.q_logged if q is None else q
+    caps = []
+    for v, qi in zip(session.views, q):
+        d = detect(GRID, v.image)
+        if isinstance(d, Detection):
+            caps.append(Capture(v.name, ROBOT.fk(qi, "panda_link8"), GRID.object_points()[d.ids], d.uv))
+    return caps
+
+
+def test_recovers_truth_within_reported_3_sigma(session):
+    res = calibrate_handeye(TRUE_OPENCV, captures_from(session), mode=session.mode)
+    D = invert(session.T_true) @ res.T
+    rot_err_deg = np.rad2deg(rotvec_from_matrix(D[:3, :3]))          # about the camera's axes
+    trans_err_mm = (res.T[:3, 3] - session.T_true[:3, 3]) * 1e3      # parent frame
+    s = res.std_deg_mm
+    assert np.all(np.abs(rot_err_deg) < 3 * np.array([s["rx_deg"], s["ry_deg"], s["rz_deg"]])), (rot_err_deg, s)
+    assert np.all(np.abs(trans_err_mm) < 3 * np.array([s["tx_mm"], s["ty_mm"], s["tz_mm"]])), (trans_err_mm, s)
+    assert np.linalg.norm(trans_err_mm) < 2.0 and np.abs(rot_err_deg).max() < 0.1
+    assert np.linalg.det(res.T[:3, :3]) == pytest.approx(1.0)
+    assert {"tsai", "park", "horaud", "andreff", "daniilidis", "shah", "li"} == set(res.closed_forms)
+    assert res.rms_px < 1.0 and not res.warnings
+
+
+def test_wrong_mode_is_caught_and_named(session):
+    wrong = "eye-to-hand" if session.mode == "eye-in-hand" else "eye-in-hand"
+    with pytest.raises(HandEyeError, match=f"use --mode {session.mode}"):
+        calibrate_handeye(TRUE_OPENCV, captures_from(session), mode=wrong)
+
+
+def test_mispaired_capture_is_rejected(session):
+    q = session.q_logged.copy()
+    q[[3, 4]] = q[[4, 3]]                                  # two images paired with each other's joints
+    res = calibrate_handeye(TRUE_OPENCV, captures_from(session, q), mode=session.mode)
+    assert {"0003.png", "0004.png"} & set(res.captures_rejected)
+    assert "wrong joint row" in next(iter(res.captures_rejected.values()))
+
+
+def synthetic_captures(qs, mode="eye-in-hand", noise_px=0.2, seed=0):
+    """Exact corner projections for given joint positions (no rendering)."""
+    T, N = default_handeye_geometry(GRID, mode)
+    rng = np.random.default_rng(seed)
+    caps = []
+    for k, q in enumerate(qs):
+        L = ROBOT.fk(q, "panda_link8")
+        Tcb = compose(invert(T), invert(L), N) if mode == "eye-in-hand" else compose(invert(T), L, N)
+        uv = project_points(GRID, TRUE_OPENCV, Tcb)
+        ok = np.all(np.isfinite(uv), axis=1)
+        caps.append(Capture(f"{k}", L, GRID.object_points()[ok], uv[ok] + rng.normal(0, noise_px, (ok.sum(), 2))))
+    return caps
+
+
+def test_degenerate_sessions_say_which_motion_to_add():
+    q0 = np.array([0.0, 0.2, 0.0, -1.9, 0.0, 2.1, 0.785])
+    one_axis = [q0 + [0, 0, 0, 0, 0, 0, a] for a in np.linspace(-0.6, 0.6, 8)]   # joint 7 only
+    with pytest.raises(HandEyeError, match="about one axis.*second axis"):
+        check_motion([ROBOT.fk(q, "panda_link8") for q in one_axis])
+    tiny = [q0 + np.r_[0.01 * np.sin(k), 0.01 * np.cos(k), 0, 0, 0.01, 0, 0.02 * k / 8] for k in range(8)]
+    with pytest.raises(HandEyeError, match="rotates by at most"):
+        check_motion([ROBOT.fk(q, "panda_link8") for q in tiny])
+    with pytest.raises(HandEyeError, match="at least 5"):
+        calibrate_handeye(TRUE_OPENCV, synthetic_captures(one_axis[:3]), mode="eye-in-hand")
+
+
+def test_refining_intrinsics_and_flagging_them():
+    """With fx 1 % wrong, refinement recovers it and flags the mismatch."""
+    rng = np.random.default_rng(4)
+    lim = ROBOT.joint_limits("panda_link8")
+    session = synthetic_handeye_session(GRID, TRUE_OPENCV, mode="eye-in-hand", n_captures=16, seed=5)
+    wrong = TRUE_OPENCV.with_intrinsics(K=TRUE_OPENCV.K * [[1.01], [1.01], [1]])
+    from calib.handeye import HandEyeConfig
+    res = calibrate_handeye(wrong, captures_from(session), mode="eye-in-hand",
+                            config=HandEyeConfig(refine_intrinsics=True))
+    assert abs(res.camera.fx - TRUE_OPENCV.fx) < 0.3 * abs(wrong.fx - TRUE_OPENCV.fx)
+    assert any("intrinsics" in w for w in res.warnings)
+    del rng, lim
+
+
+def run(argv, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    cap = capsys.readouterr()
+    return code, cap.out, [l for l in cap.err.strip().splitlines() if l.startswith("anyview")]
+
+
+def test_cli_eye_in_hand_then_wrist_poses(tmp_path, capsys):
+    session = synthetic_handeye_session(GRID, TRUE_OPENCV, mode="eye-in-hand", n_captures=14, seed=7)
+    images, csv = write_handeye_session(session, tmp_path / "s")
+    lines = csv.read_text().splitlines()
+    csv.write_text("\n".join(lines + [lines[3], "missing.png," + lines[5].split(",", 1)[1]]) + "\n")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(GRID)))
+    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    code, out, err = run(["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode",
+                          "eye-in-hand", "--target", str(tmp_path / "t.yaml"), "--captures", str(csv), "--images",
+                          str(images), "--out", str(tmp_path / "he.yaml"), "--quiet"], capsys)
+    assert code == 0, err
+    assert "duplicate of line" in out and "missing.png" in out
+    rc = load_rig(tmp_path / "he.yaml").cameras["wrist"]
+    assert rc.mount == "panda_link8"
+    assert np.linalg.norm(rc.T_link_cam[:3, 3] - session.T_true[:3, 3]) < 2e-3
+    assert rc.calibration["covariance"]["names"][:6] == ["rx", "ry", "rz", "tx", "ty", "tz"]
+    block = rc.calibration["handeye"]
+    assert block["mode"] == "eye-in-hand" and len(block["closed_forms"]) == 7
+    assert (tmp_path / "he_wrist_handeye_report" / "index.html").is_file()
+    # the calibrated rig gives wrist poses from a joint log
+    code, _, _ = run(["rig", "wrist-poses", "--rig", str(tmp_path / "he.yaml"), "--camera", "wrist", "--joints",
+                      "examples/joint_log.csv", "--out", str(tmp_path / "w.tum")], capsys)
+    assert code == 0 and len((tmp_path / "w.tum").read_text().splitlines()) == 11
+
+
+def test_cli_refuses_symmetric_checkerboard_and_missing_columns(tmp_path, capsys):
+    (tmp_path / "cb.yaml").write_text(yaml.safe_dump(target_to_dict(Checkerboard(8, 6, 0.03, 0.03))))
+    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    (tmp_path / "imgs").mkdir()
+    (tmp_path / "c.csv").write_text("image,panda_joint1\na.png,0.1\n")
+    base = ["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode", "eye-in-hand",
+            "--captures", str(tmp_path / "c.csv"), "--images", str(tmp_path / "imgs"), "--out",
+            str(tmp_path / "o.yaml"), "--quiet"]
+    code, _, err = run(base + ["--target", str(tmp_path / "cb.yaml")], capsys)
+    assert code == 2 and len(err) == 1 and "180 degrees" in err[0]
+    (tmp_path / "ag.yaml").write_text(yaml.safe_dump(target_to_dict(GRID)))
+    code, _, err = run(base + ["--target", str(tmp_path / "ag.yaml")], capsys)
+    assert code == 2 and len(err) == 1 and "c.csv" in err[0] and "panda_joint2" in err[0]
+    assert not (tmp_path / "o.yaml").exists()
