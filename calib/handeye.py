@@ -397,8 +397,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         per = np.array([_rms(r) for r in reprojection(camera, mode, best[2], best[3], captures)])
         med = float(np.median(per))
         w = int(np.argmax(per))
-        if med <= config.max_rms_px and per[w] > max(config.capture_outlier_factor * med, 1.0) \
-                and len(captures) > MIN_CAPTURES and len(rejected) < n0 // 3:
+        if per[w] > max(config.capture_outlier_factor * med, 1.0) and len(captures) > MIN_CAPTURES \
+                and len(rejected) < n0 // 3:
             rejected[captures[w].name] = (f"rms {per[w]:.2f} px is {per[w] / med:.1f}x the median capture "
                                           "(wrong joint row or a bad detection?)")
             captures = captures[:w] + captures[w + 1:]
