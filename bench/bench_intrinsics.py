@@ -93,7 +93,8 @@ GRID = (32, 24)
 MIN_VIEW_POINTS = 8          # plain OpenCV: views with fewer corners are not used (as ours)
 MRCAL_TOOL = "/usr/bin/mrcal-calibrate-cameras"
 MRCAL_TARGETS = ("checkerboard", "charuco")
-MRCAL_FOCAL_SEED = 550.0     # mrcal needs a rough focal length to start; deliberately not the truth
+MRCAL_FOCAL_SEED = 550.0
+LOAD_SAMPLES: list[float] = []     # mrcal needs a rough focal length to start; deliberately not the truth
 
 
 # ---- scenes ---------------------------------------------------------------------------------
@@ -368,6 +369,7 @@ def run_all(cfg: Config, use_mrcal: bool) -> list[dict]:
                     row = {"target": tname, "noise": noise, "coverage": coverage, "seed": seed,
                            "n_images": len(images), "render_s": t_render, "ours": ours, "opencv": cv, "mrcal": mr}
                     rows.append(row)
+                    LOAD_SAMPLES.append(os.getloadavg()[0])
 
                     def fmt(r):
                         if r is None:
@@ -404,10 +406,15 @@ def aggregate(rows: list[dict], cfg: Config) -> list[dict]:
                     if m == "ours":
                         a["terms"] = sorted({",".join(r["terms"]) for r in good})
                     agg[m] = a
-                o, c, mr = agg["ours"], agg["opencv"], agg["mrcal"]
-                agg["ratio_cv"] = o["p95_px"] / c["p95_px"] if c and c["failed"] == 0 else float("nan")
-                agg["ratio_mrcal"] = o["p95_px"] / mr["p95_px"] if mr and mr["failed"] == 0 else float("nan")
-                agg["ratio_cv_median"] = o["median_px"] / c["median_px"] if c and c["failed"] == 0 else float("nan")
+                # ratios over the seeds where both methods calibrated (ours always did so far)
+                for base in ("opencv", "mrcal"):
+                    pairs = [(r["ours"], r[base]) for r in group
+                             if r[base] is not None and r[base]["ok"] and r["ours"]["ok"]]
+                    for k in ("p95_px", "median_px"):
+                        key = f"ratio_{base}" + ("" if k == "p95_px" else "_median")
+                        agg[key] = (float(np.mean([o[k] for o, _ in pairs]) / np.mean([b[k] for _, b in pairs]))
+                                    if pairs else float("nan"))
+                    agg[f"pairs_{base}"] = len(pairs)
                 out.append(agg)
     return out
 
@@ -423,6 +430,15 @@ def _acc(a):
         return "failed"
     s = f"{_num(a['median_px'])} / {_num(a['p95_px'])}"
     return s + (f" ({a['failed']} of {a['runs']} failed)" if a["failed"] else "")
+
+
+def _ratio(a: dict, base: str) -> str:
+    if a[base] is None:
+        return "-"
+    if a[f"pairs_{base}"] == 0:
+        return f"{base} failed"
+    r = _num(a[f"ratio_{base}"], ".2f")
+    return r if a[f"pairs_{base}"] == a["seeds"] else f"{r} ({a[f'pairs_{base}']} of {a['seeds']} seeds)"
 
 
 def noise_label(name: str) -> str:
@@ -447,8 +463,8 @@ def print_report(agg: list[dict], info: dict, cfg: Config, mrcal_note: str, comm
     print("|---|---|---|---:|---:|---:|---:|---:|---|")
     for a in agg:
         print(f"| {a['target']} | {noise_label(a['noise'])} | {a['coverage']} | {_acc(a['ours'])} | "
-              f"{_acc(a['opencv'])} | {_acc(a['mrcal'])} | {_num(a['ratio_cv'], '.2f')} | "
-              f"{_num(a['ratio_mrcal'], '.2f')} | {'; '.join(a['ours']['terms'])} |")
+              f"{_acc(a['opencv'])} | {_acc(a['mrcal'])} | {_ratio(a, 'opencv')} | "
+              f"{_ratio(a, 'mrcal')} | {'; '.join(a['ours']['terms'])} |")
     print("\nFocal length and principal point errors |fx - 600| and |cx - 320.5| (px, mean over seeds), views "
           "used (mean) and seconds per image (detection of every image + calibration, / images rendered):\n")
     print("| Target | Noise | Coverage | |dfx| ours / OpenCV / mrcal | |dcx| ours / OpenCV / mrcal "
@@ -467,22 +483,28 @@ def print_report(agg: list[dict], info: dict, cfg: Config, mrcal_note: str, comm
                 print(f"\nFailures, {m}, {a['target']} {a['noise']} {a['coverage']}: " + "; ".join(a[m]["reasons"]))
 
     print("\n### Verdict (computed)\n")
-    worse = [a for a in agg if np.isfinite(a["ratio_cv"]) and (a["ratio_cv"] > 1.0 or a["ratio_cv_median"] > 1.0)]
-    n_cmp = sum(np.isfinite(a["ratio_cv"]) for a in agg)
+    cv_failed = [a for a in agg if a["pairs_opencv"] == 0]
+    if cv_failed:
+        print("- Plain OpenCV calibrated in no seed of: " + ", ".join(
+            f"{a['target']}/{a['noise']}/{a['coverage']}" for a in cv_failed) + " (ours did: counted as met below).")
+    worse = [a for a in agg if np.isfinite(a["ratio_opencv"]) and (a["ratio_opencv"] > 1.0 or a["ratio_opencv_median"] > 1.0)]
+    n_cmp = len(agg)
     print(f"- Never worse than plain OpenCV (median and p95): {'met' if not worse else 'NOT met'} in "
           f"{n_cmp - len(worse)} of {n_cmp} cells" + ("" if not worse else "; worse in: " + ", ".join(
-              f"{a['target']}/{a['noise']}/{a['coverage']} (p95 {a['ratio_cv']:.2f}x, median "
-              f"{a['ratio_cv_median']:.2f}x)" for a in worse)) + ".")
-    central = [a for a in agg if a["coverage"] == "central" and np.isfinite(a["ratio_cv"])]
-    miss = [a for a in central if a["ratio_cv"] > 0.8]
+              f"{a['target']}/{a['noise']}/{a['coverage']} (p95 {a['ratio_opencv']:.2f}x, median "
+              f"{a['ratio_opencv_median']:.2f}x)" for a in worse)) + ".")
+    central = [a for a in agg if a["coverage"] == "central"]
+    miss = [a for a in central if a["ratio_opencv"] > 0.8]
     print(f"- p95 <= 0.8x OpenCV where OpenCV overfits (central coverage): {'met' if not miss else 'NOT met'} in "
           f"{len(central) - len(miss)} of {len(central)} cells" + ("" if not miss else "; missed in: " + ", ".join(
-              f"{a['target']}/{a['noise']} ({a['ratio_cv']:.2f}x)" for a in miss)) + ".")
+              f"{a['target']}/{a['noise']} ({a['ratio_opencv']:.2f}x)" for a in miss)) + ".")
     mr = [a for a in agg if np.isfinite(a["ratio_mrcal"])]
     if mr:
         print(f"- Against mrcal (p95 ratio ours/mrcal): " + ", ".join(
             f"{a['target']}/{a['noise']}/{a['coverage']} {a['ratio_mrcal']:.2f}" for a in mr) + ".")
-    print(f"\n(total benchmark time {t_total:.0f} s; 1-min load average at end {os.getloadavg()[0]:.2f})")
+    print(f"\n(total benchmark time {t_total:.0f} s; 1-min load average at end {os.getloadavg()[0]:.2f}, "
+          f"sampled after each session: {min(LOAD_SAMPLES):.2f}-{max(LOAD_SAMPLES):.2f}, mean "
+          f"{np.mean(LOAD_SAMPLES):.2f})")
 
 
 def cpu_model() -> str:
@@ -508,7 +530,19 @@ def machine_info(mrcal_version: str) -> dict[str, str]:
         "scipy": scipy.__version__,
         "opencv": cv2.__version__,
         "mrcal": mrcal_version,
+        "git": git_revision(),
     }
+
+
+def git_revision() -> str:
+    root = Path(__file__).resolve().parents[1]
+    try:
+        rev = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "calib", "rigtools"], cwd=root,
+                               capture_output=True, text=True).stdout.strip()
+    except OSError:
+        return "?"
+    return (rev or "?") + (" (calib/rigtools modified)" if dirty else "")
 
 
 def main(argv=None) -> None:

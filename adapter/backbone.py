@@ -1,0 +1,129 @@
+"""Qwen3-VL backbones: the real 4B architecture, a tiny one with the same classes, or a local
+checkpoint folder. Nothing is ever downloaded.
+
+Shapes: B batch, L sequence length, D text hidden size.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import torch
+
+from rigtools.errors import InputError
+
+BackboneKind = Literal["tiny", "qwen3-vl-4b"]
+# Robometer's special tokens, appended after the base vocabulary in its checkpoints
+ROBOMETER_TOKENS = ("<|split_token|>", "<|reward_token|>", "<|pref_token|>", "<|sim_token|>", "<|prog_token|>")
+
+
+@dataclass(frozen=True)
+class TokenIds:
+    """Ids of the structural tokens of the sequence."""
+
+    vision_start: int
+    vision_end: int
+    image_pad: int
+    progress: int
+    pad: int
+
+
+def qwen3_vl_4b_config():
+    """Qwen3-VL-4B's architecture (values from its published config; see NOTES.md)."""
+    from transformers import Qwen3VLConfig
+
+    text = dict(vocab_size=151936, hidden_size=2560, intermediate_size=9728, num_hidden_layers=36,
+                num_attention_heads=32, num_key_value_heads=8, head_dim=128, hidden_act="silu",
+                max_position_embeddings=262144, rms_norm_eps=1e-6, tie_word_embeddings=True,
+                rope_parameters={"rope_type": "default", "rope_theta": 5_000_000.0, "mrope_section": [24, 20, 20],
+                                 "mrope_interleaved": True})
+    vision = dict(depth=24, hidden_size=1024, intermediate_size=4096, num_heads=16, patch_size=16,
+                  spatial_merge_size=2, temporal_patch_size=2, out_hidden_size=2560, num_position_embeddings=2304,
+                  deepstack_visual_indexes=[5, 11, 17], hidden_act="gelu_pytorch_tanh", in_channels=3)
+    return Qwen3VLConfig(text_config=text, vision_config=vision, image_token_id=151655, video_token_id=151656,
+                         vision_start_token_id=151652, vision_end_token_id=151653, tie_word_embeddings=True)
+
+
+TINY_VOCAB = 512
+TINY_IDS = TokenIds(vision_start=500, vision_end=501, image_pad=502, progress=508, pad=511)
+
+
+def tiny_config():
+    """A 4-layer Qwen3-VL (text hidden 256, vision depth 3 / hidden 128) for tests and CPU work."""
+    from transformers import Qwen3VLConfig
+
+    text = dict(vocab_size=TINY_VOCAB, hidden_size=256, intermediate_size=512, num_hidden_layers=4,
+                num_attention_heads=4, num_key_value_heads=2, head_dim=64, hidden_act="silu",
+                max_position_embeddings=8192, rms_norm_eps=1e-6, tie_word_embeddings=True,
+                rope_parameters={"rope_type": "default", "rope_theta": 10000.0, "mrope_section": [12, 10, 10],
+                                 "mrope_interleaved": True})
+    vision = dict(depth=3, hidden_size=128, intermediate_size=256, num_heads=4, patch_size=16, spatial_merge_size=2,
+                  temporal_patch_size=2, out_hidden_size=256, num_position_embeddings=256,
+                  deepstack_visual_indexes=[1], hidden_act="gelu_pytorch_tanh", in_channels=3)
+    return Qwen3VLConfig(text_config=text, vision_config=vision, image_token_id=TINY_IDS.image_pad,
+                         video_token_id=503, vision_start_token_id=TINY_IDS.vision_start,
+                         vision_end_token_id=TINY_IDS.vision_end, tie_word_embeddings=True)
+
+
+def build_backbone(kind: str, *, seed: int = 0, meta: bool = False, dtype: torch.dtype = torch.float32):
+    """The Qwen3VLModel and its structural token ids.
+
+    Args:
+        kind: ``tiny``, ``qwen3-vl-4b`` (random weights, or on the meta device with ``meta``), or
+            a path to a local Hugging Face checkpoint folder (Robometer or Qwen3-VL layout).
+        seed: initialisation seed for random weights.
+        meta: build on the meta device (no memory; for parameter counts).
+        dtype: parameter dtype.
+
+    Returns:
+        (model, TokenIds).
+    """
+    from transformers import Qwen3VLModel
+
+    if kind in ("tiny", "qwen3-vl-4b"):
+        config = tiny_config() if kind == "tiny" else qwen3_vl_4b_config()
+        config.text_config._attn_implementation = "eager"
+        config._attn_implementation = "eager"
+        if meta:
+            with torch.device("meta"):
+                model = Qwen3VLModel(config)
+        else:
+            torch.manual_seed(seed)
+            model = Qwen3VLModel(config).to(dtype)
+        # Robometer appends its five special tokens after Qwen3's 151,669: <|prog_token|> is 151,673
+        ids = TINY_IDS if kind == "tiny" else TokenIds(151652, 151653, 151655, 151673, 151643)
+        return model, ids
+    return load_local_backbone(Path(kind), dtype=dtype)
+
+
+def load_local_backbone(path: Path, *, dtype: torch.dtype = torch.float32):
+    """A local checkpoint folder (config.json + safetensors, optionally a tokenizer).
+
+    Robometer checkpoints wrap the backbone (keys ``model.*``) and add its special tokens;
+    the progress token id comes from the tokenizer when present.
+    """
+    from transformers import Qwen3VLConfig, Qwen3VLModel
+
+    if not (path / "config.json").is_file():
+        raise InputError("not a checkpoint folder (no config.json)", source=path)
+    try:
+        config = Qwen3VLConfig.from_pretrained(str(path), local_files_only=True)
+    except Exception as exc:  # noqa: BLE001 - transformers raises many kinds
+        raise InputError(f"config.json is not a Qwen3-VL config: {str(exc).splitlines()[0]}", source=path) from None
+    config._attn_implementation = "eager"
+    config.text_config._attn_implementation = "eager"
+    model = Qwen3VLModel.from_pretrained(str(path), config=config, local_files_only=True, dtype=dtype)
+    progress = None
+    try:
+        from transformers import AutoTokenizer
+        tok = AutoTokenizer.from_pretrained(str(path), local_files_only=True)
+        progress = tok.convert_tokens_to_ids("<|prog_token|>")
+        pad = tok.pad_token_id if tok.pad_token_id is not None else 0
+    except Exception:  # noqa: BLE001 - no tokenizer files: fall back to Robometer's layout
+        pad = 151643
+    if progress is None or progress == getattr(config, "unk_token_id", -1):
+        progress = config.text_config.vocab_size - 1
+    return model, TokenIds(config.vision_start_token_id, config.vision_end_token_id, config.image_token_id,
+                           int(progress), int(pad))

@@ -1,0 +1,113 @@
+"""The token sequence of a clip and its attention masks (the paper's Sec. III-D).
+
+Layout of one clip with T time steps and V views (frames interleaved per time step)::
+
+    prompt ... | [vs img*N ve] p_1^1 [vs img*N ve] p_1^2 | [vs img*N ve] p_2^1 ... |
+                 \\___ F_1^1 __/        \\___ F_1^2 __/
+                 \\_______________________ B_1 ___________________/
+
+``F_t^v`` is view v's frame at step t (vision start to vision end), ``p_t^v`` its progress token,
+``B_t`` the block of step t (first view's vision start through the last view's progress token).
+Batches are right-padded.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+
+AttentionMode = Literal["causal", "block", "block+self-readout"]
+ATTENTION_MODES = ("causal", "block", "block+self-readout")
+
+
+@dataclass(frozen=True, eq=False)
+class Layout:
+    """Per-token metadata of a padded batch; every tensor is (B, L) unless noted.
+
+    Attributes:
+        kind: 0 prompt, 1 vision start, 2 image token, 3 vision end, 4 progress token, -1 padding.
+        step: time step t of frame and progress tokens (-1 elsewhere).
+        view: view v of frame and progress tokens (-1 elsewhere).
+        frame: index t * V + v for the tokens of F_t^v (vision start..vision end), -1 elsewhere.
+        readout: index t * V + v for p_t^v, -1 elsewhere.
+        progress_pos: (B, T, V) positions of the progress tokens.
+        valid: True for real tokens.
+    """
+
+    kind: torch.Tensor
+    step: torch.Tensor
+    view: torch.Tensor
+    frame: torch.Tensor
+    readout: torch.Tensor
+    progress_pos: torch.Tensor
+    valid: torch.Tensor
+
+    @property
+    def shape(self):
+        return self.kind.shape
+
+
+def clip_layout(prompt_len: int, T: int, V: int, *, tokens_per_image: int = 64) -> dict[str, list[int]]:
+    """Token metadata of one clip as lists (see ``Layout``)."""
+    kind, step, view, frame, readout = [], [], [], [], []
+    for _ in range(prompt_len):
+        kind.append(0), step.append(-1), view.append(-1), frame.append(-1), readout.append(-1)
+    for t in range(T):
+        for v in range(V):
+            f = t * V + v
+            for k in [1] + [2] * tokens_per_image + [3]:
+                kind.append(k), step.append(t), view.append(v), frame.append(f), readout.append(-1)
+            kind.append(4), step.append(t), view.append(v), frame.append(-1), readout.append(f)
+    return {"kind": kind, "step": step, "view": view, "frame": frame, "readout": readout}
+
+
+def batch_layout(prompt_lens: list[int], T: int, V: int, *, tokens_per_image: int = 64) -> Layout:
+    """Right-padded layout of a batch of clips (same T and V, prompts of any length)."""
+    clips = [clip_layout(p, T, V, tokens_per_image=tokens_per_image) for p in prompt_lens]
+    L = max(len(c["kind"]) for c in clips)
+    out = {k: torch.full((len(clips), L), -1, dtype=torch.long) for k in ("kind", "step", "view", "frame", "readout")}
+    for b, c in enumerate(clips):
+        for k, vals in c.items():
+            out[k][b, : len(vals)] = torch.tensor(vals)
+    valid = out["kind"] >= 0
+    prog = torch.stack([torch.nonzero(out["kind"][b] == 4).reshape(T, V) for b in range(len(clips))])
+    return Layout(out["kind"], out["step"], out["view"], out["frame"], out["readout"], prog, valid)
+
+
+def attention_allowed(layout: Layout, mode: AttentionMode) -> torch.Tensor:
+    """Boolean (B, L, L) visibility, query i (rows) to key j (columns).
+
+    The paper's M_ij, first matching case: a frame never reads its own progress token
+    (``block+self-readout``); otherwise j <= i, or i and j in the same block B_t (block modes);
+    else masked. Padding keys are masked; a padding query sees only itself (no NaN rows).
+    """
+    if mode not in ATTENTION_MODES:
+        raise ValueError(f"attention mode must be one of {', '.join(ATTENTION_MODES)}, got {mode!r}")
+    B, L = layout.shape
+    i = torch.arange(L)
+    allowed = (i[None, :] <= i[:, None]).expand(B, L, L).clone()       # token-causal
+    if mode != "causal":
+        s = layout.step
+        in_block = (layout.kind >= 1)                                     # frame and progress tokens
+        same = (s[:, :, None] == s[:, None, :]) & in_block[:, :, None] & in_block[:, None, :]
+        allowed |= same
+    if mode == "block+self-readout":
+        own = (layout.frame[:, :, None] >= 0) & (layout.frame[:, :, None] == layout.readout[:, None, :])
+        allowed &= ~own
+    allowed &= layout.valid[:, None, :]
+    eye = torch.eye(L, dtype=torch.bool)[None].expand(B, L, L)
+    return torch.where(layout.valid[:, :, None], allowed, eye)
+
+
+def additive_mask(layout: Layout, mode: AttentionMode, *, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """Float additive mask (B, 1, L, L): 0 where visible, ``finfo(dtype).min`` elsewhere.
+
+    Float, not bool: transformers passes a 4D mask through unchanged, and a bool mask is
+    silently wrong under eager attention.
+    """
+    allowed = attention_allowed(layout, mode)
+    mask = torch.zeros(allowed.shape, dtype=dtype)
+    mask.masked_fill_(~allowed, torch.finfo(dtype).min)
+    return mask[:, None]
