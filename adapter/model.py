@@ -1,0 +1,228 @@
+"""AnyviewMeter: a Qwen3-VL reward model with LoRA, ray conditioning and synchronous block
+attention, predicting per-frame progress from one or several calibrated views.
+
+Shapes: B clips, T time steps, V views, N tokens per frame (64 at 256 x 256), H x W the model
+input, D the text hidden size, K = 10 progress bins.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Literal
+
+import torch
+from torch import nn
+
+from .backbone import build_backbone
+from .geometry import QKRayAdapter, RayEncoder, register_attention
+from .sequence import AttentionMode, additive_mask, batch_layout
+
+Geometry = Literal["none", "patch", "qk", "patch+qk"]
+N_BINS = 10
+LORA_TARGETS = r".*language_model\.layers\.\d+\.(self_attn\.(q|k|v|o)_proj|mlp\.(gate|up|down)_proj)"
+
+
+def bin_centres(convention: Literal["paper", "robometer"]) -> torch.Tensor:
+    """(K,) bin centres: the paper's (b + 0.5) / 10, or Robometer's linspace(0, 1, 10) = b / 9."""
+    b = torch.arange(N_BINS, dtype=torch.float32)
+    if convention == "paper":
+        return (b + 0.5) / N_BINS
+    if convention == "robometer":
+        return b / (N_BINS - 1)
+    raise ValueError(f"bin centres must be paper or robometer, got {convention!r}")
+
+
+@dataclass(frozen=True)
+class AdapterConfig:
+    """Everything that defines an AnyviewMeter model (saved beside its weights as JSON).
+
+    Attributes:
+        backbone: ``tiny``, ``qwen3-vl-4b`` or a local checkpoint folder.
+        geometry: ray paths: none, patch (visual tokens), qk (attention) or both.
+        attention: ``causal`` (Robometer), ``block``, ``block+self-readout``.
+        readout: progress from the ``last`` view's token, or the ``mean`` over views.
+        qk_layers: decoder layers with Q/K adapters (default 27, 31, 35 for 36 layers; the last
+            two for smaller backbones).
+        bin_centres: ``paper`` or ``robometer``.
+    """
+
+    backbone: str = "tiny"
+    geometry: Geometry = "none"
+    attention: AttentionMode = "causal"
+    readout: Literal["last", "mean"] = "last"
+    qk_layers: tuple[int, ...] | None = None
+    bin_centres: Literal["paper", "robometer"] = "paper"
+    ray_hidden: int | None = None        # default D / 2 (1280 for the 4B: 5.02M geometry parameters)
+    image_size: int = 256
+    lora_rank: int = 32
+    lora_alpha: int = 32
+    lora_dropout: float = 0.05
+    use_lora: bool = True
+    inner_attention: Literal["sdpa", "eager"] = "sdpa"
+    image_mean: float = 0.5
+    image_std: float = 0.5
+    seed: int = 0
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+class ProgressHead(nn.Module):
+    """Robometer's head: Linear(D, D/2) -> LayerNorm -> GELU -> Dropout -> Linear(D/2, K)."""
+
+    def __init__(self, d_model: int, dropout: float = 0.1):
+        super().__init__()
+        self.net = nn.Sequential(nn.Linear(d_model, d_model // 2), nn.LayerNorm(d_model // 2), nn.GELU(),
+                                 nn.Dropout(dropout), nn.Linear(d_model // 2, N_BINS))
+
+    def forward(self, h: torch.Tensor) -> torch.Tensor:
+        return self.net(h)
+
+
+def patchify(images: torch.Tensor, *, patch: int = 16, merge: int = 2, temporal: int = 2) -> torch.Tensor:
+    """Images (n, 3, H, W) -> Qwen-VL patch rows (n * H/patch * W/patch, 3 * temporal * patch^2).
+
+    The row order is Qwen2-VL's image processor's: merge groups of 2 x 2 neighbouring patches,
+    groups row-major, so the merged tokens follow the token grid (row i, column j).
+    """
+    n, C, H, W = images.shape
+    gh, gw = H // patch, W // patch
+    x = images[:, None].expand(n, temporal, C, H, W)                  # a still image fills both slots
+    x = x.reshape(n, temporal, C, gh // merge, merge, patch, gw // merge, merge, patch)
+    x = x.permute(0, 3, 6, 4, 7, 2, 1, 5, 8)                          # (n, gh/m, gw/m, m, m, C, t, p, p)
+    return x.reshape(n * gh * gw, C * temporal * patch * patch)
+
+
+class AnyviewMeter(nn.Module):
+    """The model. ``forward`` takes frames, rays and prompts; returns progress per step."""
+
+    def __init__(self, config: AdapterConfig, *, meta: bool = False):
+        super().__init__()
+        self.config = config
+        backbone, ids = build_backbone(config.backbone, seed=config.seed, meta=meta)
+        self.token_ids = ids
+        tc = backbone.config.text_config
+        self.d_model = tc.hidden_size
+        n_layers = tc.num_hidden_layers
+        self.attn_name = register_attention(config.inner_attention)
+        tc._attn_implementation = self.attn_name
+        backbone.language_model.config._attn_implementation = self.attn_name
+        for layer in backbone.language_model.layers:
+            layer.self_attn.config._attn_implementation = self.attn_name
+        if config.use_lora:
+            from peft import LoraConfig, inject_adapter_in_model
+            lora = LoraConfig(r=config.lora_rank, lora_alpha=config.lora_alpha, lora_dropout=config.lora_dropout,
+                              target_modules=LORA_TARGETS, bias="none")
+            torch.manual_seed(config.seed)
+            backbone = inject_adapter_in_model(lora, backbone)
+        for name, p in backbone.named_parameters():
+            p.requires_grad = "lora_" in name
+        self.backbone = backbone
+        dev = "meta" if meta else None
+        with torch.device(dev) if dev else _nullcontext():
+            torch.manual_seed(config.seed + 1)
+            self.head = ProgressHead(self.d_model)
+            self.ray_encoder = RayEncoder(self.d_model, config.ray_hidden or self.d_model // 2) if "patch" in config.geometry else None
+            layers = config.qk_layers
+            if layers is None:
+                layers = (27, 31, 35) if n_layers == 36 else tuple(range(max(0, n_layers - 2), n_layers))
+            if "qk" in config.geometry:
+                self.qk = nn.ModuleDict({str(i): QKRayAdapter(tc.num_attention_heads, tc.num_key_value_heads,
+                                                              tc.head_dim, seed=config.seed + i) for i in layers})
+            else:
+                self.qk = None
+        self.register_buffer("centres", bin_centres(config.bin_centres), persistent=False)
+
+    # -- parameter bookkeeping ------------------------------------------------------------------
+    def parameter_counts(self) -> dict[str, int]:
+        """Trainable parameters by group (integers)."""
+        lora = sum(p.numel() for n, p in self.backbone.named_parameters() if "lora_" in n)
+        head = sum(p.numel() for p in self.head.parameters())
+        geo = sum(p.numel() for m in (self.ray_encoder, self.qk) if m is not None for p in m.parameters())
+        trainable = sum(p.numel() for p in self.parameters() if p.requires_grad)
+        frozen = sum(p.numel() for p in self.parameters() if not p.requires_grad)
+        return {"lora": lora, "head": head, "geometry": geo, "trainable": trainable, "frozen": frozen}
+
+    def parameter_groups(self, *, lr_lora_head: float = 2e-5, lr_geometry: float = 3e-4) -> list[dict]:
+        """AdamW groups: LoRA and head at one rate, geometry at another (the paper's settings)."""
+        geo = [p for m in (self.ray_encoder, self.qk) if m is not None for p in m.parameters()]
+        base = [p for n, p in self.backbone.named_parameters() if p.requires_grad] + list(self.head.parameters())
+        groups = [{"params": base, "lr": lr_lora_head, "name": "lora+head"}]
+        if geo:
+            groups.append({"params": geo, "lr": lr_geometry, "name": "geometry"})
+        return groups
+
+    # -- inputs -------------------------------------------------------------------------------
+    def _pixels(self, frames: torch.Tensor) -> torch.Tensor:
+        """(n, 3, H, W) in [0, 1] -> normalised Qwen patch rows."""
+        x = (frames - self.config.image_mean) / self.config.image_std
+        return patchify(x)
+
+    def forward(self, frames: torch.Tensor, prompt_ids: list[list[int]], rays: torch.Tensor | None = None) -> dict:
+        """Score clips.
+
+        Args:
+            frames: (B, T, V, 3, H, W) images in [0, 1], already resized to the model input.
+            prompt_ids: B lists of prompt token ids.
+            rays: (B, T, V, N, 6) token rays (required when the model uses geometry).
+
+        Returns:
+            dict with ``logits`` (B, T, V, K), ``probs`` (B, T, V, K), ``per_view`` (B, T, V)
+            progress of each view's token, ``progress`` (B, T) the readout, ``readout_probs`` (B, T, K).
+        """
+        B, T, V, C, H, W = frames.shape
+        N = (H // 32) * (W // 32)
+        dev = frames.device
+        bb = self.backbone
+        layout = batch_layout([len(p) for p in prompt_ids], T, V, tokens_per_image=N)
+        L = layout.shape[1]
+        ids = torch.full((B, L), self.token_ids.pad, dtype=torch.long)
+        kind = layout.kind
+        for b, p in enumerate(prompt_ids):
+            ids[b, : len(p)] = torch.as_tensor(p, dtype=torch.long)
+        ids[kind == 1] = self.token_ids.vision_start
+        ids[kind == 2] = self.token_ids.image_pad
+        ids[kind == 3] = self.token_ids.vision_end
+        ids[kind == 4] = self.token_ids.progress
+        ids = ids.to(dev)
+        mm_types = (kind == 2).to(torch.int32).to(dev)
+        grid = torch.tensor([[1, H // 16, W // 16]] * (B * T * V), device=dev)
+        pixel_values = self._pixels(frames.reshape(B * T * V, C, H, W)).to(bb.dtype)
+        valid2d = layout.valid.to(torch.long).to(dev)
+        position_ids, _ = bb.get_rope_index(ids, mm_types, image_grid_thw=grid, attention_mask=valid2d)
+        vis = bb.get_image_features(pixel_values, grid, return_dict=True)
+        if self.ray_encoder is not None or self.qk is not None:
+            if rays is None:
+                raise ValueError(f"geometry '{self.config.geometry}' needs rays (B, T, V, N, 6)")
+            rays = rays.to(dev, torch.float32)
+        if self.ray_encoder is not None:
+            offsets = self.ray_encoder(rays).reshape(B * T * V, N, -1)               # (B*T*V, N, D)
+            vis.pooler_output = tuple(f + o.to(f.dtype) for f, o in zip(vis.pooler_output, offsets))
+        kwargs = {}
+        if self.qk is not None:
+            tok_rays = torch.zeros(B, L, 6, device=dev)
+            has = (kind == 2).to(dev)
+            tok_rays[has] = rays.reshape(-1, 6)                                        # (b, t, v, n) order
+            kwargs = dict(qk_adapters=self.qk, q_rays=tok_rays, q_has=has.float(), k_rays=tok_rays,
+                          k_has=has.float())
+        mask = additive_mask(layout, self.config.attention, dtype=bb.dtype).to(dev)
+        out = bb(input_ids=ids, attention_mask=mask, position_ids=position_ids, mm_token_type_ids=mm_types,
+                 image_grid_thw=grid, mm_encoder_outputs={"image": vis}, **kwargs)
+        hidden = out.last_hidden_state                                                 # (B, L, D)
+        pos = layout.progress_pos.to(dev)                                               # (B, T, V)
+        h = torch.gather(hidden, 1, pos.reshape(B, T * V, 1).expand(-1, -1, hidden.shape[-1]))
+        logits = self.head(h.reshape(B, T, V, -1).float())                             # (B, T, V, K)
+        probs = logits.softmax(-1)
+        centres = self.centres.to(dev)
+        per_view = probs @ centres
+        readout = probs[:, :, -1] if self.config.readout == "last" else probs.mean(dim=2)
+        return {"logits": logits, "probs": probs, "per_view": per_view, "progress": readout @ centres,
+                "readout_probs": readout}
+
+
+class _nullcontext:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
