@@ -34,8 +34,11 @@ camera axes, translation in the parent frame) are within 3x the reported ``std_d
 
 Focal study: the same sessions (or the first ``--focal-sessions``) calibrated with a camera whose
 fx and fy are 1.01x the truth (cx, cy, distortion exact): the closed forms, ours, and ours with
-``HandEyeConfig(refine_intrinsics=True)``; ``intrinsics_rms_px=0.3`` (what an intrinsics
-calibration at this corner noise reports) is passed so that the intrinsics warning can fire.
+``HandEyeConfig(refine_intrinsics=True)``. Every ``calibrate_handeye`` call gets
+``intrinsics_rms_px = sqrt(2) x 0.3 = 0.42`` px (the rms an intrinsics calibration reports at this
+corner noise: ``calib.intrinsics`` takes the rms of the 2-D residual norm), so the intrinsics warning
+can fire; the main comparison also runs ours with ``refine_intrinsics=True`` on the EXACT intrinsics
+(a control: the cost of refining when nothing is wrong, and false warnings).
 """
 
 from __future__ import annotations
@@ -74,7 +77,7 @@ N_CAPTURES = 20
 NOISE_PX = 0.3
 ENCODER_NOISE_RAD = 1e-4
 FOCAL_SCALE = 1.01
-INTRINSICS_RMS_PX = 0.3
+INTRINSICS_RMS_PX = float(np.sqrt(2) * NOISE_PX)   # what calibrate_intrinsics reports at this corner noise
 METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis", "shah", "li")
 TARGET_RATIO = {"eye-in-hand": 0.6, "eye-to-hand": 0.3}
 # NOTES reference (simulated Panda, 20 stations, 0.3 px noise, MEDIAN error): best OpenCV closed
@@ -179,7 +182,7 @@ def run_session(sess: dict, camera: Camera, *, with_refine: bool) -> dict:
         t0 = time.perf_counter()
         try:
             res = calibrate_handeye(camera, caps, mode=mode, config=cfg,
-                                    intrinsics_rms_px=INTRINSICS_RMS_PX if camera is not CAMERA else None)
+                                    intrinsics_rms_px=INTRINSICS_RMS_PX)
         except Exception as exc:  # report, do not stop the benchmark
             row[key] = {"error": f"{type(exc).__name__}: {exc}"}
             continue
@@ -225,7 +228,18 @@ def main_tables(rows_by_mode: dict) -> tuple[list[str], dict]:
             out.append(f"| OpenCV {tag} | {k}/{n} | {mt:.3f} | {mdt:.3f} | {mr:.4f} | {mdr:.4f} | {ours[0][0] / mt:.2f}x |")
         (mt, mdt, k), (mr, mdr, _) = ours
         out.append(f"| **ours** (`calibrate_handeye`) | {k}/{n} | {mt:.3f} | {mdt:.3f} | {mr:.4f} | {mdr:.4f} | - |")
+        ctl = [r["ours_refine"] for r in rows if "error" not in r["ours_refine"]]
+        (ct, cdt, ck), (cr, cdr, _) = _stats([c["t_mm"] for c in ctl]), _stats([c["r_deg"] for c in ctl])
+        out.append(f"| control: ours + `refine_intrinsics` (exact intrinsics) | {ck}/{n} | {ct:.3f} | {cdt:.3f} | "
+                   f"{cr:.4f} | {cdr:.4f} | - |")
         out.append("")
+        # paired bootstrap over sessions of mean(ours) / mean(best closed form)
+        pair = np.array([(r["ours"]["t_mm"], r["closed"][best]["t_mm"]) for r in ok_rows
+                         if np.isfinite(r["closed"][best]["t_mm"])])
+        brng = np.random.default_rng(0)
+        idx = brng.integers(0, len(pair), (5000, len(pair)))
+        boot = pair[idx, 0].mean(1) / pair[idx, 1].mean(1)
+        lo, hi = np.percentile(boot, [5, 95])
         cov = [r["ours"]["cov3"] for r in ok_rows]
         z = np.array([r["ours"]["z"] for r in ok_rows])
         per_axis = (z < 3).mean(axis=0) if len(z) else np.full(6, np.nan)
@@ -235,16 +249,20 @@ def main_tables(rows_by_mode: dict) -> tuple[list[str], dict]:
         std_t = np.median([np.linalg.norm([r["ours"]["std"][a] for a in ("tx_mm", "ty_mm", "tz_mm")]) for r in ok_rows])
         fired = sum(r["ours"]["intrinsics_warning"] for r in ok_rows)
         rej = sum(r["ours"]["rejected"] for r in ok_rows)
+        z_rms = np.sqrt((z**2).mean(axis=0))
+        ctl_fired = sum(c["intrinsics_warning"] for c in ctl)
         secs = np.median([r["ours"]["seconds"] for r in ok_rows])
         target = TARGET_RATIO[mode]
         met = ratio_mean_t <= target
         verdicts[mode] = {"best": best, "ratio_mean_t": ratio_mean_t, "target": target, "met": met,
                           "ratio_median_t": ours[0][1] / bt[1], "ratio_mean_r": ours[1][0] / br[0],
                           "ours_median": (ours[1][1], ours[0][1]), "best_median": (br[1], bt[1]),
-                          "coverage": float(np.mean(cov)) if cov else float("nan")}
+                          "coverage": float(np.mean(cov)) if cov else float("nan"),
+                          "ratio_ci90": (float(lo), float(hi))}
         ref = REFERENCE[mode]
         out.append(f"- Best closed form (lowest mean translation error): **{best}**; ours / {best}: mean translation "
-                   f"**{ratio_mean_t:.2f}x** (target <= {target}x: **{'met' if met else 'NOT met'}**), median "
+                   f"**{ratio_mean_t:.2f}x** (target <= {target}x: **{'met' if met else 'NOT met'}**; paired bootstrap over "
+                   f"sessions, 90 % interval {lo:.2f}-{hi:.2f}x), median "
                    f"translation {ours[0][1] / bt[1]:.2f}x, mean rotation {ours[1][0] / br[0]:.2f}x, median rotation "
                    f"{ours[1][1] / br[1]:.2f}x.")
         out.append(f"- Median errors beside the NOTES reference (deg / mm): best closed form here {br[1]:.4f} / "
@@ -253,7 +271,13 @@ def main_tables(rows_by_mode: dict) -> tuple[list[str], dict]:
         out.append(f"- 3-sigma coverage of ours (all 6 components within 3x `std_deg_mm`): **{sum(cov)}/{len(cov)}** "
                    f"sessions; per component (rx, ry, rz, tx, ty, tz): "
                    + ", ".join(f"{x:.2f}" for x in per_axis)
+                   + f". RMS of |error| / reported sigma per component (1.0 = calibrated std): "
+                   + ", ".join(f"{x:.2f}" for x in z_rms)
                    + f". Median reported translation 1-sigma (norm of tx, ty, tz): {std_t:.3f} mm.")
+        out.append(f"- Intrinsics warning with exact intrinsics: ours {fired}/{len(ok_rows)} sessions, "
+                   f"control with `refine_intrinsics` {ctl_fired}/{len(ctl)} (false alarms); median ours rms "
+                   f"{np.median([r['ours']['rms_px'] for r in ok_rows]):.3f} px vs `intrinsics_rms_px` "
+                   f"{INTRINSICS_RMS_PX:.3f}.")
         out.append(f"- Closed form chosen by ours' reprojection score: "
                    + ", ".join(f"{m} {c}" for m, c in sorted(methods_used.items(), key=lambda x: -x[1]))
                    + f"; captures rejected in all sessions: {rej}; failed sessions: {n - len(ok_rows)}; "
@@ -264,7 +288,7 @@ def main_tables(rows_by_mode: dict) -> tuple[list[str], dict]:
 
 def focal_tables(rows_by_mode: dict) -> list[str]:
     out = [f"### fx, fy {100 * (FOCAL_SCALE - 1):.0f} % too large (cx, cy, distortion exact), "
-           f"`intrinsics_rms_px={INTRINSICS_RMS_PX}` passed\n",
+           f"`intrinsics_rms_px={INTRINSICS_RMS_PX:.3f}` passed\n",
            "| Mode | Sessions | Best closed form: mean / median trans. err (mm) | All closed forms: mean trans. err (mm) "
            "| Ours: mean / median trans. err (mm) | Ours: 3-sigma coverage | Ours: intrinsics warning "
            "| Ours + `refine_intrinsics`: mean / median trans. err (mm) | Refine: 3-sigma coverage "
@@ -300,14 +324,17 @@ def focal_tables(rows_by_mode: dict) -> list[str]:
                    f"{_stats([x['r_deg'] for x in f])[0]:.4f} | {np.median([x['rms_px'] for x in o]):.3f} | "
                    f"{np.median([x['rms_px'] for x in f]):.3f} |")
     out.append("")
+    out.append(f"Warning rule of `calibrate_handeye` without refinement: final rms > 3 x `intrinsics_rms_px` "
+               f"= {3 * INTRINSICS_RMS_PX:.2f} px here.")
+    out.append("")
     return out
 
 
 def machine_info() -> dict[str, str]:
     import scipy
     try:
-        import gtsam
-        gv = getattr(gtsam, "__version__", "?")
+        import importlib.metadata
+        gv = importlib.metadata.version("gtsam")
     except Exception:  # pragma: no cover
         gv = "missing"
     try:
@@ -349,7 +376,7 @@ def main(argv=None) -> None:
     for mode in MODES:
         for seed in range(n_main):
             sess = make_session(mode, seed)
-            main_rows[mode].append(run_session(sess, CAMERA, with_refine=False))
+            main_rows[mode].append(run_session(sess, CAMERA, with_refine=True))
             r = main_rows[mode][-1]
             msg = f"[{time.perf_counter() - t0:6.0f}s] {mode} seed {seed}: ours " + \
                   (f"{r['ours']['t_mm']:.3f} mm {r['ours']['r_deg']:.4f} deg" if "error" not in r["ours"] else r["ours"]["error"])
@@ -368,7 +395,8 @@ def main(argv=None) -> None:
     lines.append("**Verdict**\n")
     for mode, v in verdicts.items():
         lines.append(f"- {mode}: mean translation error ours / best closed form ({v['best']}) = {v['ratio_mean_t']:.2f}x, "
-                     f"target <= {v['target']}x: **{'met' if v['met'] else 'NOT met'}**.")
+                     f"target <= {v['target']}x: **{'met' if v['met'] else 'NOT met'}** (90 % bootstrap interval "
+                     f"{v['ratio_ci90'][0]:.2f}-{v['ratio_ci90'][1]:.2f}x).")
     print("\n".join(lines))
     if args.out_json:
         args.out_json.write_text(json.dumps({"info": info, "main": main_rows, "focal": focal_rows,

@@ -1,0 +1,77 @@
+"""``anyview model init|summary``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from rigtools.errors import InputError
+
+GROUP_HELP = "The reward-model adapter: build, inspect."
+
+
+def _config_from_args(args):
+    from .model import AdapterConfig
+
+    backbone = args.backbone
+    if backbone not in ("tiny", "qwen3-vl-4b") and not Path(backbone).is_dir():
+        raise InputError("--backbone must be tiny, qwen3-vl-4b or a local checkpoint folder", source=backbone)
+    return AdapterConfig(backbone=backbone, geometry=args.geometry, attention=args.attention, readout=args.readout,
+                         seed=args.seed)
+
+
+def _add_model_flags(p, *, required: bool):
+    p.add_argument("--backbone", required=required, help="tiny | qwen3-vl-4b | PATH to a local checkpoint folder")
+    p.add_argument("--geometry", choices=("none", "patch", "qk", "patch+qk"), default="none",
+                   help="ray conditioning: none, patch (visual tokens), qk (attention), or both")
+    p.add_argument("--attention", choices=("causal", "block", "block+self-readout"), default="causal",
+                   help="causal (Robometer), synchronous block, or block with the self-readout mask")
+    p.add_argument("--readout", choices=("last", "mean"), default="last", help="progress from the last view or the mean")
+    p.add_argument("--seed", type=int, default=0, help="initialisation seed")
+
+
+def cmd_init(args) -> int:
+    from .checkpoint import save_checkpoint
+    from .model import AnyviewMeter
+
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a folder", source=out)
+    model = AnyviewMeter(_config_from_args(args))
+    save_checkpoint(model, out)
+    print(json.dumps({"checkpoint": str(out), **model.parameter_counts()}))
+    return 0
+
+
+def cmd_summary(args) -> int:
+    from .checkpoint import load_checkpoint
+    from .model import AnyviewMeter
+
+    if args.checkpoint:
+        model = load_checkpoint(args.checkpoint, meta=True)
+    else:
+        if not args.backbone:
+            raise InputError("give --checkpoint CKPT or --backbone (with the init flags)")
+        config = _config_from_args(args)
+        # builtin architectures are counted on the meta device (no memory, no weights)
+        model = AnyviewMeter(config, meta=config.backbone in ("tiny", "qwen3-vl-4b"))
+    counts = model.parameter_counts()
+    print(json.dumps({**counts, "config": model.config.to_dict(),
+                      "qk_layers": sorted(int(k) for k in model.qk) if model.qk is not None else []}, indent=2))
+    return 0
+
+
+def register(cli) -> None:
+    p = cli.command("init", group="model", group_help=GROUP_HELP, handler=cmd_init,
+                    help="Build an adapter model (backbone + LoRA + head + geometry) and save it as a checkpoint.",
+                    example="anyview model init --backbone tiny --geometry patch+qk --attention block+self-readout "
+                            "--out runs/p1_init")
+    _add_model_flags(p, required=True)
+    p.add_argument("--out", required=True, help="checkpoint folder")
+    p = cli.command("summary", group="model", group_help=GROUP_HELP, handler=cmd_summary,
+                    help="Print trainable parameter counts (lora, head, geometry, trainable) as JSON.",
+                    example="anyview model summary --backbone qwen3-vl-4b --geometry patch+qk --attention "
+                            "block+self-readout")
+    p.add_argument("--checkpoint", help="checkpoint folder (instead of the flags)")
+    _add_model_flags(p, required=False)

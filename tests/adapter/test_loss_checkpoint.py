@@ -1,0 +1,52 @@
+import pytest
+import torch
+
+from adapter.checkpoint import load_checkpoint, save_checkpoint
+from adapter.loss import bin_weights, progress_loss, soft_targets
+from adapter.model import AdapterConfig, AnyviewMeter, bin_centres
+from rigtools.errors import InputError
+
+C = bin_centres("paper")
+
+
+def test_soft_targets_split_between_two_nearest_centres():
+    q = soft_targets(torch.tensor([0.0, 0.05, 0.1, 0.42, 0.95, 1.0]), C)
+    assert torch.allclose(q.sum(-1), torch.ones(6))
+    assert q[0, 0] == 1 and q[1, 0] == 1 and q[4, 9] == 1 and q[5, 9] == 1   # ends: all mass on the end bin
+    assert torch.allclose(q[2, :2], torch.tensor([0.5, 0.5]))
+    assert torch.allclose(q[3, 3:5], torch.tensor([0.3, 0.7]))               # 0.42 between 0.35 and 0.45
+    assert torch.allclose(q @ C, torch.tensor([0.05, 0.05, 0.1, 0.42, 0.95, 0.95]))
+
+
+def test_loss_ignores_unlabeled_and_weights_rare_bins():
+    probs = torch.full((2, 3, 10), 0.1)
+    target = torch.tensor([[0.1, 0.5, 0.9], [0.3, 0.3, 0.3]])
+    labeled = torch.tensor([[True, True, True], [False, False, False]])
+    pred = probs @ C
+    l1 = progress_loss(probs, pred, target, labeled, C)
+    target2 = target.clone()
+    target2[1] = 0.9                                                           # unlabeled targets are ignored
+    assert torch.equal(l1, progress_loss(probs, pred, target2, labeled, C))
+    expect = (-(torch.log(torch.tensor(0.1)))) + 0.5 * ((0.5 - target[0]) ** 2).mean()
+    assert torch.allclose(l1, expect)
+    w = bin_weights(torch.tensor([0.05] * 9 + [0.95]), C)
+    assert w[9] > w[0]
+    none = progress_loss(probs.requires_grad_(), pred, target, torch.zeros(2, 3, dtype=torch.bool), C)
+    assert none.item() == 0.0 and none.requires_grad
+
+
+def test_checkpoint_round_trip(tmp_path):
+    cfg = AdapterConfig(geometry="patch+qk", attention="block+self-readout", inner_attention="eager")
+    m = AnyviewMeter(cfg).eval()
+    torch.manual_seed(3)
+    for p in m.parameters():
+        if p.requires_grad:
+            p.data.add_(torch.randn_like(p) * 0.01)
+    save_checkpoint(m, tmp_path / "ckpt")
+    assert sorted(f.name for f in (tmp_path / "ckpt").iterdir()) == ["adapter.safetensors", "adapter_config.json"]
+    back = load_checkpoint(tmp_path / "ckpt").eval()
+    frames, rays = torch.rand(1, 2, 2, 3, 256, 256), torch.randn(1, 2, 2, 64, 6)
+    with torch.no_grad():
+        assert torch.equal(m(frames, [[1, 2]], rays)["logits"], back(frames, [[1, 2]], rays)["logits"])
+    with pytest.raises(InputError, match="not an adapter checkpoint"):
+        load_checkpoint(tmp_path)
