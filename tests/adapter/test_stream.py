@@ -1,0 +1,24 @@
+import torch
+
+from adapter.model import AdapterConfig, AnyviewMeter
+from adapter.stream import StreamingScorer
+
+
+def test_streaming_equals_offline():
+    model = AnyviewMeter(AdapterConfig(geometry="patch+qk", attention="block+self-readout",
+                                       inner_attention="eager")).eval()
+    with torch.no_grad():                    # wake the geometry so the test covers it
+        for a in model.qk.values():
+            a.alpha.fill_(0.7)
+        model.ray_encoder.net[-1].weight.normal_(0, 0.02)
+    g = torch.Generator().manual_seed(0)
+    T, V = 3, 2
+    frames = torch.rand(1, T, V, 3, 256, 256, generator=g)
+    rays = torch.randn(1, T, V, 64, 6, generator=g)
+    prompt = [7, 8, 9, 10]
+    with torch.no_grad():
+        offline = model(frames, [prompt], rays)
+    stream = StreamingScorer(model, prompt, n_views=V)
+    online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
+    assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
+    assert torch.allclose(torch.tensor([o["per_view"] for o in online]), offline["per_view"][0], atol=1e-5)
