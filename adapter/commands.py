@@ -63,6 +63,8 @@ def cmd_summary(args) -> int:
 
 
 def register(cli) -> None:
+    from .predict import register as register_predict
+    register_predict(cli)
     p = cli.command("init", group="model", group_help=GROUP_HELP, handler=cmd_init,
                     help="Build an adapter model (backbone + LoRA + head + geometry) and save it as a checkpoint.",
                     example="anyview model init --backbone tiny --geometry patch+qk --attention block+self-readout "

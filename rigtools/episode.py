@@ -1,0 +1,146 @@
+"""Episode folders (CONTRACT.md "Episode folder"): one physical execution, all its views.
+
+``EPISODE/episode.json`` plus ``EPISODE/<view>/000000.png ...`` (or ``EPISODE/<view>.mp4``).
+Cameras are stored per view with ``T_world_cam`` as one 4x4 or a list of T 4x4 (a moving camera).
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from .camera import Camera
+from .errors import InputError
+from .se3 import transform_problem
+
+OUTCOMES = ("success", "recovery", "failure", "demo")
+
+
+@dataclass(frozen=True, eq=False)
+class EpisodeView:
+    name: str
+    camera: Camera
+    T_world_cam: np.ndarray          # (T, 4, 4)
+
+
+@dataclass(frozen=True, eq=False)
+class Episode:
+    path: Path
+    task: str
+    views: list[str]
+    timestamps: np.ndarray           # (T,)
+    cameras: dict[str, EpisodeView]
+    progress: np.ndarray | None      # (T,) or None when unlabeled
+    outcome: str
+    joints: dict | None = None
+    state: dict = field(default_factory=dict)
+    meta: dict = field(default_factory=dict)
+
+    @property
+    def T(self) -> int:
+        return len(self.timestamps)
+
+    def frames(self, view: str) -> np.ndarray:
+        """(T, H, W, 3) uint8 RGB frames of a view (PNG folder or mp4)."""
+        import cv2
+
+        folder = self.path / view
+        video = self.path / f"{view}.mp4"
+        out = []
+        if folder.is_dir():
+            files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+            if len(files) != self.T:
+                raise InputError(f"view '{view}' has {len(files)} frames, episode.json has {self.T} timestamps",
+                                 source=folder)
+            for f in files:
+                img = cv2.imread(str(f), cv2.IMREAD_COLOR)
+                if img is None:
+                    raise InputError("cannot read the frame", source=f)
+                out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+        elif video.is_file():
+            cap = cv2.VideoCapture(str(video))
+            while True:
+                ok, img = cap.read()
+                if not ok:
+                    break
+                out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+            if len(out) != self.T:
+                raise InputError(f"video has {len(out)} frames, episode.json has {self.T} timestamps", source=video)
+        else:
+            raise InputError(f"no frames for view '{view}' (expected a folder {view}/ or {view}.mp4)", source=self.path)
+        cam = self.cameras[view].camera
+        if out and (out[0].shape[1], out[0].shape[0]) != (cam.width, cam.height):
+            raise InputError(f"frames of view '{view}' are {out[0].shape[1]}x{out[0].shape[0]}, its camera is "
+                             f"{cam.width}x{cam.height}", source=self.path)
+        return np.stack(out)
+
+
+def read_episode(path: str | Path) -> Episode:
+    """Read and validate ``episode.json`` (frames are read lazily by ``Episode.frames``)."""
+    path = Path(path)
+    meta_path = path / "episode.json"
+    if not meta_path.is_file():
+        raise InputError("not an episode folder (no episode.json)", source=path)
+    try:
+        d = json.loads(meta_path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"invalid JSON: {exc}", source=meta_path) from None
+    if not isinstance(d, dict) or d.get("version") != 1:
+        raise InputError("version must be 1", source=meta_path, key="version")
+    for key in ("task", "views", "timestamps", "cameras", "outcome"):
+        if key not in d:
+            raise InputError("is missing", source=meta_path, key=key)
+    t = np.asarray(d["timestamps"], dtype=np.float64)
+    if t.ndim != 1 or len(t) == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+        raise InputError("must be increasing finite numbers", source=meta_path, key="timestamps")
+    if d["outcome"] not in OUTCOMES:
+        raise InputError(f"must be one of {', '.join(OUTCOMES)}", source=meta_path, key="outcome")
+    cams = {}
+    for view in d["views"]:
+        c = d["cameras"].get(view)
+        if c is None:
+            raise InputError(f"view '{view}' has no camera", source=meta_path, key="cameras")
+        try:
+            cam = Camera(int(c["width"]), int(c["height"]), c["model"], np.asarray(c["K"], dtype=np.float64),
+                         np.asarray(c.get("dist") or [], dtype=np.float64))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise InputError(f"invalid camera: {exc}", source=meta_path, camera=view) from None
+        T_ = np.asarray(c.get("T_world_cam"), dtype=np.float64)
+        if T_.shape == (4, 4):
+            T_ = np.broadcast_to(T_, (len(t), 4, 4)).copy()
+        if T_.shape != (len(t), 4, 4):
+            raise InputError(f"must be one 4x4 or {len(t)} of them, got shape {T_.shape}", source=meta_path,
+                             camera=view, key="T_world_cam")
+        for k in range(len(t)):
+            problem = transform_problem(T_[k])
+            if problem:
+                raise InputError(f"frame {k}: {problem}", source=meta_path, camera=view, key="T_world_cam")
+        cams[view] = EpisodeView(view, cam, T_)
+    progress = d.get("progress")
+    if progress is not None:
+        progress = np.asarray(progress, dtype=np.float64)
+        if progress.shape != t.shape or np.any(progress < 0) or np.any(progress > 1):
+            raise InputError(f"must be {len(t)} numbers in [0, 1] or null", source=meta_path, key="progress")
+    return Episode(path, str(d["task"]), list(d["views"]), t, cams, progress, d["outcome"], d.get("joints"),
+                   d.get("state") or {}, d.get("meta") or {})
+
+
+def episode_to_dict(*, task: str, views: list[str], timestamps, cameras: dict, progress, outcome: str,
+                    joints: dict | None = None, state: dict | None = None, meta: dict | None = None) -> dict:
+    """The episode.json mapping (cameras: view -> (Camera, T_world_cam (4,4) or (T,4,4)))."""
+    cams = {}
+    for view, (cam, T) in cameras.items():
+        cams[view] = {"width": cam.width, "height": cam.height, "model": cam.model, "K": cam.K.tolist(),
+                      "dist": cam.dist.tolist(), "T_world_cam": np.asarray(T).tolist()}
+    out = {"version": 1, "task": task, "views": list(views), "timestamps": list(map(float, timestamps)),
+           "cameras": cams, "progress": None if progress is None else list(map(float, progress)),
+           "outcome": outcome}
+    if joints is not None:
+        out["joints"] = joints
+    if state:
+        out["state"] = state
+    out["meta"] = meta or {}
+    return out
