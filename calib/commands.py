@@ -15,14 +15,15 @@ GROUP_HELP = "Calibration: camera intrinsics and hand-eye."
 
 
 def _merge_covariance(old: dict | None, names: list[str], matrix: np.ndarray) -> dict:
-    """Replace the intrinsic block of a camera covariance, keeping any pose block (independent)."""
-    keep = [] if not old else [n for n in old.get("names", []) if n in ("rx", "ry", "rz", "tx", "ty", "tz")]
-    all_names = keep + list(names)
+    """A camera covariance with the block of ``names`` replaced by ``matrix``; the other
+    parameters (e.g. the pose after an intrinsics recalibration) are kept, independent of it."""
+    keep = [] if not old else [n for n in old.get("names", []) if n not in names]
+    all_names = list(names) + keep
     M = np.zeros((len(all_names), len(all_names)))
+    M[: len(names), : len(names)] = matrix
     if keep:
         idx = [list(old["names"]).index(n) for n in keep]
-        M[: len(keep), : len(keep)] = np.asarray(old["matrix"], dtype=np.float64)[np.ix_(idx, idx)]
-    M[len(keep):, len(keep):] = matrix
+        M[len(names):, len(names):] = np.asarray(old["matrix"], dtype=np.float64)[np.ix_(idx, idx)]
     return {"names": all_names, "matrix": M.tolist()}
 
 
@@ -181,15 +182,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         "T_nuisance": {"name": "T_world_board" if args.mode == "eye-in-hand" else "T_link_board",
                        "matrix": res.T_nuisance.tolist()},
     }
-    old = calibration.get("covariance") or {"names": [], "matrix": []}
-    keep = [n for n in old["names"] if n not in ("rx", "ry", "rz", "tx", "ty", "tz")]
-    names = ["rx", "ry", "rz", "tx", "ty", "tz"] + keep
-    M = np.zeros((len(names), len(names)))
-    M[:6, :6] = res.covariance
-    if keep:
-        idx = [list(old["names"]).index(n) for n in keep]
-        M[6:, 6:] = np.asarray(old["matrix"], dtype=np.float64)[np.ix_(idx, idx)]
-    calibration["covariance"] = {"names": names, "matrix": M.tolist()}
+    calibration["covariance"] = _merge_covariance(calibration.get("covariance"),
+                                                  ["rx", "ry", "rz", "tx", "ty", "tz"], res.covariance)
     if args.mode == "eye-in-hand":
         cam = RigCamera(args.camera, res.camera, mount=args.link, T_link_cam=res.T, calibration=calibration)
     else:
