@@ -51,15 +51,15 @@ class HandEyeConfig:
 
     Attributes:
         prior_rot_rad, prior_trans_m: 1-sigma of each capture's link pose from FK (joint-encoder
-            noise propagated to the link; Franka's encoders give ~1e-4).
+            noise of ~1e-4 rad propagated to the Panda's flange: ~1.5e-4 rad, ~5e-5 m per axis).
         refine_intrinsics: also estimate fx, fy, cx, cy (distortion stays fixed).
         capture_outlier_factor: a capture whose rms exceeds this times the median is dropped.
         max_rms_px: above this final rms the session is refused as a convention/pairing error.
         min_rotation_deg: smallest useful rotation range and second-axis tilt.
     """
 
-    prior_rot_rad: float = 2e-4
-    prior_trans_m: float = 2e-4
+    prior_rot_rad: float = 1.5e-4
+    prior_trans_m: float = 5e-5
     refine_intrinsics: bool = False
     capture_outlier_factor: float = 4.0
     max_rms_px: float = 3.0
@@ -259,8 +259,6 @@ def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: Hand
     values = gtsam.Values()
     values.insert(X, gtsam.Pose3(T0))
     values.insert(Y, gtsam.Pose3(N0))
-    pix = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.345),
-                                         gtsam.noiseModel.Isotropic.Sigma(2, sigma_px))
     prior = gtsam.noiseModel.Diagonal.Sigmas(np.r_[[cfg.prior_rot_rad] * 3, [cfg.prior_trans_m] * 3])
     if cfg.refine_intrinsics:
         values.insert(Kk, np.array([camera.fx, camera.fy, camera.cx, camera.cy]))
@@ -310,10 +308,10 @@ def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: Hand
         values.insert(Li, gtsam.Pose3(c.T_world_link))
         graph.add(gtsam.PriorFactorPose3(Li, gtsam.Pose3(c.T_world_link), prior))
         keys = [X, Y, Li] + ([Kk] if cfg.refine_intrinsics else [])
-        noise = gtsam.noiseModel.Robust.Create(gtsam.noiseModel.mEstimator.Huber.Create(1.345),
-                                               gtsam.noiseModel.Isotropic.Sigma(2 * len(c.obj), sigma_px))
+        # Gaussian, not robust: a kernel on a whole capture's factor would down-weight every
+        # capture and inflate the marginals; outlier captures are removed before this stage
+        noise = gtsam.noiseModel.Isotropic.Sigma(2 * len(c.obj), sigma_px)
         graph.add(gtsam.CustomFactor(noise, keys, make_error(c.uv, c.obj, i)))
-    del pix
     if cfg.refine_intrinsics:
         # weak prior: the intrinsics calibration, loosely
         graph.add(gtsam.PriorFactorVector(Kk, np.array([camera.fx, camera.fy, camera.cx, camera.cy]),
@@ -425,6 +423,18 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     sigma_post = np.sqrt(np.sum(np.concatenate(resid) ** 2) / max(2 * sum(len(c.obj) for c in captures) - 12, 1))
     cov = cov * max(sigma_post / sigma_px, 1.0) ** 2
     warnings = []
+    if kstd is None:
+        # the consistency check: would fx, fy, cx, cy move if they were free? (a 1 % focal error
+        # barely raises the residuals but moves the translation by millimetres)
+        check = HandEyeConfig(**{**config.__dict__, "refine_intrinsics": True})
+        _, _, cam_free, _, kfree, _ = _refine_gtsam(camera, mode, Tr, Nr, captures, check, sigma_px)
+        scale = max(sigma_post / sigma_px, 1.0)
+        moved = {n: getattr(cam_free, n) - getattr(camera, n) for n in ("fx", "fy", "cx", "cy")}
+        big = [n for n, d in moved.items() if abs(d) > 4 * kfree[n] * scale]
+        if big:
+            warnings.append(f"these images want {', '.join(f'{n} {moved[n]:+.2f} px' for n in big)} (more than "
+                            "4 sigma): the intrinsics look inconsistent with the hand-eye data; refine them "
+                            "(--refine-intrinsics) or recalibrate")
     if intrinsics_rms_px is not None and rms > 3 * max(intrinsics_rms_px, 0.05):
         warnings.append(f"hand-eye residuals ({rms:.2f} px rms) are {rms / intrinsics_rms_px:.1f}x the intrinsics "
                         "calibration's: the intrinsics look inconsistent with these images; refine them "

@@ -91,16 +91,19 @@ def test_degenerate_sessions_say_which_motion_to_add():
 
 def test_refining_intrinsics_and_flagging_them():
     """With fx 1 % wrong, refinement recovers it and flags the mismatch."""
-    rng = np.random.default_rng(4)
-    lim = ROBOT.joint_limits("panda_link8")
-    session = synthetic_handeye_session(GRID, TRUE_OPENCV, mode="eye-in-hand", n_captures=16, seed=5)
-    wrong = TRUE_OPENCV.with_intrinsics(K=TRUE_OPENCV.K * [[1.01], [1.01], [1]])
     from calib.handeye import HandEyeConfig
-    res = calibrate_handeye(wrong, captures_from(session), mode="eye-in-hand",
-                            config=HandEyeConfig(refine_intrinsics=True))
+    session = synthetic_handeye_session(GRID, TRUE_OPENCV, mode="eye-in-hand", n_captures=16, seed=5)
+    K = TRUE_OPENCV.K.copy()
+    K[0, 0] *= 1.01
+    K[1, 1] *= 1.01
+    wrong = TRUE_OPENCV.with_intrinsics(K=K)
+    caps = captures_from(session)
+    plain = calibrate_handeye(wrong, caps, mode="eye-in-hand")
+    assert any("inconsistent" in w for w in plain.warnings)          # flagged without being asked
+    res = calibrate_handeye(wrong, caps, mode="eye-in-hand", config=HandEyeConfig(refine_intrinsics=True))
     assert abs(res.camera.fx - TRUE_OPENCV.fx) < 0.3 * abs(wrong.fx - TRUE_OPENCV.fx)
     assert any("intrinsics" in w for w in res.warnings)
-    del rng, lim
+    assert np.linalg.norm(res.T[:3, 3] - session.T_true[:3, 3]) < np.linalg.norm(plain.T[:3, 3] - session.T_true[:3, 3])
 
 
 def run(argv, capsys):
