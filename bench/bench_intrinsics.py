@@ -1,6 +1,7 @@
 """Intrinsics accuracy of ``calib`` against plain OpenCV and mrcal, on the project's own renders.
 
-Run:  python bench/bench_intrinsics.py [--quick] [--out-json results.json]
+Run:  python bench/bench_intrinsics.py [--quick] [--out-json results.json] [--no-mrcal]
+      python bench/bench_intrinsics.py --from-json results.json   # reprint a saved run's report
 
 Prints machine info and Markdown tables on stdout (progress on stderr). This is a benchmark,
 not a test: it asserts nothing and only reports numbers and verdicts against the targets of the
@@ -35,7 +36,10 @@ Methods (each with its own detections; images where a detector finds nothing are
 - mrcal 2.2 (Debian package, system Python, subprocess): ``mrcal-calibrate-cameras`` with
   ``LENSMODEL_OPENCV5`` on OUR detected corners (a corners-cache vnl, full grid per image with
   ``-`` for missing corners); checkerboard and ChArUco only, because mrcal's board model is a
-  uniform grid and Kalibr's AprilGrid corners are not (tag size vs gap).
+  uniform grid and Kalibr's AprilGrid corners are not (tag size vs gap). A missing corner is
+  written ``nan nan -``: mrcal 2.2's PnP seeding keeps ``- - -`` corners as pixel (-1, -1) and
+  the solve then diverges on partial views. If mrcal is missing, one ``apt-get install -y mrcal
+  python3-mrcal`` is tried (3 min limit); without it the mrcal columns are skipped.
 
 Metric: ``projection_difference(estimated, true, grid=(32, 24), fit_rotation=True)`` over the
 WHOLE image (median and 95th percentile, px), plus |fx - fx_true| and |cx - cx_true|. Seconds
@@ -405,6 +409,9 @@ def aggregate(rows: list[dict], cfg: Config) -> list[dict]:
                         a[k] = float(np.mean([r[k] for r in good])) if good else float("nan")
                     if m == "ours":
                         a["terms"] = sorted({",".join(r["terms"]) for r in good})
+                        cal = [g["ours"]["s_calibration"] / g["n_images"] for g in group if g["ours"]["ok"]]
+                        a["s_calibrate_per_image"] = float(np.mean(cal)) if cal else float("nan")
+                        a["s_detect_per_image"] = a["s_per_image"] - a["s_calibrate_per_image"]
                     agg[m] = a
                 # ratios over the seeds where both methods calibrated (ours always did so far)
                 for base in ("opencv", "mrcal"):
@@ -437,7 +444,8 @@ def _ratio(a: dict, base: str) -> str:
         return "-"
     if a[f"pairs_{base}"] == 0:
         return f"{base} failed"
-    r = _num(a[f"ratio_{base}"], ".2f")
+    x = a[f"ratio_{base}"]
+    r = "<0.01" if np.isfinite(x) and x < 0.005 else _num(x, ".2f")
     return r if a[f"pairs_{base}"] == a["seeds"] else f"{r} ({a[f'pairs_{base}']} of {a['seeds']} seeds)"
 
 
@@ -465,18 +473,20 @@ def print_report(agg: list[dict], info: dict, cfg: Config, mrcal_note: str, comm
         print(f"| {a['target']} | {noise_label(a['noise'])} | {a['coverage']} | {_acc(a['ours'])} | "
               f"{_acc(a['opencv'])} | {_acc(a['mrcal'])} | {_ratio(a, 'opencv')} | "
               f"{_ratio(a, 'mrcal')} | {'; '.join(a['ours']['terms'])} |")
-    print("\nFocal length and principal point errors |fx - 600| and |cx - 320.5| (px, mean over seeds), views "
-          "used (mean) and seconds per image (detection of every image + calibration, / images rendered):\n")
-    print("| Target | Noise | Coverage | |dfx| ours / OpenCV / mrcal | |dcx| ours / OpenCV / mrcal "
-          "| views ours / OpenCV / mrcal | s/image ours / OpenCV / mrcal |")
-    print("|---|---|---|---:|---:|---:|---:|")
+    print("\nFocal length and principal point errors, abs(fx - 600) and abs(cx - 320.5) (px, mean over seeds), "
+          "views used (mean; mrcal uses ours' detections) and seconds per image (detection of every image + "
+          "calibration, divided by the images rendered; mrcal: ours' detection + the mrcal subprocess):\n")
+    print("| Target | Noise | Coverage | fx error ours / OpenCV / mrcal | cx error ours / OpenCV / mrcal "
+          "| views ours / OpenCV / mrcal | s/image ours / OpenCV / mrcal | ours s/image: detect + calibrate |")
+    print("|---|---|---|---:|---:|---:|---:|---:|")
     for a in agg:
         ms = [a[m] for m in ("ours", "opencv", "mrcal")]
 
         def trip(key, fmt):
             return " / ".join("-" if m is None else _num(m[key], fmt) for m in ms)
         print(f"| {a['target']} | {a['noise']} | {a['coverage']} | {trip('dfx_px', '.2f')} | {trip('dcx_px', '.2f')} "
-              f"| {trip('views', '.1f')} | {trip('s_per_image', '.3f')} |")
+              f"| {trip('views', '.1f')} | {trip('s_per_image', '.3f')} | {_num(a['ours']['s_detect_per_image'])} + "
+              f"{_num(a['ours']['s_calibrate_per_image'])} |")
     for a in agg:
         for m in ("ours", "opencv", "mrcal"):
             if a[m] and a[m]["reasons"]:
@@ -489,20 +499,20 @@ def print_report(agg: list[dict], info: dict, cfg: Config, mrcal_note: str, comm
             f"{a['target']}/{a['noise']}/{a['coverage']}" for a in cv_failed) + " (ours did: counted as met below).")
     worse = [a for a in agg if np.isfinite(a["ratio_opencv"]) and (a["ratio_opencv"] > 1.0 or a["ratio_opencv_median"] > 1.0)]
     n_cmp = len(agg)
-    print(f"- Never worse than plain OpenCV (median and p95): {'met' if not worse else 'NOT met'} in "
-          f"{n_cmp - len(worse)} of {n_cmp} cells" + ("" if not worse else "; worse in: " + ", ".join(
+    print(f"- Never worse than plain OpenCV (median and p95): {'met' if not worse else 'NOT met'}; ours at least "
+          f"as good in {n_cmp - len(worse)} of {n_cmp} cells" + ("" if not worse else "; worse in: " + ", ".join(
               f"{a['target']}/{a['noise']}/{a['coverage']} (p95 {a['ratio_opencv']:.2f}x, median "
               f"{a['ratio_opencv_median']:.2f}x)" for a in worse)) + ".")
     central = [a for a in agg if a["coverage"] == "central"]
     miss = [a for a in central if a["ratio_opencv"] > 0.8]
-    print(f"- p95 <= 0.8x OpenCV where OpenCV overfits (central coverage): {'met' if not miss else 'NOT met'} in "
-          f"{len(central) - len(miss)} of {len(central)} cells" + ("" if not miss else "; missed in: " + ", ".join(
+    print(f"- p95 <= 0.8x OpenCV where OpenCV overfits (central coverage): {'met' if not miss else 'NOT met'}; "
+          f"met in {len(central) - len(miss)} of {len(central)} cells" + ("" if not miss else "; missed in: " + ", ".join(
               f"{a['target']}/{a['noise']} ({a['ratio_opencv']:.2f}x)" for a in miss)) + ".")
     mr = [a for a in agg if np.isfinite(a["ratio_mrcal"])]
     if mr:
         print(f"- Against mrcal (p95 ratio ours/mrcal): " + ", ".join(
             f"{a['target']}/{a['noise']}/{a['coverage']} {a['ratio_mrcal']:.2f}" for a in mr) + ".")
-    print(f"\n(total benchmark time {t_total:.0f} s; 1-min load average at end {os.getloadavg()[0]:.2f}, "
+    print(f"\n(total benchmark time {t_total:.0f} s; 1-min load average at end {LOAD_SAMPLES[-1]:.2f}, "
           f"sampled after each session: {min(LOAD_SAMPLES):.2f}-{max(LOAD_SAMPLES):.2f}, mean "
           f"{np.mean(LOAD_SAMPLES):.2f})")
 
@@ -550,7 +560,15 @@ def main(argv=None) -> None:
     ap.add_argument("--quick", action="store_true", help="short smoke run: one seed, mid noise, 8 views")
     ap.add_argument("--out-json", type=Path, help="write per-run rows and aggregates here")
     ap.add_argument("--no-mrcal", action="store_true", help="skip mrcal")
+    ap.add_argument("--from-json", type=Path, help="reprint the report of an earlier --out-json run; runs nothing")
     args = ap.parse_args(argv)
+    if args.from_json:
+        data = json.loads(args.from_json.read_text())
+        cfg = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()})
+        LOAD_SAMPLES[:] = data["load_samples"]
+        print_report(aggregate(data["rows"], cfg), data["info"], cfg, data["mrcal_note"], data["command"],
+                     data["total_s"])
+        return
     if args.quick:
         cfg = Config(tuple(TARGETS), ("mid",), COVERAGES, (0,), 8)
     else:
@@ -571,9 +589,12 @@ def main(argv=None) -> None:
     agg = aggregate(rows, cfg)
     command = "python bench/bench_intrinsics.py" + (" --quick" if args.quick else "") + \
         (" --no-mrcal" if args.no_mrcal else "")
-    print_report(agg, info, cfg, note, command, time.perf_counter() - t0)
+    total = time.perf_counter() - t0
+    print_report(agg, info, cfg, note, command, total)
     if args.out_json:
-        args.out_json.write_text(json.dumps({"info": info, "rows": rows, "aggregate": agg}, indent=1, default=float))
+        args.out_json.write_text(json.dumps({"info": info, "config": cfg.__dict__, "command": command, "mrcal_note": note,
+                                             "total_s": total, "load_samples": LOAD_SAMPLES, "rows": rows,
+                                             "aggregate": agg}, indent=1, default=float))
 
 
 if __name__ == "__main__":

@@ -144,8 +144,18 @@ def detect_charuco(target: Charuco, gray: np.ndarray) -> DetectResult:
     # on its chessboard X-junction
     # the window must stay inside the white margin between a corner and the markers
     margin = 0.5 * (target.square_size_m - target.marker_size_m) / target.square_size_m
-    w = int(np.clip(round(_corner_spacing_px(uv) * margin * 0.9), 2, 11))
-    uv = cv2.cornerSubPix(gray, uv.astype(np.float32).reshape(-1, 1, 2), (w, w), (-1, -1), _SUBPIX)
+    # per corner: a tilted board is foreshortened on one side, so one window for the whole board
+    # would reach the markers there
+    d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
+    d[d == 0] = np.inf
+    local = d.min(axis=1)                                              # nearest corner, px
+    wins = np.clip(np.round(local * margin * 0.9), 2, 11).astype(int)
+    refined = uv.copy()
+    for w in np.unique(wins):
+        sel = wins == w
+        refined[sel] = cv2.cornerSubPix(gray, uv[sel].astype(np.float32).reshape(-1, 1, 2), (int(w), int(w)),
+                                        (-1, -1), _SUBPIX).reshape(-1, 2)
+    uv = refined
     return Detection(ids.reshape(-1).astype(int), uv.reshape(-1, 2).astype(np.float64), gray.shape[1], gray.shape[0])
 
 

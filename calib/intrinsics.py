@@ -42,8 +42,10 @@ OPENCV_TERMS = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
 FISHEYE_TERMS = ("k1", "k2", "k3", "k4")
 CANDIDATES: dict[str, tuple[tuple[str, ...], ...]] = {
     "pinhole": ((),),
-    "opencv": (("k1",), ("k1", "k2"), ("k1", "k2", "p1", "p2"), ("k1", "k2", "p1", "p2", "k3")),
-    "fisheye": (("k1",), ("k1", "k2"), ("k1", "k2", "k3"), ("k1", "k2", "k3", "k4")),
+    # at least two radial terms: on boards that stay near the image centre every set fits the
+    # held-out views equally well, and k1 alone then extrapolates worst at the corners
+    "opencv": (("k1", "k2"), ("k1", "k2", "p1", "p2"), ("k1", "k2", "p1", "p2", "k3")),
+    "fisheye": (("k1", "k2"), ("k1", "k2", "k3"), ("k1", "k2", "k3", "k4")),
 }
 MIN_VIEWS = 3
 
@@ -265,7 +267,7 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
     if len(candidates) == 1:
         return candidates[0], []
     if len(views) < 2 * MIN_VIEWS:  # too few views to hold any out: the two-term radial model
-        return candidates[min(1, len(candidates) - 1)], []
+        return candidates[0], []
     folds = max(2, min(folds, len(views) // MIN_VIEWS))
     fold_of = np.arange(len(views)) % folds
     table = []

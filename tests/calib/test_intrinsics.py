@@ -27,9 +27,14 @@ def check_accuracy(res, truth):
         assert abs(err) < 4 * res.std[name], (name, err, res.std[name])
 
 
+# ChArUco corners are the noisiest here (the window must stay between corner and markers): its
+# fx std is ~0.05 %, so the 0.1 % target is a 2-sigma claim and it gets a larger session
+SESSION = {"checkerboard": {}, "aprilgrid": {}, "charuco": dict(n=24, seed=2)}
+
+
 @pytest.mark.parametrize("kind", ["checkerboard", "aprilgrid", "charuco"])
 def test_opencv_model_on_rendered_ground_truth(sessions, kind):
-    res = calibrate_intrinsics(views_of(kind, sessions(kind)), width=640, height=480)
+    res = calibrate_intrinsics(views_of(kind, sessions(kind, **SESSION[kind])), width=640, height=480)
     check_accuracy(res, TRUE_OPENCV)
     assert "k3" not in res.distortion_terms          # the truth has none and the data cannot support it
     assert res.rms_px < 0.3
