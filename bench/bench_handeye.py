@@ -60,12 +60,12 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a check
 
 from rigtools.camera import Camera  # noqa: E402
 from rigtools.robot import load_robot  # noqa: E402
-from rigtools.se3 import compose, invert, make_transform, matrix_from_rotvec, rotation_angle, rotvec_from_matrix  # noqa: E402
+from rigtools.se3 import invert, make_transform, matrix_from_rotvec, rotation_angle, rotvec_from_matrix  # noqa: E402
 
 from calib.handeye import Capture, HandEyeConfig, calibrate_handeye, closed_forms  # noqa: E402
 from calib.intrinsics import fit_pose  # noqa: E402
 from calib.render import project_points  # noqa: E402
-from calib.synthetic import default_handeye_geometry  # noqa: E402
+from calib.synthetic import default_handeye_geometry, sample_handeye_configurations  # noqa: E402
 from calib.targets import AprilGrid  # noqa: E402
 
 GRID = AprilGrid(6, 6, 0.04, 0.3)
@@ -91,40 +91,11 @@ ROBOT = load_robot("builtin:franka_panda")
 
 def sample_configurations(mode: str, n: int, seed: int, *, min_visible: float = 0.7, min_span: float = 0.45):
     """The joint configurations ``synthetic_handeye_session(GRID, CAMERA, mode=mode, seed=seed)``
-    would render: the same draws from ``default_rng(seed)`` and the same acceptance rules."""
-    names = ROBOT.joint_names(LINK)
-    lim = ROBOT.joint_limits(LINK)
-    rng = np.random.default_rng(seed)
+    would render: the same draws from ``default_rng(seed)`` through the same sampler, no renders."""
     T, N = default_handeye_geometry(GRID, mode)
-    x0, x1, y0, y1 = GRID.extent()
-    probe = np.array([[x0, y0, 0], [x1, y0, 0], [x0, y1, 0], [x1, y1, 0], [(x0 + x1) / 2, (y0 + y1) / 2, 0]])
-    chosen = []
-    for _ in range(50):
-        q = rng.uniform(lim[:, 0], lim[:, 1], (4000, len(names)))
-        L = ROBOT.fk(q, LINK)
-        Tcb = compose(invert(T), invert(L), N) if mode == "eye-in-hand" else compose(invert(T), L, N)
-        p = np.einsum("bij,nj->bni", Tcb[:, :3, :3], probe) + Tcb[:, None, :3, 3]
-        uv = CAMERA.project(p)
-        inside = np.all(np.isfinite(uv), axis=-1) & (uv[..., 0] > 5) & (uv[..., 0] < CAMERA.width - 6) \
-            & (uv[..., 1] > 5) & (uv[..., 1] < CAMERA.height - 6)
-        normal = Tcb[:, :3, 2] * -1                                   # aprilgrid: z out of the print
-        view = p[:, 4] / np.linalg.norm(p[:, 4], axis=-1, keepdims=True)
-        facing = np.einsum("bi,bi->b", normal, view) > 0.45
-        dist = p[:, 4, 2]
-        span = np.nan_to_num(np.linalg.norm(uv[:, 0] - uv[:, 3], axis=-1))
-        ok = (inside.mean(axis=1) >= min(min_visible, 0.8)) & inside[:, 4] & facing & (dist > 0.2) & (dist < 1.5) \
-            & (span > min_span * CAMERA.width) & (L[:, 2, 3] > 0.15)
-        for b in np.nonzero(ok)[0]:
-            pts = project_points(GRID, CAMERA, Tcb[b])
-            if np.isfinite(pts).all(axis=1).mean() >= min_visible:
-                chosen.append((q[b], Tcb[b]))
-            if len(chosen) == n:
-                break
-        if len(chosen) == n:
-            break
-    if len(chosen) < n:
-        raise RuntimeError(f"found only {len(chosen)} of {n} configurations that see the board")
-    return T, N, np.stack([c[0] for c in chosen]), [c[1] for c in chosen]
+    q, poses = sample_handeye_configurations(GRID, CAMERA, mode=mode, n=n, rng=np.random.default_rng(seed), T=T,
+                                             T_nuisance=N, link=LINK, min_visible=min_visible, min_span=min_span)
+    return T, N, q, poses
 
 
 def make_session(mode: str, seed: int) -> dict:

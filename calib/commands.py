@@ -104,7 +104,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
 
     from rigtools.logs import read_joint_table
 
-    from .detect import Detection, NotFound, detect
+    from .detect import NotFound, detect
     from .handeye import Capture, HandEyeConfig, HandEyeError, calibrate_handeye
     from .pipeline import read_gray
     from .report import write_handeye_report

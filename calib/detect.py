@@ -160,8 +160,6 @@ def detect_charuco(target: Charuco, gray: np.ndarray) -> DetectResult:
 
 
 def detect_aprilgrid(target: AprilGrid, gray: np.ndarray, *, border_px: float = 4.0) -> DetectResult:
-    from aprilgrid import Detector  # Kalibr's AprilGrid detector, ported to Python
-
     detections = _aprilgrid_detector().detect(gray)
     if not detections:
         return NotFound("no 36h11 tags found")

@@ -26,7 +26,7 @@ Pipeline (``calibrate_intrinsics``):
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Sequence
+from typing import Sequence
 
 import cv2
 import numpy as np
@@ -34,7 +34,7 @@ from scipy.optimize import least_squares
 from scipy.sparse import lil_matrix
 
 from rigtools.camera import Camera, CameraModelName
-from rigtools.se3 import make_transform, matrix_from_rotvec, rotvec_from_matrix
+from rigtools.se3 import make_transform, matrix_from_rotvec
 
 from .detect import Detection
 

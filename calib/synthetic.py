@@ -129,31 +129,29 @@ def default_handeye_geometry(target: Target, mode: str) -> tuple[np.ndarray, np.
     return T, N
 
 
-def synthetic_handeye_session(target: Target, camera: Camera, *, mode: str, n_captures: int = 20, seed: int = 0,
-                              link: str = "panda_link8", encoder_noise_rad: float = 1e-4,
-                              T: np.ndarray | None = None, T_nuisance: np.ndarray | None = None,
-                              settings: RenderSettings = RenderSettings(supersample=2),
-                              min_visible: float | None = None, min_span: float = 0.45) -> HandEyeSession:
-    """Simulate a Panda hand-eye session: random joint configurations within the limits that
-    keep the board in view, facing the camera and large enough (its diagonal at least ``min_span``
-    of the image width), FK, exact renders, noisy encoder readings."""
+def sample_handeye_configurations(target: Target, camera: Camera, *, mode: str, n: int, rng: np.random.Generator,
+                                  T: np.ndarray, T_nuisance: np.ndarray, link: str = "panda_link8",
+                                  min_visible: float | None = None, min_span: float = 0.45
+                                  ) -> tuple[np.ndarray, list[np.ndarray]]:
+    """Random joint configurations within the limits that keep the board in view, facing the
+    camera and large enough (its diagonal at least ``min_span`` of the image width).
+
+    Returns:
+        q (n, J) joint positions and the n board poses ``T_cam_board`` they give.
+    """
     from rigtools.robot import load_robot
     from rigtools.se3 import compose, invert
 
     robot = load_robot("builtin:franka_panda")
-    names = robot.joint_names(link)
     lim = robot.joint_limits(link)
-    rng = np.random.default_rng(seed)
-    T0, N0 = default_handeye_geometry(target, mode)
-    T = T0 if T is None else T
-    N = N0 if T_nuisance is None else T_nuisance
+    N = T_nuisance
     if min_visible is None:
         min_visible = 1.0 if target.kind == "checkerboard" else 0.7
     x0, x1, y0, y1 = target.extent()
     probe = np.array([[x0, y0, 0], [x1, y0, 0], [x0, y1, 0], [x1, y1, 0], [(x0 + x1) / 2, (y0 + y1) / 2, 0]])
     chosen = []
     for _ in range(50):
-        q = rng.uniform(lim[:, 0], lim[:, 1], (4000, len(names)))
+        q = rng.uniform(lim[:, 0], lim[:, 1], (4000, len(lim)))
         L = robot.fk(q, link)                                        # (B, 4, 4)
         if mode == "eye-in-hand":
             T_cam_board = compose(invert(T), invert(L), N)
@@ -175,15 +173,33 @@ def synthetic_handeye_session(target: Target, camera: Camera, *, mode: str, n_ca
             pts = project_points(target, camera, T_cam_board[b])
             if np.isfinite(pts).all(axis=1).mean() >= min_visible:
                 chosen.append((q[b], T_cam_board[b]))
-            if len(chosen) == n_captures:
+            if len(chosen) == n:
                 break
-        if len(chosen) == n_captures:
+        if len(chosen) == n:
             break
-    if len(chosen) < n_captures:
-        raise RuntimeError(f"found only {len(chosen)} of {n_captures} configurations that see the board")
-    q_true = np.stack([c[0] for c in chosen])
+    if len(chosen) < n:
+        raise RuntimeError(f"found only {len(chosen)} of {n} configurations that see the board")
+    return np.stack([c[0] for c in chosen]), [c[1] for c in chosen]
+
+
+def synthetic_handeye_session(target: Target, camera: Camera, *, mode: str, n_captures: int = 20, seed: int = 0,
+                              link: str = "panda_link8", encoder_noise_rad: float = 1e-4,
+                              T: np.ndarray | None = None, T_nuisance: np.ndarray | None = None,
+                              settings: RenderSettings = RenderSettings(supersample=2),
+                              min_visible: float | None = None, min_span: float = 0.45) -> HandEyeSession:
+    """Simulate a Panda hand-eye session: configurations from ``sample_handeye_configurations``,
+    FK, exact renders, noisy encoder readings."""
+    from rigtools.robot import load_robot
+
+    names = load_robot("builtin:franka_panda").joint_names(link)
+    rng = np.random.default_rng(seed)
+    T0, N0 = default_handeye_geometry(target, mode)
+    T = T0 if T is None else T
+    N = N0 if T_nuisance is None else T_nuisance
+    q_true, poses = sample_handeye_configurations(target, camera, mode=mode, n=n_captures, rng=rng, T=T,
+                                                  T_nuisance=N, link=link, min_visible=min_visible, min_span=min_span)
     views = [SyntheticView(f"{k:04d}.png", render_target(target, camera, Tb, settings=settings, rng=rng), Tb)
-             for k, (_, Tb) in enumerate(chosen)]
+             for k, Tb in enumerate(poses)]
     q_logged = q_true + rng.normal(0.0, encoder_noise_rad, q_true.shape)
     return HandEyeSession(mode, link, tuple(names), T, N, q_true, q_logged, views)
 

@@ -3,7 +3,6 @@ import json
 import cv2
 import numpy as np
 
-from rigtools.camera import Camera
 from rigtools.cli import main
 from rigtools.episode import episode_to_dict, read_episode
 from rigtools.rig import load_rig

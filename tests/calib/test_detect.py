@@ -3,7 +3,7 @@ import pytest
 
 from calib.detect import Detection, NotFound, detect
 from calib.render import RenderSettings, look_at_board, project_points, render_target
-from calib.targets import Charuco, Checkerboard
+from calib.targets import Charuco
 
 from conftest import REALISTIC, TARGETS, TRUE_OPENCV
 

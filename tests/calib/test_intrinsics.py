@@ -8,7 +8,7 @@ from calib.render import RenderSettings, project_points, render_target
 from calib.synthetic import sample_board_poses
 from rigtools.camera import Camera
 
-from conftest import REALISTIC, TARGETS, TRUE_OPENCV
+from conftest import TARGETS, TRUE_OPENCV
 
 
 def views_of(kind, session):
