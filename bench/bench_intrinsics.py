@@ -561,6 +561,10 @@ def main(argv=None) -> None:
     ap.add_argument("--out-json", type=Path, help="write per-run rows and aggregates here")
     ap.add_argument("--no-mrcal", action="store_true", help="skip mrcal")
     ap.add_argument("--from-json", type=Path, help="reprint the report of an earlier --out-json run; runs nothing")
+    ap.add_argument("--targets", help="comma-separated subset of " + ",".join(TARGETS))
+    ap.add_argument("--noises", help="comma-separated subset of " + ",".join(NOISE))
+    ap.add_argument("--coverages", help="comma-separated subset of " + ",".join(COVERAGES))
+    ap.add_argument("--seeds", help="comma-separated seeds (default " + ",".join(map(str, SEEDS)) + ")")
     args = ap.parse_args(argv)
     if args.from_json:
         data = json.loads(args.from_json.read_text())
@@ -572,7 +576,10 @@ def main(argv=None) -> None:
     if args.quick:
         cfg = Config(tuple(TARGETS), ("mid",), COVERAGES, (0,), 8)
     else:
-        cfg = Config(tuple(TARGETS), tuple(NOISE), COVERAGES, SEEDS, N_VIEWS)
+        def pick(arg, default):
+            return default if not arg else tuple(x.strip() for x in arg.split(","))
+        cfg = Config(pick(args.targets, tuple(TARGETS)), pick(args.noises, tuple(NOISE)),
+                     pick(args.coverages, COVERAGES), tuple(int(x) for x in pick(args.seeds, SEEDS)), N_VIEWS)
     t0 = time.perf_counter()
     if args.no_mrcal:
         use_mrcal, mrcal_version = False, "skipped (--no-mrcal)"
@@ -587,8 +594,7 @@ def main(argv=None) -> None:
             "(its board model is a uniform grid, Kalibr's AprilGrid is not)") if use_mrcal else mrcal_version
     rows = run_all(cfg, use_mrcal)
     agg = aggregate(rows, cfg)
-    command = "python bench/bench_intrinsics.py" + (" --quick" if args.quick else "") + \
-        (" --no-mrcal" if args.no_mrcal else "")
+    command = " ".join(["python bench/bench_intrinsics.py"] + list(sys.argv[1:] if argv is None else argv))
     total = time.perf_counter() - t0
     print_report(agg, info, cfg, note, command, total)
     if args.out_json:
