@@ -1,6 +1,6 @@
 """Hand-eye accuracy of ``calib.handeye.calibrate_handeye`` against every OpenCV closed form.
 
-Run:  python bench/bench_handeye.py [--sessions 20] [--focal-sessions 20] [--quick] [--out-json F]
+Run:  python bench/bench_handeye.py [--sessions 20] [--focal-sessions 20] [--min-span 0.45] [--quick] [--out-json F]
 
 Prints machine info and Markdown tables on stdout (progress on stderr). A benchmark, not a test:
 it asserts nothing, it reports numbers and verdicts against the targets of the hand-eye issue
@@ -98,8 +98,8 @@ def sample_configurations(mode: str, n: int, seed: int, *, min_visible: float = 
     return T, N, q, poses
 
 
-def make_session(mode: str, seed: int) -> dict:
-    T, N, q_true, Tcbs = sample_configurations(mode, N_CAPTURES, seed)
+def make_session(mode: str, seed: int, *, min_span: float = 0.45) -> dict:
+    T, N, q_true, Tcbs = sample_configurations(mode, N_CAPTURES, seed, min_span=min_span)
     rng = np.random.default_rng([seed, 1000 + MODES.index(mode)])   # noise: separate from the sampling
     q_logged = q_true + rng.normal(0.0, ENCODER_NOISE_RAD, q_true.shape)
     L_logged = ROBOT.fk(q_logged, LINK)
@@ -334,6 +334,9 @@ def main(argv=None) -> None:
     ap.add_argument("--focal-sessions", type=int, default=None, help="sessions per mode in the focal study "
                     "(default: same as --sessions)")
     ap.add_argument("--quick", action="store_true", help="smoke run: 3 sessions per mode")
+    ap.add_argument("--min-span", type=float, default=0.45,
+                    help="smallest board diagonal in the image, as a fraction of its width (default 0.45: close "
+                         "boards; 0.25 is a board seen from further away, as a fixed camera usually sees it)")
     ap.add_argument("--out-json", type=Path)
     args = ap.parse_args(argv)
     n_main = 3 if args.quick else args.sessions
@@ -346,7 +349,7 @@ def main(argv=None) -> None:
     warnings.simplefilter("ignore")
     for mode in MODES:
         for seed in range(n_main):
-            sess = make_session(mode, seed)
+            sess = make_session(mode, seed, min_span=args.min_span)
             main_rows[mode].append(run_session(sess, CAMERA, with_refine=True))
             r = main_rows[mode][-1]
             msg = f"[{time.perf_counter() - t0:6.0f}s] {mode} seed {seed}: ours " + \
