@@ -7,6 +7,7 @@ input, D the text hidden size, K = 10 progress bins.
 
 from __future__ import annotations
 
+import contextlib
 from dataclasses import asdict, dataclass
 from typing import Literal
 
@@ -119,7 +120,7 @@ class AnyviewMeter(nn.Module):
             p.requires_grad = "lora_" in name
         self.backbone = backbone
         dev = "meta" if meta else None
-        with torch.device(dev) if dev else _nullcontext():
+        with torch.device(dev) if dev else contextlib.nullcontext():
             torch.manual_seed(config.seed + 1)
             self.head = ProgressHead(self.d_model)
             self.ray_encoder = RayEncoder(self.d_model, config.ray_hidden or self.d_model // 2) if "patch" in config.geometry else None
@@ -158,6 +159,21 @@ class AnyviewMeter(nn.Module):
         x = (frames - self.config.image_mean) / self.config.image_std
         return patchify(x)
 
+    def visual_features(self, pixel_values: torch.Tensor, grid: torch.Tensor, rays: torch.Tensor | None):
+        """Merged visual tokens of n images, with the ray encoder's offsets added when present.
+
+        Args:
+            pixel_values: patch rows of n images (``patchify``).
+            grid: (n, 3) image grids.
+            rays: (..., N, 6) rays of the n images in order, or None.
+        """
+        vis = self.backbone.get_image_features(pixel_values, grid, return_dict=True)
+        if self.ray_encoder is not None:
+            n, N = grid.shape[0], rays.shape[-2]
+            offsets = self.ray_encoder(rays.float()).reshape(n, N, -1)                 # (n, N, D)
+            vis.pooler_output = tuple(f + o.to(f.dtype) for f, o in zip(vis.pooler_output, offsets))
+        return vis
+
     def forward(self, frames: torch.Tensor, prompt_ids: list[list[int]], rays: torch.Tensor | None = None) -> dict:
         """Score clips.
 
@@ -190,14 +206,11 @@ class AnyviewMeter(nn.Module):
         pixel_values = self._pixels(frames.reshape(B * T * V, C, H, W)).to(bb.dtype)
         valid2d = layout.valid.to(torch.long).to(dev)
         position_ids, _ = bb.get_rope_index(ids, mm_types, image_grid_thw=grid, attention_mask=valid2d)
-        vis = bb.get_image_features(pixel_values, grid, return_dict=True)
         if self.ray_encoder is not None or self.qk is not None:
             if rays is None:
                 raise ValueError(f"geometry '{self.config.geometry}' needs rays (B, T, V, N, 6)")
             rays = rays.to(dev, torch.float32)
-        if self.ray_encoder is not None:
-            offsets = self.ray_encoder(rays).reshape(B * T * V, N, -1)               # (B*T*V, N, D)
-            vis.pooler_output = tuple(f + o.to(f.dtype) for f, o in zip(vis.pooler_output, offsets))
+        vis = self.visual_features(pixel_values, grid, rays)
         kwargs = {}
         if self.qk is not None:
             tok_rays = torch.zeros(B, L, 6, device=dev)
@@ -218,11 +231,3 @@ class AnyviewMeter(nn.Module):
         readout = probs[:, :, -1] if self.config.readout == "last" else probs.mean(dim=2)
         return {"logits": logits, "probs": probs, "per_view": per_view, "progress": readout @ centres,
                 "readout_probs": readout}
-
-
-class _nullcontext:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False

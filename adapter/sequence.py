@@ -107,7 +107,11 @@ def additive_mask(layout: Layout, mode: AttentionMode, *, dtype: torch.dtype = t
     Float, not bool: transformers passes a 4D mask through unchanged, and a bool mask is
     silently wrong under eager attention.
     """
-    allowed = attention_allowed(layout, mode)
+    return additive_from_allowed(attention_allowed(layout, mode), dtype=dtype)
+
+
+def additive_from_allowed(allowed: torch.Tensor, *, dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """(B, Lq, Lk) visibility -> (B, 1, Lq, Lk) additive mask (0 visible, finfo.min masked)."""
     mask = torch.zeros(allowed.shape, dtype=dtype)
     mask.masked_fill_(~allowed, torch.finfo(dtype).min)
     return mask[:, None]

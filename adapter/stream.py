@@ -13,7 +13,7 @@ from __future__ import annotations
 import torch
 
 from .model import AnyviewMeter
-from .sequence import attention_allowed, batch_layout
+from .sequence import additive_from_allowed, attention_allowed, batch_layout
 
 
 class StreamingScorer:
@@ -57,15 +57,11 @@ class StreamingScorer:
         grid = torch.tensor([[1, self.H // 16, self.W // 16]] * n_img) if n_img else None
         pos, _ = bb.get_rope_index(self.ids, mm_types, image_grid_thw=grid, attention_mask=torch.ones_like(self.ids))
         pos = pos[:, :, start:]
-        allowed = attention_allowed(layout, model.config.attention)[:, start:, :]
-        mask = torch.zeros(allowed.shape, dtype=bb.dtype).masked_fill_(~allowed, torch.finfo(bb.dtype).min)[:, None]
+        mask = additive_from_allowed(attention_allowed(layout, model.config.attention)[:, start:, :], dtype=bb.dtype)
         kwargs = {}
         if not first:
             new_grid = torch.tensor([[1, self.H // 16, self.W // 16]] * self.V)
-            vis = bb.get_image_features(model._pixels(frames).to(bb.dtype), new_grid, return_dict=True)
-            if model.ray_encoder is not None:
-                off = model.ray_encoder(rays.float()).reshape(self.V, self.N, -1)
-                vis.pooler_output = tuple(f + o.to(f.dtype) for f, o in zip(vis.pooler_output, off))
+            vis = model.visual_features(model._pixels(frames).to(bb.dtype), new_grid, rays)
             kwargs.update(mm_encoder_outputs={"image": vis}, image_grid_thw=new_grid)
             if model.qk is not None:
                 has = (kind[:, start:] == 2)

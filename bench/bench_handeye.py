@@ -57,6 +57,8 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import cpu_model  # noqa: E402
 
 from rigtools.camera import Camera  # noqa: E402
 from rigtools.robot import load_robot  # noqa: E402
@@ -313,14 +315,7 @@ def machine_info() -> dict[str, str]:
         tv, th = torch.__version__, str(torch.get_num_threads())
     except Exception:  # pragma: no cover
         tv, th = "missing", "?"
-    cpu = "?"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     return {"date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M:%S UTC"), "platform": platform.platform(),
             "cpu": cpu, "nproc": str(len(os.sched_getaffinity(0))), "torch threads": th,
             "load average at start": " ".join(f"{x:.2f}" for x in os.getloadavg()),

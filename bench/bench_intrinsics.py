@@ -67,6 +67,8 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a checkout without install
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _machine import cpu_model  # noqa: E402
 
 from rigtools.camera import Camera  # noqa: E402
 
@@ -515,16 +517,6 @@ def print_report(agg: list[dict], info: dict, cfg: Config, mrcal_note: str, comm
     print(f"\n(total benchmark time {t_total:.0f} s; 1-min load average at end {LOAD_SAMPLES[-1]:.2f}, "
           f"sampled after each session: {min(LOAD_SAMPLES):.2f}-{max(LOAD_SAMPLES):.2f}, mean "
           f"{np.mean(LOAD_SAMPLES):.2f})")
-
-
-def cpu_model() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
 
 
 def machine_info(mrcal_version: str) -> dict[str, str]:
