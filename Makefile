@@ -22,6 +22,9 @@ $(STAMP): pyproject.toml scripts/setup_system.sh
 	$(PY) -c "import torch" 2>/dev/null || $(PIP) install -q torch==2.13.0
 	$(PIP) install -q -e '.[dev]'
 	$(PIP) install -q --no-deps 'aprilgrid==0.5.0'
+	@# sapien declares opencv-python; two OpenCV builds in one venv crash: keep only the headless one.
+	$(PIP) uninstall -q -y opencv-python opencv-python-headless 2>/dev/null || true
+	$(PIP) install -q --no-deps --force-reinstall 'opencv-python-headless==4.11.0.86'
 	@# torchvision breaks transformers' imports here (no CPU build): never keep it.
 	$(PIP) uninstall -q -y torchvision 2>/dev/null || true
 	touch $(STAMP)

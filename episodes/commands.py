@@ -1,0 +1,147 @@
+"""``anyview data ...``: simulated datasets, camera batteries, real-robot imports."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from rigtools.errors import InputError
+
+GROUP_HELP = "Datasets: simulated episodes, camera batteries, real-robot imports."
+
+
+def _fractions(text: str, names: tuple[str, ...], flag: str) -> tuple[float, ...]:
+    """``a,b,c`` or ``name=a,name=b,...`` into fractions summing to 1."""
+    parts = [p.strip() for p in text.split(",") if p.strip()]
+    values = dict.fromkeys(names, 0.0)
+    try:
+        if all("=" in p for p in parts):
+            for p in parts:
+                k, v = p.split("=", 1)
+                if k not in values:
+                    raise InputError(f"unknown name '{k}' (known: {', '.join(names)})", key=flag)
+                values[k] = float(v)
+        elif len(parts) == len(names):
+            values = dict(zip(names, map(float, parts)))
+        else:
+            raise InputError(f"needs {len(names)} numbers ({','.join(names)}) or name=value pairs", key=flag)
+    except ValueError:
+        raise InputError(f"cannot read '{text}' as numbers", key=flag) from None
+    total = sum(values.values())
+    if total <= 0 or any(v < 0 for v in values.values()):
+        raise InputError("needs non-negative numbers with a positive sum", key=flag)
+    return tuple(values[k] / total for k in names)
+
+
+def cmd_sim(args: argparse.Namespace) -> int:
+    from rigtools.rig import load_rig
+
+    from .batteries import rig_groups
+    from .sim import SimSettings, generate, task_spec
+
+    task_spec(args.task)
+    rig = load_rig(args.cameras)
+    if args.episodes <= 0:
+        raise InputError(f"--episodes must be positive, got {args.episodes}")
+    if args.frames < 2:
+        raise InputError(f"--frames must be at least 2, got {args.frames}")
+    if args.only_split not in (None, "train", "val", "test"):
+        raise InputError("--only-split must be train, val or test")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a folder", source=out)
+    if out.is_dir() and not (out / "dataset.json").exists() and any(out.iterdir()):
+        raise InputError("is a non-empty folder that is not a dataset (no dataset.json); use a new --out", source=out)
+    settings = SimSettings(task=args.task, episodes=args.episodes, frames=args.frames, seed=args.seed,
+                           mix=_fractions(args.mix, ("success", "recovery", "failure"), "--mix"),
+                           split=_fractions(args.split, ("train", "val", "test"), "--split"),
+                           only_split=args.only_split, show_goal=not args.hide_goal)
+    groups = rig_groups(args.cameras, rig.cameras)
+    manifest = generate(settings, rig=rig, rig_text=Path(args.cameras).read_text(), out=out, workers=args.workers,
+                        groups=groups)
+    eps = manifest["episodes"]
+    by = {k: sum(e["kind"] == k for e in eps) for k in ("success", "recovery", "failure")}
+    print(f"wrote {len(eps)} episodes ({by['success']} success, {by['recovery']} recovery, {by['failure']} failure; "
+          f"views {', '.join(rig.cameras)}) to {out}")
+    return 0
+
+
+def cmd_cameras(args: argparse.Namespace) -> int:
+    from rigtools.io import check_output
+
+    from .batteries import battery, save_battery
+
+    out = check_output(args.out)
+    cams, groups = battery(args.kind, task=args.task, n=args.n, wrist=args.wrist, seed=args.seed)
+    save_battery(out, cams, groups)
+    print(f"wrote {len(cams)} cameras ({', '.join(f'{g}: {len(v)}' for g, v in groups.items())}) to {out}")
+    return 0
+
+
+def cmd_import_lerobot(args: argparse.Namespace) -> int:
+    from .real import import_lerobot
+
+    manifest = import_lerobot(args.dataset, rig_path=args.rig, out=args.out, camera_map=args.cameras,
+                              task=args.task, seed=args.seed, full_at=args.full_at)
+    print(f"imported {len(manifest['episodes'])} episodes to {args.out}")
+    return 0
+
+
+def cmd_import_folder(args: argparse.Namespace) -> int:
+    from .real import import_folder
+
+    manifest = import_folder(args.folder, rig_path=args.rig, out=args.out, task=args.task, seed=args.seed,
+                             full_at=args.full_at)
+    print(f"imported {len(manifest['episodes'])} episodes to {args.out}")
+    return 0
+
+
+def register(cli) -> None:
+    p = cli.command("sim", group="data", group_help=GROUP_HELP, handler=cmd_sim,
+                    help="Simulate a task on ManiSkill's CPU backend and render it from a rig's cameras.",
+                    example="anyview data sim --task PickCube-v1 --cameras rigs/train.yaml --episodes 600 "
+                            "--workers 2 --out data/pick_train")
+    p.add_argument("--task", required=True, help="PickCube-v1 | PushCube-v1 | StackCube-v1 | PegInsertionSide-v1")
+    p.add_argument("--cameras", required=True, help="rig file: its cameras are the rendered views")
+    p.add_argument("--episodes", type=int, required=True, help="number of executions")
+    p.add_argument("--frames", type=int, default=32, help="frames per episode (uniform subsample)")
+    p.add_argument("--seed", type=int, default=0, help="base seed (the same seed plans the same executions)")
+    p.add_argument("--mix", default="success=0.6,recovery=0.2,failure=0.2", help="kinds of executions")
+    p.add_argument("--split", default="train=0.7,val=0.1,test=0.2", help="split fractions (by execution)")
+    p.add_argument("--only-split", default=None, help="render only this split's executions (e.g. test, for a battery)")
+    p.add_argument("--workers", type=int, default=1, help="parallel processes")
+    p.add_argument("--hide-goal", action="store_true", help="keep the goal marker hidden as ManiSkill does")
+    p.add_argument("--out", required=True, help="dataset folder (re-run the same command to resume)")
+
+    p = cli.command("cameras", group="data", group_help=GROUP_HELP, handler=cmd_cameras,
+                    help="Write a camera battery (training cameras, the 17-camera test battery, or the canonical "
+                         "camera) as a rig file with group names.",
+                    example="anyview data cameras --kind test --task PickCube-v1 --out rigs/battery.yaml")
+    p.add_argument("--kind", choices=("train", "test", "canonical"), required=True)
+    p.add_argument("--task", default="PickCube-v1", help="picks the workspace centre and seen elevations")
+    p.add_argument("--n", type=int, default=8, help="number of training cameras")
+    p.add_argument("--wrist", action="store_true", help="add a wrist camera on panda_hand")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="rig file to write")
+
+    p = cli.command("import-lerobot", group="data", group_help=GROUP_HELP, handler=cmd_import_lerobot,
+                    help="Import a LeRobot v3 dataset (parquet + mp4, joint states) as episode folders.",
+                    example="anyview data import-lerobot --dataset ~/lerobot/franka_pick --rig rig.yaml "
+                            "--cameras observation.images.front=fixed,observation.images.wrist=wrist --out data/real")
+    p.add_argument("--dataset", required=True, help="LeRobot v3 dataset root (meta/info.json, data/, videos/)")
+    p.add_argument("--rig", required=True, help="rig file with the cameras' intrinsics and poses")
+    p.add_argument("--cameras", required=True, help="video key=rig camera pairs, comma separated")
+    p.add_argument("--task", default=None, help="instruction text (default: the dataset's task)")
+    p.add_argument("--seed", type=int, default=0, help="split seed")
+    p.add_argument("--full-at", type=float, default=0.95, help="fraction of an episode where progress reaches 1")
+    p.add_argument("--out", required=True, help="dataset folder")
+
+    p = cli.command("import-folder", group="data", group_help=GROUP_HELP, handler=cmd_import_folder,
+                    help="Import recordings stored as FOLDER/<episode>/<camera>/*.png + joints.csv.",
+                    example="anyview data import-folder --folder recordings/ --rig rig.yaml --out data/real")
+    p.add_argument("--folder", required=True, help="one sub-folder per episode")
+    p.add_argument("--rig", required=True, help="rig file; its camera names are the view folders")
+    p.add_argument("--task", required=True, help="instruction text")
+    p.add_argument("--seed", type=int, default=0, help="split seed")
+    p.add_argument("--full-at", type=float, default=0.95, help="fraction of an episode where progress reaches 1")
+    p.add_argument("--out", required=True, help="dataset folder")
