@@ -152,7 +152,8 @@ def test_clip_order(n: int, clip_type: ClipType) -> np.ndarray:
     (at 60 % go six frames back and play on to the end).
 
     Returns:
-        (n,) or, for ``recovery``, (n + 6,) frame indices.
+        (n,) or, for ``recovery``, (n + 7,) frame indices (0..at, then at - 6..n - 1: the frames
+        at - 6..at are shown twice; n + at + 1 - to in general, shorter when at < 6).
     """
     base = np.arange(n)
     if clip_type == "normal":

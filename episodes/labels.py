@@ -35,7 +35,8 @@ def covered_fraction(d: np.ndarray, *, d_done: float, d_start: float | None = No
     d = np.asarray(d, dtype=np.float64)
     d0 = float(d[0]) if d_start is None else float(d_start)
     span = max(d0 - d_done, 1e-6)
-    return np.clip((d0 - d) / span, 0.0, 1.0)
+    # d <= d_done is done even when the stage starts inside d_done (span clamped), else 0/1 flicker
+    return np.where(d <= d_done, 1.0, np.clip((d0 - d) / span, 0.0, 1.0))
 
 
 def _dist(a: np.ndarray, b: np.ndarray) -> np.ndarray:

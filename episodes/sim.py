@@ -256,7 +256,10 @@ def _recorder_class():
         def reset(self, **kwargs):
             if self.keep_state:  # a re-plan: the bundled solve() resets first; keep the world as it is
                 return None, {}
-            obs, info = self.env.reset(**kwargs)
+            # rebuild the scene: PhysX keeps contact caches across plain resets, and executions
+            # must not depend on what this process simulated before (resume == fresh run)
+            options = dict(kwargs.pop("options", None) or {}, reconfigure=True)
+            obs, info = self.env.reset(options=options, **kwargs)
             self.sim_states, self.records = [], []
             self._snap(info)
             return obs, info

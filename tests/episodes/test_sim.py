@@ -1,0 +1,186 @@
+"""A tiny simulated dataset rendered by ManiSkill on the CPU (lavapipe), checked against geometry.
+
+One module-scoped run of ``anyview data sim`` (PickCube, a fixed and a wrist camera, three
+executions of a few frames) feeds every test here.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+import yaml
+
+from rigtools.cli import main
+from rigtools.episode import read_episode
+from rigtools.rig import load_rig
+from rigtools.se3 import invert, transform_points
+
+pytest.importorskip("mani_skill")
+
+from episodes.batteries import orbit_camera, save_battery, wrist_camera  # noqa: E402
+
+FRAMES = 6
+
+
+@pytest.fixture(scope="module")
+def sim_rig(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rig")
+    front = orbit_camera("front", centre=(0.615, 0.0, 0.05), azimuth_deg=20.0, elevation_deg=35.0, radius_m=0.9,
+                         fov_deg=45.0, size_px=128)
+    cams = {"front": front, "wrist": wrist_camera(size_px=128)}
+    path = d / "rig.yaml"
+    save_battery(path, cams, {"seen": ["front"], "wrist": ["wrist"]})
+    return path
+
+
+@pytest.fixture(scope="module")
+def dataset(sim_rig, tmp_path_factory):
+    out = tmp_path_factory.mktemp("sim") / "pick"
+    argv = ["data", "sim", "--task", "PickCube-v1", "--cameras", str(sim_rig), "--episodes", "3",
+            "--frames", str(FRAMES), "--mix", "success=2,recovery=0,failure=1", "--split", "0.34,0.33,0.33",
+            "--seed", "3", "--out", str(out)]
+    assert main(argv) == 0
+    return out, argv
+
+
+def _episodes(out):
+    manifest = json.loads((out / "dataset.json").read_text())
+    return manifest, [read_episode(out / e["name"]) for e in manifest["episodes"]]
+
+
+def red_mask(img: np.ndarray) -> np.ndarray:
+    """PickCube's cube is pure red ([1, 0, 0]); shading keeps red far above green and blue."""
+    r, g, b = (img[..., i].astype(int) for i in range(3))
+    return (r > 60) & (r > 2.5 * g) & (r > 2.5 * b)
+
+
+def test_manifest_counts_and_kinds(dataset):
+    out, _ = dataset
+    manifest, eps = _episodes(out)
+    assert [e["kind"] for e in manifest["episodes"]].count("success") == 2
+    assert [e["kind"] for e in manifest["episodes"]].count("failure") == 1
+    for entry, ep in zip(manifest["episodes"], eps):
+        assert ep.outcome == entry["kind"]
+        assert ep.views == ["front", "wrist"]
+        assert (ep.progress is None) == (entry["kind"] == "failure")
+        assert ep.joints["names"][:7] == [f"panda_joint{i}" for i in range(1, 8)]
+        assert np.asarray(ep.joints["values"]).shape == (ep.T, 9)
+        assert np.asarray(ep.state["obj_pos"]).shape == (ep.T, 3)
+        assert ep.meta["groups"] == {"front": "seen", "wrist": "wrist"}
+        assert 2 <= ep.T <= FRAMES
+        assert ep.frames("front").shape == (ep.T, 128, 128, 3)
+
+
+def test_object_projects_onto_the_cube(dataset):
+    """The recorded obj_pos through the recorded fixed camera lands on the red cube's pixels.
+
+    Checked on frames where the gripper is more than 8 cm from the cube (nothing occludes it);
+    later frames hide the cube between the fingers and inside the goal sphere.
+    """
+    out, _ = dataset
+    _, eps = _episodes(out)
+    checked = 0
+    for ep in eps:
+        view = ep.cameras["front"]
+        frames = ep.frames("front")
+        p_world = np.asarray(ep.state["obj_pos"])                       # (T, 3)
+        tcp = np.asarray(ep.state["tcp_pos"])
+        for t in range(ep.T):
+            p_cam = transform_points(invert(view.T_world_cam[t]), p_world[t][None])[0]
+            u, v = view.camera.project(p_cam)
+            assert 0 <= u < 128 and 0 <= v < 128
+            if np.linalg.norm(tcp[t] - p_world[t]) < 0.08:
+                continue
+            ys, xs = np.nonzero(red_mask(frames[t]))
+            assert len(xs) >= 10, f"{ep.path.name} frame {t}: no cube pixels"
+            d = np.min(np.hypot(xs - u, ys - v))
+            assert d <= 1.0, f"{ep.path.name} frame {t}: projection {u:.1f},{v:.1f} is {d:.1f} px off the cube"
+            # and near the silhouette's centroid (a 4 cm cube is ~7 px wide here)
+            assert np.hypot(xs.mean() - u, ys.mean() - v) < 2.0
+            checked += 1
+    assert checked >= 3
+
+
+def test_wrist_pose_is_fk_through_the_mount(dataset, sim_rig):
+    out, _ = dataset
+    rig = load_rig(sim_rig)
+    _, eps = _episodes(out)
+    for ep in eps:
+        q = np.asarray(ep.joints["values"])[:, :7]
+        T_fk = rig.T_world_cam("wrist", q)                                  # (T, 4, 4)
+        T_sim = ep.cameras["wrist"].T_world_cam
+        # ManiSkill computes poses in float32: agreement to ~1e-6 m / rad
+        assert np.abs(T_fk - T_sim).max() < 2e-5
+        fixed = ep.cameras["front"].T_world_cam
+        assert np.abs(fixed - rig.T_world_cam("front")).max() < 2e-5
+
+
+def test_labels_monotone_on_successes(dataset):
+    out, _ = dataset
+    _, eps = _episodes(out)
+    for ep in eps:
+        if ep.outcome == "success":
+            assert np.all(np.diff(ep.progress) >= 0)
+            assert ep.progress[0] < 0.2 and ep.progress[-1] == 1.0
+            assert np.asarray(ep.state["success"])[-1] == 1
+
+
+def test_splits_never_share_an_execution(dataset):
+    out, _ = dataset
+    manifest, eps = _episodes(out)
+    by_exec: dict[str, set] = {}
+    for entry, ep in zip(manifest["episodes"], eps):
+        by_exec.setdefault(entry["execution"], set()).add(entry["split"])
+        assert ep.meta["split"] == entry["split"]
+    assert all(len(s) == 1 for s in by_exec.values())
+    assert len(by_exec) == 3
+
+
+def test_resume_regenerates_only_what_is_missing(dataset):
+    out, argv = dataset
+    manifest, _ = _episodes(out)
+    names = [e["name"] for e in manifest["episodes"]]
+    kept = (out / names[0] / "episode.json").stat().st_mtime_ns
+    before = json.loads((out / names[1] / "episode.json").read_text())
+    shutil.rmtree(out / names[1])                                            # an interrupted run
+    assert main(argv) == 0
+    assert (out / names[0] / "episode.json").stat().st_mtime_ns == kept     # untouched
+    after = json.loads((out / names[1] / "episode.json").read_text())
+    assert after == before                                                   # same seed, same execution
+    assert not [p for p in out.iterdir() if p.name.startswith(".")]          # no temporary left behind
+
+
+def test_other_settings_refuse_the_folder(dataset, capsys):
+    out, argv = dataset
+    argv = list(argv)
+    argv[argv.index("--seed") + 1] = "4"
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other settings" in err[0] and "seed" in err[0]
+
+
+def test_unknown_task_and_bad_rig_exit_2(sim_rig, tmp_path, capsys):
+    assert main(["data", "sim", "--task", "PickSphere-v9", "--cameras", str(sim_rig), "--episodes", "1",
+                 "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "PickSphere-v9" in err[0] and "PickCube-v1" in err[0]
+    bad = yaml.safe_load(sim_rig.read_text())
+    good_value = bad["cameras"]["front"]["T_world_cam"][0][0]
+    bad["cameras"]["front"]["T_world_cam"][0][0] = 2.0                       # not a rotation
+    bad_path = tmp_path / "bad.yaml"
+    bad_path.write_text(yaml.safe_dump(bad))
+    assert main(["data", "sim", "--task", "PickCube-v1", "--cameras", str(bad_path), "--episodes", "1",
+                 "--out", str(tmp_path / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.yaml" in err[0] and "front" in err[0] and "T_world_cam" in err[0]
+    bad["cameras"]["front"]["T_world_cam"][0][0] = good_value
+    bad["cameras"]["wrist"]["mount"] = "panda_link99"
+    bad_path.write_text(yaml.safe_dump(bad))
+    assert main(["data", "sim", "--task", "PickCube-v1", "--cameras", str(bad_path), "--episodes", "1",
+                 "--out", str(tmp_path / "c")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "panda_link99" in err[0]
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
