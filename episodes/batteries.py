@@ -105,8 +105,8 @@ def _sign(rng) -> float:
     return 1.0 if rng.random() < 0.5 else -1.0
 
 
-def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 8, wrist: bool = False, seed: int = 0,
-            config: BatteryConfig = BatteryConfig()) -> tuple[dict[str, RigCamera], dict[str, list[str]]]:
+def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 16, wrist: bool = False, seed: int = 0,
+            canonical: bool = False, config: BatteryConfig = BatteryConfig()) -> tuple[dict[str, RigCamera], dict[str, list[str]]]:
     """Cameras and groups of a battery.
 
     Args:
@@ -114,6 +114,7 @@ def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 8, wrist: 
         task: picks the workspace centre and the seen elevations.
         n: number of training cameras.
         wrist: add the wrist camera (group ``wrist``).
+        canonical: add the canonical camera to a ``train`` battery (the test battery always has it).
 
     Returns:
         cameras: name -> RigCamera; groups: group -> camera names.
@@ -134,7 +135,7 @@ def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 8, wrist: 
                                   meta={"group": group}, **kw)
         groups.setdefault(group, []).append(name)
 
-    def canonical():
+    def add_canonical():
         add("canonical", "canonical", azimuth_deg=0.0, elevation_deg=30.0, radius_m=1.05,
             fov_deg=float(np.mean(config.fov_deg)))
 
@@ -144,6 +145,8 @@ def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 8, wrist: 
         for i in range(n):
             add("train", f"train{i:02d}", azimuth_deg=_u(rng, config.azimuth_deg),
                 elevation_deg=_u(rng, config.elevation_deg), fov_deg=_u(rng, config.fov_deg))
+        if canonical:
+            add_canonical()
     elif kind == "test":
         for i in range(4):
             add("seen-azimuth", f"seen{i}", azimuth_deg=_u(rng, (az_lo + 10, az_hi - 10)),
@@ -157,9 +160,9 @@ def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 8, wrist: 
         for i in range(4):
             add("changed-fov", f"fov{i}", azimuth_deg=_u(rng, (az_lo + 10, az_hi - 10)),
                 elevation_deg=_u(rng, seen_el), fov_deg=_u(rng, config.changed_fov_deg))
-        canonical()
+        add_canonical()
     elif kind == "canonical":
-        canonical()
+        add_canonical()
     else:
         raise InputError(f"unknown battery kind '{kind}' (known: train, test, canonical)", key="--kind")
     if wrist:

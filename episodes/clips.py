@@ -152,8 +152,8 @@ def test_clip_order(n: int, clip_type: ClipType) -> np.ndarray:
     (at 60 % go six frames back and play on to the end).
 
     Returns:
-        (n,) or, for ``recovery``, (n + 7,) frame indices (0..at, then at - 6..n - 1: the frames
-        at - 6..at are shown twice; n + at + 1 - to in general, shorter when at < 6).
+        (n,) or, for ``recovery``, frame indices ``0..at`` then ``at-6..n-1`` ((n + 7,) once
+        at >= 6: frames at-6..at are shown twice).
     """
     base = np.arange(n)
     if clip_type == "normal":

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from rigtools.errors import InputError
@@ -33,6 +34,11 @@ def _fractions(text: str, names: tuple[str, ...], flag: str) -> tuple[float, ...
     return tuple(values[k] / total for k in names)
 
 
+def _show_progress() -> bool:
+    """Progress bars only on a terminal: piped or captured, stderr carries just the one-line error."""
+    return sys.stderr.isatty()
+
+
 def cmd_sim(args: argparse.Namespace) -> int:
     from rigtools.rig import load_rig
 
@@ -55,7 +61,10 @@ def cmd_sim(args: argparse.Namespace) -> int:
     settings = SimSettings(task=args.task, episodes=args.episodes, frames=args.frames, seed=args.seed,
                            mix=_fractions(args.mix, ("success", "recovery", "failure"), "--mix"),
                            split=_fractions(args.split, ("train", "val", "test"), "--split"),
-                           only_split=args.only_split, show_goal=not args.hide_goal)
+                           only_split=args.only_split, show_goal=not args.hide_goal,
+                           views_per_episode=args.views_per_episode)
+    if args.views_per_episode is not None and args.views_per_episode <= 0:
+        raise InputError(f"--views-per-episode must be positive, got {args.views_per_episode}")
     groups = rig_groups(args.cameras, rig.cameras)
     manifest = generate(settings, rig=rig, rig_text=Path(args.cameras).read_text(), out=out, workers=args.workers,
                         groups=groups)
@@ -72,7 +81,8 @@ def cmd_cameras(args: argparse.Namespace) -> int:
     from .batteries import battery, save_battery
 
     out = check_output(args.out)
-    cams, groups = battery(args.kind, task=args.task, n=args.n, wrist=args.wrist, seed=args.seed)
+    cams, groups = battery(args.kind, task=args.task, n=args.n, wrist=args.wrist, seed=args.seed,
+                           canonical=args.canonical)
     save_battery(out, cams, groups)
     print(f"wrote {len(cams)} cameras ({', '.join(f'{g}: {len(v)}' for g, v in groups.items())}) to {out}")
     return 0
@@ -82,7 +92,7 @@ def cmd_import_lerobot(args: argparse.Namespace) -> int:
     from .real import import_lerobot
 
     manifest = import_lerobot(args.dataset, rig_path=args.rig, out=args.out, camera_map=args.cameras,
-                              task=args.task, seed=args.seed, full_at=args.full_at)
+                              task=args.task, seed=args.seed, full_at=args.full_at, progress=_show_progress())
     print(f"imported {len(manifest['episodes'])} episodes to {args.out}")
     return 0
 
@@ -91,7 +101,7 @@ def cmd_import_folder(args: argparse.Namespace) -> int:
     from .real import import_folder
 
     manifest = import_folder(args.folder, rig_path=args.rig, out=args.out, task=args.task, seed=args.seed,
-                             full_at=args.full_at)
+                             full_at=args.full_at, progress=_show_progress())
     print(f"imported {len(manifest['episodes'])} episodes to {args.out}")
     return 0
 
@@ -109,6 +119,9 @@ def register(cli) -> None:
     p.add_argument("--mix", default="success=0.6,recovery=0.2,failure=0.2", help="kinds of executions")
     p.add_argument("--split", default="train=0.7,val=0.1,test=0.2", help="split fractions (by execution)")
     p.add_argument("--only-split", default=None, help="render only this split's executions (e.g. test, for a battery)")
+    p.add_argument("--views-per-episode", type=int, default=None,
+                   help="render each execution from this many rig cameras drawn at random (plus the canonical "
+                        "group); default all")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument("--hide-goal", action="store_true", help="keep the goal marker hidden as ManiSkill does")
     p.add_argument("--out", required=True, help="dataset folder (re-run the same command to resume)")
@@ -119,8 +132,9 @@ def register(cli) -> None:
                     example="anyview data cameras --kind test --task PickCube-v1 --out rigs/battery.yaml")
     p.add_argument("--kind", choices=("train", "test", "canonical"), required=True)
     p.add_argument("--task", default="PickCube-v1", help="picks the workspace centre and seen elevations")
-    p.add_argument("--n", type=int, default=8, help="number of training cameras")
+    p.add_argument("--n", type=int, default=16, help="number of training cameras")
     p.add_argument("--wrist", action="store_true", help="add a wrist camera on panda_hand")
+    p.add_argument("--canonical", action="store_true", help="add the canonical camera to a training battery")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="rig file to write")
 

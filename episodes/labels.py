@@ -5,7 +5,7 @@ weight, the active one the fraction of its distance already covered. Distances a
 the world frame from the state recorded at every control step of the execution:
 
 - PickCube-v1: reach the cube (0.3), grasp it (0.1), carry it to the goal (0.6).
-- PushCube-v1: reach behind the cube (0.3), push it to the goal region (0.7).
+- PushCube-v1: reach the push point behind the cube (0.3), push it into the goal region (0.7).
 - StackCube-v1: reach cube A (0.25), grasp it (0.1), carry it onto cube B (0.55), release (0.1).
 - PegInsertionSide-v1: reach the peg (0.25), grasp it (0.1), bring its head into the hole (0.65).
 
@@ -24,6 +24,7 @@ from typing import Callable
 import numpy as np
 
 State = dict[str, np.ndarray]
+PUSH_BEHIND_M = 0.05   # PushCube: the bundled planner's push starts this far behind the cube (-x)
 
 
 def covered_fraction(d: np.ndarray, *, d_done: float, d_start: float | None = None) -> np.ndarray:
@@ -71,11 +72,13 @@ def pick_cube(state: State) -> np.ndarray:
 
 
 def push_cube(state: State) -> np.ndarray:
-    """Reach behind the cube 0.3, then push its centre (xy) into the 0.1 m goal region 0.7."""
+    """Reach the push point 5 cm behind the cube (-x, where the bundled planner starts its push)
+    0.3, then push the cube's centre (xy) into the 0.1 m goal region 0.7."""
     obj, goal, tcp = (np.asarray(state[k], float) for k in ("obj_pos", "goal_pos", "tcp_pos"))
     moved = _dist(obj[:, :2], obj[:1, :2]) > 0.005
     moved = np.maximum.accumulate(moved)
-    f_reach = covered_fraction(_dist(tcp[:, :2], obj[:, :2]), d_done=0.045)
+    push_point = obj - np.array([PUSH_BEHIND_M, 0.0, 0.0])
+    f_reach = covered_fraction(_dist(tcp, push_point), d_done=0.01)
     f_push = covered_fraction(_dist(obj[:, :2], goal[:, :2]), d_done=0.1)
     return np.where(moved, 0.3 + 0.7 * f_push, 0.3 * f_reach)
 

@@ -15,7 +15,10 @@ concatenated).
 
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -61,9 +64,26 @@ def _check_out(out: Path, sources: list[Path]) -> None:
     for s in sources:
         if out.resolve() == s.resolve() or s.resolve() in out.resolve().parents:
             raise InputError("must not be inside the recording it imports", source=out)
-    if out.exists() and (not out.is_dir() or (any(out.iterdir()) and not (out / "dataset.json").exists())):
-        raise InputError("exists and is not an empty folder or a dataset", source=out)
-    out.mkdir(parents=True, exist_ok=True)
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise InputError("exists and is not an empty folder; use a new --out", source=out)
+    if not out.parent.is_dir():
+        raise InputError("output folder's parent does not exist", source=out.parent)
+
+
+@contextlib.contextmanager
+def _staged(out: Path):
+    """Import into a hidden folder beside ``out``; it becomes ``out`` only when the import completes."""
+    tmp = out.parent / f".{out.name}.importing-{os.getpid()}"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir()
+    try:
+        yield tmp
+        if out.exists():
+            out.rmdir()  # checked empty by _check_out
+        os.replace(tmp, out)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
 
 
 def _manifest(out: Path, kind: str, entries: list[dict], settings: dict) -> dict:
@@ -197,58 +217,60 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
             tasks_text[int(i)] = str(name)
     need_joints = any(rig.camera(v).is_mounted for v in pairs.values())
     joint_idx, joint_how = _state_joint_columns(info, info_path) if need_joints else (None, "")
-    data_cache: dict[Path, dict] = {}
-    entries = []
-    n_eps = len(eps["episode_index"])
-    for row in tqdm(range(n_eps), desc="import lerobot", unit="ep", disable=not progress):
-        ep = int(eps["episode_index"][row])
-        name = f"episode-{ep:06d}"
-        chunk, file = int(eps["data/chunk_index"][row]), int(eps["data/file_index"][row])
-        data_path = root / info["data_path"].format(chunk_index=chunk, file_index=file)
-        if data_path not in data_cache:
-            if not data_path.is_file():
-                raise InputError("data file is missing", source=data_path)
-            data_cache = {data_path: _read_parquet(data_path)}
-        data = data_cache[data_path]
-        rows = [i for i, e in enumerate(data["episode_index"]) if int(e) == ep]
-        rows.sort(key=lambda i: int(data["frame_index"][i]))
-        n = len(rows)
-        if n == 0:
-            raise InputError(f"episode {ep} has no rows", source=data_path)
-        keep = np.arange(n) if not frames or frames >= n else np.unique(uniform_indices(n, frames))
-        t_s = np.asarray([float(data["timestamp"][rows[i]]) for i in keep])
-        q = None
-        if need_joints:
-            state = np.asarray([data["observation.state"][rows[i]] for i in keep], dtype=np.float64)
-            q = state[:, joint_idx]
-        images, poses = {}, {}
-        for key, view in pairs.items():
-            vchunk = int(eps[f"videos/{key}/chunk_index"][row])
-            vfile = int(eps[f"videos/{key}/file_index"][row])
-            start = float(eps[f"videos/{key}/from_timestamp"][row])
-            vpath = root / info["video_path"].format(video_key=key, chunk_index=vchunk, file_index=vfile)
-            imgs = _video_frames(vpath, start, n, fps)[keep]
-            cam = rig.camera(view).camera
-            if (imgs.shape[2], imgs.shape[1]) != (cam.width, cam.height):
-                raise InputError(f"frames are {imgs.shape[2]}x{imgs.shape[1]}, rig camera '{view}' is "
-                                 f"{cam.width}x{cam.height}", source=vpath)
-            images[view] = imgs
-            poses[view] = _camera_poses(rig, view, q, len(keep), source=data_path)
-        text = task
-        if text is None:
-            ep_tasks = eps.get("tasks", [None] * n_eps)[row]
-            text = ep_tasks[0] if isinstance(ep_tasks, list) and ep_tasks else (ep_tasks or tasks_text.get(0, ""))
-        execution = f"lerobot:{root.name}:{ep}"
-        split = split_of(execution, fractions=REAL_SPLIT, seed=seed)
-        record = _record(task=str(text), views=list(pairs.values()), t_s=t_s, rig=rig, poses=poses, q=q,
-                         full_at=full_at, split=split, execution=execution,
-                         meta={"source": str(root), "lerobot_episode": ep, "joints_from": joint_how,
-                               "frames_kept": keep.tolist(), "frames_total": n})
-        write_episode_folder(out / name, record, images)
-        entries.append({"name": name, "kind": "demo", "outcome": "demo", "split": split, "execution": execution,
-                        "labeled": True})
-    return _manifest(out, "real", entries, {"source": str(root), "rig": str(rig_path), "cameras": pairs,
-                                            "seed": seed, "full_at": full_at, "split": list(REAL_SPLIT)})
+    with _staged(out) as stage:
+        data_cache: dict[Path, dict] = {}
+        entries = []
+        n_eps = len(eps["episode_index"])
+        for row in tqdm(range(n_eps), desc="import lerobot", unit="ep", disable=not progress):
+            ep = int(eps["episode_index"][row])
+            name = f"episode-{ep:06d}"
+            chunk, file = int(eps["data/chunk_index"][row]), int(eps["data/file_index"][row])
+            data_path = root / info["data_path"].format(chunk_index=chunk, file_index=file)
+            if data_path not in data_cache:
+                if not data_path.is_file():
+                    raise InputError("data file is missing", source=data_path)
+                data_cache = {data_path: _read_parquet(data_path)}
+            data = data_cache[data_path]
+            rows = [i for i, e in enumerate(data["episode_index"]) if int(e) == ep]
+            rows.sort(key=lambda i: int(data["frame_index"][i]))
+            n = len(rows)
+            if n == 0:
+                raise InputError(f"episode {ep} has no rows", source=data_path)
+            keep = np.arange(n) if not frames or frames >= n else np.unique(uniform_indices(n, frames))
+            t_s = np.asarray([float(data["timestamp"][rows[i]]) for i in keep])
+            q = None
+            if need_joints:
+                state = np.asarray([data["observation.state"][rows[i]] for i in keep], dtype=np.float64)
+                q = state[:, joint_idx]
+            images, poses = {}, {}
+            for key, view in pairs.items():
+                vchunk = int(eps[f"videos/{key}/chunk_index"][row])
+                vfile = int(eps[f"videos/{key}/file_index"][row])
+                start = float(eps[f"videos/{key}/from_timestamp"][row])
+                vpath = root / info["video_path"].format(video_key=key, chunk_index=vchunk, file_index=vfile)
+                imgs = _video_frames(vpath, start, n, fps)[keep]
+                cam = rig.camera(view).camera
+                if (imgs.shape[2], imgs.shape[1]) != (cam.width, cam.height):
+                    raise InputError(f"frames are {imgs.shape[2]}x{imgs.shape[1]}, rig camera '{view}' is "
+                                     f"{cam.width}x{cam.height}", source=vpath)
+                images[view] = imgs
+                poses[view] = _camera_poses(rig, view, q, len(keep), source=data_path)
+            text = task
+            if text is None:
+                ep_tasks = eps.get("tasks", [None] * n_eps)[row]
+                text = ep_tasks[0] if isinstance(ep_tasks, list) and ep_tasks else (ep_tasks or tasks_text.get(0, ""))
+            execution = f"lerobot:{root.name}:{ep}"
+            split = split_of(execution, fractions=REAL_SPLIT, seed=seed)
+            record = _record(task=str(text), views=list(pairs.values()), t_s=t_s, rig=rig, poses=poses, q=q,
+                             full_at=full_at, split=split, execution=execution,
+                             meta={"source": str(root), "lerobot_episode": ep, "joints_from": joint_how,
+                                   "frames_kept": keep.tolist(), "frames_total": n})
+            write_episode_folder(stage / name, record, images)
+            entries.append({"name": name, "kind": "demo", "outcome": "demo", "split": split, "execution": execution,
+                            "labeled": True})
+        manifest = _manifest(stage, "real", entries, {"source": str(root), "rig": str(rig_path), "cameras": pairs,
+                                                      "seed": seed, "full_at": full_at, "split": list(REAL_SPLIT)})
+    return manifest
 
 
 # ---- plain folders ------------------------------------------------------------------------------
@@ -274,44 +296,46 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
     episodes = sorted(p for p in root.iterdir() if p.is_dir())
     if not episodes:
         raise InputError("has no episode sub-folders", source=root)
-    entries = []
-    for ep in tqdm(episodes, desc="import folder", unit="ep", disable=not progress):
-        views = [v for v in rig.cameras if (ep / v).is_dir()]
-        if not views:
-            raise InputError(f"has no folder named like a rig camera ({', '.join(rig.cameras)})", source=ep)
-        images = {}
-        for v in views:
-            files = sorted(p for p in (ep / v).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
-            imgs = []
-            for f in files:
-                img = cv2.imread(str(f), cv2.IMREAD_COLOR)
-                if img is None:
-                    raise InputError("cannot read the image", source=f)
-                imgs.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-            if not imgs:
-                raise InputError("has no frames", source=ep / v)
-            images[v] = np.stack(imgs)
-        counts = {v: len(x) for v, x in images.items()}
-        if len(set(counts.values())) != 1:
-            raise InputError(f"views have different frame counts {counts}", source=ep)
-        n = next(iter(counts.values()))
-        q, t_s = None, None
-        log_path = ep / "joints.csv"
-        if log_path.is_file():
-            robot = rig.robot()
-            log = read_joint_table(log_path, joint_names=PANDA_JOINTS, limits=robot.joint_limits("panda_link8"))
-            if len(log) != n:
-                raise InputError(f"has {len(log)} rows, the views have {n} frames", source=log_path)
-            q, t_s = log.q, log.t_s
-        if t_s is None:
-            raise InputError("is missing (it gives the frame times and joint positions)", source=log_path)
-        poses = {v: _camera_poses(rig, v, q, n, source=log_path) for v in views}
-        execution = f"folder:{root.name}:{ep.name}"
-        split = split_of(execution, fractions=REAL_SPLIT, seed=seed)
-        record = _record(task=task, views=views, t_s=t_s, rig=rig, poses=poses, q=q, full_at=full_at, split=split,
-                         execution=execution, meta={"source": str(ep)})
-        write_episode_folder(out / ep.name, record, images)
-        entries.append({"name": ep.name, "kind": "demo", "outcome": "demo", "split": split, "execution": execution,
-                        "labeled": True})
-    return _manifest(out, "real", entries, {"source": str(root), "rig": str(rig_path), "seed": seed,
-                                            "full_at": full_at, "split": list(REAL_SPLIT)})
+    with _staged(out) as stage:
+        entries = []
+        for ep in tqdm(episodes, desc="import folder", unit="ep", disable=not progress):
+            views = [v for v in rig.cameras if (ep / v).is_dir()]
+            if not views:
+                raise InputError(f"has no folder named like a rig camera ({', '.join(rig.cameras)})", source=ep)
+            images = {}
+            for v in views:
+                files = sorted(p for p in (ep / v).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+                imgs = []
+                for f in files:
+                    img = cv2.imread(str(f), cv2.IMREAD_COLOR)
+                    if img is None:
+                        raise InputError("cannot read the image", source=f)
+                    imgs.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+                if not imgs:
+                    raise InputError("has no frames", source=ep / v)
+                images[v] = np.stack(imgs)
+            counts = {v: len(x) for v, x in images.items()}
+            if len(set(counts.values())) != 1:
+                raise InputError(f"views have different frame counts {counts}", source=ep)
+            n = next(iter(counts.values()))
+            q, t_s = None, None
+            log_path = ep / "joints.csv"
+            if log_path.is_file():
+                robot = rig.robot()
+                log = read_joint_table(log_path, joint_names=PANDA_JOINTS, limits=robot.joint_limits("panda_link8"))
+                if len(log) != n:
+                    raise InputError(f"has {len(log)} rows, the views have {n} frames", source=log_path)
+                q, t_s = log.q, log.t_s
+            if t_s is None:
+                raise InputError("is missing (it gives the frame times and joint positions)", source=log_path)
+            poses = {v: _camera_poses(rig, v, q, n, source=log_path) for v in views}
+            execution = f"folder:{root.name}:{ep.name}"
+            split = split_of(execution, fractions=REAL_SPLIT, seed=seed)
+            record = _record(task=task, views=views, t_s=t_s, rig=rig, poses=poses, q=q, full_at=full_at, split=split,
+                             execution=execution, meta={"source": str(ep)})
+            write_episode_folder(stage / ep.name, record, images)
+            entries.append({"name": ep.name, "kind": "demo", "outcome": "demo", "split": split, "execution": execution,
+                            "labeled": True})
+        manifest = _manifest(stage, "real", entries, {"source": str(root), "rig": str(rig_path), "seed": seed,
+                                                      "full_at": full_at, "split": list(REAL_SPLIT)})
+    return manifest

@@ -226,8 +226,10 @@ def make_env(spec: TaskSpec, *, cameras: list[SimCamera] | None, show_goal: bool
 
     AnyviewTask.__name__ = f"Anyview{base.__name__}"
     obs_mode = "rgb" if cams else "state"
+    # robot_uids="panda": StackCube / PegInsertionSide default to panda_wristcam, whose camera and
+    # its mesh would render beside the rig's cameras (and show up in their images)
     return AnyviewTask(obs_mode=obs_mode, sim_backend="cpu", render_backend="cpu", control_mode="pd_joint_pos",
-                       num_envs=1)
+                       num_envs=1, robot_uids="panda")
 
 
 def _clone_state(state):
@@ -413,7 +415,7 @@ def frame_indices(n_steps: int, frames: int) -> np.ndarray:
 
 
 def render_frames(env, execution: Execution, indices: np.ndarray, cameras: list[SimCamera]):
-    """Re-set the chosen states into a camera env and render.
+    """Re-set the chosen states into a camera env and render ``cameras`` (a subset of its sensors).
 
     Returns:
         images: {view: (F, H, W, 3) uint8 RGB}; T_world_cam: {view: (F, 4, 4)} as the simulator placed it.
@@ -428,15 +430,22 @@ def render_frames(env, execution: Execution, indices: np.ndarray, cameras: list[
     warps = {c.name: lens_warp_maps(c.camera) for c in cameras}
     images = {c.name: [] for c in cameras}
     poses = {c.name: [] for c in cameras}
+    sensors = u.scene.sensors
     for i in indices:
         u.set_state_dict(execution.sim_states[int(i)])
-        obs = u.get_obs()
+        # render only the chosen views (ManiSkill's get_obs would capture every sensor of the rig)
+        for obj in u._hidden_objects:
+            obj.hide_visual()
+        u.scene.update_render(update_sensors=True, update_human_render_cameras=False)
         for c in cameras:
-            img = obs["sensor_data"][c.name]["rgb"][0].cpu().numpy()
+            sensors[c.name].capture()
+        for c in cameras:
+            img = sensors[c.name].get_obs(rgb=True, depth=False, position=False, segmentation=False)["rgb"]
+            img = img[0].cpu().numpy()
             if warps[c.name] is not None:
                 img = cv2.remap(img, *warps[c.name], interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
             images[c.name].append(img)
-            poses[c.name].append(T_world_cam_from_extrinsic_cv(_np(obs["sensor_param"][c.name]["extrinsic_cv"])[0],
+            poses[c.name].append(T_world_cam_from_extrinsic_cv(_np(sensors[c.name].get_params()["extrinsic_cv"])[0],
                                                                T_sim_world))
     return {k: np.stack(v) for k, v in images.items()}, {k: np.stack(v) for k, v in poses.items()}
 
@@ -516,6 +525,8 @@ class SimSettings:
         split: fractions of train / val / test executions (stratified by kind).
         only_split: render only executions of this split (e.g. the test battery), or None.
         show_goal: show the goal marker a task hides from sensor cameras (PickCube).
+        views_per_episode: render each execution from this many of the rig's cameras, drawn per
+            execution (cameras of the group ``canonical`` always added), or all of them (None).
     """
 
     task: str
@@ -526,6 +537,19 @@ class SimSettings:
     split: tuple[float, float, float] = (0.7, 0.1, 0.2)
     only_split: str | None = None
     show_goal: bool = True
+    views_per_episode: int | None = None
+
+
+def episode_views(settings: SimSettings, index: int, cameras: list[SimCamera], groups: dict[str, str]) -> list[SimCamera]:
+    """The cameras execution ``index`` is rendered from (rig order kept)."""
+    k = settings.views_per_episode
+    if k is None:
+        return list(cameras)
+    fixed = [c.name for c in cameras if groups.get(c.name) == "canonical"]
+    pool = [c.name for c in cameras if c.name not in fixed]
+    rng = np.random.default_rng([settings.seed, index, 1])
+    chosen = set(fixed) | {pool[i] for i in rng.choice(len(pool), size=min(k, len(pool)), replace=False)}
+    return [c for c in cameras if c.name in chosen]
 
 
 def planned_executions(settings: SimSettings) -> list[dict]:
@@ -564,6 +588,7 @@ def _make_one(job: tuple[dict, SimSettings, str, dict, dict]) -> str:
     rng = np.random.default_rng([settings.seed, item["index"]])
     execution = plan_execution(spec, _WORKER["plan_env"], kind=item["kind"], rng=rng)
     indices = frame_indices(execution.n, settings.frames)
+    cameras = episode_views(settings, item["index"], cameras, groups)
     images, poses = render_frames(_WORKER["render_env"], execution, indices, cameras)
     m = dict(meta, split=item["split"], execution=item["execution"], kind=item["kind"], seed=settings.seed,
              index=item["index"])

@@ -61,4 +61,5 @@ def T_world_cam_from_extrinsic_cv(extrinsic_cv: np.ndarray, T_sim_world: np.ndar
 
 def points_world_from_sim(p_sim: np.ndarray, T_sim_world: np.ndarray) -> np.ndarray:
     """(..., 3) scene-frame points to the world (robot base) frame."""
-    return transform_points(invert(T_sim_world), p_sim)
+    p = np.asarray(p_sim, dtype=np.float64)
+    return transform_points(invert(T_sim_world), p.reshape(-1, 3)).reshape(p.shape)  # (3,) too

@@ -74,14 +74,24 @@ def test_pick_cube_ignores_grasp_reported_at_reset():
 
 def test_push_cube_hand_values():
     n = 6
-    # cube centre xy; its z and the TCP's z change to show that only xy counts
+    # the push point is 5 cm behind the cube (-x); "moved" and the goal distance count the cube's xy only
     obj = np.array([[0, 0, 0.02], [0, 0, 0.02], [0, 0, 0.03], [0.1, 0, 0.02], [0, 0, 0.02], [0.22, 0, 0.02]])
-    tcp = np.array([[-0.145, 0, 0.5], [-0.095, 0, 0.3], [-0.045, 0, 0.02], [0.055, 0, 0.02], [0.5, 0.5, 0.5],
+    tcp = np.array([[-0.05, 0, 0.12], [-0.05, 0, 0.075], [-0.05, 0, 0.03], [0.055, 0, 0.02], [0.5, 0.5, 0.5],
                     [0.175, 0, 0.02]])
     s = {"tcp_pos": tcp, "obj_pos": obj, "goal_pos": const([0.3, 0, 0], n), "success": np.zeros(n, bool)}
-    # reach: xy 0.145 -> 0.045 (span 0.1) weight 0.3; push: 0.3 -> 0.1 (span 0.2) weight 0.7.
+    # reach: 0.1 -> 0.01 m of the push point (span 0.09) weight 0.3; push: xy 0.3 -> 0.1 (span 0.2) weight 0.7.
+    # t=2: the cube's z changed but not its xy: not moved yet, and the push point follows the cube.
     # t=4: the cube is back where it started and the TCP far away, but it has moved once: push stage.
     close(push_cube(s), [0.0, 0.15, 0.3, 0.3 + 0.7 * 0.5, 0.3, 1.0])
+
+
+def test_push_cube_reach_is_behind_the_cube_not_onto_it():
+    n = 2
+    obj = const([0, 0, 0.02], n)
+    # from 0.1 m above the push point to right on top of the cube: further from the push point, no progress
+    tcp = np.array([[-0.05, 0, 0.12], [0, 0, 0.12]])
+    s = {"tcp_pos": tcp, "obj_pos": obj, "goal_pos": const([0.3, 0, 0], n), "success": np.zeros(n, bool)}
+    close(push_cube(s), [0.0, 0.0])
 
 
 def test_stack_cube_hand_values():

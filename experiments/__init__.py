@@ -1,0 +1,1 @@
+"""Training, evaluation against the paper's baselines, and calibration-error sweeps."""

@@ -1,0 +1,86 @@
+"""Progress metrics of the paper (pure numpy): MAE, Kendall tau_a, cross-view spread, bootstrap.
+
+- MAE: mean absolute error over the labeled steps of a clip, averaged over clips.
+- tau_a: Kendall's tau_a of predictions against labels within a clip, ``(C - D) / (T (T-1) / 2)``
+  with C and D the concordant and discordant pairs; a pair tied in either sequence counts as
+  neither, so ties pull tau_a toward 0 (normalised by all time-step pairs, as in the paper).
+- sigma_view: for one state (episode, step) seen by several cameras, the standard deviation of
+  the predictions across cameras (population, ddof 0), averaged over states.
+- Paired trajectory bootstrap: resample episodes (all their clips together) with replacement,
+  recompute both methods' metric on the same resample, percentile interval of the difference.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+
+def clip_mae(pred: np.ndarray, label: np.ndarray) -> float:
+    """(T,) predictions and labels -> mean |pred - label|."""
+    pred, label = np.asarray(pred, float), np.asarray(label, float)
+    return float(np.mean(np.abs(pred - label)))
+
+
+def tau_a(pred: np.ndarray, label: np.ndarray) -> float:
+    """Kendall's tau_a of one clip (all T (T-1) / 2 pairs in the denominator).
+
+    Args:
+        pred, label: (T,) with T >= 2.
+    """
+    x, y = np.asarray(pred, float), np.asarray(label, float)
+    T = len(x)
+    if T < 2:
+        raise ValueError("tau_a needs at least two steps")
+    i, j = np.triu_indices(T, k=1)
+    s = np.sign(x[j] - x[i]) * np.sign(y[j] - y[i])
+    return float(s.sum() / (T * (T - 1) / 2))
+
+
+def sigma_view(preds_by_view: Sequence[np.ndarray]) -> float:
+    """Cross-view spread of one episode: V arrays (T,) of the same steps -> mean over steps of the std."""
+    P = np.stack([np.asarray(p, float) for p in preds_by_view])             # (V, T)
+    if P.shape[0] < 2:
+        return float("nan")
+    return float(P.std(axis=0).mean())
+
+
+def summarize(clips: list[dict]) -> dict:
+    """MAE and tau_a over labeled clips (dicts with ``pred``, ``label``; unlabeled: label None)."""
+    lab = [c for c in clips if c.get("label") is not None]
+    if not lab:
+        return {"mae": float("nan"), "tau_a": float("nan"), "clips": 0}
+    return {"mae": float(np.mean([clip_mae(c["pred"], c["label"]) for c in lab])),
+            "tau_a": float(np.mean([tau_a(c["pred"], c["label"]) for c in lab])), "clips": len(lab)}
+
+
+def paired_bootstrap(clips_a: list[dict], clips_b: list[dict], *, metric: str = "mae", n_boot: int = 2000,
+                     seed: int = 0, level: float = 0.95) -> dict:
+    """Paired trajectory bootstrap of ``metric(a) - metric(b)``.
+
+    Both lists hold the same clips (matched by ``episode`` and ``views``); resampling draws
+    episodes with replacement and takes all of an episode's clips from both methods.
+
+    Returns:
+        ``{"diff", "low", "high", "n_episodes"}``: the observed difference and its interval.
+    """
+    key = lambda c: (c["episode"], tuple(c["views"]))  # noqa: E731
+    b_by = {key(c): c for c in clips_b if c.get("label") is not None}
+    pairs = [(c, b_by[key(c)]) for c in clips_a if c.get("label") is not None and key(c) in b_by]
+    if not pairs:
+        raise ValueError("no labeled clips in common")
+    f: Callable = clip_mae if metric == "mae" else tau_a
+    episodes = sorted({c["episode"] for c, _ in pairs})
+    per_ep = {e: ([], []) for e in episodes}
+    for a, b in pairs:
+        per_ep[a["episode"]][0].append(f(a["pred"], a["label"]))
+        per_ep[a["episode"]][1].append(f(b["pred"], b["label"]))
+    sums = np.array([[np.sum(per_ep[e][0]), np.sum(per_ep[e][1]), len(per_ep[e][0])] for e in episodes])
+    observed = sums[:, 0].sum() / sums[:, 2].sum() - sums[:, 1].sum() / sums[:, 2].sum()
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(episodes), size=(n_boot, len(episodes)))
+    s = sums[idx].sum(axis=1)                                                # (n_boot, 3)
+    diffs = (s[:, 0] - s[:, 1]) / s[:, 2]
+    lo, hi = np.quantile(diffs, [(1 - level) / 2, 1 - (1 - level) / 2])
+    return {"diff": float(observed), "low": float(lo), "high": float(hi), "n_episodes": len(episodes)}

@@ -1,0 +1,346 @@
+"""Real-robot imports (episodes.real) on a tiny LeRobot v3 dataset and a plain folder built by hand.
+
+The LeRobot dataset holds two episodes (10 and 12 frames at 10 fps) whose videos are concatenated
+in one mp4 per camera, every frame a solid gray level of its own, so that the frame that comes
+back can be told from its mean intensity (mp4v is lossy: levels are 10 apart, the tolerance 5).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from episodes.clips import time_linear_progress
+from episodes.real import _state_joint_columns, import_folder, import_lerobot
+from rigtools.cli import main
+from rigtools.episode import read_episode
+from rigtools.errors import InputError
+from rigtools.rig import load_rig
+
+W, H, FPS = 64, 48, 10
+LENGTHS = (10, 12)
+FRONT, WRIST = "observation.images.front", "observation.images.wrist"
+CAMERA_MAP = f"{FRONT}=front,{WRIST}=wrist"
+JOINTS = [f"panda_joint{i}" for i in range(1, 8)]
+HOME = np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])
+
+RIG_YAML = f"""\
+version: 1
+robot: {{urdf: 'builtin:franka_panda'}}
+cameras:
+  front:
+    width: {W}
+    height: {H}
+    model: pinhole
+    K: [[60.0, 0.0, 31.5], [0.0, 60.0, 23.5], [0.0, 0.0, 1.0]]
+    T_world_cam:
+    - [0.0, 0.5547001962252291, -0.8320502943378437, 1.2]
+    - [1.0, 0.0, 0.0, 0.0]
+    - [0.0, -0.8320502943378437, -0.5547001962252291, 0.6]
+    - [0.0, 0.0, 0.0, 1.0]
+  wrist:
+    width: {W}
+    height: {H}
+    model: pinhole
+    K: [[50.0, 0.0, 31.5], [0.0, 50.0, 23.5], [0.0, 0.0, 1.0]]
+    mount: panda_link8
+    T_link_cam:
+    - [0.0, -1.0, 0.0, 0.05]
+    - [1.0, 0.0, 0.0, 0.0]
+    - [0.0, 0.0, 1.0, 0.04]
+    - [0.0, 0.0, 0.0, 1.0]
+"""
+
+
+def front_level(k: int) -> int:
+    """Gray level of the front video's k-th frame (counted over the concatenated episodes)."""
+    return 10 + 10 * k
+
+
+def wrist_level(k: int) -> int:
+    return 230 - 10 * k
+
+
+def joints_at(k: int) -> np.ndarray:
+    return HOME + 0.02 * k * np.array([1.0, 0.5, -1.0, 0.3, 1.0, -0.5, 1.0])
+
+
+def write_video(path: Path, levels) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), FPS, (W, H))
+    assert writer.isOpened()
+    for g in levels:
+        writer.write(np.full((H, W, 3), g, np.uint8))
+    writer.release()
+
+
+def write_parquet(path: Path, columns: dict) -> None:
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    pq.write_table(pa.table(columns), path)
+
+
+def write_info(root: Path, *, version: str = "v3.0") -> Path:
+    """``meta/info.json`` alone: enough for the checks made before any parquet is read."""
+    info = {
+        "codebase_version": version, "robot_type": "franka", "fps": FPS, "total_episodes": len(LENGTHS),
+        "total_frames": sum(LENGTHS), "chunks_size": 1000,
+        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+        "video_path": "videos/{video_key}/chunk-{chunk_index:03d}/file-{file_index:03d}.mp4",
+        "features": {
+            "observation.state": {"dtype": "float32", "shape": [7], "names": JOINTS},
+            FRONT: {"dtype": "video", "shape": [H, W, 3], "names": ["height", "width", "channels"]},
+            WRIST: {"dtype": "video", "shape": [H, W, 3], "names": ["height", "width", "channels"]},
+            "timestamp": {"dtype": "float32", "shape": [1], "names": None},
+            "frame_index": {"dtype": "int64", "shape": [1], "names": None},
+            "episode_index": {"dtype": "int64", "shape": [1], "names": None},
+            "index": {"dtype": "int64", "shape": [1], "names": None},
+        },
+    }
+    (root / "meta").mkdir(parents=True)
+    (root / "meta" / "info.json").write_text(json.dumps(info, indent=1))
+    return root
+
+
+def make_lerobot(root: Path) -> Path:
+    """A LeRobot v3 dataset with two episodes, a front and a wrist video, joint states."""
+    total = sum(LENGTHS)
+    write_info(root)
+    starts = [0, LENGTHS[0]]
+    eps = {"episode_index": [0, 1], "tasks": [["pick up the cube"], ["pick up the cube"]],
+           "length": list(LENGTHS), "data/chunk_index": [0, 0], "data/file_index": [0, 0],
+           "dataset_from_index": starts, "dataset_to_index": [s + n for s, n in zip(starts, LENGTHS)]}
+    for key in (FRONT, WRIST):
+        eps[f"videos/{key}/chunk_index"] = [0, 0]
+        eps[f"videos/{key}/file_index"] = [0, 0]
+        eps[f"videos/{key}/from_timestamp"] = [s / FPS for s in starts]
+        eps[f"videos/{key}/to_timestamp"] = [(s + n) / FPS for s, n in zip(starts, LENGTHS)]
+    write_parquet(root / "meta" / "episodes" / "chunk-000" / "file-000.parquet", eps)
+    ep_idx = [e for e, n in enumerate(LENGTHS) for _ in range(n)]
+    frame_idx = [k for n in LENGTHS for k in range(n)]
+    write_parquet(root / "data" / "chunk-000" / "file-000.parquet", {
+        "episode_index": ep_idx, "frame_index": frame_idx, "timestamp": [k / FPS for k in frame_idx],
+        "index": list(range(total)),
+        "observation.state": [joints_at(g).astype(np.float32).tolist() for g in range(total)]})
+    write_video(root / "videos" / FRONT / "chunk-000" / "file-000.mp4", [front_level(k) for k in range(total)])
+    write_video(root / "videos" / WRIST / "chunk-000" / "file-000.mp4", [wrist_level(k) for k in range(total)])
+    return root
+
+
+def tree_hash(root: Path) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def run_cli(argv, capsys):
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:
+        rc = exc.code
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def assert_one_line_error(rc, err, *names):
+    assert rc == 2, f"exit status {rc}, stderr:\n{err}"
+    assert "Traceback" not in err, err
+    lines = err.splitlines()
+    assert len(lines) == 1, err
+    for name in names:
+        assert name in lines[0], lines[0]
+
+
+@pytest.fixture
+def rig_path(tmp_path) -> Path:
+    p = tmp_path / "rig.yaml"
+    p.write_text(RIG_YAML)
+    return p
+
+
+@pytest.fixture(scope="module")
+def imported(tmp_path_factory):
+    """(source, rig path, out, manifest, source hash before) of one import shared by the tests."""
+    tmp = tmp_path_factory.mktemp("lerobot")
+    src = make_lerobot(tmp / "franka_pick")
+    rig = tmp / "rig.yaml"
+    rig.write_text(RIG_YAML)
+    before = tree_hash(src)
+    out = tmp / "out"
+    manifest = import_lerobot(src, rig_path=rig, out=out, camera_map=CAMERA_MAP, progress=False)
+    return src, rig, out, manifest, before
+
+
+# ---- LeRobot v3 ------------------------------------------------------------------------------
+
+def test_lerobot_import_writes_one_episode_folder_per_episode(imported):
+    src, _, out, manifest, before = imported
+    assert sorted(p.name for p in out.iterdir()) == ["dataset.json", "episode-000000", "episode-000001"]
+    assert json.loads((out / "dataset.json").read_text()) == manifest
+    assert manifest["kind"] == "real"
+    assert [e["name"] for e in manifest["episodes"]] == ["episode-000000", "episode-000001"]
+    for e in manifest["episodes"]:
+        assert e["split"] in {"train", "val", "test"}
+        ep = read_episode(out / e["name"])
+        assert ep.meta["split"] == e["split"] and ep.meta["execution"] == e["execution"]
+        assert ep.task == "pick up the cube" and ep.outcome == "demo"
+        assert ep.views == ["front", "wrist"]
+    assert tree_hash(src) == before  # the source is only read
+
+
+@pytest.mark.parametrize("episode", [0, 1])
+def test_lerobot_frames_come_back_in_order(imported, episode):
+    _, _, out, _, _ = imported
+    ep = read_episode(out / f"episode-{episode:06d}")
+    n, first = LENGTHS[episode], sum(LENGTHS[:episode])  # episode 1 starts 10 frames into the videos
+    assert ep.T == n
+    np.testing.assert_allclose(ep.timestamps, np.arange(n) / FPS, atol=1e-6)
+    for view, level in (("front", front_level), ("wrist", wrist_level)):
+        frames = ep.frames(view)
+        assert frames.shape == (n, H, W, 3) and frames.dtype == np.uint8
+        means = frames.reshape(n, -1).mean(axis=1)
+        np.testing.assert_allclose(means, [level(first + k) for k in range(n)], atol=5)
+
+
+@pytest.mark.parametrize("episode", [0, 1])
+def test_lerobot_camera_poses(imported, episode):
+    _, rig_file, out, _, _ = imported
+    rig = load_rig(rig_file)
+    ep = read_episode(out / f"episode-{episode:06d}")
+    first = sum(LENGTHS[:episode])
+    q = np.stack([joints_at(first + k).astype(np.float32).astype(np.float64) for k in range(ep.T)])
+    assert ep.joints["names"] == JOINTS
+    np.testing.assert_allclose(ep.joints["values"], q, atol=1e-12)
+    np.testing.assert_allclose(ep.cameras["wrist"].T_world_cam, rig.T_world_cam("wrist", q), atol=1e-12)
+    assert not np.allclose(ep.cameras["wrist"].T_world_cam[0], ep.cameras["wrist"].T_world_cam[-1])  # it moves
+    np.testing.assert_allclose(ep.cameras["front"].T_world_cam, np.broadcast_to(rig.T_world_cam("front"),
+                                                                                (ep.T, 4, 4)), atol=0)
+    assert ep.cameras["wrist"].camera == rig.cameras["wrist"].camera
+
+
+@pytest.mark.parametrize("episode", [0, 1])
+def test_lerobot_labels_are_time_linear(imported, episode):
+    _, _, out, _, _ = imported
+    ep = read_episode(out / f"episode-{episode:06d}")
+    n = LENGTHS[episode]
+    np.testing.assert_allclose(ep.progress, time_linear_progress(n, full_at=0.95), atol=1e-15)
+    assert ep.progress[-1] == 1.0 and np.all(ep.progress[:-1] < 1.0)
+    np.testing.assert_allclose(ep.progress[:-1], np.arange(n - 1) / (n - 1) / 0.95, atol=1e-12)
+
+
+def test_lerobot_frames_subsample(tmp_path, rig_path):
+    src = make_lerobot(tmp_path / "ds")
+    out = tmp_path / "out"
+    import_lerobot(src, rig_path=rig_path, out=out, camera_map=f"{FRONT}=front", frames=4, progress=False)
+    ep = read_episode(out / "episode-000001")
+    assert ep.views == ["front"] and ep.joints is None  # a fixed camera needs no joints
+    keep = [0, 4, 7, 11]  # uniform 4 of 12
+    np.testing.assert_allclose(ep.timestamps, np.array(keep) / FPS, atol=1e-6)
+    np.testing.assert_allclose(ep.frames("front").reshape(4, -1).mean(axis=1), [front_level(10 + k) for k in keep],
+                               atol=5)
+    assert ep.meta["frames_kept"] == keep and ep.meta["frames_total"] == 12
+
+
+def test_cli_import_lerobot(tmp_path, rig_path, capsys):
+    src = make_lerobot(tmp_path / "ds")
+    out = tmp_path / "out"
+    rc, stdout, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", CAMERA_MAP,
+                               "--task", "put the cube away", "--full-at", "0.5", "--out", out], capsys)
+    assert rc == 0, err
+    assert "imported 2 episodes" in stdout
+    ep = read_episode(out / "episode-000000")
+    assert ep.task == "put the cube away"
+    np.testing.assert_allclose(ep.progress, time_linear_progress(10, full_at=0.5), atol=1e-15)
+
+
+def test_lerobot_v21_is_refused(tmp_path, rig_path, capsys):
+    src = write_info(tmp_path / "ds", version="v2.1")
+    with pytest.raises(InputError, match="v2.1"):
+        import_lerobot(src, rig_path=rig_path, out=tmp_path / "out", camera_map=CAMERA_MAP, progress=False)
+    rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", CAMERA_MAP,
+                          "--out", tmp_path / "out"], capsys)
+    assert_one_line_error(rc, err, "info.json", "codebase_version")
+    assert not (tmp_path / "out").exists()
+
+
+def test_lerobot_unknown_video_key_is_refused(tmp_path, rig_path, capsys):
+    src = write_info(tmp_path / "ds")  # refused before any parquet is read
+    rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras",
+                          "observation.images.side=front", "--out", tmp_path / "out"], capsys)
+    assert_one_line_error(rc, err, "observation.images.side", FRONT)  # names the videos it has
+    assert not (tmp_path / "out").exists()
+
+
+def test_lerobot_bad_camera_map_and_out(tmp_path, rig_path, capsys):
+    src = write_info(tmp_path / "ds")  # refused before any parquet is read
+    for cameras, name in ((f"{FRONT}=side", "side"), (FRONT, "video_key=rig_camera")):
+        rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", cameras,
+                              "--out", tmp_path / "out"], capsys)
+        assert_one_line_error(rc, err, name)
+    with pytest.raises(InputError, match="inside"):
+        import_lerobot(src, rig_path=rig_path, out=src / "imported", camera_map=CAMERA_MAP, progress=False)
+    with pytest.raises(InputError, match="no meta/info.json"):
+        import_lerobot(tmp_path, rig_path=rig_path, out=tmp_path / "out2", camera_map=CAMERA_MAP, progress=False)
+
+
+def test_state_joint_columns_by_name_or_first_seven():
+    names = ["gripper"] + [f"robot/{j}" for j in reversed(JOINTS)]
+    info = {"features": {"observation.state": {"shape": [8], "names": {"motors": names}}}}
+    idx, how = _state_joint_columns(info, "info.json")
+    assert idx == [7, 6, 5, 4, 3, 2, 1] and how == "by name"
+    info = {"features": {"observation.state": {"shape": [9], "names": None}}}
+    assert _state_joint_columns(info, "info.json") == (list(range(7)), "first seven values of observation.state")
+    with pytest.raises(InputError, match="6 values"):
+        _state_joint_columns({"features": {"observation.state": {"shape": [6]}}}, "info.json")
+
+
+# ---- plain folders ---------------------------------------------------------------------------
+
+def make_folder(root: Path, *, n: int = 5, joints: bool = True) -> Path:
+    for ep in ("ep0",):
+        for view, level in (("front", front_level), ("wrist", wrist_level)):
+            d = root / ep / view
+            d.mkdir(parents=True)
+            for k in range(n):
+                img = np.zeros((H, W, 3), np.uint8)
+                img[..., 0], img[..., 1], img[..., 2] = level(k), k, 255 - k  # RGB, exact in PNG
+                assert cv2.imwrite(str(d / f"{k:06d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+        if joints:
+            rows = ["t," + ",".join(JOINTS)] + [f"{0.5 + 0.2 * k}," + ",".join(f"{v:.6f}" for v in joints_at(k))
+                                                for k in range(n)]
+            (root / ep / "joints.csv").write_text("\n".join(rows) + "\n")
+    return root
+
+
+def test_import_folder(tmp_path, rig_path):
+    src = make_folder(tmp_path / "rec")
+    before = tree_hash(src)
+    out = tmp_path / "out"
+    manifest = import_folder(src, rig_path=rig_path, out=out, task="stack the cubes", progress=False)
+    assert [e["name"] for e in manifest["episodes"]] == ["ep0"]
+    assert manifest["episodes"][0]["split"] in {"train", "val", "test"}
+    ep = read_episode(out / "ep0")
+    assert ep.task == "stack the cubes" and ep.views == ["front", "wrist"]
+    np.testing.assert_allclose(ep.timestamps, 0.5 + 0.2 * np.arange(5), atol=1e-12)
+    frames = ep.frames("front")
+    assert frames[:, 0, 0].tolist() == [[front_level(k), k, 255 - k] for k in range(5)]  # RGB order kept
+    q = np.stack([np.round(joints_at(k), 6) for k in range(5)])
+    rig = load_rig(rig_path)
+    np.testing.assert_allclose(ep.cameras["wrist"].T_world_cam, rig.T_world_cam("wrist", q), atol=1e-12)
+    np.testing.assert_allclose(ep.progress, time_linear_progress(5), atol=1e-15)
+    assert tree_hash(src) == before
+
+
+def test_import_folder_without_joints_is_refused(tmp_path, rig_path, capsys):
+    src = make_folder(tmp_path / "rec", joints=False)
+    rc, _, err = run_cli(["data", "import-folder", "--folder", src, "--rig", rig_path, "--task", "pick",
+                          "--out", tmp_path / "out"], capsys)
+    assert_one_line_error(rc, err, "joints.csv")
+    assert not (tmp_path / "out").exists()                       # nothing half-written
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
