@@ -1,0 +1,199 @@
+"""``anyview train | eval | sweep | compare``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from rigtools.errors import InputError
+
+
+def _floats(text: str | None, flag: str) -> tuple[float, ...] | None:
+    if text is None:
+        return None
+    try:
+        vals = tuple(float(x) for x in text.split(",") if x.strip())
+    except ValueError:
+        raise InputError(f"must be comma-separated numbers, got '{text}'", key=flag) from None
+    if not vals or any(v < 0 for v in vals):
+        raise InputError("needs one or more numbers >= 0", key=flag)
+    return vals
+
+
+def _backbone(text: str) -> str:
+    if text not in ("tiny", "qwen3-vl-4b") and not Path(text).is_dir():
+        raise InputError("--backbone must be tiny, qwen3-vl-4b or a local checkpoint folder", source=text)
+    return text
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    from .presets import load_config
+    from .train import train
+
+    cfg = load_config(args.preset, args.config, steps=args.steps)
+    result = train(cfg, data=args.data, out=args.out, backbone=_backbone(args.backbone), resume=args.resume,
+                   val_data=args.val_data, cache_dir=args.cache_dir)
+    best = result["best"]
+    print(f"trained {args.preset} to step {result['step']}; best at step {best.get('step')} "
+          f"(val MAE {best.get('val_mae', float('nan')):.4f}) in {Path(args.out) / 'best'}")
+    return 0
+
+
+def _eval_spec(args, checkpoint_meta: dict, split: str):
+    from .evaluate import EvalSpec
+
+    train_cfg = checkpoint_meta.get("train") or {}
+    views = args.views or int(train_cfg.get("views", 1))
+    if args.fusion == "late" and views != 2:
+        views = 2
+    return EvalSpec(views=views, pair_with=args.pair_with or train_cfg.get("pair_with", "canonical"),
+                    fusion=args.fusion, split=split, max_clips=args.max_clips)
+
+
+def _load(args):
+    from adapter.checkpoint import load_checkpoint, read_config
+    from episodes.loader import DatasetStore
+
+    meta = read_config(args.checkpoint)
+    model = load_checkpoint(args.checkpoint)
+    store = DatasetStore(args.data, image_size=model.config.image_size)
+    return model, meta, store
+
+
+def cmd_eval(args: argparse.Namespace) -> int:
+    from rigtools.io import check_output
+
+    from .evaluate import evaluate, write_metrics
+
+    out = check_output(args.out, args.checkpoint, args.data)
+    model, meta, store = _load(args)
+    spec = _eval_spec(args, meta, args.split)
+    if not store.split(args.split):
+        raise InputError(f"has no episodes in split '{args.split}'", source=store.root)
+    metrics = evaluate(model, store, spec, progress=True)
+    metrics["spec"] = {"views": spec.views, "pair_with": spec.pair_with, "fusion": spec.fusion, "split": spec.split}
+    metrics["checkpoint"] = str(args.checkpoint)
+    write_metrics(out, metrics, name=args.name or Path(args.checkpoint).parent.name or "model")
+    print(f"MAE {metrics['mae']:.4f}, tau_a {metrics['tau_a']:.4f}, sigma_view {metrics['sigma_view']:.4f} over "
+          f"{metrics['clips']} labeled clips -> {out}")
+    return 0
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    from rigtools.rig import load_rig
+
+    from .sweep import DEFAULT_MAGNITUDES, SweepSpec, run_sweep, write_sweep
+
+    given = {"rot_deg": _floats(args.rot_deg, "--rot-deg"), "trans_mm": _floats(args.trans_mm, "--trans-mm"),
+             "focal_pct": _floats(args.focal_pct, "--focal-pct"),
+             "principal_px": _floats(args.principal_px, "--principal-px"),
+             "covariance": _floats(args.covariance_scale, "--covariance-scale")}
+    mags = {k: v for k, v in given.items() if v is not None}
+    if not mags:
+        mags = dict(DEFAULT_MAGNITUDES)
+    rig = load_rig(args.rig) if args.rig else None
+    if "covariance" in mags and rig is None:
+        raise InputError("--covariance-scale needs --rig RIG.yaml with calibration covariances")
+    if args.seeds <= 0:
+        raise InputError(f"--seeds must be positive, got {args.seeds}")
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a folder", source=out)
+    model, meta, store = _load(args)
+    spec = _eval_spec(args, meta, args.split)
+    if not store.split(args.split):
+        raise InputError(f"has no episodes in split '{args.split}'", source=store.root)
+    result = run_sweep(model, store, spec, SweepSpec(magnitudes=mags, seeds=args.seeds), rig=rig)
+    write_sweep(out, result)
+    print(f"wrote {len(result['rows'])} evaluations to {out / 'sweep.csv'} and {out / 'sweep.png'}")
+    return 0
+
+
+def cmd_compare(args: argparse.Namespace) -> int:
+    from rigtools.io import check_output, write_text_atomic
+
+    from .metrics import paired_bootstrap
+
+    out = check_output(args.out, args.a, args.b)
+    runs = []
+    for p in (args.a, args.b):
+        try:
+            runs.append(json.loads(Path(p).read_text()))
+        except (OSError, json.JSONDecodeError) as exc:
+            raise InputError(f"cannot read metrics: {exc}", source=p) from None
+        if "per_clip" not in runs[-1]:
+            raise InputError("has no per_clip predictions (write it with anyview eval)", source=p)
+    a, b = runs
+    res = {"a": str(args.a), "b": str(args.b), "overall": {}, "groups": {}}
+    try:
+        for metric in ("mae", "tau_a"):
+            res["overall"][metric] = paired_bootstrap(a["per_clip"], b["per_clip"], metric=metric, seed=args.seed,
+                                                      n_boot=args.n_boot)
+            for g in sorted({c["group"] for c in a["per_clip"]}):
+                ca = [c for c in a["per_clip"] if c["group"] == g]
+                if any(c["label"] is not None for c in ca):
+                    res["groups"].setdefault(g, {})[metric] = paired_bootstrap(ca, b["per_clip"], metric=metric,
+                                                                               seed=args.seed, n_boot=args.n_boot)
+    except ValueError as exc:
+        raise InputError(f"{exc} (were both evaluated on the same data?)", source=args.b) from None
+    write_text_atomic(out, json.dumps(res, indent=1))
+    o = res["overall"]
+    print(f"MAE a-b {o['mae']['diff']:+.4f} [{o['mae']['low']:+.4f}, {o['mae']['high']:+.4f}], tau_a a-b "
+          f"{o['tau_a']['diff']:+.4f} [{o['tau_a']['low']:+.4f}, {o['tau_a']['high']:+.4f}] (95 %, paired "
+          f"trajectory bootstrap over {o['mae']['n_episodes']} episodes) -> {out}")
+    return 0
+
+
+def _eval_flags(p) -> None:
+    p.add_argument("--checkpoint", required=True, help="adapter checkpoint folder (e.g. RUN_DIR/best)")
+    p.add_argument("--data", required=True, help="dataset folder (e.g. a test-battery rendering)")
+    p.add_argument("--split", default="test", help="split to evaluate")
+    p.add_argument("--views", type=int, choices=(1, 2), default=None, help="cameras per clip (default: as trained)")
+    p.add_argument("--pair-with", default=None, help="camera group paired with every battery camera (canonical)")
+    p.add_argument("--fusion", choices=("none", "late"), default="none",
+                   help="late: average a one-view model over the two cameras of a clip")
+    p.add_argument("--max-clips", type=int, default=0, help="stop after this many clips (0: all)")
+
+
+def register(cli) -> None:
+    p = cli.command("train", handler=cmd_train, help="Adapt a reward model to a dataset with a paper preset.",
+                    example="anyview train --data data/pick --preset p1 --out runs/p1 --steps 2000")
+    p.add_argument("--data", required=True, help="dataset folder (splits train and val)")
+    p.add_argument("--preset", required=True, help="r0 | r1 | p1-single | p1 | abl-a..abl-d | rays-none|patch|qk|both")
+    p.add_argument("--out", required=True, help="run folder (RUN_DIR/best is the best checkpoint)")
+    p.add_argument("--backbone", default="tiny", help="tiny | qwen3-vl-4b | PATH to a local checkpoint folder")
+    p.add_argument("--steps", type=int, default=None, help="optimisation steps (default: the preset's)")
+    p.add_argument("--config", default=None, help="YAML file overriding any TrainConfig setting")
+    p.add_argument("--val-data", default=None, help="dataset for validation (its split val), e.g. a battery rendering")
+    p.add_argument("--cache-dir", default=None, help="folder for decoded frames (default: memory only)")
+    p.add_argument("--resume", action="store_true", help="continue a killed run from RUN_DIR/last")
+
+    p = cli.command("eval", handler=cmd_eval, help="Evaluate a checkpoint: MAE, tau_a, sigma_view, per camera group.",
+                    example="anyview eval --checkpoint runs/p1/best --data data/pick_battery --out metrics/p1.json")
+    _eval_flags(p)
+    p.add_argument("--name", default=None, help="method name in the tables")
+    p.add_argument("--out", required=True, help="METRICS.json (tables .md/.csv and curves .png beside it)")
+
+    p = cli.command("sweep", handler=cmd_sweep, help="Calibration-error sweep: perturb the cameras, recompute rays, "
+                    "evaluate; sweep.csv and sweep.png.",
+                    example="anyview sweep --checkpoint runs/p1/best --data data/pick_battery --out sweeps/p1 "
+                            "--rot-deg 0,0.5,1,2 --trans-mm 0,2,5,10")
+    _eval_flags(p)
+    p.add_argument("--rot-deg", default=None, help="rotation magnitudes (deg)")
+    p.add_argument("--trans-mm", default=None, help="translation magnitudes (mm)")
+    p.add_argument("--focal-pct", default=None, help="focal-length magnitudes (%%)")
+    p.add_argument("--principal-px", default=None, help="principal-point magnitudes (px)")
+    p.add_argument("--covariance-scale", default=None, help="scales of the rig's calibration covariance")
+    p.add_argument("--rig", default=None, help="rig file: covariances to sample, sigmas marked on the plot")
+    p.add_argument("--seeds", type=int, default=3, help="random directions per magnitude")
+    p.add_argument("--out", required=True, help="sweep folder")
+
+    p = cli.command("compare", handler=cmd_compare,
+                    help="Paired trajectory-bootstrap 95 %% intervals of MAE and tau_a between two evaluations.",
+                    example="anyview compare --a metrics/p1.json --b metrics/r1_late.json --out metrics/p1_vs_r1.json")
+    p.add_argument("--a", required=True, help="METRICS.json of method a")
+    p.add_argument("--b", required=True, help="METRICS.json of method b (same data)")
+    p.add_argument("--n-boot", type=int, default=2000)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True, help="comparison JSON")

@@ -1,0 +1,203 @@
+"""Evaluation the way the paper does it: per-clip predictions, MAE, tau_a, sigma_view, per group.
+
+A test clip is one episode seen by one camera (single-view models), by a battery camera paired
+with the canonical camera (joint models), or by that pair with a single-view model's predictions
+averaged (late fusion, the paper's "2 views, avg."). Metrics are computed over labeled clips;
+sigma_view is the spread, over the cameras of one episode, of predictions for the same step.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal, Sequence
+
+import numpy as np
+import torch
+
+from episodes.loader import Clip, DatasetStore, make_clip
+
+from .metrics import sigma_view, summarize
+
+Fusion = Literal["none", "late"]
+
+
+@dataclass(frozen=True)
+class EvalSpec:
+    """How clips are formed.
+
+    Attributes:
+        views: 1 or 2 cameras per clip.
+        pair_with: group of the second camera of a two-view clip (the canonical camera).
+        fusion: ``late`` averages a one-view model over the clip's two cameras.
+        split: dataset split evaluated.
+        exclude_groups: camera groups left out (e.g. the changed-FOV group during model selection).
+        max_clips: stop after this many clips (0: all).
+    """
+
+    views: int = 1
+    pair_with: str | None = "canonical"
+    fusion: Fusion = "none"
+    split: str = "test"
+    exclude_groups: tuple[str, ...] = ()
+    max_clips: int = 0
+
+
+def clip_views(groups: dict[str, str], spec: EvalSpec) -> list[list[str]]:
+    """The camera tuples of one episode's clips (battery camera first, the paired camera last)."""
+    views = list(groups)
+    pair = [v for v in views if groups[v] == spec.pair_with] if spec.pair_with else []
+    battery = [v for v in views if v not in pair and groups[v] not in spec.exclude_groups]
+    if spec.views == 1 and spec.fusion == "none":
+        own = [v for v in pair if groups[v] not in spec.exclude_groups]
+        return [[v] for v in battery + own]
+    if pair:
+        return [[v, pair[0]] for v in battery]
+    return [[a, b] for a, b in zip(battery[::2], battery[1::2])]
+
+
+@torch.no_grad()
+def predict_clip(model, clip: Clip, prompt_ids: list[int], *, fusion: Fusion = "none") -> dict:
+    """Offline (causal) progress of one clip: ``{"pred": (T,), "per_view": (T, V)}``."""
+    frames = torch.from_numpy(clip.frames)[None]                       # (1, T, V, 3, S, S)
+    rays = torch.from_numpy(clip.rays)[None]                           # (1, T, V, N, 6)
+    dev = next(model.parameters()).device
+    frames, rays = frames.to(dev), rays.to(dev)
+    if fusion == "late":
+        per = []
+        for v in range(frames.shape[2]):
+            out = model(frames[:, :, v:v + 1], [prompt_ids], rays[:, :, v:v + 1])
+            per.append(out["progress"][0].float().cpu().numpy())
+        per_view = np.stack(per, axis=1)
+        return {"pred": per_view.mean(axis=1), "per_view": per_view}
+    out = model(frames, [prompt_ids], rays)
+    return {"pred": out["progress"][0].float().cpu().numpy(), "per_view": out["per_view"][0].float().cpu().numpy()}
+
+
+def evaluate(model, store: DatasetStore, spec: EvalSpec, *, progress: bool = False) -> dict:
+    """Predict every clip of a split and summarise.
+
+    Returns:
+        ``{"mae", "tau_a", "sigma_view", "clips", "groups": {g: {"mae", "tau_a", "clips"}}, "per_clip": [...]}``
+        where per_clip entries hold episode, views, group, label (or None) and pred lists.
+    """
+    from tqdm import tqdm
+
+    from adapter.predict import encode_prompt
+
+    model.eval()
+    prompts: dict[str, list[int]] = {}
+    per_clip = []
+    entries = store.split(spec.split)
+    bar = tqdm(entries, desc=f"eval {spec.split}", unit="ep", disable=not progress)
+    for entry in bar:
+        data = store.load(entry.name)
+        if data.task not in prompts:
+            prompts[data.task] = encode_prompt(model, data.task)
+        for views in clip_views(data.groups, spec):
+            clip = make_clip(data, views=views)
+            out = predict_clip(model, clip, prompts[data.task], fusion=spec.fusion)
+            per_clip.append({"episode": data.name, "views": list(views), "group": data.groups[views[0]],
+                             "label": clip.progress.tolist() if clip.labeled else None,
+                             "pred": out["pred"].tolist(), "outcome": data.outcome})
+            if spec.max_clips and len(per_clip) >= spec.max_clips:
+                break
+        if spec.max_clips and len(per_clip) >= spec.max_clips:
+            break
+    return summarize_clips(per_clip)
+
+
+def summarize_clips(per_clip: list[dict]) -> dict:
+    """Overall and per-group metrics of per-clip predictions (CONTRACT.md ``eval`` output)."""
+    for c in per_clip:
+        c["pred"] = np.asarray(c["pred"], float)
+        c["label"] = None if c["label"] is None else np.asarray(c["label"], float)
+    overall = summarize(per_clip)
+    groups = {}
+    for g in sorted({c["group"] for c in per_clip}):
+        groups[g] = summarize([c for c in per_clip if c["group"] == g])
+    # cross-view spread: clips of one episode whose first camera differs, same steps
+    by_ep: dict[str, list[np.ndarray]] = {}
+    for c in per_clip:
+        by_ep.setdefault(c["episode"], []).append(c["pred"])
+    spreads = [sigma_view(p) for p in by_ep.values() if len(p) >= 2 and len({len(x) for x in p}) == 1]
+    out = {"mae": overall["mae"], "tau_a": overall["tau_a"],
+           "sigma_view": float(np.mean(spreads)) if spreads else float("nan"), "clips": overall["clips"],
+           "groups": groups,
+           "per_clip": [dict(c, pred=c["pred"].tolist(), label=None if c["label"] is None else c["label"].tolist())
+                        for c in per_clip]}
+    return out
+
+
+GROUP_ORDER = ("seen-azimuth", "edge-azimuth", "far-azimuth", "changed-fov")
+
+
+def results_table(rows: Sequence[tuple[str, dict]], *, fmt: Literal["md", "csv"] = "md") -> str:
+    """A table shaped like the paper's Table I: one row per method, MAE / tau_a per camera group."""
+    groups = [g for g in GROUP_ORDER if any(g in m["groups"] for _, m in rows)]
+    groups += sorted({g for _, m in rows for g in m["groups"]} - set(groups))
+    if fmt == "csv":
+        buf = io.StringIO()
+        w = csv.writer(buf)
+        w.writerow(["method"] + [f"{g}_{k}" for g in groups for k in ("mae", "tau_a")] + ["mae", "tau_a", "sigma_view"])
+        for name, m in rows:
+            w.writerow([name] + [f"{m['groups'].get(g, {}).get(k, float('nan')):.4f}" for g in groups
+                                 for k in ("mae", "tau_a")] + [f"{m[k]:.4f}" for k in ("mae", "tau_a", "sigma_view")])
+        return buf.getvalue()
+    head = "| method | " + " | ".join(groups) + " | all | sigma_view |"
+    sep = "|---" * (len(groups) + 3) + "|"
+    lines = [head, sep]
+    for name, m in rows:
+        cells = []
+        for g in groups:
+            s = m["groups"].get(g)
+            cells.append("-" if s is None else f"{s['mae']:.4f} / {s['tau_a']:.3f}")
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {m['mae']:.4f} / {m['tau_a']:.3f} | "
+                     f"{m['sigma_view']:.4f} |")
+    return "\n".join(lines) + "\n"
+
+
+def plot_clips(metrics: dict, path: str | Path, *, max_clips: int = 6, title: str = "") -> None:
+    """Per-frame prediction against label for a few labeled clips (like the paper's Figure 3)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rigtools.io import atomic_path
+
+    clips = [c for c in metrics["per_clip"] if c["label"] is not None][:max_clips]
+    if not clips:
+        return
+    cols = min(3, len(clips))
+    rows = (len(clips) + cols - 1) // cols
+    fig, axes = plt.subplots(rows, cols, figsize=(4 * cols, 2.8 * rows), squeeze=False)
+    for ax, c in zip(axes.flat, clips):
+        ax.plot(c["label"], "k--", label="label")
+        ax.plot(c["pred"], "C0-", label="prediction")
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(f"{c['episode']} [{'+'.join(c['views'])}]", fontsize=8)
+        ax.set_xlabel("step")
+    for ax in list(axes.flat)[len(clips):]:
+        ax.axis("off")
+    axes.flat[0].legend(fontsize=7)
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+
+
+def write_metrics(path: str | Path, metrics: dict, *, name: str = "model") -> None:
+    """METRICS.json plus METRICS.md / METRICS.csv tables and METRICS.png curves beside it."""
+    from rigtools.io import write_text_atomic
+
+    path = Path(path)
+    write_text_atomic(path, json.dumps(metrics))
+    stem = path.with_suffix("")
+    write_text_atomic(stem.with_suffix(".md"), results_table([(name, metrics)], fmt="md"))
+    write_text_atomic(stem.with_suffix(".csv"), results_table([(name, metrics)], fmt="csv"))
+    plot_clips(metrics, stem.with_suffix(".png"), title=name)

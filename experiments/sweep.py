@@ -1,0 +1,210 @@
+"""Calibration-error sweeps: how progress accuracy degrades when the cameras' calibration is wrong.
+
+The model sees the same images but rays from a perturbed camera. Each kind perturbs every view
+of every episode the way ``anyview rig perturb`` does (exact magnitude, random direction):
+``rot_deg`` rotates the camera about its centre, ``trans_mm`` moves its centre, ``focal_pct``
+scales fx and fy, ``principal_px`` shifts cx, cy; ``covariance`` draws from the rig's calibration
+covariance (the scale multiplies its standard deviations). A perturbation is drawn once per
+camera and seed and applied to all episodes (a calibration error belongs to the camera), in the
+camera's own frame: ``T_world_cam' = T_world_cam @ Delta`` (for a mounted camera that is exactly
+a perturbed ``T_link_cam``; for a fixed one the same distribution as rig perturb's).
+Magnitude 0 reproduces the plain evaluation exactly.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import zlib
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from episodes.loader import DatasetStore, EpisodeData
+from rigtools.camera import Camera
+from rigtools.errors import InputError
+from rigtools.perturb import Perturbation, covariance_of, perturb_camera, sample_camera_from_covariance
+from rigtools.rays import camera_token_rays
+from rigtools.rig import Rig, RigCamera
+from rigtools.se3 import invert
+
+KINDS = ("rot_deg", "trans_mm", "focal_pct", "principal_px", "covariance")
+DEFAULT_MAGNITUDES = {"rot_deg": (0.0, 0.5, 1.0, 2.0, 4.0), "trans_mm": (0.0, 2.0, 5.0, 10.0, 20.0),
+                      "focal_pct": (0.0, 0.5, 1.0, 2.0, 5.0), "principal_px": (0.0, 2.0, 5.0, 10.0, 20.0)}
+
+CameraFn = Callable[[str, Camera, np.ndarray], tuple[Camera, np.ndarray]]
+
+
+def camera_rng(seed: int, camera: str) -> np.random.Generator:
+    """One stream per (seed, camera name): the same camera gets the same error in every episode."""
+    return np.random.default_rng([seed, zlib.crc32(camera.encode())])
+
+
+def perturbation_fn(kind: str, magnitude: float, seed: int, *, rig: Rig | None = None) -> CameraFn:
+    """A function (view, camera, T_world_cam (T, 4, 4)) -> perturbed (camera, T_world_cam)."""
+    cache: dict[str, tuple[Camera, np.ndarray]] = {}
+
+    def delta(view: str, cam: Camera) -> tuple[Camera, np.ndarray]:
+        if view in cache:
+            return cache[view]
+        rng = camera_rng(seed, view)
+        if kind == "covariance":
+            if rig is None or view not in rig.cameras or covariance_of(rig.cameras[view]) is None:
+                raise InputError(f"camera '{view}' has no calibration.covariance in the rig (needed for "
+                                 "--covariance-scale)", source=None if rig is None else rig.source)
+            rc = rig.cameras[view]
+            new = sample_camera_from_covariance(rc, rng, scale=magnitude)
+            D = invert(rc.T_parent_cam) @ new.T_parent_cam
+            K = cam.K + (new.camera.K - rc.camera.K)
+            dist = cam.dist + (new.camera.dist - rc.camera.dist) if len(cam.dist) == len(rc.camera.dist) else cam.dist
+            out = (Camera(cam.width, cam.height, cam.model, K, dist), D)
+        else:
+            p = Perturbation(**{kind: float(magnitude)})
+            new = perturb_camera(RigCamera(name=view, camera=cam, T_world_cam=np.eye(4)), p, rng)
+            out = (new.camera, new.T_world_cam)
+        cache[view] = out
+        return out
+
+    def fn(view: str, cam: Camera, T_world_cam: np.ndarray):
+        cam2, D = delta(view, cam)
+        return cam2, T_world_cam @ D
+
+    return fn
+
+
+class PerturbedStore:
+    """A DatasetStore view whose rays come from perturbed cameras (frames shared, unchanged)."""
+
+    def __init__(self, store: DatasetStore, fn: CameraFn):
+        self.store, self.fn = store, fn
+        self.root, self.entries = store.root, store.entries
+        self._rays: dict[str, np.ndarray] = {}
+
+    def split(self, name: str):
+        return self.store.split(name)
+
+    def load(self, name: str) -> EpisodeData:
+        from rigtools.episode import read_episode
+
+        data = self.store.load(name)
+        if name not in self._rays:
+            ep = read_episode(self.store.by_name[name].path)
+            S = self.store.image_size
+            rays = []
+            for v in data.views:
+                ev = ep.cameras[v]
+                cam, T = self.fn(v, ev.camera, ev.T_world_cam)
+                rays.append(np.asarray(camera_token_rays(cam, T, image_size=(S, S)), dtype=np.float32))
+            self._rays[name] = np.stack(rays, axis=1)                         # (T, V, N, 6)
+        return replace(data, rays=self._rays[name])
+
+
+@dataclass(frozen=True)
+class SweepSpec:
+    magnitudes: dict[str, tuple[float, ...]]
+    seeds: int = 3
+
+
+def calibration_sigmas(rig: Rig | None) -> dict[str, float]:
+    """The rig's own calibration uncertainty in sweep units (mean over cameras with a covariance)."""
+    if rig is None:
+        return {}
+    acc: dict[str, list[float]] = {}
+    for rc in rig.cameras.values():
+        got = covariance_of(rc)
+        if got is None:
+            continue
+        names, M = got
+        var = dict(zip(names, np.diag(M)))
+        if all(k in var for k in ("rx", "ry", "rz")):
+            acc.setdefault("rot_deg", []).append(float(np.degrees(np.sqrt(sum(var[k] for k in ("rx", "ry", "rz"))))))
+        if all(k in var for k in ("tx", "ty", "tz")):
+            acc.setdefault("trans_mm", []).append(float(1e3 * np.sqrt(sum(var[k] for k in ("tx", "ty", "tz")))))
+        if "fx" in var:
+            acc.setdefault("focal_pct", []).append(float(100 * np.sqrt(var["fx"]) / rc.camera.K[0, 0]))
+        if "cx" in var and "cy" in var:
+            acc.setdefault("principal_px", []).append(float(np.sqrt(var["cx"] + var["cy"])))
+        acc.setdefault("covariance", []).append(1.0)
+    return {k: float(np.mean(v)) for k, v in acc.items()}
+
+
+def run_sweep(model, store: DatasetStore, eval_spec, spec: SweepSpec, *, rig: Rig | None = None,
+              progress: bool = True) -> dict:
+    """Evaluate every (kind, magnitude, seed); magnitude 0 is the plain evaluation (computed once).
+
+    Returns:
+        ``{"rows": [{kind, magnitude, seed, mae, tau_a}], "baseline": metrics, "sigma": {...}}``.
+    """
+    from tqdm import tqdm
+
+    from .evaluate import evaluate
+
+    baseline = evaluate(model, store, eval_spec)
+    jobs = [(k, m, s) for k, mags in spec.magnitudes.items() for m in mags for s in range(spec.seeds)]
+    rows = []
+    for kind, mag, seed in tqdm(jobs, desc="sweep", unit="eval", disable=not progress):
+        if mag == 0:
+            m = baseline
+        else:
+            m = evaluate(model, PerturbedStore(store, perturbation_fn(kind, mag, seed, rig=rig)), eval_spec)
+        rows.append({"kind": kind, "magnitude": float(mag), "seed": seed, "mae": m["mae"], "tau_a": m["tau_a"]})
+    return {"rows": rows, "baseline": {k: baseline[k] for k in ("mae", "tau_a", "sigma_view", "clips", "groups")},
+            "sigma": calibration_sigmas(rig)}
+
+
+def sweep_csv(rows: list[dict]) -> str:
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=["kind", "magnitude", "seed", "mae", "tau_a"], lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: (f"{r[k]:.6f}" if k in ("mae", "tau_a") else r[k]) for k in w.fieldnames})
+    return buf.getvalue()
+
+
+UNITS = {"rot_deg": "rotation (deg)", "trans_mm": "translation (mm)", "focal_pct": "focal length (%)",
+         "principal_px": "principal point (px)", "covariance": "covariance scale (sigmas)"}
+
+
+def plot_sweep(result: dict, path: str | Path) -> None:
+    """MAE and tau_a against magnitude per kind (mean and min-max over seeds), the rig's sigma dashed."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from rigtools.io import atomic_path
+
+    kinds = list(dict.fromkeys(r["kind"] for r in result["rows"]))
+    fig, axes = plt.subplots(2, len(kinds), figsize=(3.4 * len(kinds), 5.2), squeeze=False)
+    for j, kind in enumerate(kinds):
+        rs = [r for r in result["rows"] if r["kind"] == kind]
+        mags = sorted({r["magnitude"] for r in rs})
+        for i, metric in enumerate(("mae", "tau_a")):
+            vals = [[r[metric] for r in rs if r["magnitude"] == m] for m in mags]
+            mean = [np.mean(v) for v in vals]
+            ax = axes[i, j]
+            ax.plot(mags, mean, "o-", color="C0")
+            ax.fill_between(mags, [np.min(v) for v in vals], [np.max(v) for v in vals], color="C0", alpha=0.2)
+            sigma = result.get("sigma", {}).get(kind)
+            if sigma is not None:
+                ax.axvline(sigma, color="C3", ls="--", lw=1, label="rig's calibration sigma")
+                ax.legend(fontsize=7)
+            ax.set_xlabel(UNITS.get(kind, kind))
+            ax.set_ylabel("MAE" if metric == "mae" else "tau_a")
+            ax.grid(alpha=0.3)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+
+
+def write_sweep(out: str | Path, result: dict) -> None:
+    from rigtools.io import write_text_atomic
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_text_atomic(out / "sweep.csv", sweep_csv(result["rows"]))
+    write_text_atomic(out / "sweep.json", json.dumps(result, indent=1))
+    plot_sweep(result, out / "sweep.png")

@@ -1,0 +1,355 @@
+"""The trainer (``anyview train``) on Hugging Face Accelerate.
+
+One clip per step: an episode of the training split, one camera (or two synchronized ones), and
+``frames_per_step`` frames drawn from its 32-frame clip (labels follow the displayed frames).
+AdamW with the paper's two learning-rate groups, gradient clipping, bf16 on GPU / fp32 on CPU,
+optional gradient checkpointing, periodic validation with the best checkpoint kept by
+validation MAE, CSV and TensorBoard logs, a progress bar.
+
+Run folder::
+
+    RUN_DIR/config.json        the TrainConfig, the adapter config, data paths
+    RUN_DIR/best/              best checkpoint by validation MAE (adapter checkpoint folder)
+    RUN_DIR/last/              resume state: model/ (adapter), optimizer.safetensors, rng.safetensors, state.json
+    RUN_DIR/log.csv            step, loss, grad_norm, val_mae, val_tau_a, elapsed_s
+    RUN_DIR/tb/                TensorBoard events
+
+``last/`` is replaced atomically every ``save_every`` steps (built in a temporary folder, then
+swapped by renames), so a run killed at any moment resumes with ``--resume`` losing at most one
+interval. No pickles: tensors in safetensors, the rest in JSON.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import shutil
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from rigtools.errors import InputError
+
+from .presets import TrainConfig
+
+LOG_FIELDS = ("step", "loss", "grad_norm", "val_mae", "val_tau_a", "elapsed_s")
+
+
+def adapter_config(cfg: TrainConfig, backbone: str):
+    from adapter.model import AdapterConfig
+
+    return AdapterConfig(backbone=backbone, geometry=cfg.geometry, attention=cfg.attention, readout=cfg.readout,
+                         image_size=cfg.image_size, seed=cfg.seed)
+
+
+@dataclass
+class Batch:
+    """One training step's clip. frames (1, T, V, 3, S, S); rays (1, T, V, N, 6); target/labeled (1, T)."""
+
+    frames: torch.Tensor
+    rays: torch.Tensor
+    target: torch.Tensor
+    labeled: torch.Tensor
+    task: str
+    name: str
+    views: tuple[str, ...]
+
+
+class ClipSampler:
+    """Draws training clips (episode, cameras, frames) from a dataset's train split."""
+
+    def __init__(self, store, cfg: TrainConfig, rng: np.random.Generator):
+        self.store, self.cfg, self.rng = store, cfg, rng
+        entries = store.split("train")
+        if cfg.consistency_weight <= 0:
+            entries = [e for e in entries if e.labeled]  # unlabeled clips contribute nothing to the loss
+        if not entries:
+            raise InputError("has no labeled training episodes (split train)", source=store.root)
+        self.entries = entries
+
+    def views_for(self, data) -> list[str]:
+        views = list(data.views)
+        if self.cfg.views == 1:
+            return [views[int(self.rng.integers(len(views)))]]
+        pair = [v for v in views if self.cfg.pair_with and data.groups[v] == self.cfg.pair_with]
+        others = [v for v in views if v not in pair]
+        if pair and others:
+            return [others[int(self.rng.integers(len(others)))], pair[0]]
+        if len(views) < 2:
+            raise InputError(f"episode {data.name} has one view; a two-view preset needs two", source=self.store.root)
+        a, b = self.rng.choice(len(views), size=2, replace=False)
+        return [views[int(a)], views[int(b)]]
+
+    def sample(self) -> Batch:
+        from episodes.clips import augmented_order, draw_frames
+        from episodes.loader import make_clip
+
+        entry = self.entries[int(self.rng.integers(len(self.entries)))]
+        data = self.store.load(entry.name)
+        n = len(data.progress)
+        order = np.arange(n)
+        if self.cfg.augment == "real":
+            order, _ = augmented_order(n, rng=self.rng)
+        frames = draw_frames(order, self.cfg.frames_per_step, rng=self.rng)
+        clip = make_clip(data, views=self.views_for(data), order=frames)
+        target = torch.from_numpy(np.nan_to_num(clip.progress, nan=0.0))[None]
+        labeled = torch.full_like(target, bool(clip.labeled), dtype=torch.bool)
+        return Batch(torch.from_numpy(clip.frames)[None], torch.from_numpy(clip.rays)[None], target, labeled,
+                     data.task, data.name, clip.views)
+
+
+# ---- resume state ----------------------------------------------------------------------------
+
+def _swap_in(tmp: Path, folder: Path) -> None:
+    """Replace ``folder`` by ``tmp`` with renames only (a crash leaves one of them complete)."""
+    old = folder.with_name(f".{folder.name}.old")
+    if old.exists():
+        shutil.rmtree(old)
+    if folder.exists():
+        folder.rename(old)
+    tmp.rename(folder)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def save_resume_state(run_dir: Path, model, optimizer, *, step: int, best: dict, rng: np.random.Generator) -> None:
+    from safetensors.torch import save_file
+
+    from adapter.checkpoint import save_checkpoint
+
+    tmp = Path(tempfile.mkdtemp(prefix=".last.", dir=run_dir))
+    try:
+        save_checkpoint(model, tmp / "model")
+        opt = optimizer.state_dict()
+        tensors = {}
+        for idx, st in opt["state"].items():
+            for k, v in st.items():
+                tensors[f"{idx}.{k}"] = (v if torch.is_tensor(v) else torch.tensor(v)).detach().cpu().contiguous()
+        save_file(tensors, str(tmp / "optimizer.safetensors"))
+        rng_t = {"torch_cpu": torch.get_rng_state()}
+        if torch.cuda.is_available():
+            for i, s in enumerate(torch.cuda.get_rng_state_all()):
+                rng_t[f"torch_cuda{i}"] = s
+        save_file(rng_t, str(tmp / "rng.safetensors"))
+        groups = [{k: v for k, v in g.items() if k != "params"} for g in opt["param_groups"]]
+        (tmp / "state.json").write_text(json.dumps({"step": step, "best": best, "param_groups": groups,
+                                                    "numpy_rng": rng.bit_generator.state}))
+        _swap_in(tmp, run_dir / "last")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def load_resume_state(run_dir: Path, model, optimizer, rng: np.random.Generator) -> tuple[int, dict]:
+    """Restore model, optimizer and RNG from ``last/`` (or its ``.last.old`` twin after a crash mid-swap)."""
+    from safetensors.torch import load_file
+
+    folder = run_dir / "last"
+    if not (folder / "state.json").is_file():
+        alt = run_dir / ".last.old"
+        if (alt / "state.json").is_file():
+            folder = alt
+        else:
+            return 0, {}
+    state = json.loads((folder / "state.json").read_text())
+    weights = load_file(str(folder / "model" / "adapter.safetensors"))
+    model.load_state_dict(weights, strict=False)
+    tensors = load_file(str(folder / "optimizer.safetensors"))
+    opt_state: dict = {}
+    for key, t in tensors.items():
+        idx, k = key.split(".", 1)
+        opt_state.setdefault(int(idx), {})[k] = t
+    sd = optimizer.state_dict()
+    for g, saved in zip(sd["param_groups"], state["param_groups"]):
+        g.update({k: v for k, v in saved.items() if k != "params"})
+    optimizer.load_state_dict({"state": opt_state, "param_groups": sd["param_groups"]})
+    rng_t = load_file(str(folder / "rng.safetensors"))
+    torch.set_rng_state(rng_t["torch_cpu"])
+    if torch.cuda.is_available():
+        cuda = [rng_t[k] for k in sorted(rng_t) if k.startswith("torch_cuda")]
+        if cuda:
+            torch.cuda.set_rng_state_all(cuda)
+    rng.bit_generator.state = state["numpy_rng"]
+    return int(state["step"]), state.get("best") or {}
+
+
+def _truncate_log(path: Path, step: int) -> None:
+    """Drop log rows after ``step`` (they belong to the interval lost by a kill)."""
+    if not path.is_file():
+        return
+    rows = []
+    with open(path, newline="") as f:
+        for r in csv.DictReader(f):
+            # a row cut short by the kill has missing fields: drop it with the rest of the lost interval
+            if any(r.get(k) is None for k in LOG_FIELDS) or not r["step"].isdigit() or int(r["step"]) > step:
+                continue
+            rows.append(r)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+        w.writeheader()
+        w.writerows(rows)
+
+
+# ---- training --------------------------------------------------------------------------------
+
+def optimisation_step(model, optimizer, accelerator, batch: Batch, prompt_ids: list[int], bin_weight: torch.Tensor,
+                      cfg: TrainConfig) -> tuple[float, float]:
+    """One AdamW step on one clip: forward (autocast), loss, backward, clip, step.
+
+    Returns:
+        (loss, gradient norm before clipping).
+    """
+    from adapter.loss import progress_loss
+
+    raw = accelerator.unwrap_model(model)
+    dev = accelerator.device
+    with accelerator.autocast():
+        out = model(batch.frames.to(dev), [prompt_ids], batch.rays.to(dev))
+        loss = progress_loss(out["readout_probs"].float(), out["progress"].float(), batch.target.to(dev).float(),
+                             batch.labeled.to(dev), raw.centres.to(dev), bin_weight=bin_weight.to(dev),
+                             per_view_probs=out["probs"].float(), consistency_weight=cfg.consistency_weight)
+    optimizer.zero_grad(set_to_none=True)
+    accelerator.backward(loss)
+    grad_norm = accelerator.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], cfg.grad_clip)
+    optimizer.step()
+    return float(loss.item()), float(grad_norm)
+
+
+def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str = "tiny", resume: bool = False,
+          val_data: str | Path | None = None, progress: bool = True, cache_dir: str | Path | None = None) -> dict:
+    """Train (or resume) a run; returns ``{"step", "best"}``.
+
+    Raises:
+        InputError: unusable data, an existing run without ``--resume``, a run made with other settings.
+    """
+    from accelerate import Accelerator
+    from tqdm import tqdm
+
+    from adapter.checkpoint import save_checkpoint
+    from adapter.loss import bin_weights
+    from adapter.model import AnyviewMeter
+    from adapter.predict import encode_prompt
+    from episodes.loader import DatasetStore
+
+    from .evaluate import EvalSpec, evaluate
+
+    run = Path(out)
+    settings = {"train": cfg.to_dict(), "backbone": backbone, "data": str(Path(data).resolve()),
+                "val_data": None if val_data is None else str(Path(val_data).resolve())}
+    if run.exists() and (run / "config.json").is_file():
+        old = json.loads((run / "config.json").read_text())
+        if not resume:
+            raise InputError("holds a run already; add --resume to continue it or use a new --out", source=run)
+        if {k: v for k, v in old.items() if k != "train"} != {k: v for k, v in settings.items() if k != "train"} or \
+                {k: v for k, v in old["train"].items() if k != "steps"} != \
+                {k: v for k, v in settings["train"].items() if k != "steps"}:
+            raise InputError("was started with other settings (only --steps may change on --resume)",
+                             source=run / "config.json")
+    elif run.exists() and any(run.iterdir()):
+        raise InputError("is a non-empty folder that is not a run; use a new --out", source=run)
+    store = DatasetStore(data, image_size=cfg.image_size, cache_dir=cache_dir)
+    val_store = store if val_data is None else DatasetStore(val_data, image_size=cfg.image_size, cache_dir=cache_dir)
+    if not val_store.split("val"):
+        raise InputError("has no validation episodes (split val)", source=val_store.root)
+
+    mp = cfg.mixed_precision
+    if mp == "auto":
+        mp = "bf16" if torch.cuda.is_available() else "no"
+    accelerator = Accelerator(mixed_precision=mp, cpu=not torch.cuda.is_available())
+    main = accelerator.is_main_process
+    torch.manual_seed(cfg.seed)
+    model = AnyviewMeter(adapter_config(cfg, backbone))
+    if cfg.gradient_checkpointing:
+        model.backbone.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
+    optimizer = torch.optim.AdamW(model.parameter_groups(lr_lora_head=cfg.lr_lora_head, lr_geometry=cfg.lr_geometry),
+                                  weight_decay=cfg.weight_decay)
+    rng = np.random.default_rng([cfg.seed, accelerator.process_index])
+    run.mkdir(parents=True, exist_ok=True)
+    step, best = (load_resume_state(run, model, optimizer, rng) if resume else (0, {}))
+    if main:
+        from rigtools.io import write_text_atomic
+        write_text_atomic(run / "config.json", json.dumps(settings, indent=1))
+        _truncate_log(run / "log.csv", step)
+    model, optimizer = accelerator.prepare(model, optimizer)
+    raw = accelerator.unwrap_model(model)
+
+    sampler = ClipSampler(store, cfg, rng)
+    labels = np.concatenate([store.load(e.name).progress for e in sampler.entries if e.labeled] or [np.zeros(1)])
+    weights = bin_weights(torch.from_numpy(labels[np.isfinite(labels)]).float(), raw.centres)
+    prompts: dict[str, list[int]] = {}
+    spec = EvalSpec(views=cfg.views, pair_with=cfg.pair_with, split="val", exclude_groups=cfg.select_exclude_groups,
+                    max_clips=cfg.val_clips)
+
+    def validate() -> dict:
+        m = evaluate(raw, val_store, spec)
+        raw.train()
+        return m
+
+    writer = None
+    if main:
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+            writer = SummaryWriter(str(run / "tb"), purge_step=step)
+        except ImportError:  # tensorboard is optional at run time
+            writer = None
+    log_new = not (run / "log.csv").is_file()
+    log_f = open(run / "log.csv", "a", newline="") if main else None
+    log = csv.DictWriter(log_f, fieldnames=LOG_FIELDS) if log_f else None
+    if log and log_new:
+        log.writeheader()
+
+    if cfg.steps == 0 or (step == 0 and not best):
+        if main and not (run / "best").exists():  # the untrained model is the first "best" (R0 for 0 steps)
+            m = validate()
+            best = {"step": 0, "val_mae": m["mae"], "val_tau_a": m["tau_a"]}
+            save_checkpoint(raw, run / "best", extra={"train": cfg.to_dict(), "best": best})
+            if log:
+                log.writerow({"step": 0, "loss": "", "grad_norm": "", "val_mae": m["mae"], "val_tau_a": m["tau_a"],
+                              "elapsed_s": 0.0})
+                log_f.flush()
+    t0 = time.time()
+    raw.train()
+    bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.preset}", unit="step", disable=not (progress and main))
+    while step < cfg.steps:
+        batch = sampler.sample()
+        if batch.task not in prompts:
+            prompts[batch.task] = encode_prompt(raw, batch.task)
+        loss, grad_norm = optimisation_step(model, optimizer, accelerator, batch, prompts[batch.task], weights, cfg)
+        step += 1
+        bar.update()
+        bar.set_postfix(loss=f"{loss:.4f}")
+        row = {"step": step, "loss": loss, "grad_norm": grad_norm, "val_mae": "",
+               "val_tau_a": "", "elapsed_s": round(time.time() - t0, 3)}
+        if writer:
+            writer.add_scalar("train/loss", row["loss"], step)
+            writer.add_scalar("train/grad_norm", row["grad_norm"], step)
+        if step % cfg.eval_every == 0 or step == cfg.steps:
+            accelerator.wait_for_everyone()
+            if main:
+                m = validate()
+                row["val_mae"], row["val_tau_a"] = m["mae"], m["tau_a"]
+                if writer:
+                    writer.add_scalar("val/mae", m["mae"], step)
+                    writer.add_scalar("val/tau_a", m["tau_a"], step)
+                if not best or m["mae"] < best["val_mae"]:
+                    best = {"step": step, "val_mae": m["mae"], "val_tau_a": m["tau_a"]}
+                    save_checkpoint(raw, run / "best", extra={"train": cfg.to_dict(), "best": best})
+        if log:
+            log.writerow(row)
+        if step % cfg.save_every == 0 or step == cfg.steps:
+            accelerator.wait_for_everyone()
+            if main:
+                if log_f:
+                    log_f.flush()
+                    os.fsync(log_f.fileno())
+                save_resume_state(run, raw, optimizer, step=step, best=best, rng=rng)
+    bar.close()
+    if log_f:
+        log_f.close()
+    if writer:
+        writer.close()
+    return {"step": step, "best": best}
