@@ -1,58 +1,16 @@
-"""A small synthetic dataset for the trainer, evaluation and sweep tests (no simulator needed).
-
-Each episode shows a bright square whose position encodes progress, from two cameras (a battery
-camera of group ``seen-azimuth`` and the ``canonical`` camera), T frames of 64x64.
-"""
+"""Shared fixtures: a small synthetic dataset (episodes.synthetic) for trainer, evaluation and sweep tests."""
 
 from __future__ import annotations
 
-import json
-
-import cv2
-import numpy as np
 import pytest
 
-from episodes.batteries import orbit_camera
-from rigtools.episode import episode_to_dict
-
-S = 64
-T = 8
+from episodes.synthetic import synthetic_dataset
 
 
-def make_dataset(root, *, n_train=6, n_val=2, n_test=3, seed=0, unlabeled_train=1):
-    rng = np.random.default_rng(seed)
-    cams = {"cam0": orbit_camera("cam0", centre=(0.6, 0, 0.05), azimuth_deg=30, elevation_deg=30, radius_m=1.0,
-                                 fov_deg=45, size_px=S),
-            "canonical": orbit_camera("canonical", centre=(0.6, 0, 0.05), azimuth_deg=0, elevation_deg=30,
-                                      radius_m=1.05, fov_deg=45, size_px=S)}
-    groups = {"cam0": "seen-azimuth", "canonical": "canonical"}
-    entries = []
-    splits = ["train"] * n_train + ["val"] * n_val + ["test"] * n_test
-    for i, split in enumerate(splits):
-        name = f"ep{i:03d}"
-        d = root / name
-        labeled = not (split == "train" and i < unlabeled_train)
-        speed = rng.uniform(0.8, 1.2)
-        progress = np.clip(np.linspace(0, 1, T) * speed, 0, 1)
-        for k, view in enumerate(cams):
-            (d / view).mkdir(parents=True)
-            for t in range(T):
-                img = np.full((S, S, 3), 40, np.uint8)
-                x = int(4 + progress[t] * (S - 16)) if k == 0 else int(S - 12 - progress[t] * (S - 16))
-                img[20 + 4 * k:32 + 4 * k, x:x + 12] = (230, 60, 60)
-                cv2.imwrite(str(d / view / f"{t:06d}.png"), img[..., ::-1])
-        rec = episode_to_dict(task="Pick up the red cube.", views=list(cams), timestamps=np.arange(T) * 0.1,
-                              cameras={v: (c.camera, c.T_world_cam) for v, c in cams.items()},
-                              progress=progress if labeled else None, outcome="success" if labeled else "failure",
-                              meta={"groups": groups, "split": split, "execution": name})
-        (d / "episode.json").write_text(json.dumps(rec))
-        entries.append({"name": name, "kind": rec["outcome"], "outcome": rec["outcome"], "split": split,
-                        "execution": name, "labeled": labeled})
-    (root / "dataset.json").write_text(json.dumps({"version": 1, "kind": "synthetic", "settings": {},
-                                                   "episodes": entries}))
-    return root
+def make_dataset(root, **kwargs):
+    return synthetic_dataset(root, **kwargs)
 
 
 @pytest.fixture(scope="session")
 def synth_data(tmp_path_factory):
-    return make_dataset(tmp_path_factory.mktemp("synth") / "data")
+    return synthetic_dataset(tmp_path_factory.mktemp("synth") / "data")

@@ -1,0 +1,95 @@
+"""Calibration-error sweeps: exact perturbation magnitudes, magnitude 0 == plain evaluation, CLI."""
+
+from __future__ import annotations
+
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from adapter.checkpoint import save_checkpoint
+from adapter.model import AdapterConfig, AnyviewMeter
+from episodes.loader import DatasetStore
+from rigtools.camera import Camera
+from rigtools.cli import main
+from rigtools.se3 import invert, rotation_angle
+
+from experiments.evaluate import EvalSpec, evaluate
+from experiments.sweep import PerturbedStore, SweepSpec, perturbation_fn, run_sweep
+
+
+@pytest.fixture(scope="module")
+def geo_model():
+    torch.manual_seed(0)
+    model = AnyviewMeter(AdapterConfig(geometry="patch+qk", attention="block+self-readout", image_size=64))
+    with torch.no_grad():  # leave the zero init so that rays change predictions
+        for p in model.ray_encoder.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    return model
+
+
+CAM = Camera(64, 64, "pinhole", np.array([[60.0, 0, 31.5], [0, 60.0, 31.5], [0, 0, 1]]), np.zeros(0))
+
+
+@pytest.mark.parametrize("kind,mag", [("rot_deg", 2.0), ("trans_mm", 5.0), ("focal_pct", 1.0), ("principal_px", 3.0)])
+def test_perturbation_has_the_exact_magnitude(kind, mag):
+    T = np.broadcast_to(np.eye(4), (3, 4, 4)).copy()
+    T[:, :3, 3] = [[0.1, 0.2, 0.3], [0.0, 0.1, 0.2], [0.3, 0.0, 0.1]]
+    cam2, T2 = perturbation_fn(kind, mag, seed=1)("cam0", CAM, T)
+    D = invert(T[0]) @ T2[0]
+    np.testing.assert_allclose(invert(T[1]) @ T2[1], D, atol=1e-12)        # one Delta for all frames
+    if kind == "rot_deg":
+        assert rotation_angle(D[:3, :3]) == pytest.approx(np.radians(mag), abs=1e-12)
+        np.testing.assert_allclose(D[:3, 3], 0, atol=1e-15)
+    elif kind == "trans_mm":
+        assert np.linalg.norm(D[:3, 3]) * 1e3 == pytest.approx(mag, abs=1e-9)
+        np.testing.assert_allclose(D[:3, :3], np.eye(3), atol=1e-15)
+    elif kind == "focal_pct":
+        assert abs(cam2.K[0, 0] / CAM.K[0, 0] - 1) * 100 == pytest.approx(mag)
+        assert cam2.K[1, 1] / CAM.K[1, 1] == pytest.approx(cam2.K[0, 0] / CAM.K[0, 0])
+    else:
+        assert np.hypot(cam2.K[0, 2] - CAM.K[0, 2], cam2.K[1, 2] - CAM.K[1, 2]) == pytest.approx(mag)
+
+
+def test_same_camera_same_error_other_camera_other_error():
+    T = np.eye(4)[None]
+    f = perturbation_fn("rot_deg", 1.0, seed=3)
+    _, a1 = f("cam0", CAM, T)
+    _, a2 = perturbation_fn("rot_deg", 1.0, seed=3)("cam0", CAM, T)
+    _, b = f("canonical", CAM, T)
+    _, c = perturbation_fn("rot_deg", 1.0, seed=4)("cam0", CAM, T)
+    np.testing.assert_array_equal(a1, a2)
+    assert np.abs(a1 - b).max() > 1e-6 and np.abs(a1 - c).max() > 1e-6
+
+
+def test_magnitude_zero_reproduces_the_plain_evaluation(geo_model, synth_data):
+    store = DatasetStore(synth_data, image_size=64)
+    spec = EvalSpec(views=2, split="test")
+    plain = evaluate(geo_model, store, spec)
+    zero = evaluate(geo_model, PerturbedStore(store, perturbation_fn("rot_deg", 0.0, seed=0)), spec)
+    assert [c["pred"] for c in zero["per_clip"]] == [c["pred"] for c in plain["per_clip"]]
+    assert zero["mae"] == plain["mae"] and zero["tau_a"] == plain["tau_a"]
+    moved = evaluate(geo_model, PerturbedStore(store, perturbation_fn("rot_deg", 5.0, seed=0)), spec)
+    assert moved["mae"] != plain["mae"]
+    result = run_sweep(geo_model, store, spec, SweepSpec(magnitudes={"rot_deg": (0.0, 5.0)}, seeds=2), progress=False)
+    rows0 = [r for r in result["rows"] if r["magnitude"] == 0]
+    assert len(rows0) == 2 and all(r["mae"] == plain["mae"] and r["tau_a"] == plain["tau_a"] for r in rows0)
+
+
+def test_sweep_cli_writes_csv_and_plot(geo_model, synth_data, tmp_path, capsys):
+    ckpt = save_checkpoint(geo_model, tmp_path / "ckpt")
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--checkpoint", str(ckpt), "--data", str(synth_data), "--out", str(out), "--rot-deg",
+                 "0,1", "--trans-mm", "0,5", "--seeds", "2", "--views", "2"]) == 0
+    rows = list(csv.DictReader(open(out / "sweep.csv")))
+    assert list(rows[0]) == ["kind", "magnitude", "seed", "mae", "tau_a"]
+    assert len(rows) == 2 * 2 * 2
+    assert (out / "sweep.png").stat().st_size > 1000
+    capsys.readouterr()
+    assert main(["sweep", "--checkpoint", str(ckpt), "--data", str(synth_data), "--out", str(out),
+                 "--covariance-scale", "1"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--rig" in err[0]
+    assert main(["sweep", "--checkpoint", str(ckpt), "--data", str(synth_data), "--out", str(out),
+                 "--rot-deg", "a,b"]) == 2

@@ -1,0 +1,135 @@
+"""The trainer on the tiny backbone: learning, resume after SIGKILL, run-folder guards."""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+import yaml
+
+from adapter.checkpoint import load_checkpoint
+from rigtools.cli import main
+
+from experiments.presets import load_config
+
+
+def test_a_few_steps_lower_the_loss_on_a_fixed_batch(synth_data):
+    from accelerate import Accelerator
+
+    from adapter.model import AnyviewMeter
+    from adapter.predict import encode_prompt
+    from episodes.loader import DatasetStore
+    from experiments.train import ClipSampler, adapter_config, optimisation_step
+
+    torch.manual_seed(0)
+    cfg = load_config("p1", image_size=64, frames_per_step=6, lr_lora_head=2e-3, lr_geometry=3e-3)
+    acc = Accelerator(cpu=True)
+    model = AnyviewMeter(adapter_config(cfg, "tiny"))
+    opt = torch.optim.AdamW(model.parameter_groups(lr_lora_head=cfg.lr_lora_head, lr_geometry=cfg.lr_geometry),
+                            weight_decay=cfg.weight_decay)
+    model, opt = acc.prepare(model, opt)
+    batch = ClipSampler(DatasetStore(synth_data, image_size=64), cfg, np.random.default_rng(0)).sample()
+    assert batch.frames.shape[:3] == (1, 6, 2) and batch.labeled.all()
+    prompt = encode_prompt(acc.unwrap_model(model), batch.task)
+    weights = torch.ones(10)
+    losses = [optimisation_step(model, opt, acc, batch, prompt, weights, cfg)[0] for _ in range(12)]
+    assert losses[-1] < 0.8 * losses[0], losses
+    # only LoRA, head and geometry moved: the frozen base has no gradients
+    raw = acc.unwrap_model(model)
+    assert all(p.grad is None for n, p in raw.named_parameters() if not p.requires_grad)
+
+
+def _train_argv(data, out, steps, config):
+    return ["train", "--data", str(data), "--preset", "p1", "--out", str(out), "--steps", str(steps),
+            "--config", str(config)]
+
+
+@pytest.fixture()
+def small_config(tmp_path):
+    path = tmp_path / "cfg.yaml"
+    path.write_text(yaml.safe_dump({"image_size": 64, "frames_per_step": 3, "eval_every": 4, "save_every": 2}))
+    return path
+
+
+def test_run_writes_best_last_logs(synth_data, tmp_path, small_config):
+    out = tmp_path / "run"
+    assert main(_train_argv(synth_data, out, 4, small_config)) == 0
+    model = load_checkpoint(out / "best")
+    assert model.config.geometry == "patch+qk" and model.config.attention == "block+self-readout"
+    meta = json.loads((out / "best" / "adapter_config.json").read_text())
+    assert meta["train"]["views"] == 2 and meta["best"]["step"] in (0, 4)
+    rows = list(csv.DictReader(open(out / "log.csv")))
+    assert [int(r["step"]) for r in rows] == [0, 1, 2, 3, 4]
+    assert json.loads((out / "last" / "state.json").read_text())["step"] == 4
+    assert any((out / "tb").iterdir())
+    # a second run into the same folder needs --resume; with --resume at the final step it is a no-op
+    assert main(_train_argv(synth_data, out, 4, small_config)) == 2
+    assert main(_train_argv(synth_data, out, 4, small_config) + ["--resume"]) == 0
+
+
+def test_other_settings_refuse_resume(synth_data, tmp_path, small_config, capsys):
+    out = tmp_path / "run"
+    assert main(_train_argv(synth_data, out, 2, small_config)) == 0
+    other = tmp_path / "other.yaml"
+    cfg = yaml.safe_load(small_config.read_text())
+    cfg["lr_geometry"] = 1e-3
+    other.write_text(yaml.safe_dump(cfg))
+    capsys.readouterr()
+    assert main(_train_argv(synth_data, out, 4, other) + ["--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "other settings" in err[0]
+
+
+def _state_step(out: Path) -> int:
+    try:
+        return json.loads((out / "last" / "state.json").read_text())["step"]
+    except (OSError, ValueError, KeyError):
+        return -1
+
+
+def test_sigkill_then_resume_finishes_the_run(synth_data, tmp_path, small_config):
+    """Kill -9 mid-run (after at least one resume state), resume, and end where an unkilled run ends."""
+    out = tmp_path / "run"
+    steps = 14
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    cmd = [sys.executable, "-m", "rigtools.cli"] + _train_argv(synth_data, out, steps, small_config)
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    while _state_step(out) < 4 and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run finished before it could be killed; make it longer"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    killed_at = _state_step(out)
+    assert 4 <= killed_at < steps
+    assert main(_train_argv(synth_data, out, steps, small_config) + ["--resume"]) == 0
+    assert _state_step(out) == steps
+    rows = list(csv.DictReader(open(out / "log.csv")))
+    logged = [int(r["step"]) for r in rows]
+    assert logged == list(range(steps + 1))                     # nothing lost, nothing logged twice
+    model = load_checkpoint(out / "best")                        # the best checkpoint loads
+    assert model.parameter_counts()["geometry"] > 0
+    assert not [p for p in out.iterdir() if p.name.startswith(".last.")]
+
+
+def test_resume_continues_the_same_random_stream(synth_data, tmp_path, small_config):
+    """Stopping at step 4 and resuming to 8 gives the same weights as running 8 steps at once."""
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(_train_argv(synth_data, a, 8, small_config)) == 0
+    assert main(_train_argv(synth_data, b, 4, small_config)) == 0
+    assert main(_train_argv(synth_data, b, 8, small_config) + ["--resume"]) == 0
+    from safetensors.torch import load_file
+    wa = load_file(str(a / "last" / "model" / "adapter.safetensors"))
+    wb = load_file(str(b / "last" / "model" / "adapter.safetensors"))
+    assert wa.keys() == wb.keys()
+    for k in wa:
+        torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=1e-6)
