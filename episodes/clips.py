@@ -147,7 +147,7 @@ def draw_frames(order: np.ndarray, k: int, *, rng: np.random.Generator) -> np.nd
     return order[pos]
 
 
-def test_clip_order(n: int, clip_type: ClipType) -> np.ndarray:
+def real_test_order(n: int, clip_type: ClipType) -> np.ndarray:
     """The real-robot test clips: ``normal``; ``reversed``; ``frozen`` from 75 %; ``recovery``
     (at 60 % go six frames back and play on to the end).
 

@@ -47,8 +47,14 @@ def _eval_spec(args, checkpoint_meta: dict, split: str):
     views = args.views or int(train_cfg.get("views", 1))
     if args.fusion == "late" and views != 2:
         views = 2
+    types = tuple(t.strip() for t in args.clip_types.split(",") if t.strip())
+    from episodes.clips import CLIP_TYPES
+    bad = [t for t in types if t not in CLIP_TYPES]
+    if bad or not types:
+        raise InputError(f"unknown clip type(s) {', '.join(bad) or '(none)'} (known: {', '.join(CLIP_TYPES)})",
+                         key="--clip-types")
     return EvalSpec(views=views, pair_with=args.pair_with or train_cfg.get("pair_with", "canonical"),
-                    fusion=args.fusion, split=split, max_clips=args.max_clips)
+                    fusion=args.fusion, split=split, max_clips=args.max_clips, clip_types=types)
 
 
 def _load(args):
@@ -154,6 +160,8 @@ def _eval_flags(p) -> None:
     p.add_argument("--fusion", choices=("none", "late"), default="none",
                    help="late: average a one-view model over the two cameras of a clip")
     p.add_argument("--max-clips", type=int, default=0, help="stop after this many clips (0: all)")
+    p.add_argument("--clip-types", default="normal",
+                   help="real-robot test clips: normal,reversed,frozen,recovery (labels follow the frames)")
 
 
 def register(cli) -> None:

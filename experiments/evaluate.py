@@ -36,6 +36,8 @@ class EvalSpec:
         split: dataset split evaluated.
         exclude_groups: camera groups left out (e.g. the changed-FOV group during model selection).
         max_clips: stop after this many clips (0: all).
+        clip_types: the real-robot test clips to form from each episode (``normal``, ``reversed``,
+            ``frozen`` from 75 %, ``recovery`` six frames back at 60 %; labels follow the frames).
     """
 
     views: int = 1
@@ -44,6 +46,7 @@ class EvalSpec:
     split: str = "test"
     exclude_groups: tuple[str, ...] = ()
     max_clips: int = 0
+    clip_types: tuple[str, ...] = ("normal",)
 
 
 def clip_views(groups: dict[str, str], spec: EvalSpec) -> list[list[str]]:
@@ -87,7 +90,12 @@ def evaluate(model, store: DatasetStore, spec: EvalSpec, *, progress: bool = Fal
     from tqdm import tqdm
 
     from adapter.predict import encode_prompt
+    from episodes.clips import CLIP_TYPES
+    from episodes.clips import real_test_order
 
+    unknown = [t for t in spec.clip_types if t not in CLIP_TYPES]
+    if unknown:
+        raise ValueError(f"unknown clip type(s) {', '.join(unknown)} (known: {', '.join(CLIP_TYPES)})")
     model.eval()
     prompts: dict[str, list[int]] = {}
     per_clip = []
@@ -98,11 +106,13 @@ def evaluate(model, store: DatasetStore, spec: EvalSpec, *, progress: bool = Fal
         if data.task not in prompts:
             prompts[data.task] = encode_prompt(model, data.task)
         for views in clip_views(data.groups, spec):
-            clip = make_clip(data, views=views)
-            out = predict_clip(model, clip, prompts[data.task], fusion=spec.fusion)
-            per_clip.append({"episode": data.name, "views": list(views), "group": data.groups[views[0]],
-                             "label": clip.progress.tolist() if clip.labeled else None,
-                             "pred": out["pred"].tolist(), "outcome": data.outcome})
+            for clip_type in spec.clip_types:
+                order = real_test_order(len(data.progress), clip_type)
+                clip = make_clip(data, views=views, order=order)
+                out = predict_clip(model, clip, prompts[data.task], fusion=spec.fusion)
+                per_clip.append({"episode": data.name, "views": list(views), "group": data.groups[views[0]],
+                                 "clip_type": clip_type, "label": clip.progress.tolist() if clip.labeled else None,
+                                 "pred": out["pred"].tolist(), "outcome": data.outcome})
             if spec.max_clips and len(per_clip) >= spec.max_clips:
                 break
         if spec.max_clips and len(per_clip) >= spec.max_clips:
@@ -119,14 +129,16 @@ def summarize_clips(per_clip: list[dict]) -> dict:
     groups = {}
     for g in sorted({c["group"] for c in per_clip}):
         groups[g] = summarize([c for c in per_clip if c["group"] == g])
-    # cross-view spread: clips of one episode whose first camera differs, same steps
-    by_ep: dict[str, list[np.ndarray]] = {}
+    types = sorted({c.get("clip_type", "normal") for c in per_clip})
+    clip_types = {t: summarize([c for c in per_clip if c.get("clip_type", "normal") == t]) for t in types}
+    # cross-view spread: clips of one episode (same clip type) whose first camera differs, same steps
+    by_ep: dict[tuple, list[np.ndarray]] = {}
     for c in per_clip:
-        by_ep.setdefault(c["episode"], []).append(c["pred"])
+        by_ep.setdefault((c["episode"], c.get("clip_type", "normal")), []).append(c["pred"])
     spreads = [sigma_view(p) for p in by_ep.values() if len(p) >= 2 and len({len(x) for x in p}) == 1]
     out = {"mae": overall["mae"], "tau_a": overall["tau_a"],
            "sigma_view": float(np.mean(spreads)) if spreads else float("nan"), "clips": overall["clips"],
-           "groups": groups,
+           "groups": groups, "clip_types": clip_types,
            "per_clip": [dict(c, pred=c["pred"].tolist(), label=None if c["label"] is None else c["label"].tolist())
                         for c in per_clip]}
     return out

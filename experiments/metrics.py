@@ -59,14 +59,14 @@ def paired_bootstrap(clips_a: list[dict], clips_b: list[dict], *, metric: str = 
                      seed: int = 0, level: float = 0.95) -> dict:
     """Paired trajectory bootstrap of ``metric(a) - metric(b)``.
 
-    Clips are matched by episode and first camera (the battery camera: a joint model's
+    Clips are matched by episode, clip type and first camera (the battery camera: a joint model's
     (battery, canonical) clip pairs with a one-view model's battery clip and with late fusion's);
     resampling draws episodes with replacement and takes all of an episode's clips from both.
 
     Returns:
         ``{"diff", "low", "high", "n_episodes"}``: the observed difference and its interval.
     """
-    key = lambda c: (c["episode"], c["views"][0])  # noqa: E731
+    key = lambda c: (c["episode"], c["views"][0], c.get("clip_type", "normal"))  # noqa: E731
     b_by = {key(c): c for c in clips_b if c.get("label") is not None}
     pairs = [(c, b_by[key(c)]) for c in clips_a if c.get("label") is not None and key(c) in b_by]
     if not pairs:

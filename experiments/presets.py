@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
 from typing import Literal
@@ -102,6 +103,9 @@ def preset(name: str) -> TrainConfig:
     return PRESETS[name]
 
 
+_EXP_FLOAT = re.compile(r"[-+]?(\d+\.?\d*|\.\d+)[eE][-+]?\d+")
+
+
 def with_overrides(config: TrainConfig, overrides: dict, *, source: str | Path | None = None) -> TrainConfig:
     """Apply a mapping of settings (from YAML); unknown keys and wrong types are InputErrors."""
     known = {f.name: f for f in fields(TrainConfig)}
@@ -115,6 +119,8 @@ def with_overrides(config: TrainConfig, overrides: dict, *, source: str | Path |
         elif isinstance(cur, int) and not isinstance(cur, bool):
             ok = isinstance(v, int) and not isinstance(v, bool)
         elif isinstance(cur, float):
+            if isinstance(v, str) and _EXP_FLOAT.fullmatch(v.strip()):
+                v = float(v)  # YAML 1.1 (PyYAML) reads 3e-4, without a dot, as a string
             ok = isinstance(v, (int, float)) and not isinstance(v, bool)
             v = float(v) if ok else v
         elif isinstance(cur, tuple):

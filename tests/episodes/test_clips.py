@@ -197,16 +197,16 @@ def test_draw_frames_keeps_display_order():
 
 # ---- test clips ------------------------------------------------------------------------------------
 
-def test_clip_orders_hand_values():
+def test_real_test_orders_hand_values():
     n = 20
-    assert clips.test_clip_order(n, "normal").tolist() == list(range(20))
-    assert clips.test_clip_order(n, "reversed").tolist() == list(range(19, -1, -1))
+    assert clips.real_test_order(n, "normal").tolist() == list(range(20))
+    assert clips.real_test_order(n, "reversed").tolist() == list(range(19, -1, -1))
     # frozen from 75 %: round(0.75 * 19) = 14
-    assert clips.test_clip_order(n, "frozen").tolist() == list(range(14)) + [14] * 6
+    assert clips.real_test_order(n, "frozen").tolist() == list(range(14)) + [14] * 6
     # recovery: at round(0.6 * 19) = 11 go six frames back (to 5) and play on to the end
-    assert clips.test_clip_order(n, "recovery").tolist() == list(range(12)) + list(range(5, 20))
+    assert clips.real_test_order(n, "recovery").tolist() == list(range(12)) + list(range(5, 20))
 
 
-def test_clip_order_rejects_unknown_type():
+def test_real_test_order_rejects_unknown_type():
     with pytest.raises(ValueError, match="unknown clip type"):
-        clips.test_clip_order(20, "shuffled")
+        clips.real_test_order(20, "shuffled")

@@ -1,0 +1,209 @@
+"""experiments.metrics: MAE, Kendall tau_a (ties count as neither), sigma_view, paired bootstrap."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings, strategies as st
+
+from experiments.metrics import clip_mae, paired_bootstrap, sigma_view, summarize, tau_a
+
+
+# ---- tau_a -----------------------------------------------------------------------------------
+
+def test_tau_a_with_ties_in_prediction_and_label():
+    # pred [0.1, 0.2, 0.2, 0.4], label [0, 0.5, 1, 1]; the 6 pairs (i < j):
+    #   (0,1) pred +  label +  C
+    #   (0,2) pred +  label +  C
+    #   (0,3) pred +  label +  C
+    #   (1,2) pred 0  label +  tie -> neither
+    #   (1,3) pred +  label +  C
+    #   (2,3) pred +  label 0  tie -> neither
+    # C = 4, D = 0 -> tau_a = 4 / 6 (tau_b would be larger: ties are not removed from the denominator)
+    assert tau_a([0.1, 0.2, 0.2, 0.4], [0, 0.5, 1, 1]) == pytest.approx(4 / 6, abs=1e-15)
+
+
+def test_tau_a_with_discordant_pairs_and_a_double_tie():
+    # pred [0.3, 0.1, 0.2, 0.2], label [0, 0.5, 1, 1]:
+    #   (0,1) - +  D    (0,2) - +  D    (0,3) - +  D
+    #   (1,2) + +  C    (1,3) + +  C    (2,3) 0 0  neither
+    # C = 2, D = 3 -> (2 - 3) / 6
+    assert tau_a([0.3, 0.1, 0.2, 0.2], [0, 0.5, 1, 1]) == pytest.approx(-1 / 6, abs=1e-15)
+
+
+def test_tau_a_extremes():
+    up = np.linspace(0, 1, 7)
+    assert tau_a(up, up) == 1.0
+    assert tau_a(up[::-1], up) == -1.0
+    assert tau_a(np.full(7, 0.3), up) == 0.0          # a constant prediction ties every pair
+    assert tau_a([0.2, 0.9], [0.5, 0.5]) == 0.0       # a constant label too
+
+
+@pytest.mark.parametrize("n", [0, 1])
+def test_tau_a_needs_two_steps(n):
+    with pytest.raises(ValueError, match="two steps"):
+        tau_a(np.zeros(n), np.zeros(n))
+
+
+def brute_tau_a(x, y):
+    n = len(x)
+    c = d = 0
+    for i in range(n):
+        for j in range(i + 1, n):
+            if (x[i] < x[j] and y[i] < y[j]) or (x[i] > x[j] and y[i] > y[j]):
+                c += 1
+            elif (x[i] < x[j] and y[i] > y[j]) or (x[i] > x[j] and y[i] < y[j]):
+                d += 1
+    return (c - d) / (n * (n - 1) / 2)
+
+
+# few distinct values so that ties are common, plus arbitrary floats
+_values = st.one_of(st.sampled_from([0.0, 0.25, 0.5, 1.0]), st.floats(-2, 2, allow_nan=False))
+pairs = st.integers(2, 12).flatmap(lambda n: st.tuples(st.lists(_values, min_size=n, max_size=n),
+                                                       st.lists(_values, min_size=n, max_size=n)))
+
+
+@settings(max_examples=200, deadline=None)
+@given(pairs)
+def test_tau_a_matches_brute_force_bounded_and_symmetric(xy):
+    x, y = xy
+    t = tau_a(x, y)
+    assert t == pytest.approx(brute_tau_a(x, y), abs=1e-12)
+    assert -1.0 <= t <= 1.0
+    assert t == tau_a(y, x)
+
+
+# ---- MAE, sigma_view, summarize --------------------------------------------------------------
+
+def test_clip_mae():
+    assert clip_mae([0.1, 0.5, 0.7], [0.0, 0.5, 1.0]) == pytest.approx(0.4 / 3, abs=1e-15)
+    assert clip_mae([1.0, 0.0], [0.0, 1.0]) == 1.0
+    assert clip_mae([0.3, 0.3], [0.3, 0.3]) == 0.0
+
+
+def test_sigma_view_population_std_averaged_over_steps():
+    # step 0: {0, 1} -> std 0.5; step 1: {1, 1} -> 0  => mean 0.25 (ddof 1 would give 0.354)
+    assert sigma_view([np.array([0.0, 1.0]), np.array([1.0, 1.0])]) == pytest.approx(0.25, abs=1e-15)
+    # three views at one step: {0, 0, 3}: mean 1, variance (1 + 1 + 4) / 3 = 2
+    assert sigma_view([[0.0], [0.0], [3.0]]) == pytest.approx(math.sqrt(2), abs=1e-15)
+    assert sigma_view([[0.2, 0.4], [0.2, 0.4]]) == 0.0
+
+
+def test_sigma_view_of_one_view_is_nan():
+    assert math.isnan(sigma_view([np.array([0.1, 0.2, 0.3])]))
+
+
+def test_summarize_skips_unlabeled_clips():
+    clips = [{"pred": [0.1, 0.5, 0.7], "label": [0.0, 0.5, 1.0]},       # MAE 0.4/3, tau 1
+             {"pred": [0.6, 0.4, 0.5], "label": [0.0, 0.5, 1.0]},       # MAE 0.4,   tau (1 - 2) / 3
+             {"pred": [9.0, -9.0, 9.0], "label": None}]                 # not counted
+    s = summarize(clips)
+    assert s["clips"] == 2
+    assert s["mae"] == pytest.approx((0.4 / 3 + 0.4) / 2, abs=1e-15)
+    assert s["tau_a"] == pytest.approx((1 - 1 / 3) / 2, abs=1e-15)
+
+
+def test_summarize_without_labels():
+    s = summarize([{"pred": [0.1, 0.2], "label": None}])
+    assert s["clips"] == 0 and math.isnan(s["mae"]) and math.isnan(s["tau_a"])
+
+
+# ---- paired trajectory bootstrap -------------------------------------------------------------
+
+LABEL = [0.0, 0.25, 0.5, 0.75, 1.0]
+
+
+def clip(episode, views, pred, label=LABEL):
+    return {"episode": episode, "views": list(views), "pred": list(pred),
+            "label": None if label is None else list(label)}
+
+
+def some_clips():
+    rng = np.random.default_rng(1)
+    return [clip(f"e{i}", [v], np.clip(np.array(LABEL) + rng.normal(0, 0.1, len(LABEL)), 0, 1))
+            for i in range(4) for v in ("cam0", "cam1")]
+
+
+@pytest.mark.parametrize("metric", ["mae", "tau_a"])
+def test_bootstrap_identical_methods(metric):
+    a = some_clips()
+    r = paired_bootstrap(a, [dict(c) for c in a], metric=metric, n_boot=500)
+    assert r == {"diff": 0.0, "low": 0.0, "high": 0.0, "n_episodes": 4}
+
+
+def test_bootstrap_constant_shift_of_the_error():
+    # b is off by +0.2 / -0.2 alternately (errors 0.2); a by +0.3 / -0.3 (errors 0.3): every
+    # clip's MAE is larger by exactly 0.1, so every resample's difference is 0.1
+    b, a = [], []
+    for i in range(5):
+        s = np.where(np.arange(len(LABEL)) % 2 == 0, 1.0, -1.0) * (1 if i % 2 else -1)
+        b.append(clip(f"e{i}", ["cam0"], np.array(LABEL) + 0.2 * s))
+        a.append(clip(f"e{i}", ["cam0"], np.array(LABEL) + 0.3 * s))
+    r = paired_bootstrap(a, b, n_boot=300, seed=3)
+    assert r["n_episodes"] == 5
+    for k in ("diff", "low", "high"):
+        assert r[k] == pytest.approx(0.1, abs=1e-12), k
+    r = paired_bootstrap(b, a, n_boot=300, seed=3)                       # metric(a) - metric(b): sign flips
+    assert r["diff"] == pytest.approx(-0.1, abs=1e-12)
+
+
+def test_bootstrap_two_episodes_three_atoms():
+    # e1: MAE a 0.3, b 0.1 -> d1 = 0.2; e2: MAE a 0.1, b 0.15 -> d2 = -0.05.
+    # Resamples: (e1, e1) p 1/4 -> d1; mixed p 1/2 -> (d1 + d2) / 2; (e2, e2) p 1/4 -> d2,
+    # so the 2.5 % and 97.5 % quantiles of 20000 draws are d2 and d1 exactly.
+    lab = [0.0, 1.0]
+    a = [clip("e1", ["cam0"], [0.3, 0.7], lab), clip("e2", ["cam0"], [0.1, 0.9], lab)]
+    b = [clip("e1", ["cam0"], [0.1, 0.9], lab), clip("e2", ["cam0"], [0.15, 0.85], lab)]
+    d1, d2 = 0.3 - 0.1, 0.1 - 0.15
+    r = paired_bootstrap(a, b, n_boot=20000, seed=0)
+    assert r["n_episodes"] == 2
+    assert r["diff"] == pytest.approx((d1 + d2) / 2, abs=1e-12)
+    assert r["low"] == pytest.approx(min(d1, d2), abs=1e-12)
+    assert r["high"] == pytest.approx(max(d1, d2), abs=1e-12)
+    # a 40 % interval lies inside the middle atom (mass 1/2 around the median)
+    r40 = paired_bootstrap(a, b, n_boot=20000, seed=0, level=0.4)
+    assert r40["low"] == pytest.approx((d1 + d2) / 2, abs=1e-12)
+    assert r40["high"] == pytest.approx((d1 + d2) / 2, abs=1e-12)
+
+
+def test_bootstrap_matches_by_episode_and_first_view():
+    # a joint model's (cam0, canonical) clip pairs with the one-view model's cam0 clip, not canonical
+    lab = [0.0, 1.0]
+    a = [clip("e1", ["cam0", "canonical"], [0.0, 1.0], lab), clip("e2", ["cam0", "canonical"], [0.0, 1.0], lab)]
+    b = [clip("e1", ["canonical"], [0.0, 1.0], lab), clip("e1", ["cam0"], [0.5, 0.5], lab),
+         clip("e2", ["canonical"], [0.0, 1.0], lab), clip("e2", ["cam0"], [0.5, 0.5], lab),
+         clip("e3", ["cam0"], [0.5, 0.5], lab)]                          # e3 has no partner in a
+    r = paired_bootstrap(a, b, n_boot=200)
+    assert r["n_episodes"] == 2
+    assert r["diff"] == pytest.approx(0.0 - 0.5, abs=1e-12)
+    assert r["low"] == r["high"] == pytest.approx(-0.5, abs=1e-12)
+    t = paired_bootstrap(a, b, metric="tau_a", n_boot=200)
+    assert t["diff"] == pytest.approx(1.0 - 0.0, abs=1e-12)
+
+
+def test_bootstrap_pools_clips_of_an_episode():
+    # the observed difference is over clips (e1 has two clips, e2 one), not over episodes
+    lab = [0.0, 1.0]
+    a = [clip("e1", ["c0"], [0.3, 0.7], lab), clip("e1", ["c1"], [0.3, 0.7], lab), clip("e2", ["c0"], [0.0, 1.0], lab)]
+    b = [clip(c["episode"], c["views"], lab, lab) for c in a]
+    r = paired_bootstrap(a, b, n_boot=2000)
+    assert r["diff"] == pytest.approx((0.3 + 0.3 + 0.0) / 3, abs=1e-12)
+    assert r["low"] == pytest.approx(0.0, abs=1e-12) and r["high"] == pytest.approx(0.3, abs=1e-12)
+
+
+def test_bootstrap_is_seeded():
+    a = some_clips()
+    b = [dict(c, pred=list(np.array(c["pred"]) * 0.9)) for c in a]
+    assert paired_bootstrap(a, b, seed=5, n_boot=300) == paired_bootstrap(a, b, seed=5, n_boot=300)
+
+
+def test_bootstrap_without_labeled_clips_in_common():
+    lab = [0.0, 1.0]
+    with pytest.raises(ValueError, match="no labeled clips in common"):
+        paired_bootstrap([clip("e1", ["cam0"], lab, lab)], [clip("e2", ["cam0"], lab, lab)])
+    with pytest.raises(ValueError, match="no labeled clips in common"):
+        paired_bootstrap([clip("e1", ["cam0"], lab, None)], [clip("e1", ["cam0"], lab, lab)])
+    with pytest.raises(ValueError, match="no labeled clips in common"):
+        paired_bootstrap([clip("e1", ["cam0"], lab, lab)], [clip("e1", ["cam0"], lab, None)])
