@@ -95,7 +95,41 @@ def build_backbone(kind: str, *, seed: int = 0, meta: bool = False, dtype: torch
         # Robometer appends its five special tokens after Qwen3's 151,669: <|prog_token|> is 151,673
         ids = TINY_IDS if kind == "tiny" else TokenIds(151652, 151653, 151655, 151673, 151643)
         return model, ids
-    return load_local_backbone(Path(kind), dtype=dtype)
+    return load_local_backbone(backbone_folder(kind), dtype=dtype)
+
+
+BASE_INFO = "anyview_base.json"
+HEAD_WEIGHTS = "progress_head.safetensors"
+# The shipped base reward model (tiny Qwen3-VL pretrained by scripts/pretrain_base.py), by name.
+SHIPPED = {"tiny-base": Path(__file__).resolve().parent / "data" / "tiny-base"}
+
+
+def backbone_folder(kind: str) -> Path | None:
+    """The folder of a local backbone (a shipped name or a path); None for random architectures."""
+    if kind in ("tiny", "qwen3-vl-4b"):
+        return None
+    if kind in SHIPPED:
+        if not (SHIPPED[kind] / "config.json").is_file():
+            raise InputError(f"the shipped base model '{kind}' is missing; rebuild it with scripts/pretrain_base.py",
+                             source=SHIPPED[kind])
+        return SHIPPED[kind]
+    return Path(kind)
+
+
+def read_base_info(path: str | Path) -> dict | None:
+    """``anyview_base.json`` of a project base model folder (token ids, prompt encoding), or None."""
+    import json
+
+    f = Path(path) / BASE_INFO
+    if not f.is_file():
+        return None
+    try:
+        info = json.loads(f.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"invalid JSON: {exc}", source=f) from None
+    if info.get("format") != "anyview-base-1" or "token_ids" not in info:
+        raise InputError("is not an anyview base-model description (format anyview-base-1)", source=f)
+    return info
 
 
 def load_local_backbone(path: Path, *, dtype: torch.dtype = torch.float32):
@@ -115,6 +149,11 @@ def load_local_backbone(path: Path, *, dtype: torch.dtype = torch.float32):
     config._attn_implementation = "eager"
     config.text_config._attn_implementation = "eager"
     model = Qwen3VLModel.from_pretrained(str(path), config=config, local_files_only=True, dtype=dtype)
+    base = read_base_info(path)
+    if base is not None:  # a base model written by this project (scripts/pretrain_base.py)
+        t = base["token_ids"]
+        return model, TokenIds(int(t["vision_start"]), int(t["vision_end"]), int(t["image_pad"]), int(t["progress"]),
+                               int(t["pad"]))
     progress = None
     try:
         from transformers import AutoTokenizer

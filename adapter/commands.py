@@ -14,14 +14,15 @@ def _config_from_args(args):
     from .model import AdapterConfig
 
     backbone = args.backbone
-    if backbone not in ("tiny", "qwen3-vl-4b") and not Path(backbone).is_dir():
-        raise InputError("--backbone must be tiny, qwen3-vl-4b or a local checkpoint folder", source=backbone)
+    if backbone not in ("tiny", "tiny-base", "qwen3-vl-4b") and not Path(backbone).is_dir():
+        raise InputError("--backbone must be tiny, tiny-base, qwen3-vl-4b or a local checkpoint folder",
+                         source=backbone)
     return AdapterConfig(backbone=backbone, geometry=args.geometry, attention=args.attention, readout=args.readout,
                          seed=args.seed)
 
 
 def _add_model_flags(p, *, required: bool):
-    p.add_argument("--backbone", required=required, help="tiny | qwen3-vl-4b | PATH to a local checkpoint folder")
+    p.add_argument("--backbone", required=required, help="tiny | tiny-base (the shipped base model) | qwen3-vl-4b | PATH to a local checkpoint folder")
     p.add_argument("--geometry", choices=("none", "patch", "qk", "patch+qk"), default="none",
                    help="ray conditioning: none, patch (visual tokens), qk (attention), or both")
     p.add_argument("--attention", choices=("causal", "block", "block+self-readout"), default="causal",

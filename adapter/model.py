@@ -14,6 +14,8 @@ from typing import Literal
 import torch
 from torch import nn
 
+from rigtools.errors import InputError
+
 from .backbone import build_backbone
 from .geometry import QKRayAdapter, RayEncoder, register_attention
 from .sequence import AttentionMode, additive_mask, batch_layout
@@ -123,6 +125,8 @@ class AnyviewMeter(nn.Module):
         with torch.device(dev) if dev else contextlib.nullcontext():
             torch.manual_seed(config.seed + 1)
             self.head = ProgressHead(self.d_model)
+            if not meta:
+                self._load_pretrained_head()
             self.ray_encoder = RayEncoder(self.d_model, config.ray_hidden or self.d_model // 2) if "patch" in config.geometry else None
             layers = config.qk_layers
             if layers is None:
@@ -133,6 +137,22 @@ class AnyviewMeter(nn.Module):
             else:
                 self.qk = None
         self.register_buffer("centres", bin_centres(config.bin_centres), persistent=False)
+
+    def _load_pretrained_head(self) -> None:
+        """A local backbone folder may carry its progress head (``progress_head.safetensors``)."""
+        from .backbone import HEAD_WEIGHTS, backbone_folder
+
+        folder = backbone_folder(self.config.backbone)
+        if folder is None:
+            return
+        f = folder / HEAD_WEIGHTS
+        if f.is_file():
+            from safetensors.torch import load_file
+            state = load_file(str(f))
+            missing, unexpected = self.head.load_state_dict(state, strict=False)
+            if missing or unexpected:
+                raise InputError(f"head weights do not match ({len(missing)} missing, {len(unexpected)} unexpected)",
+                                 source=f)
 
     # -- parameter bookkeeping ------------------------------------------------------------------
     def parameter_counts(self) -> dict[str, int]:

@@ -20,12 +20,16 @@ def encode_prompt(model: AnyviewMeter, task: str) -> list[int]:
     """Prompt token ids: the checkpoint's tokenizer, or bytes for the tiny backbone."""
     text = PROGRESS_PROMPT.format(task=task)
     backbone = model.config.backbone
-    if backbone in ("tiny", "qwen3-vl-4b"):
-        limit = 255 if backbone == "tiny" else 151_000
+    from .backbone import backbone_folder, read_base_info
+
+    folder = backbone_folder(backbone)
+    info = None if folder is None else read_base_info(folder)
+    if backbone in ("tiny", "qwen3-vl-4b") or (info is not None and info.get("prompt") == "bytes"):
+        limit = 151_000 if backbone == "qwen3-vl-4b" else 255
         return [min(b, limit) for b in text.encode("utf-8")]
     from transformers import AutoTokenizer
     try:
-        tok = AutoTokenizer.from_pretrained(backbone, local_files_only=True)
+        tok = AutoTokenizer.from_pretrained(str(folder), local_files_only=True)
     except Exception as exc:  # noqa: BLE001
         raise InputError(f"cannot load the tokenizer: {str(exc).splitlines()[0]}", source=backbone) from None
     return tok(text, add_special_tokens=False)["input_ids"]

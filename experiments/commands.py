@@ -22,8 +22,8 @@ def _floats(text: str | None, flag: str) -> tuple[float, ...] | None:
 
 
 def _backbone(text: str) -> str:
-    if text not in ("tiny", "qwen3-vl-4b") and not Path(text).is_dir():
-        raise InputError("--backbone must be tiny, qwen3-vl-4b or a local checkpoint folder", source=text)
+    if text not in ("tiny", "tiny-base", "qwen3-vl-4b") and not Path(text).is_dir():
+        raise InputError("--backbone must be tiny, tiny-base, qwen3-vl-4b or a local checkpoint folder", source=text)
     return text
 
 
@@ -139,8 +139,13 @@ def cmd_compare(args: argparse.Namespace) -> int:
             for g in sorted({c["group"] for c in a["per_clip"]}):
                 ca = [c for c in a["per_clip"] if c["group"] == g]
                 if any(c["label"] is not None for c in ca):
-                    res["groups"].setdefault(g, {})[metric] = paired_bootstrap(ca, b["per_clip"], metric=metric,
-                                                                               seed=args.seed, n_boot=args.n_boot)
+                    try:
+                        r = paired_bootstrap(ca, b["per_clip"], metric=metric, seed=args.seed, n_boot=args.n_boot)
+                    except ValueError:
+                        # no partner clips in b for this group (a one-view model's canonical clips
+                        # against a joint or late-fusion run): the group is left out, not an error
+                        continue
+                    res["groups"].setdefault(g, {})[metric] = r
     except ValueError as exc:
         raise InputError(f"{exc} (were both evaluated on the same data?)", source=args.b) from None
     write_text_atomic(out, json.dumps(res, indent=1))
@@ -170,7 +175,7 @@ def register(cli) -> None:
     p.add_argument("--data", required=True, help="dataset folder (splits train and val)")
     p.add_argument("--preset", required=True, help="r0 | r1 | p1-single | p1 | abl-a..abl-d | rays-none|patch|qk|both")
     p.add_argument("--out", required=True, help="run folder (RUN_DIR/best is the best checkpoint)")
-    p.add_argument("--backbone", default="tiny", help="tiny | qwen3-vl-4b | PATH to a local checkpoint folder")
+    p.add_argument("--backbone", default="tiny", help="tiny | tiny-base (the shipped base model) | qwen3-vl-4b | PATH to a local checkpoint folder")
     p.add_argument("--steps", type=int, default=None, help="optimisation steps (default: the preset's)")
     p.add_argument("--config", default=None, help="YAML file overriding any TrainConfig setting")
     p.add_argument("--val-data", default=None, help="dataset for validation (its split val), e.g. a battery rendering")

@@ -209,7 +209,7 @@ def write_metrics(path: str | Path, metrics: dict, *, name: str = "model") -> No
 
     path = Path(path)
     write_text_atomic(path, json.dumps(metrics))
-    stem = path.with_suffix("")
-    write_text_atomic(stem.with_suffix(".md"), results_table([(name, metrics)], fmt="md"))
-    write_text_atomic(stem.with_suffix(".csv"), results_table([(name, metrics)], fmt="csv"))
-    plot_clips(metrics, stem.with_suffix(".png"), title=name)
+    beside = lambda ext: path.with_name(path.stem + ext)  # noqa: E731 - r1.late.json -> r1.late.md, not r1.md
+    write_text_atomic(beside(".md"), results_table([(name, metrics)], fmt="md"))
+    write_text_atomic(beside(".csv"), results_table([(name, metrics)], fmt="csv"))
+    plot_clips(metrics, beside(".png"), title=name)
