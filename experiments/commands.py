@@ -156,6 +156,16 @@ def cmd_compare(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_demo(args: argparse.Namespace) -> int:
+    from .demo import FULL, QUICK, run_demo
+
+    try:
+        run_demo(args.out, size=QUICK if args.quick else FULL)
+    except RuntimeError as exc:
+        raise InputError(str(exc)) from None
+    return 0
+
+
 def _eval_flags(p) -> None:
     p.add_argument("--checkpoint", required=True, help="adapter checkpoint folder (e.g. RUN_DIR/best)")
     p.add_argument("--data", required=True, help="dataset folder (e.g. a test-battery rendering)")
@@ -201,6 +211,13 @@ def register(cli) -> None:
     p.add_argument("--rig", default=None, help="rig file: covariances to sample, sigmas marked on the plot")
     p.add_argument("--seeds", type=int, default=3, help="random directions per magnitude")
     p.add_argument("--out", required=True, help="sweep folder")
+
+    p = cli.command("demo", handler=cmd_demo,
+                    help="The whole toolkit on a simulated Franka setup: calibrate, wrist poses, simulate, adapt R1 "
+                         "and P1 from the shipped base model, evaluate against the baselines, sweep; report.html.",
+                    example="anyview demo --out runs/demo")
+    p.add_argument("--out", default="runs/demo", help="demo folder (a previous demo's folder is replaced)")
+    p.add_argument("--quick", action="store_true", help="the reduced demo (about 3 minutes; run in CI)")
 
     p = cli.command("compare", handler=cmd_compare,
                     help="Paired trajectory-bootstrap 95 %% intervals of MAE and tau_a between two evaluations.",

@@ -1,0 +1,322 @@
+"""``anyview demo``: the whole toolkit on data it makes itself, on a laptop-class CPU.
+
+A simulated Franka setup with a wrist camera (on ``panda_link8``) and a fixed camera:
+
+1. synthetic AprilGrid captures of each camera -> ``calib intrinsics``;
+2. a synthetic hand-eye session per camera -> ``calib handeye`` (eye-in-hand, eye-to-hand);
+3. wrist poses from a joint log -> ``rig wrist-poses``;
+4. a small PickCube dataset rendered by ManiSkill from the calibrated rig -> ``data sim``;
+5. LoRA adaptation of the shipped base model (``tiny-base``) as R1 (RGB, one view) and P1
+   (rays, both views jointly) -> ``train``;
+6. R0 (the base model unadapted), R1 (one view), R1 late fusion (both views averaged) and P1 on
+   the test split -> ``eval`` and ``compare`` (paired trajectory bootstrap);
+7. a calibration-error sweep of P1, with the calibration's own uncertainty marked -> ``sweep``;
+8. ``OUT/report.html`` (figures) and ``OUT/report.json``.
+
+Every stage runs the user-facing command; the ground truth of the simulated setup is known, so
+the report also states the calibration errors. ``--quick`` is the reduced demo run in CI.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import html
+import io
+import json
+import math
+import shutil
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from rigtools.errors import InputError
+
+MARKER = ".anyview-demo"
+
+
+@dataclass(frozen=True)
+class DemoSize:
+    """How much work each stage does."""
+
+    intrinsics_images: int = 14
+    handeye_captures: int = 14
+    episodes: int = 30
+    frames: int = 16
+    steps_r1: int = 300
+    steps_p1: int = 300
+    sweep_seeds: int = 2
+    sweep_rot_deg: str = "0,1,2,4"
+    sweep_trans_mm: str = "0,5,10,20"
+    sweep_cov: str = "0,1,3"
+
+
+FULL = DemoSize()
+QUICK = DemoSize(intrinsics_images=8, handeye_captures=10, episodes=8, frames=6, steps_r1=6, steps_p1=6,
+                 sweep_seeds=1, sweep_rot_deg="0,2", sweep_trans_mm="0,10", sweep_cov="0,1")
+
+IMAGE_SIZE = 128
+WIDTH, HEIGHT = 640, 480
+
+
+def true_cameras():
+    """The simulated setup's truth: two 640x480 OpenCV cameras and where they are."""
+    from calib.synthetic import default_handeye_geometry
+    from calib.targets import AprilGrid
+    from episodes.batteries import look_at
+    from rigtools.camera import Camera
+
+    grid = AprilGrid(6, 6, 0.04, 0.3)
+    wrist = Camera(WIDTH, HEIGHT, "opencv", [[524.0, 0, 320.6], [0, 526.0, 239.2], [0, 0, 1]],
+                   [-0.08, 0.03, 0.0008, -0.0004, 0.0])
+    fixed = Camera(WIDTH, HEIGHT, "opencv", [[600.0, 0, 318.4], [0, 602.0, 240.8], [0, 0, 1]],
+                   [-0.05, 0.02, -0.0005, 0.0003, 0.0])
+    T_link_cam, _ = default_handeye_geometry(grid, "eye-in-hand")
+    T_world_cam = look_at(np.array([1.25, 0.35, 0.55]), np.array([0.55, 0.0, 0.12]))
+    return grid, {"wrist": (wrist, T_link_cam), "fixed": (fixed, T_world_cam)}
+
+
+class _Stage:
+    def __init__(self, report: dict, name: str, title: str):
+        self.report, self.name, self.title = report, name, title
+
+    def __enter__(self):
+        print(f"\n== {self.title}", flush=True)
+        self.report.setdefault("stages", {}).setdefault(self.name, {})
+        self.t0 = time.time()
+        return self
+
+    def __exit__(self, *exc):
+        dt = time.time() - self.t0
+        self.report.setdefault("stages", {}).setdefault(self.name, {})["seconds"] = round(dt, 1)
+        if exc[0] is None:
+            print(f"   done in {dt:.0f} s", flush=True)
+        return False
+
+
+def _run(argv: list[str]) -> None:
+    """Run one ``anyview`` command; a failure stops the demo with that command's message."""
+    from rigtools.cli import main
+
+    print("   $ anyview " + " ".join(argv), flush=True)
+    err = io.StringIO()
+    with contextlib.redirect_stderr(_Tee(sys.stderr, err)):
+        code = main(argv)
+    if code != 0:
+        last = (err.getvalue().strip().splitlines() or ["(no message)"])[-1]
+        raise RuntimeError(f"anyview {argv[0]} {argv[1] if len(argv) > 1 else ''} failed: {last}")
+
+
+class _Tee(io.TextIOBase):
+    def __init__(self, *streams):
+        self.streams = streams
+
+    def write(self, s):
+        for st in self.streams:
+            st.write(s)
+        return len(s)
+
+    def flush(self):
+        for st in self.streams:
+            st.flush()
+
+
+def _prepare_out(out: Path) -> None:
+    if out.exists():
+        if not out.is_dir():
+            raise InputError("exists and is not a folder", source=out)
+        if any(out.iterdir()) and not (out / MARKER).is_file():
+            raise InputError("is a non-empty folder that is not a demo folder; use a new --out", source=out)
+        shutil.rmtree(out)  # a previous demo's folder: start afresh
+    out.mkdir(parents=True)
+    (out / MARKER).write_text("made by anyview demo; the next demo run replaces this folder\n")
+
+
+def _rot_deg(R) -> float:
+    from rigtools.se3 import rotation_angle
+    return float(np.degrees(rotation_angle(R)))
+
+
+def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
+    """Run every stage into ``out``; returns the report (also written as report.json / report.html)."""
+    from calib.synthetic import synthetic_handeye_session, synthetic_intrinsics_session, write_handeye_session, \
+        write_session
+    from calib.targets import target_to_dict
+    from rigtools.rig import Rig, RigCamera, load_rig, save_rig
+    from rigtools.se3 import invert
+
+    out = Path(out).resolve()
+    _prepare_out(out)
+    t_start = time.time()
+    report: dict = {"version": 1, "size": size.__dict__, "out": str(out)}
+    grid, truth = true_cameras()
+    target = out / "target.yaml"
+    target.write_text(yaml.safe_dump(target_to_dict(grid), sort_keys=False))
+    rigs = out / "rigs"       # one rig file per calibration step (a command never overwrites its input)
+    rigs.mkdir()
+    rig = out / "rig.yaml"    # the calibrated rig
+
+    with _Stage(report, "intrinsics", "1/8 camera intrinsics from synthetic AprilGrid captures"):
+        prev = None
+        for k, (name, (cam, _)) in enumerate(truth.items()):
+            views = synthetic_intrinsics_session(grid, cam, size.intrinsics_images, seed=10 + k)
+            write_session(views, out / "captures" / f"{name}_intrinsics")
+            step = rigs / f"{k + 1}_intrinsics_{name}.yaml"
+            argv = ["calib", "intrinsics", "--target", str(target), "--images",
+                    str(out / "captures" / f"{name}_intrinsics"), "--camera", name, "--out", str(step), "--quiet"]
+            _run(argv + (["--rig", str(prev)] if prev else []))
+            report.setdefault("links", {})[f"{name} intrinsics"] = f"rigs/{step.stem}_{name}_intrinsics_report/index.html"
+            prev = step
+        cal = load_rig(prev)
+        report["stages"]["intrinsics"]["cameras"] = {
+            n: {"fx_error_pct": float(100 * (cal.cameras[n].camera.K[0, 0] / c.K[0, 0] - 1)),
+                "fy_error_pct": float(100 * (cal.cameras[n].camera.K[1, 1] / c.K[1, 1] - 1)),
+                "cx_error_px": float(cal.cameras[n].camera.K[0, 2] - c.K[0, 2]),
+                "cy_error_px": float(cal.cameras[n].camera.K[1, 2] - c.K[1, 2]),
+                "rms_px": cal.cameras[n].calibration.get("intrinsics", {}).get("rms_px")}
+            for n, (c, _) in truth.items()}
+
+    with _Stage(report, "handeye", "2/8 hand-eye calibration through the robot's kinematics"):
+        for k, (name, mode) in enumerate((("wrist", "eye-in-hand"), ("fixed", "eye-to-hand"))):
+            cam, T_true = truth[name]
+            session = synthetic_handeye_session(grid, cam, mode=mode, n_captures=size.handeye_captures, seed=20,
+                                                T=T_true)
+            images, csv = write_handeye_session(session, out / "captures" / f"{name}_handeye")
+            step = rigs / f"{k + 3}_handeye_{name}.yaml"
+            _run(["calib", "handeye", "--rig", str(prev), "--camera", name, "--mode", mode, "--target", str(target),
+                  "--captures", str(csv), "--images", str(images), "--out", str(step), "--quiet"])
+            report["links"][f"{name} hand-eye"] = f"rigs/{step.stem}_{name}_handeye_report/index.html"
+            prev = step
+        shutil.copyfile(prev, rig)
+        cal = load_rig(rig)
+        he = {}
+        for name, (_, T_true) in truth.items():
+            T = cal.cameras[name].T_parent_cam
+            D = invert(T_true) @ T
+            he[name] = {"rotation_error_deg": _rot_deg(D[:3, :3]),
+                        "translation_error_mm": float(1e3 * np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
+                        "std": cal.cameras[name].calibration.get("handeye", {}).get("std_deg_mm")}
+        report["stages"]["handeye"]["cameras"] = he
+
+    with _Stage(report, "wrist_poses", "3/8 wrist-camera poses from a joint log"):
+        log = out / "joint_log.csv"
+        _write_joint_log(log)
+        _run(["rig", "wrist-poses", "--rig", str(rig), "--camera", "wrist", "--joints", str(log), "--out",
+              str(out / "wrist.tum")])
+        report["stages"]["wrist_poses"]["poses"] = len((out / "wrist.tum").read_text().splitlines())
+
+    with _Stage(report, "data", "4/8 PickCube episodes rendered by ManiSkill from the calibrated rig"):
+        cal = load_rig(rig)
+        groups = {"groups": {"fixed": ["fixed"], "wrist": ["wrist"]}}
+        sim_rig = out / "sim_rig.yaml"
+        sim_rig.write_text(rig.read_text() + yaml.safe_dump(groups))
+        _run(["data", "sim", "--task", "PickCube-v1", "--cameras", str(sim_rig), "--episodes", str(size.episodes),
+              "--frames", str(size.frames), "--split", "train=0.5,val=0.2,test=0.3", "--seed", "1", "--out",
+              str(out / "data")])
+        manifest = json.loads((out / "data" / "dataset.json").read_text())
+        report["stages"]["data"]["episodes"] = {s: sum(e["split"] == s for e in manifest["episodes"])
+                                                for s in ("train", "val", "test")}
+
+    cfg = out / "train.yaml"
+    cfg.write_text(yaml.safe_dump({"image_size": IMAGE_SIZE, "frames_per_step": min(5, size.frames),
+                                   "eval_every": max(size.steps_r1 // 3, 2), "save_every": 50, "pair_with": None,
+                                   "select_exclude_groups": []}))
+    with _Stage(report, "train", "5/8 LoRA adaptation of the shipped base model: R1 (RGB) and P1 (rays, joint)"):
+        for preset, steps in (("r0", 0), ("r1", size.steps_r1), ("p1", size.steps_p1)):
+            _run(["train", "--data", str(out / "data"), "--preset", preset, "--backbone", "tiny-base", "--steps",
+                  str(steps), "--config", str(cfg), "--out", str(out / "runs" / preset)])
+
+    methods = {"R0 (1 view)": ("r0", ["--views", "1"]), "R1 (1 view)": ("r1", ["--views", "1"]),
+               "R1 (2 views, avg.)": ("r1", ["--views", "2", "--fusion", "late"]), "P1 (2 views)": ("p1", [])}
+    with _Stage(report, "eval", "6/8 evaluation: R0, R1, R1 late fusion, P1 (test split)"):
+        results = {}
+        for label, (run, extra) in methods.items():
+            path = out / "eval" / f"{label.split()[0].lower()}_{'late' if 'avg' in label else run}.json"
+            path.parent.mkdir(exist_ok=True)
+            _run(["eval", "--checkpoint", str(out / "runs" / run / "best"), "--data", str(out / "data"),
+                  "--name", label, "--out", str(path)] + extra)
+            results[label] = path
+        _run(["compare", "--a", str(results["P1 (2 views)"]), "--b", str(results["R1 (2 views, avg.)"]), "--out",
+              str(out / "eval" / "p1_vs_r1_late.json")])
+        metrics = {k: json.loads(p.read_text()) for k, p in results.items()}
+        report["stages"]["eval"]["methods"] = {k: {x: m[x] for x in ("mae", "tau_a", "sigma_view", "clips", "groups")}
+                                              for k, m in metrics.items()}
+        report["stages"]["eval"]["p1_vs_r1_late"] = json.loads((out / "eval" / "p1_vs_r1_late.json").read_text())
+
+    with _Stage(report, "sweep", "7/8 calibration-error sweep of P1"):
+        _run(["sweep", "--checkpoint", str(out / "runs" / "p1" / "best"), "--data", str(out / "data"), "--out",
+              str(out / "sweep"), "--rot-deg", size.sweep_rot_deg, "--trans-mm", size.sweep_trans_mm,
+              "--covariance-scale", size.sweep_cov, "--rig", str(rig), "--seeds", str(size.sweep_seeds)])
+        sweep = json.loads((out / "sweep" / "sweep.json").read_text())
+        report["stages"]["sweep"].update({"rows": sweep["rows"], "sigma": sweep["sigma"]})
+
+    with _Stage(report, "report", "8/8 report"):
+        report["total_seconds"] = round(time.time() - t_start, 1)
+        write_report(out, report, metrics)
+    print(f"\nreport: {out / 'report.html'} ({report['total_seconds']:.0f} s in all)")
+    return report
+
+
+def _write_joint_log(path: Path) -> None:
+    """A 2-second joint log at 10 Hz sweeping the first joints (CONTRACT.md "Robot logs")."""
+    t = np.arange(21) * 0.1
+    q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.8])
+    lines = ["t," + ",".join(f"panda_joint{i}" for i in range(1, 8))]
+    for ti in t:
+        q = q0 + np.array([0.4, 0.2, -0.2, 0.3, 0.1, -0.2, 0.3]) * math.sin(ti)
+        lines.append(f"{ti:.3f}," + ",".join(f"{x:.6f}" for x in q))
+    path.write_text("\n".join(lines) + "\n")
+
+
+def write_report(out: Path, report: dict, metrics: dict) -> None:
+    from rigtools.io import write_text_atomic
+
+    from .evaluate import results_table
+
+    write_text_atomic(out / "report.json", json.dumps(report, indent=1, default=float))
+    st = report["stages"]
+    e = html.escape
+    links = report.get("links", {})
+    rows = []
+    for name, c in st["intrinsics"]["cameras"].items():
+        rows.append(f"<tr><td>{e(name)}</td><td>{c['fx_error_pct']:+.3f} % / {c['fy_error_pct']:+.3f} %</td>"
+                    f"<td>{c['cx_error_px']:+.2f} / {c['cy_error_px']:+.2f} px</td>"
+                    f"<td><a href='{e(links.get(name + ' intrinsics', ''))}'>residuals and uncertainty</a></td></tr>")
+    he_rows = []
+    for name, c in st["handeye"]["cameras"].items():
+        he_rows.append(f"<tr><td>{e(name)}</td><td>{c['rotation_error_deg']:.3f} deg</td>"
+                       f"<td>{c['translation_error_mm']:.2f} mm</td>"
+                       f"<td><a href='{e(links.get(name + ' hand-eye', ''))}'>residuals</a></td></tr>")
+    table = results_table(list(metrics.items()), fmt="md")
+    cmp = st["eval"]["p1_vs_r1_late"]["overall"]
+    figures = "".join(f"<figure><img src='eval/{p.name}' width='720'><figcaption>{e(p.stem)}</figcaption></figure>"
+                      for p in sorted((out / "eval").glob("*.png")))
+    stage_rows = "".join(f"<tr><td>{e(k)}</td><td>{v.get('seconds', 0):.0f} s</td></tr>" for k, v in st.items())
+    page = f"""<!doctype html><html><head><meta charset='utf-8'><title>anyview demo</title>
+<style>body{{font-family:sans-serif;max-width:980px;margin:2em auto}}table{{border-collapse:collapse}}
+td,th{{border:1px solid #ccc;padding:3px 8px}}pre{{background:#f6f6f6;padding:8px}}</style></head><body>
+<h1>anyview demo report</h1>
+<p>A simulated Franka Panda with a wrist camera and a fixed camera, calibrated, then a reward model adapted to it.
+Total {report['total_seconds']:.0f} s.</p>
+<h2>1. Intrinsics (error against the simulated truth)</h2>
+<table><tr><th>camera</th><th>fx / fy</th><th>cx / cy</th><th>figures</th></tr>{''.join(rows)}</table>
+<h2>2. Hand-eye (error against the simulated truth)</h2>
+<table><tr><th>camera</th><th>rotation</th><th>translation</th><th>figures</th></tr>{''.join(he_rows)}</table>
+<h2>3. Wrist poses</h2><p>{st['wrist_poses']['poses']} TUM poses in <code>wrist.tum</code>.</p>
+<h2>4. Data</h2><p>PickCube episodes per split: {e(json.dumps(st['data']['episodes']))}</p>
+<h2>5-6. Progress prediction on the test split (MAE / tau_a per camera)</h2>
+<pre>{e(table)}</pre>
+<p>P1 minus R1 late fusion, paired trajectory bootstrap 95 %: MAE {cmp['mae']['diff']:+.4f}
+[{cmp['mae']['low']:+.4f}, {cmp['mae']['high']:+.4f}], tau_a {cmp['tau_a']['diff']:+.4f}
+[{cmp['tau_a']['low']:+.4f}, {cmp['tau_a']['high']:+.4f}] over {cmp['mae']['n_episodes']} test episodes.
+At this size (a few minutes of CPU) these numbers show the pipeline working, not the paper's effect sizes.</p>
+{figures}
+<h2>7. Calibration-error sweep (P1)</h2>
+<p>MAE and tau_a against the size of a calibration error; the dashed line is the rig's own calibration sigma.</p>
+<img src='sweep/sweep.png' width='900'>
+<h2>Stages</h2><table>{stage_rows}</table>
+</body></html>"""
+    write_text_atomic(out / "report.html", page)
