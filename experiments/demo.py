@@ -294,6 +294,13 @@ def write_report(out: Path, report: dict, metrics: dict) -> None:
     cmp = st["eval"]["p1_vs_r1_late"]["overall"]
     figures = "".join(f"<figure><img src='eval/{p.name}' width='720'><figcaption>{e(p.stem)}</figcaption></figure>"
                       for p in sorted((out / "eval").glob("*.png")))
+    calib_figs = ""
+    for key, rel in links.items():
+        folder = Path(rel).parent
+        for fig in ("residuals.png", "handeye.png"):
+            if (out / folder / fig).is_file():
+                calib_figs += (f"<figure><img src='{e(str(folder / fig))}' width='460'>"
+                               f"<figcaption>{e(key)}: {e(fig[:-4])}</figcaption></figure>")
     stage_rows = "".join(f"<tr><td>{e(k)}</td><td>{v.get('seconds', 0):.0f} s</td></tr>" for k, v in st.items())
     page = f"""<!doctype html><html><head><meta charset='utf-8'><title>anyview demo</title>
 <style>body{{font-family:sans-serif;max-width:980px;margin:2em auto}}table{{border-collapse:collapse}}
@@ -305,6 +312,7 @@ Total {report['total_seconds']:.0f} s.</p>
 <table><tr><th>camera</th><th>fx / fy</th><th>cx / cy</th><th>figures</th></tr>{''.join(rows)}</table>
 <h2>2. Hand-eye (error against the simulated truth)</h2>
 <table><tr><th>camera</th><th>rotation</th><th>translation</th><th>figures</th></tr>{''.join(he_rows)}</table>
+<div style='display:flex;flex-wrap:wrap'>{calib_figs}</div>
 <h2>3. Wrist poses</h2><p>{st['wrist_poses']['poses']} TUM poses in <code>wrist.tum</code>.</p>
 <h2>4. Data</h2><p>PickCube episodes per split: {e(json.dumps(st['data']['episodes']))}</p>
 <h2>5-6. Progress prediction on the test split (MAE / tau_a per camera)</h2>

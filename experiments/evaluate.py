@@ -62,6 +62,13 @@ def clip_views(groups: dict[str, str], spec: EvalSpec) -> list[list[str]]:
     return [[a, b] for a, b in zip(battery[::2], battery[1::2])]
 
 
+def clip_group(groups: dict[str, str], views: Sequence[str], spec: EvalSpec) -> str:
+    """A clip's camera group: its battery camera's group; two cameras without a paired camera: both."""
+    if len(views) == 2 and groups[views[1]] != spec.pair_with:
+        return f"{groups[views[0]]}+{groups[views[1]]}"
+    return groups[views[0]]
+
+
 @torch.no_grad()
 def predict_clip(model, clip: Clip, prompt_ids: list[int], *, fusion: Fusion = "none") -> dict:
     """Offline (causal) progress of one clip: ``{"pred": (T,), "per_view": (T, V)}``."""
@@ -110,7 +117,7 @@ def evaluate(model, store: DatasetStore, spec: EvalSpec, *, progress: bool = Fal
                 order = real_test_order(len(data.progress), clip_type)
                 clip = make_clip(data, views=views, order=order)
                 out = predict_clip(model, clip, prompts[data.task], fusion=spec.fusion)
-                per_clip.append({"episode": data.name, "views": list(views), "group": data.groups[views[0]],
+                per_clip.append({"episode": data.name, "views": list(views), "group": clip_group(data.groups, views, spec),
                                  "clip_type": clip_type, "label": clip.progress.tolist() if clip.labeled else None,
                                  "pred": out["pred"].tolist(), "outcome": data.outcome})
             if spec.max_clips and len(per_clip) >= spec.max_clips:
