@@ -18,7 +18,7 @@ from rigtools.errors import InputError
 
 from .backbone import build_backbone
 from .geometry import QKRayAdapter, RayEncoder, register_attention
-from .sequence import AttentionMode, additive_mask, batch_layout
+from .sequence import AttentionMode, additive_mask, attention_allowed, batch_layout, block_mask_from_allowed
 
 Geometry = Literal["none", "patch", "qk", "patch+qk"]
 N_BINS = 10
@@ -40,13 +40,17 @@ class AdapterConfig:
     """Everything that defines an AnyviewMeter model (saved beside its weights as JSON).
 
     Attributes:
-        backbone: ``tiny``, ``qwen3-vl-4b`` or a local checkpoint folder.
+        backbone: ``tiny``, ``tiny-base`` (the shipped base model), ``qwen3-vl-4b`` or a local
+            checkpoint folder.
         geometry: ray paths: none, patch (visual tokens), qk (attention) or both.
         attention: ``causal`` (Robometer), ``block``, ``block+self-readout``.
         readout: progress from the ``last`` view's token, or the ``mean`` over views.
         qk_layers: decoder layers with Q/K adapters (default 27, 31, 35 for 36 layers; the last
             two for smaller backbones).
         bin_centres: ``paper`` or ``robometer``.
+        inner_attention: the attention kernel under the Q/K adapters: ``sdpa`` with the dense
+            additive mask, ``eager``, or ``flex_attention`` with a BlockMask of the same visibility
+            (GPU training; on CPU inference only, compiled).
     """
 
     backbone: str = "tiny"
@@ -61,7 +65,7 @@ class AdapterConfig:
     lora_alpha: int = 32
     lora_dropout: float = 0.05
     use_lora: bool = True
-    inner_attention: Literal["sdpa", "eager"] = "sdpa"
+    inner_attention: Literal["sdpa", "eager", "flex_attention"] = "sdpa"
     image_mean: float = 0.5
     image_std: float = 0.5
     seed: int = 0
@@ -107,11 +111,7 @@ class AnyviewMeter(nn.Module):
         tc = backbone.config.text_config
         self.d_model = tc.hidden_size
         n_layers = tc.num_hidden_layers
-        self.attn_name = register_attention(config.inner_attention)
-        tc._attn_implementation = self.attn_name
-        backbone.language_model.config._attn_implementation = self.attn_name
-        for layer in backbone.language_model.layers:
-            layer.self_attn.config._attn_implementation = self.attn_name
+        self._use_attention(backbone, config.inner_attention)
         if config.use_lora:
             from peft import LoraConfig, inject_adapter_in_model
             lora = LoraConfig(r=config.lora_rank, lora_alpha=config.lora_alpha, lora_dropout=config.lora_dropout,
@@ -137,6 +137,20 @@ class AnyviewMeter(nn.Module):
             else:
                 self.qk = None
         self.register_buffer("centres", bin_centres(config.bin_centres), persistent=False)
+
+    def _use_attention(self, backbone, inner: str) -> None:
+        self.attn_name = register_attention(inner)
+        backbone.config.text_config._attn_implementation = self.attn_name
+        backbone.language_model.config._attn_implementation = self.attn_name
+        for layer in backbone.language_model.layers:
+            layer.self_attn.config._attn_implementation = self.attn_name
+
+    def set_inner_attention(self, inner: Literal["sdpa", "eager", "flex_attention"]) -> None:
+        """Switch the attention kernel in place (same weights, same visibility)."""
+        from dataclasses import replace
+
+        self.config = replace(self.config, inner_attention=inner)
+        self._use_attention(self.backbone, inner)
 
     def _load_pretrained_head(self) -> None:
         """A local backbone folder may carry its progress head (``progress_head.safetensors``)."""
@@ -238,7 +252,10 @@ class AnyviewMeter(nn.Module):
             tok_rays[has] = rays.reshape(-1, 6)                                        # (b, t, v, n) order
             kwargs = dict(qk_adapters=self.qk, q_rays=tok_rays, q_has=has.float(), k_rays=tok_rays,
                           k_has=has.float())
-        mask = additive_mask(layout, self.config.attention, dtype=bb.dtype).to(dev)
+        if self.config.inner_attention == "flex_attention":
+            mask = block_mask_from_allowed(attention_allowed(layout, self.config.attention), device=dev)
+        else:
+            mask = additive_mask(layout, self.config.attention, dtype=bb.dtype).to(dev)
         out = bb(input_ids=ids, attention_mask=mask, position_ids=position_ids, mm_token_type_ids=mm_types,
                  image_grid_thw=grid, mm_encoder_outputs={"image": vis}, **kwargs)
         hidden = out.last_hidden_state                                                 # (B, L, D)

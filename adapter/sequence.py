@@ -115,3 +115,21 @@ def additive_from_allowed(allowed: torch.Tensor, *, dtype: torch.dtype = torch.f
     mask = torch.zeros(allowed.shape, dtype=dtype)
     mask.masked_fill_(~allowed, torch.finfo(dtype).min)
     return mask[:, None]
+
+
+def block_mask_from_allowed(allowed: torch.Tensor, *, device: torch.device | str = "cpu"):
+    """(B, L, L) visibility -> a FlexAttention ``BlockMask`` (same visibility, shared by all heads).
+
+    Used with ``inner_attention="flex_attention"``: FlexAttention skips fully masked blocks, which
+    the dense additive mask cannot. Needs torch.compile (a C compiler); no backward on CPU.
+    """
+    from torch.nn.attention.flex_attention import create_block_mask
+
+    allowed = allowed.to(device)
+    B, Lq, Lk = allowed.shape
+
+    def mask_mod(b, h, q_idx, kv_idx):
+        return allowed[b, q_idx, kv_idx]
+
+    return create_block_mask(mask_mod, B, None, Lq, Lk, device=device)
+

@@ -4,7 +4,8 @@ Run where a GPU is lent: ``python bench/gpu_adapter_4b.py`` (about 5 minutes on 
 Reports, against the paper's 0.46 s per step and 13.43 GB peak (RTX 5090):
 1. time per training step (forward, loss, backward, AdamW) of P1 (patch + Q/K rays, block
    attention with self-readout) on one two-view clip of 5 frames, with gradient checkpointing,
-   and peak CUDA memory;
+   and peak CUDA memory, with the dense additive mask through SDPA (the baseline) and then the
+   same model switched to FlexAttention with a BlockMask (``set_inner_attention``);
 2. the attention op alone with the block + self-readout mask: dense additive mask through SDPA
    against FlexAttention with the same mask as a block mask.
 """
@@ -34,7 +35,7 @@ def main() -> None:
     model.head.to(dev)
     model.ray_encoder.to(dev)
     model.qk.to(dev)
-    model.backbone.gradient_checkpointing_enable()
+    model.backbone.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
     model.train()
     opt = torch.optim.AdamW(model.parameter_groups(), weight_decay=0.01)
     T, V = 5, 2
@@ -42,24 +43,32 @@ def main() -> None:
     rays = torch.randn(1, T, V, 64, 6, device=dev)
     y = torch.linspace(0, 1, T, device=dev)[None]
     prompt = [[151644, 872, 198] + list(range(1000, 1040))]
-    torch.cuda.reset_peak_memory_stats()
-    times = []
-    for k in range(8):
-        torch.cuda.synchronize()
-        t0 = time.perf_counter()
-        out = model(x, prompt, rays)
-        loss = progress_loss(out["readout_probs"], out["progress"], y, torch.ones_like(y, dtype=torch.bool),
-                             model.centres.to(dev))
-        opt.zero_grad()
-        loss.backward()
-        torch.nn.utils.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], 1.0)
-        opt.step()
-        torch.cuda.synchronize()
-        if k >= 2:
-            times.append(time.perf_counter() - t0)
-    step = sorted(times)[len(times) // 2]
-    peak = torch.cuda.max_memory_allocated() / 1e9
-    print(f"P1 4B bf16, {V} views x {T} frames: {step:.3f} s/step (paper 0.46 s), peak {peak:.2f} GB (paper 13.43 GB)")
+    def train_steps(n: int = 8) -> tuple[float, float]:
+        torch.cuda.empty_cache()
+        torch.cuda.reset_peak_memory_stats()
+        times = []
+        for k in range(n):
+            torch.cuda.synchronize()
+            t0 = time.perf_counter()
+            out = model(x, prompt, rays)
+            loss = progress_loss(out["readout_probs"], out["progress"], y, torch.ones_like(y, dtype=torch.bool),
+                                 model.centres.to(dev))
+            opt.zero_grad()
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], 1.0)
+            opt.step()
+            torch.cuda.synchronize()
+            if k >= 2:
+                times.append(time.perf_counter() - t0)
+        return sorted(times)[len(times) // 2], torch.cuda.max_memory_allocated() / 1e9
+
+    step, peak = train_steps()
+    print(f"P1 4B bf16, {V} views x {T} frames, SDPA dense mask: {step:.3f} s/step (paper 0.46 s), peak {peak:.2f} GB "
+          "(paper 13.43 GB)", flush=True)
+    model.set_inner_attention("flex_attention")
+    step_f, peak_f = train_steps()
+    print(f"P1 4B bf16, {V} views x {T} frames, FlexAttention BlockMask: {step_f:.3f} s/step ({step / step_f:.2f}x "
+          f"the SDPA step), peak {peak_f:.2f} GB", flush=True)
 
     # attention op alone: dense mask SDPA vs FlexAttention block mask
     from torch.nn.attention.flex_attention import create_block_mask, flex_attention
