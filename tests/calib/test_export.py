@@ -26,6 +26,7 @@ from rigtools.cli import main
 from rigtools.errors import InputError
 from rigtools.rig import dump_rig, rig_from_dict, rig_to_dict
 from rigtools.se3 import make_transform, matrix_from_rotvec
+from clitools import run_cli  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE_RIG = REPO / "examples" / "franka_rig.yaml"
@@ -365,15 +366,6 @@ def test_rig_is_not_modified(rig, tmp_path):
 
 
 # ---- command line --------------------------------------------------------------------------------
-
-def run_cli(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
 
 @pytest.mark.parametrize("fmt, files", [
     ("opencv", ["fixed.yaml", "wrist.yaml"]), ("ros", ["fixed.yaml", "wrist.yaml"]),

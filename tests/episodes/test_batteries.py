@@ -13,30 +13,13 @@ from episodes.batteries import WORKSPACE_CENTRE, BatteryConfig, battery, look_at
 from rigtools.cli import main
 from rigtools.errors import InputError
 from rigtools.rig import load_rig
+from clitools import assert_one_line_error, run_cli  # noqa: E402
 
 CFG = BatteryConfig()
 TASK = "PickCube-v1"
 CENTRE = np.array(WORKSPACE_CENTRE[TASK])
 # the look-at target is jittered by up to target_jitter per axis in x, y and half of it in z
 MAX_TARGET_OFFSET = CFG.target_jitter_m * math.sqrt(1 + 1 + 0.25)
-
-
-def run_cli(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def assert_one_line_error(rc, err, *names):
-    assert rc == 2, f"exit status {rc}, stderr:\n{err}"
-    assert "Traceback" not in err, err
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    for name in names:
-        assert name in lines[0], lines[0]
 
 
 def orbit_of(T_world_cam, centre=CENTRE):

@@ -21,6 +21,7 @@ from rigtools.cli import main
 from rigtools.episode import read_episode
 from rigtools.errors import InputError
 from rigtools.rig import load_rig
+from clitools import assert_one_line_error, run_cli  # noqa: E402
 
 W, H, FPS = 64, 48, 10
 LENGTHS = (10, 12)
@@ -137,24 +138,6 @@ def make_lerobot(root: Path) -> Path:
 def tree_hash(root: Path) -> dict[str, str]:
     return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
             for p in sorted(root.rglob("*")) if p.is_file()}
-
-
-def run_cli(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:
-        rc = exc.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def assert_one_line_error(rc, err, *names):
-    assert rc == 2, f"exit status {rc}, stderr:\n{err}"
-    assert "Traceback" not in err, err
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    for name in names:
-        assert name in lines[0], lines[0]
 
 
 @pytest.fixture

@@ -15,6 +15,7 @@ from experiments.evaluate import (EvalSpec, clip_views, evaluate, plot_clips, re
                                   write_metrics)
 from experiments.metrics import paired_bootstrap
 from rigtools.cli import main
+from clitools import assert_one_line_error, run_cli  # noqa: E402
 
 GROUPS = {"a": "seen-azimuth", "b": "far-azimuth", "c": "changed-fov", "canonical": "canonical"}
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -222,24 +223,6 @@ def test_evaluate_max_clips(model, store):
                                                                       ("ep009", "cam0")]
 
 
-def run_cli(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse usage errors
-        rc = exc.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def one_line(rc, err, *names):
-    assert rc == 2, err
-    assert "Traceback" not in err
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    for n in names:
-        assert str(n) in lines[0], lines[0]
-
-
 @pytest.fixture(scope="module")
 def checkpoint(model, tmp_path_factory):
     from adapter.checkpoint import save_checkpoint
@@ -286,7 +269,7 @@ def test_cli_eval_missing_data(checkpoint, tmp_path, capsys):
     missing = tmp_path / "no_data"
     rc, _, err = run_cli(["eval", "--checkpoint", checkpoint, "--data", missing, "--out", tmp_path / "m.json"],
                          capsys)
-    one_line(rc, err, missing, "dataset folder")
+    assert_one_line_error(rc, err, missing, "dataset folder")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -295,7 +278,7 @@ def test_cli_compare_different_data(tmp_path, capsys):
     a.write_text(json.dumps(summarize_clips(hand_clips())))
     b.write_text(json.dumps(summarize_clips([dict(c, episode="x" + c["episode"]) for c in hand_clips()])))
     rc, _, err = run_cli(["compare", "--a", a, "--b", b, "--out", tmp_path / "c.json"], capsys)
-    one_line(rc, err, b, "no labeled clips in common")
+    assert_one_line_error(rc, err, b, "no labeled clips in common")
     assert not (tmp_path / "c.json").exists()
 
 
@@ -303,4 +286,4 @@ def test_cli_compare_without_per_clip(tmp_path, capsys):
     a = tmp_path / "a.json"
     a.write_text(json.dumps({"mae": 0.1}))
     rc, _, err = run_cli(["compare", "--a", a, "--b", a, "--out", tmp_path / "c.json"], capsys)
-    one_line(rc, err, a, "per_clip")
+    assert_one_line_error(rc, err, a, "per_clip")

@@ -9,6 +9,7 @@ import pytest
 from experiments.presets import PRESETS, load_config, preset, with_overrides
 from rigtools.cli import main
 from rigtools.errors import InputError
+from clitools import assert_one_line_error, run_cli  # noqa: E402
 
 # (geometry, attention, readout, views, steps) as in the presets docstring / the paper's tables
 PAPER = {
@@ -137,28 +138,11 @@ def test_bad_command_line_override():
 
 # ---- anyview train ---------------------------------------------------------------------------
 
-def run_cli(argv, capsys):
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse usage errors
-        rc = exc.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def one_line(rc, err, *names):
-    assert rc == 2, err
-    assert "Traceback" not in err
-    lines = err.splitlines()
-    assert len(lines) == 1, err
-    for n in names:
-        assert str(n) in lines[0], lines[0]
-
 
 def test_cli_unknown_preset(tmp_path, capsys):
     rc, _, err = run_cli(["train", "--data", tmp_path / "data", "--preset", "nope", "--out", tmp_path / "run"],
                          capsys)
-    one_line(rc, err, "--preset", "'nope'")
+    assert_one_line_error(rc, err, "--preset", "'nope'")
     assert list(tmp_path.iterdir()) == []
 
 
@@ -167,10 +151,10 @@ def test_cli_bad_config_file(tmp_path, capsys):
     cfg.write_text("stepz: 10\n")
     rc, _, err = run_cli(["train", "--data", tmp_path / "data", "--preset", "r1", "--config", cfg,
                           "--out", tmp_path / "run"], capsys)
-    one_line(rc, err, cfg, "stepz")
+    assert_one_line_error(rc, err, cfg, "stepz")
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cfg.yaml"]
 
 
 def test_cli_preset_is_required(tmp_path, capsys):
     rc, _, err = run_cli(["train", "--data", tmp_path, "--out", tmp_path / "run"], capsys)
-    one_line(rc, err, "--preset")
+    assert_one_line_error(rc, err, "--preset")

@@ -20,6 +20,7 @@ import pytest
 
 from rigtools.cli import main
 from rigtools.rig import load_rig
+from clitools import assert_one_line_error, run_cli  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE_RIG = REPO / "examples" / "franka_rig.yaml"
@@ -39,27 +40,6 @@ def dirs(tmp_path):
     d_in.mkdir()
     d_out.mkdir()
     return d_in, d_out
-
-
-def run_cli(argv, capsys):
-    """(exit status, stdout, stderr) of ``anyview ARGV`` run in-process."""
-    try:
-        rc = main([str(a) for a in argv])
-    except SystemExit as exc:  # argparse usage errors
-        rc = exc.code
-    cap = capsys.readouterr()
-    return rc, cap.out, cap.err
-
-
-def assert_one_line_error(rc, err, *names):
-    """Exit status 2, exactly one line on stderr, no traceback, the line names every item of ``names``."""
-    assert rc == 2, f"exit status {rc}, stderr:\n{err}"
-    assert "Traceback" not in err, err
-    lines = err.splitlines()
-    assert len(lines) == 1, f"expected exactly one line on stderr, got {len(lines)}:\n{err}"
-    for name in names:
-        assert str(name) in lines[0], f"{name!r} not named in: {lines[0]}"
-    return lines[0]
 
 
 def assert_no_output(d_out: Path, out: Path | None = None):

@@ -1,0 +1,26 @@
+"""Helpers shared by the CLI tests of every package (imported as ``from clitools import ...``)."""
+
+from __future__ import annotations
+
+from rigtools.cli import main
+
+
+def run_cli(argv, capsys):
+    """(exit status, stdout, stderr) of ``anyview ARGV`` run in-process."""
+    try:
+        rc = main([str(a) for a in argv])
+    except SystemExit as exc:  # argparse usage errors
+        rc = exc.code
+    cap = capsys.readouterr()
+    return rc, cap.out, cap.err
+
+
+def assert_one_line_error(rc, err, *names):
+    """Exit status 2, exactly one line on stderr, no traceback, the line names every item of ``names``."""
+    assert rc == 2, f"exit status {rc}, stderr:\n{err}"
+    assert "Traceback" not in err, err
+    lines = err.splitlines()
+    assert len(lines) == 1, f"expected exactly one line on stderr, got {len(lines)}:\n{err}"
+    for name in names:
+        assert str(name) in lines[0], f"{name!r} not named in: {lines[0]}"
+    return lines[0]
