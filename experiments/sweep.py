@@ -191,6 +191,7 @@ def plot_sweep(result: dict, path: str | Path) -> None:
             if sigma is not None:
                 ax.axvline(sigma, color="C3", ls="--", lw=1, label="rig's calibration sigma")
                 ax.legend(fontsize=7)
+            ax.ticklabel_format(axis="y", useOffset=False, style="plain")
             ax.set_xlabel(UNITS.get(kind, kind))
             ax.set_ylabel("MAE" if metric == "mae" else "tau_a")
             ax.grid(alpha=0.3)
