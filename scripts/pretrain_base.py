@@ -63,7 +63,7 @@ def _small_battery():
     return BatteryConfig(size_px=IMAGE_SIZE)
 
 
-def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int) -> tuple[object, dict]:
+def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8) -> tuple[object, dict]:
     import torch
     from accelerate import Accelerator
 
@@ -77,7 +77,8 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int) -> tuple
 
     torch.set_num_threads(2)
     torch.manual_seed(seed)
-    cfg = load_config("r1", steps=steps, image_size=IMAGE_SIZE, frames_per_step=8, augment="real", seed=seed)
+    cfg = load_config("r1", steps=steps, image_size=IMAGE_SIZE, frames_per_step=frames_per_step, augment="real",
+                      seed=seed)
     model = AnyviewMeter(AdapterConfig(backbone="tiny", use_lora=False, image_size=IMAGE_SIZE, seed=seed))
     for p in model.backbone.parameters():   # full pretraining: backbone and head
         p.requires_grad = True
@@ -106,7 +107,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int) -> tuple
     for d, s in zip(datasets, stores):
         m = evaluate(raw, s, EvalSpec(views=1, split="val", clip_types=("normal", "reversed"), pair_with=None))
         metrics[d.name] = {t: {k: round(v, 4) for k, v in m["clip_types"][t].items()} for t in m["clip_types"]}
-    return raw, {"steps": steps, "lr": lr, "seed": seed, "train_s": round(time.time() - t0, 1), "val": metrics,
+    return raw, {"steps": steps, "lr": lr, "seed": seed, "frames_per_step": frames_per_step, "train_s": round(time.time() - t0, 1), "val": metrics,
                  "final_loss": float(np.mean(losses[-100:]))}
 
 
@@ -140,6 +141,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=32)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--lr", type=float, default=1e-3)
+    ap.add_argument("--frames-per-step", type=int, default=12)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "adapter" / "data" / "tiny-base"))
@@ -147,7 +149,7 @@ def main() -> None:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     datasets = make_data(work, args.episodes, args.frames, args.workers)
-    model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed)
+    model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed, frames_per_step=args.frames_per_step)
     info["data"] = {"tasks": list(TASKS), "episodes_per_task": args.episodes, "frames": args.frames,
                     "cameras": "data cameras --kind train --n 12 --seed 100, 2 views per execution",
                     "image_size": IMAGE_SIZE}
