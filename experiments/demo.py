@@ -198,7 +198,7 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
             D = invert(T_true) @ T
             he[name] = {"rotation_error_deg": _rot_deg(D[:3, :3]),
                         "translation_error_mm": float(1e3 * np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
-                        "std": cal.cameras[name].calibration.get("handeye", {}).get("std_deg_mm")}
+                        "std": cal.cameras[name].calibration.get("handeye", {}).get("std")}
         report["stages"]["handeye"]["cameras"] = he
 
     with _Stage(report, "wrist_poses", "3/8 wrist-camera poses from a joint log"):
@@ -221,7 +221,10 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
                                                 for s in ("train", "val", "test")}
 
     cfg = out / "train.yaml"
+    # The paper's learning rates (2e-5 / 3e-4) are for 24k steps on the 4B model; a few hundred
+    # CPU steps on the tiny model need larger ones.
     cfg.write_text(yaml.safe_dump({"image_size": IMAGE_SIZE, "frames_per_step": min(5, size.frames),
+                                   "lr_lora_head": 5e-4, "lr_geometry": 2e-3,
                                    "eval_every": max(size.steps_r1 // 3, 2), "save_every": 50, "pair_with": None,
                                    "select_exclude_groups": []}))
     with _Stage(report, "train", "5/8 LoRA adaptation of the shipped base model: R1 (RGB) and P1 (rays, joint)"):
@@ -276,7 +279,8 @@ def write_report(out: Path, report: dict, metrics: dict) -> None:
 
     from .evaluate import results_table
 
-    write_text_atomic(out / "report.json", json.dumps(report, indent=1, default=float))
+    from .evaluate import json_safe
+    write_text_atomic(out / "report.json", json.dumps(json_safe(report), indent=1, default=float))
     st = report["stages"]
     e = html.escape
     links = report.get("links", {})

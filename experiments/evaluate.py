@@ -151,6 +151,10 @@ def summarize_clips(per_clip: list[dict]) -> dict:
     return out
 
 
+def _num(v, digits: int = 4) -> str:
+    return "" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
+
+
 GROUP_ORDER = ("seen-azimuth", "edge-azimuth", "far-azimuth", "changed-fov")
 
 
@@ -163,8 +167,8 @@ def results_table(rows: Sequence[tuple[str, dict]], *, fmt: Literal["md", "csv"]
         w = csv.writer(buf)
         w.writerow(["method"] + [f"{g}_{k}" for g in groups for k in ("mae", "tau_a")] + ["mae", "tau_a", "sigma_view"])
         for name, m in rows:
-            w.writerow([name] + [f"{m['groups'].get(g, {}).get(k, float('nan')):.4f}" for g in groups
-                                 for k in ("mae", "tau_a")] + [f"{m[k]:.4f}" for k in ("mae", "tau_a", "sigma_view")])
+            w.writerow([name] + [_num(m["groups"].get(g, {}).get(k)) for g in groups
+                                 for k in ("mae", "tau_a")] + [_num(m.get(k)) for k in ("mae", "tau_a", "sigma_view")])
         return buf.getvalue()
     head = "| method | " + " | ".join(groups) + " | all | sigma_view |"
     sep = "|---" * (len(groups) + 3) + "|"
@@ -173,9 +177,10 @@ def results_table(rows: Sequence[tuple[str, dict]], *, fmt: Literal["md", "csv"]
         cells = []
         for g in groups:
             s = m["groups"].get(g)
-            cells.append("-" if s is None else f"{s['mae']:.4f} / {s['tau_a']:.3f}")
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {m['mae']:.4f} / {m['tau_a']:.3f} | "
-                     f"{m['sigma_view']:.4f} |")
+            cells.append("-" if s is None or s.get("mae") is None else f"{s['mae']:.4f} / {_num(s['tau_a'], 3)}")
+        sv = m.get("sigma_view")
+        sv = "-" if sv is None or not np.isfinite(sv) else f"{sv:.4f}"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {_num(m.get('mae'))} / {_num(m.get('tau_a'), 3)} | {sv} |")
     return "\n".join(lines) + "\n"
 
 
@@ -210,12 +215,23 @@ def plot_clips(metrics: dict, path: str | Path, *, max_clips: int = 6, title: st
     plt.close(fig)
 
 
+def json_safe(x):
+    """NaN and infinities as null (JSON has no NaN), recursively."""
+    if isinstance(x, float):
+        return x if np.isfinite(x) else None
+    if isinstance(x, dict):
+        return {k: json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    return x
+
+
 def write_metrics(path: str | Path, metrics: dict, *, name: str = "model") -> None:
     """METRICS.json plus METRICS.md / METRICS.csv tables and METRICS.png curves beside it."""
     from rigtools.io import write_text_atomic
 
     path = Path(path)
-    write_text_atomic(path, json.dumps(metrics))
+    write_text_atomic(path, json.dumps(json_safe(metrics)))
     beside = lambda ext: path.with_name(path.stem + ext)  # noqa: E731 - r1.late.json -> r1.late.md, not r1.md
     write_text_atomic(beside(".md"), results_table([(name, metrics)], fmt="md"))
     write_text_atomic(beside(".csv"), results_table([(name, metrics)], fmt="csv"))

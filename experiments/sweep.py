@@ -207,5 +207,6 @@ def write_sweep(out: str | Path, result: dict) -> None:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     write_text_atomic(out / "sweep.csv", sweep_csv(result["rows"]))
-    write_text_atomic(out / "sweep.json", json.dumps(result, indent=1))
+    from .evaluate import json_safe
+    write_text_atomic(out / "sweep.json", json.dumps(json_safe(result), indent=1))
     plot_sweep(result, out / "sweep.png")

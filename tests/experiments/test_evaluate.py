@@ -114,7 +114,7 @@ def test_results_table_markdown():
     assert lines[1] == "|---" * 8 + "|"
     assert lines[2] == ("| p1 | 0.1000 / 0.900 | 0.2000 / 0.800 | 0.3000 / 0.600 | 0.4000 / 0.500 | "
                         "0.0500 / 0.990 | 0.1000 / 0.900 | 0.0200 |")
-    assert lines[3] == "| r1 | 0.1500 / 0.850 | - | - | - | - | 0.2500 / 0.500 | nan |"
+    assert lines[3] == "| r1 | 0.1500 / 0.850 | - | - | - | - | 0.2500 / 0.500 | - |"   # no spread: one camera
     assert len(lines) == 4
 
 
@@ -131,8 +131,8 @@ def test_results_table_csv():
     p1 = dict(zip(rows[0], rows[1]))
     assert p1["method"] == "p1" and float(p1["far-azimuth_mae"]) == 0.3 and float(p1["canonical_tau_a"]) == 0.99
     r1 = dict(zip(rows[0], rows[2]))
-    assert float(r1["seen-azimuth_tau_a"]) == 0.85 and math.isnan(float(r1["edge-azimuth_mae"]))
-    assert float(r1["mae"]) == 0.25 and math.isnan(float(r1["sigma_view"]))
+    assert float(r1["seen-azimuth_tau_a"]) == 0.85 and r1["edge-azimuth_mae"] == ""   # missing: empty cell
+    assert float(r1["mae"]) == 0.25 and r1["sigma_view"] == ""
 
 
 def test_plot_clips_writes_png(tmp_path):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import json
 
 import numpy as np
 import pytest
@@ -86,6 +87,10 @@ def test_sweep_cli_writes_csv_and_plot(geo_model, synth_data, tmp_path, capsys):
     assert list(rows[0]) == ["kind", "magnitude", "seed", "mae", "tau_a"]
     assert len(rows) == 2 * 2 * 2
     assert (out / "sweep.png").stat().st_size > 1000
+
+    def no_nan(name):
+        raise AssertionError(f"{name} in sweep.json: JSON has no NaN")
+    json.loads((out / "sweep.json").read_text(), parse_constant=no_nan)   # strict JSON (NaN written as null)
     capsys.readouterr()
     assert main(["sweep", "--checkpoint", str(ckpt), "--data", str(synth_data), "--out", str(out),
                  "--covariance-scale", "1"]) == 2
