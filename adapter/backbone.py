@@ -132,23 +132,103 @@ def read_base_info(path: str | Path) -> dict | None:
     return info
 
 
+def _qwen_config(path: Path):
+    """The Qwen3-VL config of a folder: a plain HF ``config.json``, or LeRobot's Robometer config
+    whose ``vlm_config`` / ``vlm_backbone_config`` holds it."""
+    import json
+
+    from transformers import Qwen3VLConfig
+
+    try:
+        raw = json.loads((path / "config.json").read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"config.json is not JSON: {exc}", source=path) from None
+    try:
+        for key in ("vlm_config", "vlm_backbone_config"):
+            if isinstance(raw.get(key), dict):
+                return Qwen3VLConfig.from_dict(raw[key])
+        return Qwen3VLConfig.from_pretrained(str(path), local_files_only=True)
+    except Exception as exc:  # noqa: BLE001 - transformers raises many kinds
+        raise InputError(f"config.json is not a Qwen3-VL config: {str(exc).splitlines()[0]}", source=path) from None
+
+
+def backbone_prefix(keys) -> str:
+    """The prefix before ``language_model.`` / ``visual.`` in a checkpoint's keys.
+
+    ``""`` for a bare Qwen3VLModel, ``"model."`` for Robometer's RBM (``self.model =
+    Qwen3VLModel``) and for a Qwen3VLForConditionalGeneration, ``"model.model."`` for LeRobot's
+    Robometer port (a ForConditionalGeneration inside ``self.model``).
+    """
+    from collections import Counter
+
+    seen: Counter = Counter()
+    for k in keys:
+        for part in ("language_model.", "visual."):
+            i = k.find(part)
+            if i >= 0 and (i == 0 or k[i - 1] == "."):
+                seen[k[:i]] += 1
+                break
+    if not seen:
+        raise ValueError("no language_model.* or visual.* tensors")
+    return seen.most_common(1)[0][0]
+
+
+def read_safetensors(path: Path) -> dict[str, torch.Tensor]:
+    """All tensors of a folder's ``*.safetensors`` files (sharded or not), adapters excluded."""
+    from safetensors.torch import load_file
+
+    files = sorted(f for f in path.glob("*.safetensors")
+                   if f.name not in ("adapter.safetensors", "adapter_model.safetensors", HEAD_WEIGHTS))
+    if not files:
+        raise InputError("has no *.safetensors weights", source=path)
+    state: dict[str, torch.Tensor] = {}
+    for f in files:
+        try:
+            state.update(load_file(str(f)))
+        except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
+            raise InputError(f"cannot read safetensors: {str(exc).splitlines()[0]}", source=f) from None
+    return state
+
+
 def load_local_backbone(path: Path, *, dtype: torch.dtype = torch.float32):
     """A local checkpoint folder (config.json + safetensors, optionally a tokenizer).
 
-    Robometer checkpoints wrap the backbone (keys ``model.*``) and add its special tokens;
-    the progress token id comes from the tokenizer when present.
+    Accepts a bare Qwen3-VL model, a Qwen3VLForConditionalGeneration, Robometer's own layout
+    (``model.*`` backbone keys, heads beside them) and LeRobot's Robometer port
+    (``model.model.*``); the backbone's tensors are found by their prefix (``backbone_prefix``)
+    and loaded strictly. The progress token id comes from the tokenizer when present
+    (``<|prog_token|>``, Robometer's fifth added token).
     """
-    from transformers import Qwen3VLConfig, Qwen3VLModel
+    from transformers import Qwen3VLModel
 
     if not (path / "config.json").is_file():
         raise InputError("not a checkpoint folder (no config.json)", source=path)
-    try:
-        config = Qwen3VLConfig.from_pretrained(str(path), local_files_only=True)
-    except Exception as exc:  # noqa: BLE001 - transformers raises many kinds
-        raise InputError(f"config.json is not a Qwen3-VL config: {str(exc).splitlines()[0]}", source=path) from None
+    config = _qwen_config(path)
     config._attn_implementation = "eager"
     config.text_config._attn_implementation = "eager"
-    model = Qwen3VLModel.from_pretrained(str(path), config=config, local_files_only=True, dtype=dtype)
+    state = read_safetensors(path)
+    try:
+        prefix = backbone_prefix(state)
+    except ValueError as exc:
+        raise InputError(f"weights hold no Qwen3-VL backbone ({exc})", source=path) from None
+    sub = {k[len(prefix):]: v for k, v in state.items()
+           if k.startswith(prefix) and k[len(prefix):].split(".", 1)[0] in ("language_model", "visual")}
+    try:
+        from transformers.initialization import no_init_weights
+    except ImportError:  # pragma: no cover - older transformers
+        from transformers.modeling_utils import no_init_weights
+    with no_init_weights():  # every tensor is overwritten below; buffers (rotary) are still built
+        model = Qwen3VLModel(config).to(dtype)
+    expected = model.state_dict()
+    missing = sorted(set(expected) - set(sub))
+    if missing:
+        raise InputError(f"backbone weights lack {len(missing)} tensors (e.g. {prefix}{missing[0]})", source=path)
+    for k, t in expected.items():
+        if tuple(sub[k].shape) != tuple(t.shape):
+            raise InputError(f"tensor {prefix}{k} has shape {tuple(sub[k].shape)}, the config needs {tuple(t.shape)}",
+                             source=path)
+    model.load_state_dict({k: sub[k].to(dtype) for k in expected}, strict=True)
+    del state, sub
     base = read_base_info(path)
     if base is not None:  # a base model written by this project (scripts/pretrain_base.py)
         t = base["token_ids"]

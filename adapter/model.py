@@ -153,20 +153,36 @@ class AnyviewMeter(nn.Module):
         self._use_attention(self.backbone, inner)
 
     def _load_pretrained_head(self) -> None:
-        """A local backbone folder may carry its progress head (``progress_head.safetensors``)."""
+        """A local backbone folder may carry its progress head: ``progress_head.safetensors``
+        (this project's base models) or Robometer's ``progress_head.{0,1,4}.*`` tensors beside
+        the backbone (its head is the same Linear-LayerNorm-GELU-Dropout-Linear stack)."""
+        import re
+
+        from safetensors import safe_open
+
         from .backbone import HEAD_WEIGHTS, backbone_folder
 
         folder = backbone_folder(self.config.backbone)
         if folder is None:
             return
-        f = folder / HEAD_WEIGHTS
-        if f.is_file():
-            from safetensors.torch import load_file
-            state = load_file(str(f))
-            missing, unexpected = self.head.load_state_dict(state, strict=False)
-            if missing or unexpected:
-                raise InputError(f"head weights do not match ({len(missing)} missing, {len(unexpected)} unexpected)",
-                                 source=f)
+        state = {}
+        own = folder / HEAD_WEIGHTS
+        files = [own] if own.is_file() else sorted(folder.glob("*.safetensors"))
+        pattern = re.compile(r"(?:^|\.)progress_head\.(\d+)\.(weight|bias)$")
+        for f in files:
+            with safe_open(str(f), framework="pt") as sf:
+                for key in sf.keys():
+                    if f == own:
+                        state[key] = sf.get_tensor(key)
+                    elif (m := pattern.search(key)) is not None:
+                        state[f"net.{m.group(1)}.{m.group(2)}"] = sf.get_tensor(key)
+        if not state:
+            return
+        expected = self.head.state_dict()
+        bad = sorted(set(expected) ^ set(state)) or [k for k in expected if state[k].shape != expected[k].shape]
+        if bad:
+            raise InputError(f"progress-head weights do not match Robometer's head (e.g. {bad[0]})", source=folder)
+        self.head.load_state_dict({k: v.float() for k, v in state.items()})
 
     # -- parameter bookkeeping ------------------------------------------------------------------
     def parameter_counts(self) -> dict[str, int]:

@@ -12,13 +12,21 @@ from rigtools.rays import camera_token_rays
 
 from .model import AnyviewMeter
 
-# Robometer-style progress prompt (the instruction is inserted)
-PROGRESS_PROMPT = "Task: {task}\nPredict the task progress, from 0 to 1, after each frame."
+# Robometer's progress prompt (robometer/data/collators/rbm_heads.py; LeRobot's processor_robometer.py)
+PROGRESS_PROMPT = ("The task for the robot is '{task}'. Given the trajectory video, predict the task progress at "
+                   "each frame, how far along the robot is towards completing the task, a float between 0 and 1, "
+                   "where 0 is the starting state and 1 is when the task is completed. If the robot is not "
+                   "performing the same task, predict 0 progress.")
+# With a real tokenizer the prompt opens Qwen's user turn, as Robometer's chat template does.
+CHAT_USER_PREFIX = "<|im_start|>user\n"
+# Byte-level backbones without a tokenizer (tiny, tiny-base, random 4B) use a short prompt: one
+# token per byte would make Robometer's 330-character prompt longer than a clip's frames.
+SHORT_PROMPT = "Task: {task}\nPredict the task progress, from 0 to 1, after each frame."
 
 
 def encode_prompt(model: AnyviewMeter, task: str) -> list[int]:
-    """Prompt token ids: the checkpoint's tokenizer, or bytes for the tiny backbone."""
-    text = PROGRESS_PROMPT.format(task=task)
+    """Prompt token ids: Robometer's prompt through the checkpoint's tokenizer, or the short
+    prompt as bytes for backbones without one."""
     backbone = model.config.backbone
     from .backbone import backbone_folder, read_base_info
 
@@ -26,13 +34,13 @@ def encode_prompt(model: AnyviewMeter, task: str) -> list[int]:
     info = None if folder is None else read_base_info(folder)
     if backbone in ("tiny", "qwen3-vl-4b") or (info is not None and info.get("prompt") == "bytes"):
         limit = 151_000 if backbone == "qwen3-vl-4b" else 255
-        return [min(b, limit) for b in text.encode("utf-8")]
+        return [min(b, limit) for b in SHORT_PROMPT.format(task=task).encode("utf-8")]
     from transformers import AutoTokenizer
     try:
         tok = AutoTokenizer.from_pretrained(str(folder), local_files_only=True)
     except Exception as exc:  # noqa: BLE001
         raise InputError(f"cannot load the tokenizer: {str(exc).splitlines()[0]}", source=backbone) from None
-    return tok(text, add_special_tokens=False)["input_ids"]
+    return tok(CHAT_USER_PREFIX + PROGRESS_PROMPT.format(task=task), add_special_tokens=False)["input_ids"]
 
 
 def episode_inputs(episode: Episode, views: list[str], *, image_size: int = 256, rig=None
