@@ -133,3 +133,18 @@ def test_resume_continues_the_same_random_stream(synth_data, tmp_path, small_con
     assert wa.keys() == wb.keys()
     for k in wa:
         torch.testing.assert_close(wa[k], wb[k], rtol=0, atol=1e-6)
+
+
+def test_accelerate_launch_two_processes(synth_data, tmp_path, small_config):
+    """The same command under ``accelerate launch`` (two CPU processes, gradients all-reduced)."""
+    out = tmp_path / "run"
+    launcher = Path(sys.executable).with_name("accelerate")
+    cmd = [str(launcher), "launch", "--cpu", "--num_processes", "2", "--num_machines", "1", "--mixed_precision", "no",
+           "--dynamo_backend", "no", "-m", "rigtools.cli"] + _train_argv(synth_data, out, 4, small_config)
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = list(csv.DictReader(open(out / "log.csv")))
+    assert [int(r["step"]) for r in rows] == [0, 1, 2, 3, 4]          # one log, written by the main process
+    assert json.loads((out / "last" / "state.json").read_text())["step"] == 4
+    load_checkpoint(out / "best")
