@@ -63,7 +63,8 @@ def _small_battery():
     return BatteryConfig(size_px=IMAGE_SIZE)
 
 
-def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8) -> tuple[object, dict]:
+def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8,
+             clips_per_step: int = 1) -> tuple[object, dict]:
     import torch
     from accelerate import Accelerator
 
@@ -95,19 +96,36 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     prompts: dict = {}
     t0 = time.time()
     losses = []
+    from adapter.loss import progress_loss
+
     for step in range(1, steps + 1):
-        batch = samplers[step % len(samplers)].sample()
-        prompts.setdefault(batch.task, encode_prompt(raw, batch.task))
-        loss, _ = optimisation_step(model, opt, acc, batch, prompts[batch.task], weights, cfg)
+        if clips_per_step == 1:
+            batch = samplers[step % len(samplers)].sample()
+            prompts.setdefault(batch.task, encode_prompt(raw, batch.task))
+            loss, _ = optimisation_step(model, opt, acc, batch, prompts[batch.task], weights, cfg)
+        else:  # gradients of several clips (both tasks) averaged before one AdamW step
+            opt.zero_grad(set_to_none=True)
+            loss = 0.0
+            for k in range(clips_per_step):
+                batch = samplers[(step + k) % len(samplers)].sample()
+                prompts.setdefault(batch.task, encode_prompt(raw, batch.task))
+                out = model(batch.frames, [prompts[batch.task]], batch.rays)
+                lk = progress_loss(out["readout_probs"], out["progress"], batch.target.float(), batch.labeled,
+                                   raw.centres, bin_weight=weights) / clips_per_step
+                acc.backward(lk)
+                loss += float(lk.item())
+            acc.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], cfg.grad_clip)
+            opt.step()
         sched.step()
         losses.append(loss)
-        if step % 100 == 0:
-            print(f"step {step}/{steps} loss {np.mean(losses[-100:]):.4f} ({time.time() - t0:.0f} s)", flush=True)
+        if step % 50 == 0:
+            print(f"step {step}/{steps} loss {np.mean(losses[-50:]):.4f} ({time.time() - t0:.0f} s)", flush=True)
     metrics = {}
     for d, s in zip(datasets, stores):
         m = evaluate(raw, s, EvalSpec(views=1, split="val", clip_types=("normal", "reversed"), pair_with=None))
         metrics[d.name] = {t: {k: round(v, 4) for k, v in m["clip_types"][t].items()} for t in m["clip_types"]}
-    return raw, {"steps": steps, "lr": lr, "seed": seed, "frames_per_step": frames_per_step, "train_s": round(time.time() - t0, 1), "val": metrics,
+    return raw, {"steps": steps, "lr": lr, "seed": seed, "frames_per_step": frames_per_step,
+                 "clips_per_step": clips_per_step, "train_s": round(time.time() - t0, 1), "val": metrics,
                  "final_loss": float(np.mean(losses[-100:]))}
 
 
@@ -142,6 +160,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--frames-per-step", type=int, default=12)
+    ap.add_argument("--clips-per-step", type=int, default=1, help="clips whose gradients are averaged per step")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "adapter" / "data" / "tiny-base"))
@@ -149,7 +168,8 @@ def main() -> None:
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
     datasets = make_data(work, args.episodes, args.frames, args.workers)
-    model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed, frames_per_step=args.frames_per_step)
+    model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed, frames_per_step=args.frames_per_step,
+                           clips_per_step=args.clips_per_step)
     info["data"] = {"tasks": list(TASKS), "episodes_per_task": args.episodes, "frames": args.frames,
                     "cameras": "data cameras --kind train --n 12 --seed 100, 2 views per execution",
                     "image_size": IMAGE_SIZE}
