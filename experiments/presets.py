@@ -36,6 +36,8 @@ class TrainConfig:
             canonical camera), or None for two views drawn at random.
         steps: optimisation steps (one clip per step).
         frames_per_step: frames drawn from the 32-frame clip per step (5 sim, 4 real).
+        clips_per_step: clips whose gradients are averaged per step (the paper: 1; more for small
+            models, whose one-clip gradients are too noisy to learn from the image).
         augment: ``none`` | ``real`` (reverse / freeze / step-back, labels follow the frames).
         lr_lora_head, lr_geometry, weight_decay, grad_clip: AdamW settings of the paper.
         eval_every / save_every: validation and resume-checkpoint intervals (steps).
@@ -55,6 +57,7 @@ class TrainConfig:
     pair_with: str | None = "canonical"
     steps: int = 12000
     frames_per_step: int = 5
+    clips_per_step: int = 1
     augment: Literal["none", "real"] = "none"
     lr_lora_head: float = 2e-5
     lr_geometry: float = 3e-4
@@ -144,7 +147,7 @@ def _check(cfg: TrainConfig, source) -> None:
             raise InputError(f"must be one of {', '.join(allowed)}", source=source, key=k)
     if cfg.views not in (1, 2):
         raise InputError("must be 1 or 2", source=source, key="views")
-    for k in ("steps", "frames_per_step", "eval_every", "save_every", "val_clips"):
+    for k in ("steps", "frames_per_step", "clips_per_step", "eval_every", "save_every", "val_clips"):
         if getattr(cfg, k) < (0 if k in ("steps", "val_clips") else 1):
             raise InputError("is out of range", source=source, key=k)
 

@@ -196,27 +196,37 @@ def _truncate_log(path: Path, step: int) -> None:
 
 # ---- training --------------------------------------------------------------------------------
 
-def optimisation_step(model, optimizer, accelerator, batch: Batch, prompt_ids: list[int], bin_weight: torch.Tensor,
-                      cfg: TrainConfig) -> tuple[float, float]:
-    """One AdamW step on one clip: forward (autocast), loss, backward, clip, step.
+def optimisation_step(model, optimizer, accelerator, batch: Batch | list[Batch], prompt_ids: list[int] | list[list[int]],
+                      bin_weight: torch.Tensor, cfg: TrainConfig) -> tuple[float, float]:
+    """One AdamW step: forward (autocast), loss, backward, clip, step.
+
+    Args:
+        batch: one clip (the paper's setting), or several whose gradients are averaged (each
+            clip's loss divided by their number) before the step; ``prompt_ids`` then has one
+            prompt per clip.
 
     Returns:
-        (loss, gradient norm before clipping).
+        (mean loss, gradient norm before clipping).
     """
     from adapter.loss import progress_loss
 
+    batches = batch if isinstance(batch, list) else [batch]
+    prompts = prompt_ids if isinstance(batch, list) else [prompt_ids]
     raw = accelerator.unwrap_model(model)
     dev = accelerator.device
-    with accelerator.autocast():
-        out = model(batch.frames.to(dev), [prompt_ids], batch.rays.to(dev))
-        loss = progress_loss(out["readout_probs"].float(), out["progress"].float(), batch.target.to(dev).float(),
-                             batch.labeled.to(dev), raw.centres.to(dev), bin_weight=bin_weight.to(dev),
-                             per_view_probs=out["probs"].float(), consistency_weight=cfg.consistency_weight)
     optimizer.zero_grad(set_to_none=True)
-    accelerator.backward(loss)
+    total = 0.0
+    for b, p in zip(batches, prompts):
+        with accelerator.autocast():
+            out = model(b.frames.to(dev), [p], b.rays.to(dev))
+            loss = progress_loss(out["readout_probs"].float(), out["progress"].float(), b.target.to(dev).float(),
+                                 b.labeled.to(dev), raw.centres.to(dev), bin_weight=bin_weight.to(dev),
+                                 per_view_probs=out["probs"].float(), consistency_weight=cfg.consistency_weight)
+        accelerator.backward(loss / len(batches))
+        total += float(loss.item())
     grad_norm = accelerator.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], cfg.grad_clip)
     optimizer.step()
-    return float(loss.item()), float(grad_norm)
+    return total / len(batches), float(grad_norm)
 
 
 def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str = "tiny", resume: bool = False,
@@ -315,10 +325,16 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     raw.train()
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.preset}", unit="step", disable=not (progress and main))
     while step < cfg.steps:
-        batch = sampler.sample()
-        if batch.task not in prompts:
-            prompts[batch.task] = encode_prompt(raw, batch.task)
-        loss, grad_norm = optimisation_step(model, optimizer, accelerator, batch, prompts[batch.task], weights, cfg)
+        batches = [sampler.sample() for _ in range(cfg.clips_per_step)]
+        for b in batches:
+            if b.task not in prompts:
+                prompts[b.task] = encode_prompt(raw, b.task)
+        if cfg.clips_per_step == 1:
+            loss, grad_norm = optimisation_step(model, optimizer, accelerator, batches[0], prompts[batches[0].task],
+                                                weights, cfg)
+        else:
+            loss, grad_norm = optimisation_step(model, optimizer, accelerator, batches,
+                                                [prompts[b.task] for b in batches], weights, cfg)
         step += 1
         bar.update()
         bar.set_postfix(loss=f"{loss:.4f}")

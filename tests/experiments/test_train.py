@@ -148,3 +148,35 @@ def test_accelerate_launch_two_processes(synth_data, tmp_path, small_config):
     assert [int(r["step"]) for r in rows] == [0, 1, 2, 3, 4]          # one log, written by the main process
     assert json.loads((out / "last" / "state.json").read_text())["step"] == 4
     load_checkpoint(out / "best")
+
+
+def test_several_clips_per_step_average_their_gradients(synth_data):
+    """Two copies of one clip in a step move the weights exactly as that clip alone does."""
+    from accelerate import Accelerator
+
+    from adapter.model import AnyviewMeter
+    from adapter.predict import encode_prompt
+    from episodes.loader import DatasetStore
+    from experiments.train import ClipSampler, adapter_config, optimisation_step
+
+    cfg = load_config("r1", image_size=64, frames_per_step=3, lr_lora_head=1e-3)
+    batch = ClipSampler(DatasetStore(synth_data, image_size=64), cfg, np.random.default_rng(1)).sample()
+    after = []
+    for clips in (1, 2):
+        torch.manual_seed(0)
+        model = AnyviewMeter(adapter_config(cfg, "tiny"))
+        model.eval()  # no dropout: the two copies see the same network
+        opt = torch.optim.AdamW(model.parameter_groups(lr_lora_head=1e-3), weight_decay=0.01)
+        acc = Accelerator(cpu=True)
+        model, opt = acc.prepare(model, opt)
+        prompt = encode_prompt(acc.unwrap_model(model), batch.task)
+        if clips == 1:
+            loss, _ = optimisation_step(model, opt, acc, batch, prompt, torch.ones(10), cfg)
+        else:
+            loss, _ = optimisation_step(model, opt, acc, [batch, batch], [prompt, prompt], torch.ones(10), cfg)
+        after.append((loss, {n: p.detach().clone() for n, p in acc.unwrap_model(model).named_parameters()
+                             if p.requires_grad}))
+    assert after[0][0] == pytest.approx(after[1][0], rel=1e-6)
+    for n in after[0][1]:
+        torch.testing.assert_close(after[1][1][n], after[0][1][n], rtol=0, atol=1e-6, msg=n)
+    assert load_config("r1").clips_per_step == 1                     # the paper's one clip per step
