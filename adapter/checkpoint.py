@@ -16,6 +16,7 @@ from pathlib import Path
 import torch
 
 from rigtools.errors import InputError
+from rigtools.io import replace_folder
 
 from .model import AdapterConfig, AnyviewMeter
 
@@ -39,13 +40,7 @@ def save_checkpoint(model: AnyviewMeter, folder: str | Path, *, extra: dict | No
         meta = {"config": model.config.to_dict(), "format": "anyviewmeter-adapter-1", **(extra or {})}
         (tmp / CONFIG_NAME).write_text(json.dumps(meta, indent=2))
         save_file(trainable_state(model), str(tmp / WEIGHTS_NAME))
-        if folder.exists():
-            old = folder.with_name(f".{folder.name}.old")
-            folder.rename(old)
-            tmp.rename(folder)
-            shutil.rmtree(old)
-        else:
-            tmp.rename(folder)
+        replace_folder(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from rigtools.errors import InputError
-from rigtools.io import write_text_atomic
+from rigtools.io import replace_folder, write_text_atomic
 from rigtools.rig import Rig, load_rig
 
 from .clips import split_of, time_linear_progress
@@ -78,9 +78,7 @@ def _staged(out: Path):
     tmp.mkdir()
     try:
         yield tmp
-        if out.exists():
-            out.rmdir()  # checked empty by _check_out
-        os.replace(tmp, out)
+        replace_folder(tmp, out)  # an existing out was checked empty by _check_out
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise

@@ -488,6 +488,8 @@ def write_episode_folder(out: Path, record: dict, images: dict[str, np.ndarray])
     """Write one episode atomically: a hidden temporary folder renamed into place when complete."""
     import cv2
 
+    from rigtools.io import replace_folder
+
     tmp = out.parent / f".{out.name}.tmp-{os.getpid()}"
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -499,9 +501,7 @@ def write_episode_folder(out: Path, record: dict, images: dict[str, np.ndarray])
                 if not cv2.imwrite(str(tmp / view / f"{k:06d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR)):
                     raise OSError(f"cannot write {tmp / view / f'{k:06d}.png'}")
         (tmp / "episode.json").write_text(json.dumps(record))
-        if out.exists():
-            shutil.rmtree(out)
-        os.replace(tmp, out)
+        replace_folder(tmp, out)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -618,7 +618,7 @@ def generate(settings: SimSettings, *, rig: Rig, rig_text: str, out: str | Path,
 
     from rigtools.io import write_text_atomic
 
-    spec = task_spec(settings.task)
+    task_spec(settings.task)  # unknown task: InputError before anything is written
     cameras = sim_cameras(rig)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

@@ -105,21 +105,11 @@ class ClipSampler:
 
 # ---- resume state ----------------------------------------------------------------------------
 
-def _swap_in(tmp: Path, folder: Path) -> None:
-    """Replace ``folder`` by ``tmp`` with renames only (a crash leaves one of them complete)."""
-    old = folder.with_name(f".{folder.name}.old")
-    if old.exists():
-        shutil.rmtree(old)
-    if folder.exists():
-        folder.rename(old)
-    tmp.rename(folder)
-    shutil.rmtree(old, ignore_errors=True)
-
-
 def save_resume_state(run_dir: Path, model, optimizer, *, step: int, best: dict, rng: np.random.Generator) -> None:
     from safetensors.torch import save_file
 
     from adapter.checkpoint import save_checkpoint
+    from rigtools.io import replace_folder
 
     tmp = Path(tempfile.mkdtemp(prefix=".last.", dir=run_dir))
     try:
@@ -138,7 +128,7 @@ def save_resume_state(run_dir: Path, model, optimizer, *, step: int, best: dict,
         groups = [{k: v for k, v in g.items() if k != "params"} for g in opt["param_groups"]]
         (tmp / "state.json").write_text(json.dumps({"step": step, "best": best, "param_groups": groups,
                                                     "numpy_rng": rng.bit_generator.state}))
-        _swap_in(tmp, run_dir / "last")
+        replace_folder(tmp, run_dir / "last")
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
@@ -244,6 +234,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     from adapter.model import AnyviewMeter
     from adapter.predict import encode_prompt
     from episodes.loader import DatasetStore
+    from rigtools.episode import read_episode
 
     from .evaluate import EvalSpec, evaluate
 
@@ -288,7 +279,8 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     raw = accelerator.unwrap_model(model)
 
     sampler = ClipSampler(store, cfg, rng)
-    labels = np.concatenate([store.load(e.name).progress for e in sampler.entries if e.labeled] or [np.zeros(1)])
+    # labels from episode.json alone: decoding every episode's frames here would be redone in training
+    labels = np.concatenate([read_episode(e.path).progress for e in sampler.entries if e.labeled] or [np.zeros(1)])
     weights = bin_weights(torch.from_numpy(labels[np.isfinite(labels)]).float(), raw.centres)
     prompts: dict[str, list[int]] = {}
     spec = EvalSpec(views=cfg.views, pair_with=cfg.pair_with, split="val", exclude_groups=cfg.select_exclude_groups,

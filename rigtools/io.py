@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -42,6 +43,22 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
         with contextlib.suppress(FileNotFoundError):
             tmp_path.unlink()
         raise
+
+
+def replace_folder(tmp: str | Path, folder: str | Path) -> None:
+    """Put the complete folder ``tmp`` at ``folder`` with renames only.
+
+    An existing ``folder`` is first renamed to ``.NAME.old`` (removed at the end), so a crash at
+    any moment leaves a complete folder under one of the two names.
+    """
+    tmp, folder = Path(tmp), Path(folder)
+    old = folder.with_name(f".{folder.name}.old")
+    if old.exists():
+        shutil.rmtree(old)
+    if folder.exists():
+        folder.rename(old)
+    tmp.rename(folder)
+    shutil.rmtree(old, ignore_errors=True)
 
 
 def write_text_atomic(path: str | Path, text: str) -> None:

@@ -72,6 +72,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     from adapter.model import AdapterConfig, AnyviewMeter
     from adapter.predict import encode_prompt
     from episodes.loader import DatasetStore
+    from rigtools.episode import read_episode
     from experiments.evaluate import EvalSpec, evaluate
     from experiments.presets import load_config
     from experiments.train import ClipSampler, optimisation_step
@@ -90,7 +91,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     rng = np.random.default_rng(seed)
     stores = [DatasetStore(d, image_size=IMAGE_SIZE, cache_items=10**6) for d in datasets]
     samplers = [ClipSampler(s, cfg, rng) for s in stores]
-    labels = np.concatenate([s.load(e.name).progress for sm, s in zip(samplers, stores) for e in sm.entries])
+    labels = np.concatenate([read_episode(e.path).progress for sm in samplers for e in sm.entries])
     weights = bin_weights(torch.from_numpy(labels[np.isfinite(labels)]).float(), raw.centres)
     sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=max(0.05, 2.0 / steps))
     prompts: dict = {}
@@ -147,9 +148,8 @@ def save_base(model, folder: Path, info: dict) -> None:
         "recipe": "scripts/pretrain_base.py", **info}, indent=1))
     for f in tmp.iterdir():
         f.chmod(0o644)  # save_pretrained writes 0600; these files ship in the repository
-    if folder.exists():
-        shutil.rmtree(folder)
-    tmp.rename(folder)
+    from rigtools.io import replace_folder
+    replace_folder(tmp, folder)
 
 
 def main() -> None:
