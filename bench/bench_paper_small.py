@@ -1,8 +1,8 @@
 """The paper's PickCube claims at small scale (tiny backbone, CPU): a documented, hours-long benchmark.
 
 Not a test. Builds nothing itself: it needs the benchmark dataset of bench/RESULTS.md
-("datasets") — training executions rendered from the training battery, and the test and
-validation executions rendered from the 17-camera test battery::
+("datasets") — training executions rendered from the training battery and the test
+executions rendered from the 17-camera test battery::
 
     anyview data cameras --kind train --n 16 --canonical --task PickCube-v1 --out pick_train_rig.yaml
     anyview data cameras --kind test --task PickCube-v1 --out pick_battery.yaml
@@ -10,21 +10,31 @@ validation executions rendered from the 17-camera test battery::
         --workers 2 --out pick
     anyview data sim --task PickCube-v1 --cameras pick_battery.yaml --episodes 600 --only-split test \\
         --workers 2 --out pick_battery
+
+Optionally, for model selection on held-out cameras as in the paper (``--val-data pick_battery_val``;
+without it, selection uses ``pick``'s own val split: held-out executions from the training cameras)::
+
     anyview data sim --task PickCube-v1 --cameras pick_battery.yaml --episodes 600 --only-split val \\
         --workers 2 --out pick_battery_val
 
 Then::
 
-    python bench/bench_paper_small.py --data pick --battery pick_battery --val-battery pick_battery_val \\
-        --out paper_small [--steps 3000] [--backbone tiny-base]
+    python bench/bench_paper_small.py --data pick --battery pick_battery --out paper_small [--steps 3000] [--backbone tiny-base] [--clips-per-step 1] [--eval-episodes 0]
 
 Arms (all from the same base, the paper's presets with ``--steps`` scaled down): R1 and P1-single
 (one view), P1 (two views, battery + canonical, block attention with self-readout), and
 ablation (c) (block attention, last-view readout, no self-readout). Evaluations on the battery's
 test split: R0 and R1 with one view and late fusion, P1-single with one view, P1 and (c) jointly;
 paired trajectory-bootstrap 95 % intervals for P1-single vs R1 (one view), P1 vs R1 late fusion,
-P1 vs (c). Writes ``OUT/table.md`` with the paper's PickCube numbers beside ours. Resumable: a
-finished train or eval is skipped.
+P1 vs (c). Writes ``OUT/table.md`` with the paper's PickCube numbers beside ours and
+``OUT/timings.json`` with each stage's wall time. Resumable: a finished train or eval is skipped.
+
+Deviations from the paper, all flags: learning rates 5e-4 (LoRA + head) / 2e-3 (geometry) as in
+``anyview demo`` (the paper's 2e-5 / 3e-4 are for 12k-24k steps on the 4B model; a few thousand CPU
+steps on the tiny model barely move at those rates); images at 128 px instead of 256;
+``--eval-episodes`` evaluates only the first N test executions (kinds are shuffled over indices, so
+the prefix is a random subset; every method sees the same executions, so the comparisons stay
+paired).
 """
 
 from __future__ import annotations
@@ -33,6 +43,7 @@ import argparse
 import json
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 PAPER = {  # PickCube, Table I (MAE / tau_a per group) and Sec. IV-B / Table III
@@ -62,26 +73,43 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", required=True)
     ap.add_argument("--battery", required=True)
-    ap.add_argument("--val-battery", required=True)
+    ap.add_argument("--val-data", default=None,
+                    help="validation data (default: --data's own val split, executions held out, training cameras)")
     ap.add_argument("--out", required=True)
     ap.add_argument("--steps", type=int, default=3000, help="steps of the one-view arms; joint arms get 2x")
     ap.add_argument("--backbone", default="tiny-base")
     ap.add_argument("--image-size", type=int, default=128)
+    ap.add_argument("--lr-lora-head", type=float, default=5e-4)
+    ap.add_argument("--lr-geometry", type=float, default=2e-3)
+    ap.add_argument("--clips-per-step", type=int, default=1)
+    ap.add_argument("--eval-every", type=int, default=500)
+    ap.add_argument("--val-clips", type=int, default=60)
+    ap.add_argument("--eval-episodes", type=int, default=0, help="first N test executions (0: all)")
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     cfg = out / "train.yaml"
-    cfg.write_text(f"image_size: {args.image_size}\neval_every: 500\nsave_every: 100\nval_clips: 60\n")
+    cfg.write_text(f"image_size: {args.image_size}\neval_every: {args.eval_every}\nsave_every: 100\n"
+                   f"val_clips: {args.val_clips}\nlr_lora_head: {args.lr_lora_head}\nlr_geometry: {args.lr_geometry}\n"
+                   f"clips_per_step: {args.clips_per_step}\n")
+    timings_path = out / "timings.json"
+    timings = json.loads(timings_path.read_text()) if timings_path.is_file() else {}
+
+    def timed(key: str, *argv: str) -> None:
+        t0 = time.time()
+        anyview(*argv)
+        timings[key] = round(time.time() - t0, 1)
+        timings_path.write_text(json.dumps(timings, indent=1))
     arms = {"r0": 0, "r1": args.steps, "p1-single": args.steps, "p1": 2 * args.steps, "abl-c": 2 * args.steps}
     for arm, steps in arms.items():
         run = out / "runs" / arm
         if (run / "last" / "state.json").is_file() and json.loads((run / "last" / "state.json").read_text())["step"] >= steps:
             continue
-        argv = ["train", "--data", args.data, "--val-data", args.val_battery, "--preset", arm, "--backbone",
+        argv = ["train", "--data", args.data, "--val-data", args.val_data or args.data, "--preset", arm, "--backbone",
                 args.backbone, "--steps", str(steps), "--config", str(cfg), "--out", str(run)]
         if (run / "config.json").is_file():
             argv.append("--resume")
-        anyview(*argv)
+        timed(f"train {arm}", *argv)
     evals = {"R0 (1 view)": ("r0", ["--views", "1"]), "R0 (2 views, avg.)": ("r0", ["--views", "2", "--fusion", "late"]),
              "R1 (1 view)": ("r1", ["--views", "1"]), "R1 (2 views, avg.)": ("r1", ["--views", "2", "--fusion", "late"]),
              "P1-single (1 view)": ("p1-single", ["--views", "1"]), "P1 (2 views)": ("p1", []),
@@ -91,8 +119,8 @@ def main() -> None:
         path = out / "eval" / (label.split()[0].lower() + ("_late" if "avg" in label else "") + ".json")
         path.parent.mkdir(exist_ok=True)
         if not path.is_file():
-            anyview("eval", "--checkpoint", str(out / "runs" / arm / "best"), "--data", args.battery, "--name", label,
-                    "--out", str(path), *extra)
+            timed(f"eval {label}", "eval", "--checkpoint", str(out / "runs" / arm / "best"), "--data", args.battery,
+                  "--name", label, "--max-episodes", str(args.eval_episodes), "--out", str(path), *extra)
         paths[label] = path
     pairs = {"P1-single vs R1 (1 view)": ("P1-single (1 view)", "R1 (1 view)"),
              "P1 vs R1 late fusion": ("P1 (2 views)", "R1 (2 views, avg.)"),

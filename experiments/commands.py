@@ -54,7 +54,8 @@ def _eval_spec(args, checkpoint_meta: dict, split: str):
         raise InputError(f"unknown clip type(s) {', '.join(bad) or '(none)'} (known: {', '.join(CLIP_TYPES)})",
                          key="--clip-types")
     return EvalSpec(views=views, pair_with=args.pair_with or train_cfg.get("pair_with", "canonical"),
-                    fusion=args.fusion, split=split, max_clips=args.max_clips, clip_types=types)
+                    fusion=args.fusion, split=split, max_clips=args.max_clips, max_episodes=args.max_episodes,
+                    clip_types=types)
 
 
 def _load(args):
@@ -175,6 +176,8 @@ def _eval_flags(p) -> None:
     p.add_argument("--fusion", choices=("none", "late"), default="none",
                    help="late: average a one-view model over the two cameras of a clip")
     p.add_argument("--max-clips", type=int, default=0, help="stop after this many clips (0: all)")
+    p.add_argument("--max-episodes", type=int, default=0,
+                   help="only the split's first N episodes, the same ones for every method (0: all)")
     p.add_argument("--clip-types", default="normal",
                    help="real-robot test clips: normal,reversed,frozen,recovery (labels follow the frames)")
 

@@ -36,6 +36,9 @@ class EvalSpec:
         split: dataset split evaluated.
         exclude_groups: camera groups left out (e.g. the changed-FOV group during model selection).
         max_clips: stop after this many clips (0: all).
+        max_episodes: only the split's first episodes in manifest order (0: all); every method
+            evaluated with the same value sees the same executions (kinds are shuffled over indices,
+            so a prefix is a random subset).
         clip_types: the real-robot test clips to form from each episode (``normal``, ``reversed``,
             ``frozen`` from 75 %, ``recovery`` six frames back at 60 %; labels follow the frames).
     """
@@ -46,6 +49,7 @@ class EvalSpec:
     split: str = "test"
     exclude_groups: tuple[str, ...] = ()
     max_clips: int = 0
+    max_episodes: int = 0
     clip_types: tuple[str, ...] = ("normal",)
 
 
@@ -107,6 +111,8 @@ def evaluate(model, store: DatasetStore, spec: EvalSpec, *, progress: bool = Fal
     prompts: dict[str, list[int]] = {}
     per_clip = []
     entries = store.split(spec.split)
+    if spec.max_episodes:
+        entries = entries[:spec.max_episodes]
     bar = tqdm(entries, desc=f"eval {spec.split}", unit="ep", disable=not progress)
     for entry in bar:
         data = store.load(entry.name)

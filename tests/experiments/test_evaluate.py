@@ -223,6 +223,15 @@ def test_evaluate_max_clips(model, store):
                                                                       ("ep009", "cam0")]
 
 
+def test_evaluate_max_episodes_same_executions_for_every_clip_form(model, store):
+    """A prefix of the split's episodes, whatever the clip form: methods stay paired."""
+    first = [e.name for e in store.split("test")][:1]
+    one = evaluate(model, store, EvalSpec(views=1, split="test", max_episodes=1))
+    late = evaluate(model, store, EvalSpec(views=2, fusion="late", split="test", max_episodes=1))
+    assert {c["episode"] for c in one["per_clip"]} == set(first) == {c["episode"] for c in late["per_clip"]}
+    assert len(one["per_clip"]) == 2 and len(late["per_clip"]) == 1
+
+
 @pytest.fixture(scope="module")
 def checkpoint(model, tmp_path_factory):
     from adapter.checkpoint import save_checkpoint
