@@ -8,7 +8,9 @@ handler returns an exit status; bad input raises ``InputError`` and exits 2 with
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from importlib.metadata import entry_points
 from typing import Callable
 
@@ -50,6 +52,14 @@ class CommandLine:
         return p
 
 
+class _Terminated(BaseException):
+    """SIGTERM as an exception, so ``with`` blocks (worker pools, staged folders) clean up."""
+
+
+def _raise_terminated(signum, frame):
+    raise _Terminated()
+
+
 def build_parser() -> argparse.ArgumentParser:
     cli = CommandLine()
     for ep in sorted(entry_points(group="anyview.commands"), key=lambda e: e.name):
@@ -64,6 +74,11 @@ def main(argv: list[str] | None = None) -> int:
     if handler is None:
         (getattr(args, "_group_parser", None) or parser).print_help()
         return 2
+    if threading.current_thread() is threading.main_thread():
+        # The default SIGTERM kills this process alone and would orphan worker processes.
+        previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    else:
+        previous = None
     try:
         return int(handler(args) or 0)
     except InputError as exc:
@@ -75,6 +90,12 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("anyview: interrupted", file=sys.stderr)
         return 130
+    except _Terminated:
+        print("anyview: terminated", file=sys.stderr)
+        return 143
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 if __name__ == "__main__":

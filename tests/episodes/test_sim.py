@@ -184,3 +184,46 @@ def test_unknown_task_and_bad_rig_exit_2(sim_rig, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "panda_link99" in err[0]
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_sigterm_stops_the_worker_pool(sim_rig, tmp_path):
+    """``kill PID`` of a parallel ``data sim`` ends its workers too instead of orphaning them."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "pick"
+    proc = subprocess.Popen([sys.executable, "-m", "rigtools.cli", "data", "sim", "--task", "PickCube-v1",
+                             "--cameras", str(sim_rig), "--episodes", "4", "--frames", "4", "--workers", "2",
+                             "--out", str(out)], stderr=subprocess.PIPE, text=True)
+    children_file = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    workers: list[int] = []
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        # spawn's resource tracker plus the two pool workers
+        workers = [int(p) for p in children_file.read_text().split()] if children_file.exists() else []
+        if len(workers) >= 3:
+            break
+        time.sleep(0.2)
+    assert len(workers) >= 3, "the pool never started"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 143 and "anyview: terminated" in err
+
+    def alive(pid: int) -> bool:
+        try:
+            return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] != "Z"
+        except (FileNotFoundError, ProcessLookupError):
+            return False
+
+    deadline = time.time() + 30
+    while time.time() < deadline and any(alive(p) for p in workers):
+        time.sleep(0.2)
+    left = [p for p in workers if alive(p)]
+    for p in left:
+        os.kill(p, signal.SIGKILL)
+    assert not left, f"worker processes left running: {left}"
+    assert not (out / "dataset.json").exists() or json.loads((out / "dataset.json").read_text())["episodes"] == []
