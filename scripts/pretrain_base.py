@@ -8,7 +8,7 @@ adapts to PickCube-v1), seen by a training battery drawn with seed 100 (the demo
 calibrated pair of cameras). Clips are reversed, frozen or stepped back at random (labels follow
 the frames) so that it learns progress from content rather than from frame position.
 
-Run (documented in README; about an hour on 2 cores)::
+Run (documented in README; about 30 minutes on 2 cores, 11 of them training)::
 
     python scripts/pretrain_base.py --work /tmp/base-work --episodes 160 --steps 3000
 
