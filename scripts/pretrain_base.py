@@ -64,7 +64,7 @@ def _small_battery():
 
 
 def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8,
-             clips_per_step: int = 1) -> tuple[object, dict]:
+             clips_per_step: int = 1, freeze_vision: bool = False, backbone_lr_scale: float = 1.0) -> tuple[object, dict]:
     import torch
     from accelerate import Accelerator
 
@@ -84,8 +84,14 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     model = AnyviewMeter(AdapterConfig(backbone="tiny", use_lora=False, image_size=IMAGE_SIZE, seed=seed))
     for p in model.backbone.parameters():   # full pretraining: backbone and head
         p.requires_grad = True
+    if freeze_vision:  # keep the random vision tower's features (a probe reads progress from them)
+        for p in model.backbone.visual.parameters():
+            p.requires_grad = False
     acc = Accelerator(cpu=True)
-    opt = torch.optim.AdamW([p for p in model.parameters() if p.requires_grad], lr=lr, weight_decay=0.01)
+    backbone = [p for p in model.backbone.parameters() if p.requires_grad]
+    rest = [p for n, p in model.named_parameters() if p.requires_grad and not n.startswith("backbone.")]
+    groups = [{"params": rest, "lr": lr}] + ([{"params": backbone, "lr": lr * backbone_lr_scale}] if backbone else [])
+    opt = torch.optim.AdamW(groups, lr=lr, weight_decay=0.01)
     model, opt = acc.prepare(model, opt)
     raw = acc.unwrap_model(model)
     rng = np.random.default_rng(seed)
@@ -93,7 +99,8 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     samplers = [ClipSampler(s, cfg, rng) for s in stores]
     labels = np.concatenate([read_episode(e.path).progress for sm in samplers for e in sm.entries])
     weights = bin_weights(torch.from_numpy(labels[np.isfinite(labels)]).float(), raw.centres)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=lr, total_steps=steps, pct_start=max(0.05, 2.0 / steps))
+    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=[g["lr"] for g in groups], total_steps=steps,
+                                                pct_start=max(0.05, 2.0 / steps))
     prompts: dict = {}
     t0 = time.time()
     losses = []
@@ -126,7 +133,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
         m = evaluate(raw, s, EvalSpec(views=1, split="val", clip_types=("normal", "reversed"), pair_with=None))
         metrics[d.name] = {t: {k: round(v, 4) for k, v in m["clip_types"][t].items()} for t in m["clip_types"]}
     return raw, {"steps": steps, "lr": lr, "seed": seed, "frames_per_step": frames_per_step,
-                 "clips_per_step": clips_per_step, "train_s": round(time.time() - t0, 1), "val": metrics,
+                 "clips_per_step": clips_per_step, "freeze_vision": freeze_vision, "backbone_lr_scale": backbone_lr_scale, "train_s": round(time.time() - t0, 1), "val": metrics,
                  "final_loss": float(np.mean(losses[-100:]))}
 
 
@@ -161,6 +168,8 @@ def main() -> None:
     ap.add_argument("--lr", type=float, default=1e-3)
     ap.add_argument("--frames-per-step", type=int, default=12)
     ap.add_argument("--clips-per-step", type=int, default=1, help="clips whose gradients are averaged per step")
+    ap.add_argument("--freeze-vision", action="store_true", help="train the language model and head only")
+    ap.add_argument("--backbone-lr-scale", type=float, default=1.0, help="backbone LR = --lr x this (head: --lr)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--out", default=str(ROOT / "adapter" / "data" / "tiny-base"))
@@ -169,7 +178,8 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     datasets = make_data(work, args.episodes, args.frames, args.workers)
     model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed, frames_per_step=args.frames_per_step,
-                           clips_per_step=args.clips_per_step)
+                           clips_per_step=args.clips_per_step, freeze_vision=args.freeze_vision,
+                           backbone_lr_scale=args.backbone_lr_scale)
     info["data"] = {"tasks": list(TASKS), "episodes_per_task": args.episodes, "frames": args.frames,
                     "cameras": "data cameras --kind train --n 12 --seed 100, 2 views per execution",
                     "image_size": IMAGE_SIZE}
