@@ -395,7 +395,7 @@ def write_export(export: ExportFiles, out_dir: str | Path, *, inputs: tuple[str 
     out_dir = Path(out_dir)
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError("exists and is not a folder; --out needs a folder for the exported files", source=out_dir)
-    paths = [check_output(out_dir / name, *inputs) for name in export.files]
+    paths = [check_output(out_dir / name, *inputs, parent_must_exist=False) for name in export.files]
     out_dir.mkdir(parents=True, exist_ok=True)
     for path, text in zip(paths, export.files.values()):
         write_text_atomic(path, text)

@@ -74,11 +74,15 @@ def save_npy_atomic(path: str | Path, array: np.ndarray) -> None:
             np.save(f, array, allow_pickle=False)
 
 
-def check_output(out: str | Path, *inputs: str | Path | None) -> Path:
-    """Refuse an output path that would overwrite one of the user's inputs, or that is a folder."""
+def check_output(out: str | Path, *inputs: str | Path | None, parent_must_exist: bool = True) -> Path:
+    """Refuse an output path that would overwrite one of the user's inputs, that is a folder, or
+    (unless the caller creates it) whose folder does not exist: checked before any work starts."""
     out = Path(out)
     if out.is_dir():
         raise InputError("is a folder; give a file name for the output", source=out)
+    parent = out.parent if str(out.parent) else Path(".")
+    if parent_must_exist and not parent.is_dir():
+        raise InputError("output folder does not exist", source=parent)
     for given in inputs:
         if given is not None and Path(given).exists() and out.exists() and out.resolve() == Path(given).resolve():
             raise InputError("output would overwrite an input file; choose another --out", source=out)

@@ -282,6 +282,19 @@ def test_cli_eval_missing_data(checkpoint, tmp_path, capsys):
     assert list(tmp_path.iterdir()) == []
 
 
+def test_cli_eval_missing_output_folder_fails_before_evaluating(checkpoint, synth_data, tmp_path, capsys,
+                                                                 monkeypatch):
+    import experiments.evaluate as ev
+
+    def boom(*a, **k):
+        raise AssertionError("evaluated although the output folder is missing")
+
+    monkeypatch.setattr(ev, "evaluate", boom)
+    rc, _, err = run_cli(["eval", "--checkpoint", checkpoint, "--data", synth_data, "--out",
+                          tmp_path / "no" / "m.json"], capsys)
+    assert_one_line_error(rc, err, "no", "output folder does not exist")
+
+
 def test_cli_compare_different_data(tmp_path, capsys):
     a, b = tmp_path / "a.json", tmp_path / "b.json"
     a.write_text(json.dumps(summarize_clips(hand_clips())))
