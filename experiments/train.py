@@ -321,12 +321,8 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
         for b in batches:
             if b.task not in prompts:
                 prompts[b.task] = encode_prompt(raw, b.task)
-        if cfg.clips_per_step == 1:
-            loss, grad_norm = optimisation_step(model, optimizer, accelerator, batches[0], prompts[batches[0].task],
-                                                weights, cfg)
-        else:
-            loss, grad_norm = optimisation_step(model, optimizer, accelerator, batches,
-                                                [prompts[b.task] for b in batches], weights, cfg)
+        loss, grad_norm = optimisation_step(model, optimizer, accelerator, batches, [prompts[b.task] for b in batches],
+                                            weights, cfg)
         step += 1
         bar.update()
         bar.set_postfix(loss=f"{loss:.4f}")

@@ -104,26 +104,12 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     prompts: dict = {}
     t0 = time.time()
     losses = []
-    from adapter.loss import progress_loss
-
     for step in range(1, steps + 1):
-        if clips_per_step == 1:
-            batch = samplers[step % len(samplers)].sample()
-            prompts.setdefault(batch.task, encode_prompt(raw, batch.task))
-            loss, _ = optimisation_step(model, opt, acc, batch, prompts[batch.task], weights, cfg)
-        else:  # gradients of several clips (both tasks) averaged before one AdamW step
-            opt.zero_grad(set_to_none=True)
-            loss = 0.0
-            for k in range(clips_per_step):
-                batch = samplers[(step + k) % len(samplers)].sample()
-                prompts.setdefault(batch.task, encode_prompt(raw, batch.task))
-                out = model(batch.frames, [prompts[batch.task]], batch.rays)
-                lk = progress_loss(out["readout_probs"], out["progress"], batch.target.float(), batch.labeled,
-                                   raw.centres, bin_weight=weights) / clips_per_step
-                acc.backward(lk)
-                loss += float(lk.item())
-            acc.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], cfg.grad_clip)
-            opt.step()
+        # clips_per_step > 1: gradients of several clips (both tasks) averaged before one AdamW step
+        batches = [samplers[(step + k) % len(samplers)].sample() for k in range(clips_per_step)]
+        for b in batches:
+            prompts.setdefault(b.task, encode_prompt(raw, b.task))
+        loss, _ = optimisation_step(model, opt, acc, batches, [prompts[b.task] for b in batches], weights, cfg)
         sched.step()
         losses.append(loss)
         if step % 50 == 0:
@@ -133,7 +119,8 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
         m = evaluate(raw, s, EvalSpec(views=1, split="val", clip_types=("normal", "reversed"), pair_with=None))
         metrics[d.name] = {t: {k: round(v, 4) for k, v in m["clip_types"][t].items()} for t in m["clip_types"]}
     return raw, {"steps": steps, "lr": lr, "seed": seed, "frames_per_step": frames_per_step,
-                 "clips_per_step": clips_per_step, "freeze_vision": freeze_vision, "backbone_lr_scale": backbone_lr_scale, "train_s": round(time.time() - t0, 1), "val": metrics,
+                 "clips_per_step": clips_per_step, "freeze_vision": freeze_vision,
+                 "backbone_lr_scale": backbone_lr_scale, "train_s": round(time.time() - t0, 1), "val": metrics,
                  "final_loss": float(np.mean(losses[-100:]))}
 
 
