@@ -37,7 +37,7 @@ def bin_weights(train_targets: torch.Tensor, centres: torch.Tensor, *, max_weigh
 
 def progress_loss(probs: torch.Tensor, progress: torch.Tensor, target: torch.Tensor, labeled: torch.Tensor,
                   centres: torch.Tensor, *, bin_weight: torch.Tensor | None = None, mse_weight: float = 0.5,
-                  per_view_probs: torch.Tensor | None = None, consistency_weight: float = 0.0) -> torch.Tensor:
+                  ce_weight: float = 1.0, per_view_probs: torch.Tensor | None = None, consistency_weight: float = 0.0) -> torch.Tensor:
     """The progress objective.
 
     Args:
@@ -47,6 +47,8 @@ def progress_loss(probs: torch.Tensor, progress: torch.Tensor, target: torch.Ten
         labeled: (B, T) bool; False for unlabeled clips and steps.
         centres: (K,) bin centres.
         bin_weight: (K,) per-bin weights; the frame weight is that of the target's soft label.
+        ce_weight: weight of the cross-entropy term (1 in the paper; 0 gives plain regression of the
+            expected progress, which the tiny base's pretraining uses).
         per_view_probs: (B, T, V, K) for the optional single-view consistency term.
         consistency_weight: weight of the variance of per-view progress (0 by default, as in the paper).
 
@@ -57,7 +59,7 @@ def progress_loss(probs: torch.Tensor, progress: torch.Tensor, target: torch.Ten
     ce = -(q * probs.clamp_min(1e-12).log()).sum(-1)
     mse = (progress - target) ** 2
     w = torch.ones_like(ce) if bin_weight is None else (q * bin_weight).sum(-1)
-    per = w * (ce + mse_weight * mse)
+    per = w * (ce_weight * ce + mse_weight * mse)
     n = labeled.sum()
     loss = (per * labeled).sum() / n.clamp_min(1) if n > 0 else probs.sum() * 0.0
     if consistency_weight > 0 and per_view_probs is not None:

@@ -222,8 +222,12 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
 
     cfg = out / "train.yaml"
     # The paper's learning rates (2e-5 / 3e-4) are for 24k steps on the 4B model; a few hundred
-    # CPU steps on the tiny model need larger ones.
-    cfg.write_text(yaml.safe_dump({"image_size": IMAGE_SIZE, "frames_per_step": min(5, size.frames),
+    # CPU steps on the tiny model need larger ones. Whole augmented clips (the length evaluation
+    # uses, reversed / frozen / stepped back so frame position is no help) and the plain MSE
+    # objective: with 5-frame draws and the paper's objective the tiny model's validation error
+    # only grew (bench/RESULTS.md, "Why the first tiny-base learned nothing").
+    cfg.write_text(yaml.safe_dump({"image_size": IMAGE_SIZE, "frames_per_step": size.frames, "augment": "real",
+                                   "objective": "mse",
                                    "lr_lora_head": 5e-4, "lr_geometry": 2e-3,
                                    "eval_every": max(size.steps_r1 // 3, 2), "save_every": 50, "pair_with": None,
                                    "select_exclude_groups": []}))

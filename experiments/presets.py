@@ -46,6 +46,9 @@ class TrainConfig:
         gradient_checkpointing: recompute decoder activations in backward (saves memory).
         mixed_precision: ``auto`` (bf16 on GPU, fp32 on CPU), ``no`` or ``bf16``.
         consistency_weight: weight of the single-view consistency term (0 in the paper).
+        objective: ``paper`` (CE over bins + 0.5 MSE, bin-frequency weights) or ``mse`` (squared
+            error of the expected progress alone, unweighted: what pretrains the tiny base, and
+            what keeps a few hundred CPU steps calibrated, see bench/RESULTS.md).
         seed: data-order and initialisation seed.
     """
 
@@ -70,6 +73,7 @@ class TrainConfig:
     gradient_checkpointing: bool = False
     mixed_precision: Literal["auto", "no", "bf16"] = "auto"
     consistency_weight: float = 0.0
+    objective: Literal["paper", "mse"] = "paper"
     image_size: int = 256
     seed: int = 0
 
@@ -141,7 +145,8 @@ def with_overrides(config: TrainConfig, overrides: dict, *, source: str | Path |
 
 def _check(cfg: TrainConfig, source) -> None:
     choices = {"geometry": ("none", "patch", "qk", "patch+qk"), "attention": ("causal", "block", "block+self-readout"),
-               "readout": ("last", "mean"), "augment": ("none", "real"), "mixed_precision": ("auto", "no", "bf16")}
+               "readout": ("last", "mean"), "augment": ("none", "real"), "mixed_precision": ("auto", "no", "bf16"),
+               "objective": ("paper", "mse")}
     for k, allowed in choices.items():
         if getattr(cfg, k) not in allowed:
             raise InputError(f"must be one of {', '.join(allowed)}", source=source, key=k)

@@ -204,14 +204,16 @@ def optimisation_step(model, optimizer, accelerator, batch: Batch | list[Batch],
     prompts = prompt_ids if isinstance(batch, list) else [prompt_ids]
     raw = accelerator.unwrap_model(model)
     dev = accelerator.device
+    objective = (dict(bin_weight=None, ce_weight=0.0, mse_weight=1.0) if cfg.objective == "mse" else
+                 dict(bin_weight=bin_weight.to(dev), ce_weight=1.0, mse_weight=0.5))
     optimizer.zero_grad(set_to_none=True)
     total = 0.0
     for b, p in zip(batches, prompts):
         with accelerator.autocast():
             out = model(b.frames.to(dev), [p], b.rays.to(dev))
             loss = progress_loss(out["readout_probs"].float(), out["progress"].float(), b.target.to(dev).float(),
-                                 b.labeled.to(dev), raw.centres.to(dev), bin_weight=bin_weight.to(dev),
-                                 per_view_probs=out["probs"].float(), consistency_weight=cfg.consistency_weight)
+                                 b.labeled.to(dev), raw.centres.to(dev), per_view_probs=out["probs"].float(),
+                                 consistency_weight=cfg.consistency_weight, **objective)
         accelerator.backward(loss / len(batches))
         total += float(loss.item())
     grad_norm = accelerator.clip_grad_norm_([p for p in model.parameters() if p.requires_grad], cfg.grad_clip)

@@ -63,19 +63,67 @@ def _small_battery():
     return BatteryConfig(size_px=IMAGE_SIZE)
 
 
-def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8,
-             clips_per_step: int = 1, freeze_vision: bool = False, backbone_lr_scale: float = 1.0) -> tuple[object, dict]:
-    import torch
-    from accelerate import Accelerator
+def lr_factor(step: int, steps: int) -> float:
+    """Linear warm-up over 5 % of the steps (at least one), then cosine decay to 4 % of the peak."""
+    import math
 
-    from adapter.loss import bin_weights
+    warm = max(1, round(0.05 * steps))
+    if step < warm:
+        return (step + 1) / warm
+    t = (step - warm) / max(1, steps - warm)
+    return 0.04 + 0.96 * 0.5 * (1 + math.cos(math.pi * t))
+
+
+class FrameSampler:
+    """Single frames (any labeled training execution, view and time step) of several datasets.
+
+    A one-frame "clip" has no frame position to exploit, so these batches can only be fit by
+    reading the image; they are what teaches the random vision tower and decoder to see.
+    """
+
+    def __init__(self, stores, rng: np.random.Generator):
+        self.items = []                                    # (store, episode name)
+        for s in stores:
+            self.items += [(s, e.name) for e in s.split("train") if e.labeled]
+        self.rng = rng
+
+    def sample(self, n: int, prompt_of) -> tuple:
+        import torch
+
+        frames, target, prompts = [], [], []
+        for _ in range(n):
+            store, name = self.items[int(self.rng.integers(len(self.items)))]
+            d = store.load(name)
+            t, v = int(self.rng.integers(d.frames.shape[0])), int(self.rng.integers(d.frames.shape[1]))
+            frames.append(d.frames[t, v])
+            target.append(d.progress[t])
+            prompts.append(prompt_of(d.task))
+        x = torch.from_numpy(np.stack(frames)).permute(0, 3, 1, 2).float().div(255)[:, None, None]  # (n, 1, 1, 3, S, S)
+        return x, torch.tensor(target, dtype=torch.float32)[:, None], prompts             # target (n, 1)
+
+
+def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8,
+             clips_per_step: int = 4, frame_batch: int = 32, objective: str = "mse", freeze_vision: bool = False,
+             backbone_lr_scale: float = 1.0) -> tuple[object, dict]:
+    """Full pretraining of the tiny model (backbone and head), from random weights.
+
+    Steps alternate two batch kinds: ``frame_batch`` single frames (image reading), and
+    ``clips_per_step`` augmented clips of ``frames_per_step`` frames (the sequence form LoRA and
+    evaluation use; reversed / frozen / stepped-back so frame position alone is no help).
+    ``objective``: ``mse`` regresses the expected progress (it learns image features from random
+    weights on CPU where the paper's CE + MSE with bin weights did not, see bench/RESULTS.md);
+    ``paper`` is that CE + MSE objective.
+    """
+    import torch
+
+    from adapter.loss import bin_weights, progress_loss
     from adapter.model import AdapterConfig, AnyviewMeter
     from adapter.predict import encode_prompt
     from episodes.loader import DatasetStore
     from rigtools.episode import read_episode
     from experiments.evaluate import EvalSpec, evaluate
     from experiments.presets import load_config
-    from experiments.train import ClipSampler, optimisation_step
+    from experiments.train import ClipSampler
 
     torch.set_num_threads(2)
     torch.manual_seed(seed)
@@ -87,41 +135,56 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     if freeze_vision:  # keep the random vision tower's features (a probe reads progress from them)
         for p in model.backbone.visual.parameters():
             p.requires_grad = False
-    acc = Accelerator(cpu=True)
     backbone = [p for p in model.backbone.parameters() if p.requires_grad]
     rest = [p for n, p in model.named_parameters() if p.requires_grad and not n.startswith("backbone.")]
     groups = [{"params": rest, "lr": lr}] + ([{"params": backbone, "lr": lr * backbone_lr_scale}] if backbone else [])
     opt = torch.optim.AdamW(groups, lr=lr, weight_decay=0.01)
-    model, opt = acc.prepare(model, opt)
-    raw = acc.unwrap_model(model)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: lr_factor(s, steps))
     rng = np.random.default_rng(seed)
     stores = [DatasetStore(d, image_size=IMAGE_SIZE, cache_items=10**6) for d in datasets]
     samplers = [ClipSampler(s, cfg, rng) for s in stores]
+    frames = FrameSampler(stores, rng)
     labels = np.concatenate([read_episode(e.path).progress for sm in samplers for e in sm.entries])
-    weights = bin_weights(torch.from_numpy(labels[np.isfinite(labels)]).float(), raw.centres)
-    sched = torch.optim.lr_scheduler.OneCycleLR(opt, max_lr=[g["lr"] for g in groups], total_steps=steps,
-                                                pct_start=max(0.05, 2.0 / steps))
+    weights = bin_weights(torch.from_numpy(labels[np.isfinite(labels)]).float(), model.centres)
     prompts: dict = {}
+
+    def prompt_of(task):
+        return prompts.setdefault(task, encode_prompt(model, task))
+
+    ce_weight, mse_weight, bin_w = (0.0, 1.0, None) if objective == "mse" else (1.0, 0.5, weights)
+    params = [p for p in model.parameters() if p.requires_grad]
+    model.train()
     t0 = time.time()
     losses = []
     for step in range(1, steps + 1):
-        # clips_per_step > 1: gradients of several clips (both tasks) averaged before one AdamW step
-        batches = [samplers[(step + k) % len(samplers)].sample() for k in range(clips_per_step)]
-        for b in batches:
-            prompts.setdefault(b.task, encode_prompt(raw, b.task))
-        loss, _ = optimisation_step(model, opt, acc, batches, [prompts[b.task] for b in batches], weights, cfg)
+        if step % 2 or clips_per_step == 0:
+            x, y, ps = frames.sample(frame_batch, prompt_of)
+        else:
+            clips = [samplers[(step + k) % len(samplers)].sample() for k in range(clips_per_step)]
+            x = torch.cat([c.frames for c in clips])                        # (B, T, 1, 3, S, S)
+            y = torch.cat([c.target for c in clips])                        # (B, T)
+            ps = [prompt_of(c.task) for c in clips]
+        out = model(x, ps)
+        loss = progress_loss(out["readout_probs"], out["progress"], y, torch.ones_like(y, dtype=torch.bool),
+                             model.centres, bin_weight=bin_w, ce_weight=ce_weight, mse_weight=mse_weight)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
+        opt.step()
         sched.step()
-        losses.append(loss)
+        losses.append(float(loss))
         if step % 50 == 0:
             print(f"step {step}/{steps} loss {np.mean(losses[-50:]):.4f} ({time.time() - t0:.0f} s)", flush=True)
+    train_s = time.time() - t0
+    model.eval()
     metrics = {}
     for d, s in zip(datasets, stores):
-        m = evaluate(raw, s, EvalSpec(views=1, split="val", clip_types=("normal", "reversed"), pair_with=None))
+        m = evaluate(model, s, EvalSpec(views=1, split="val", clip_types=("normal", "reversed"), pair_with=None))
         metrics[d.name] = {t: {k: round(v, 4) for k, v in m["clip_types"][t].items()} for t in m["clip_types"]}
-    return raw, {"steps": steps, "lr": lr, "seed": seed, "frames_per_step": frames_per_step,
-                 "clips_per_step": clips_per_step, "freeze_vision": freeze_vision,
-                 "backbone_lr_scale": backbone_lr_scale, "train_s": round(time.time() - t0, 1), "val": metrics,
-                 "final_loss": float(np.mean(losses[-100:]))}
+    return model, {"steps": steps, "lr": lr, "seed": seed, "objective": objective, "frame_batch": frame_batch,
+                   "frames_per_step": frames_per_step, "clips_per_step": clips_per_step,
+                   "freeze_vision": freeze_vision, "backbone_lr_scale": backbone_lr_scale,
+                   "train_s": round(train_s, 1), "val": metrics, "final_loss": float(np.mean(losses[-100:]))}
 
 
 def save_base(model, folder: Path, info: dict) -> None:
@@ -152,9 +215,11 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=160, help="executions per task")
     ap.add_argument("--frames", type=int, default=32)
     ap.add_argument("--steps", type=int, default=3000)
-    ap.add_argument("--lr", type=float, default=1e-3)
-    ap.add_argument("--frames-per-step", type=int, default=12)
-    ap.add_argument("--clips-per-step", type=int, default=1, help="clips whose gradients are averaged per step")
+    ap.add_argument("--lr", type=float, default=3e-4, help="peak LR (1e-3 cannot even fit 24 frames)")
+    ap.add_argument("--frame-batch", type=int, default=32, help="single frames per odd step")
+    ap.add_argument("--frames-per-step", type=int, default=8, help="frames of each augmented clip (even steps)")
+    ap.add_argument("--clips-per-step", type=int, default=4, help="augmented clips per even step (0: frames only)")
+    ap.add_argument("--objective", choices=("mse", "paper"), default="mse")
     ap.add_argument("--freeze-vision", action="store_true", help="train the language model and head only")
     ap.add_argument("--backbone-lr-scale", type=float, default=1.0, help="backbone LR = --lr x this (head: --lr)")
     ap.add_argument("--seed", type=int, default=0)
@@ -165,7 +230,8 @@ def main() -> None:
     work.mkdir(parents=True, exist_ok=True)
     datasets = make_data(work, args.episodes, args.frames, args.workers)
     model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed, frames_per_step=args.frames_per_step,
-                           clips_per_step=args.clips_per_step, freeze_vision=args.freeze_vision,
+                           clips_per_step=args.clips_per_step, frame_batch=args.frame_batch,
+                           objective=args.objective, freeze_vision=args.freeze_vision,
                            backbone_lr_scale=args.backbone_lr_scale)
     info["data"] = {"tasks": list(TASKS), "episodes_per_task": args.episodes, "frames": args.frames,
                     "cameras": "data cameras --kind train --n 12 --seed 100, 2 views per execution",

@@ -33,6 +33,8 @@ def test_loss_ignores_unlabeled_and_weights_rare_bins():
     assert w[9] > w[0]
     none = progress_loss(probs.requires_grad_(), pred, target, torch.zeros(2, 3, dtype=torch.bool), C)
     assert none.item() == 0.0 and none.requires_grad
+    mse = progress_loss(probs, pred, target, labeled, C, ce_weight=0.0, mse_weight=1.0)   # plain regression
+    assert torch.allclose(mse, ((0.5 - target[0]) ** 2).mean())
 
 
 def test_checkpoint_round_trip(tmp_path):
