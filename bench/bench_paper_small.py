@@ -83,6 +83,8 @@ def main() -> None:
     ap.add_argument("--lr-geometry", type=float, default=2e-3)
     ap.add_argument("--clips-per-step", type=int, default=1)
     ap.add_argument("--frames-per-step", type=int, default=None, help="frames drawn per clip and step (default: the preset's 5)")
+    ap.add_argument("--augment", choices=("none", "real"), default="none", help="training-clip augmentations")
+    ap.add_argument("--objective", choices=("paper", "mse"), default="paper")
     ap.add_argument("--eval-every", type=int, default=500)
     ap.add_argument("--val-clips", type=int, default=60)
     ap.add_argument("--eval-episodes", type=int, default=0, help="first N test executions (0: all)")
@@ -92,7 +94,7 @@ def main() -> None:
     cfg = out / "train.yaml"
     cfg.write_text(f"image_size: {args.image_size}\neval_every: {args.eval_every}\nsave_every: 100\n"
                    f"val_clips: {args.val_clips}\nlr_lora_head: {args.lr_lora_head}\nlr_geometry: {args.lr_geometry}\n"
-                   f"clips_per_step: {args.clips_per_step}\n"
+                   f"clips_per_step: {args.clips_per_step}\naugment: {args.augment}\nobjective: {args.objective}\n"
                    + (f"frames_per_step: {args.frames_per_step}\n" if args.frames_per_step else ""))
     timings_path = out / "timings.json"
     timings = json.loads(timings_path.read_text()) if timings_path.is_file() else {}
