@@ -5,12 +5,15 @@ adapts to one task and rig. Same code path as the 4B (a Qwen3-VL from ``adapter.
 Robometer's progress head), at the tiny size, trained fully (backbone and head) on CPU on
 simulated tasks and cameras that differ from the demo's: PushCube-v1 and StackCube-v1 (the demo
 adapts to PickCube-v1), seen by a training battery drawn with seed 100 (the demo's rig is its own
-calibrated pair of cameras). Clips are reversed, frozen or stepped back at random (labels follow
-the frames) so that it learns progress from content rather than from frame position.
+calibrated pair of cameras). Odd steps are single frames (a one-frame input has no position in a
+clip to exploit, so only the image helps), even steps clips reversed, frozen or stepped back at
+random (labels follow the frames), the sequence form LoRA and evaluation use; lr 3e-4, MSE of the
+expected progress (bench/RESULTS.md, "Why the first tiny-base learned nothing", has the measurements
+behind these choices).
 
-Run (documented in README; about 30 minutes on 2 cores, 11 of them training)::
+Run (documented in README; about 20 minutes of data and 22 of training on 2 cores)::
 
-    python scripts/pretrain_base.py --work /tmp/base-work --episodes 160 --steps 3000
+    python scripts/pretrain_base.py --work /tmp/base-work --episodes 160 --steps 2000
 
 It writes ``adapter/data/tiny-base/`` (config.json, model.safetensors in bf16,
 progress_head.safetensors, anyview_base.json with the token ids, the recipe and its validation
@@ -214,7 +217,7 @@ def main() -> None:
     ap.add_argument("--work", required=True, help="folder for the simulated pretraining data")
     ap.add_argument("--episodes", type=int, default=160, help="executions per task")
     ap.add_argument("--frames", type=int, default=32)
-    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--steps", type=int, default=2000)
     ap.add_argument("--lr", type=float, default=3e-4, help="peak LR (1e-3 cannot even fit 24 frames)")
     ap.add_argument("--frame-batch", type=int, default=32, help="single frames per odd step")
     ap.add_argument("--frames-per-step", type=int, default=8, help="frames of each augmented clip (even steps)")
