@@ -35,6 +35,14 @@ def bin_weights(train_targets: torch.Tensor, centres: torch.Tensor, *, max_weigh
     return w / (w * counts).sum() * counts.sum()
 
 
+def objective_terms(objective: str, bin_weight: torch.Tensor | None) -> dict:
+    """``progress_loss`` keyword weights of a named objective: ``paper`` (CE + 0.5 MSE, bin weights)
+    or ``mse`` (the squared error of the expected progress alone, unweighted)."""
+    if objective == "mse":
+        return dict(bin_weight=None, ce_weight=0.0, mse_weight=1.0)
+    return dict(bin_weight=bin_weight, ce_weight=1.0, mse_weight=0.5)
+
+
 def progress_loss(probs: torch.Tensor, progress: torch.Tensor, target: torch.Tensor, labeled: torch.Tensor,
                   centres: torch.Tensor, *, bin_weight: torch.Tensor | None = None, mse_weight: float = 0.5,
                   ce_weight: float = 1.0, per_view_probs: torch.Tensor | None = None, consistency_weight: float = 0.0) -> torch.Tensor:

@@ -198,14 +198,13 @@ def optimisation_step(model, optimizer, accelerator, batch: Batch | list[Batch],
     Returns:
         (mean loss, gradient norm before clipping).
     """
-    from adapter.loss import progress_loss
+    from adapter.loss import objective_terms, progress_loss
 
     batches = batch if isinstance(batch, list) else [batch]
     prompts = prompt_ids if isinstance(batch, list) else [prompt_ids]
     raw = accelerator.unwrap_model(model)
     dev = accelerator.device
-    objective = (dict(bin_weight=None, ce_weight=0.0, mse_weight=1.0) if cfg.objective == "mse" else
-                 dict(bin_weight=bin_weight.to(dev), ce_weight=1.0, mse_weight=0.5))
+    objective = objective_terms(cfg.objective, bin_weight.to(dev))
     optimizer.zero_grad(set_to_none=True)
     total = 0.0
     for b, p in zip(batches, prompts):

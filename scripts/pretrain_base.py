@@ -119,7 +119,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     """
     import torch
 
-    from adapter.loss import bin_weights, progress_loss
+    from adapter.loss import bin_weights, objective_terms, progress_loss
     from adapter.model import AdapterConfig, AnyviewMeter
     from adapter.predict import encode_prompt
     from episodes.loader import DatasetStore
@@ -154,7 +154,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     def prompt_of(task):
         return prompts.setdefault(task, encode_prompt(model, task))
 
-    ce_weight, mse_weight, bin_w = (0.0, 1.0, None) if objective == "mse" else (1.0, 0.5, weights)
+    terms = objective_terms(objective, weights)
     params = [p for p in model.parameters() if p.requires_grad]
     model.train()
     t0 = time.time()
@@ -169,7 +169,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
             ps = [prompt_of(c.task) for c in clips]
         out = model(x, ps)
         loss = progress_loss(out["readout_probs"], out["progress"], y, torch.ones_like(y, dtype=torch.bool),
-                             model.centres, bin_weight=bin_w, ce_weight=ce_weight, mse_weight=mse_weight)
+                             model.centres, **terms)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
