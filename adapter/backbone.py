@@ -6,6 +6,7 @@ Shapes: B batch, L sequence length, D text hidden size.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -98,6 +99,43 @@ def build_backbone(kind: str, *, seed: int = 0, meta: bool = False, dtype: torch
     return load_local_backbone(backbone_folder(kind), dtype=dtype)
 
 
+SequenceForm = Literal["robometer", "short"]
+ResizeMode = Literal["smart", "square"]
+
+
+@dataclass(frozen=True)
+class BackboneDefaults:
+    """Settings a backbone is read with unless the user overrides them.
+
+    Attributes:
+        kind: ``builtin`` (tiny, qwen3-vl-4b) or the folder's kind (``folder_kind``).
+        bin_centres: ``robometer`` (b / 9) for Robometer checkpoints, ``paper`` ((b + 0.5) / 10) else.
+        sequence: ``robometer``: Robometer's progress prompt in Qwen's chat template with
+            "Picture k: " before each frame (needs a tokenizer); ``short``: the short byte prompt.
+        resize: ``smart``: Qwen's smart_resize (aspect kept, sides multiples of 32, bicubic);
+            ``square``: a plain stretch to the model's square input.
+    """
+
+    kind: str
+    bin_centres: Literal["paper", "robometer"]
+    sequence: SequenceForm
+    resize: ResizeMode
+
+
+def backbone_defaults(backbone: str) -> BackboneDefaults:
+    """How a backbone (``tiny``, ``qwen3-vl-4b``, a shipped name or a folder) is read by default."""
+    folder = backbone_folder(backbone)
+    if folder is None:
+        return BackboneDefaults("builtin", "paper", "short", "square")
+    kind = folder_kind(folder)
+    if kind == "anyview-base":
+        info = read_base_info(folder) or {}
+        return BackboneDefaults(kind, "paper", "short" if info.get("prompt") == "bytes" else "robometer", "square")
+    if kind.startswith("robometer"):
+        return BackboneDefaults(kind, "robometer", "robometer", "smart")
+    return BackboneDefaults(kind, "paper", "robometer", "square")
+
+
 BASE_INFO = "anyview_base.json"
 HEAD_WEIGHTS = "progress_head.safetensors"
 # The shipped base reward model (tiny Qwen3-VL pretrained by scripts/pretrain_base.py), by name.
@@ -132,17 +170,21 @@ def read_base_info(path: str | Path) -> dict | None:
     return info
 
 
+def _read_json(path: Path) -> dict:
+    import json
+
+    try:
+        return json.loads(path.read_text())
+    except json.JSONDecodeError as exc:
+        raise InputError(f"is not JSON: {exc}", source=path) from None
+
+
 def _qwen_config(path: Path):
     """The Qwen3-VL config of a folder: a plain HF ``config.json``, or LeRobot's Robometer config
     whose ``vlm_config`` / ``vlm_backbone_config`` holds it."""
-    import json
-
     from transformers import Qwen3VLConfig
 
-    try:
-        raw = json.loads((path / "config.json").read_text())
-    except json.JSONDecodeError as exc:
-        raise InputError(f"config.json is not JSON: {exc}", source=path) from None
+    raw = _read_json(path / "config.json")
     try:
         for key in ("vlm_config", "vlm_backbone_config"):
             if isinstance(raw.get(key), dict):
@@ -150,6 +192,83 @@ def _qwen_config(path: Path):
         return Qwen3VLConfig.from_pretrained(str(path), local_files_only=True)
     except Exception as exc:  # noqa: BLE001 - transformers raises many kinds
         raise InputError(f"config.json is not a Qwen3-VL config: {str(exc).splitlines()[0]}", source=path) from None
+
+
+FolderKind = Literal["anyview-base", "robometer", "robometer-lerobot", "qwen3-vl"]
+# Robometer settings this adapter reproduces: (setting, value it must have, what it means)
+ROBOMETER_REQUIRED = (
+    ("progress_loss_type", "discrete", "a 10-bin discrete progress head"),
+    ("progress_discrete_bins", 10, "10 progress bins"),
+    ("use_multi_image", True, "frames fed as separate images"),
+    ("use_per_frame_progress_token", True, "a <|prog_token|> after every frame"),
+)
+
+
+def upstream_config_file(path: Path) -> Path | None:
+    """Robometer's ``config.yaml``: beside the weights, or one folder up (where its training run
+    writes it; ``robometer.utils.save`` looks in both places)."""
+    for f in (path / "config.yaml", path.parent / "config.yaml"):
+        if f.is_file():
+            return f
+    return None
+
+
+def upstream_settings(path: Path) -> tuple[dict, Path | None]:
+    """The Robometer settings of a folder, flat, and the file they came from.
+
+    RBM's ``config.yaml`` nests them under ``model`` / ``data`` / ``loss``; LeRobot's
+    ``config.json`` (``type: robometer``) holds them at the top level.
+    """
+    raw = _read_json(path / "config.json") if (path / "config.json").is_file() else {}
+    if raw.get("type") == "robometer" or "vlm_config" in raw:
+        keys = [k for k, *_ in ROBOMETER_REQUIRED] + ["base_model_id", "use_peft"]
+        return {k: raw[k] for k in keys if k in raw}, path / "config.json"
+    f = upstream_config_file(path)
+    if f is None:
+        return {}, None
+    import yaml
+
+    try:
+        doc = yaml.safe_load(f.read_text())
+    except yaml.YAMLError as exc:
+        raise InputError(f"is not YAML: {str(exc).splitlines()[0]}", source=f) from None
+    if not isinstance(doc, dict):
+        raise InputError("is not a Robometer config (not a mapping)", source=f)
+    flat: dict = {}
+    for section in ("loss", "data", "model"):  # model's own values win
+        if isinstance(doc.get(section), dict):
+            flat.update({k: v for k, v in doc[section].items() if not (isinstance(v, str) and v.startswith("${"))})
+    return flat, f
+
+
+def check_upstream_settings(settings: dict, source: Path | None) -> None:
+    """Refuse a Robometer variant this adapter would read wrongly, naming the setting."""
+    for key, want, meaning in ROBOMETER_REQUIRED:
+        if key in settings and settings[key] != want:
+            raise InputError(f"{key} is {settings[key]!r}; this adapter reads Robometer with {key}: {want!r} "
+                             f"({meaning})", source=source, key=key)
+    if settings.get("use_peft"):
+        raise InputError("use_peft is true: the folder holds LoRA adapter weights, not a full model; merge them "
+                         "into the base first (peft merge_and_unload, then save_pretrained)", source=source,
+                         key="use_peft")
+    base = settings.get("base_model_id")
+    if base is not None and "Qwen3-VL" not in str(base):
+        raise InputError(f"base_model_id is {base!r}; only Qwen3-VL backbones are supported", source=source,
+                         key="base_model_id")
+
+
+def folder_kind(path: Path) -> FolderKind:
+    """What a local backbone folder is: a base model written by this project, Robometer's own
+    checkpoint (RBM: ``model.*`` keys or a ``config.yaml``), LeRobot's Robometer port, or a
+    plain Qwen3-VL folder."""
+    if (path / BASE_INFO).is_file():
+        return "anyview-base"
+    raw = _read_json(path / "config.json") if (path / "config.json").is_file() else {}
+    if raw.get("type") == "robometer" or "vlm_config" in raw:
+        return "robometer-lerobot"
+    if upstream_config_file(path) is not None or any(k.startswith("progress_head.") for k in tensor_names(path)):
+        return "robometer"
+    return "qwen3-vl"
 
 
 def backbone_prefix(keys) -> str:
@@ -173,12 +292,40 @@ def backbone_prefix(keys) -> str:
     return seen.most_common(1)[0][0]
 
 
+def weight_files(path: Path) -> list[Path]:
+    """The backbone's ``*.safetensors`` files (adapters and our head excluded); with a
+    ``model.safetensors.index.json`` (a sharded ``save_pretrained``), exactly the shards it names."""
+    index = path / "model.safetensors.index.json"
+    if index.is_file():
+        names = sorted(set(_read_json(index).get("weight_map", {}).values()))
+        missing = [n for n in names if not (path / n).is_file()]
+        if missing:
+            raise InputError(f"shard {missing[0]} named by model.safetensors.index.json is missing", source=path)
+        if names:
+            return [path / n for n in names]
+    return sorted(f for f in path.glob("*.safetensors")
+                  if f.name not in ("adapter.safetensors", "adapter_model.safetensors", HEAD_WEIGHTS))
+
+
+def tensor_names(path: Path) -> list[str]:
+    """Tensor names of a folder's weights (headers only, nothing loaded)."""
+    from safetensors import safe_open
+
+    names: list[str] = []
+    for f in weight_files(path):
+        try:
+            with safe_open(str(f), framework="pt") as sf:
+                names.extend(sf.keys())
+        except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
+            raise InputError(f"cannot read safetensors: {str(exc).splitlines()[0]}", source=f) from None
+    return names
+
+
 def read_safetensors(path: Path) -> dict[str, torch.Tensor]:
     """All tensors of a folder's ``*.safetensors`` files (sharded or not), adapters excluded."""
     from safetensors.torch import load_file
 
-    files = sorted(f for f in path.glob("*.safetensors")
-                   if f.name not in ("adapter.safetensors", "adapter_model.safetensors", HEAD_WEIGHTS))
+    files = weight_files(path)
     if not files:
         raise InputError("has no *.safetensors weights", source=path)
     state: dict[str, torch.Tensor] = {}
@@ -188,6 +335,29 @@ def read_safetensors(path: Path) -> dict[str, torch.Tensor]:
         except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
             raise InputError(f"cannot read safetensors: {str(exc).splitlines()[0]}", source=f) from None
     return state
+
+
+EMBED = "language_model.embed_tokens.weight"
+
+
+def restore_tied_embedding(state: dict, prefix: str, config) -> str | None:
+    """Put back the input embedding of a tied checkpoint saved under ``lm_head`` only.
+
+    ``safetensors.torch.save_model`` (LeRobot's save) keeps one name per shared tensor: for a
+    Qwen3VLForConditionalGeneration with tied embeddings under ``model.`` that is
+    ``model.lm_head.weight`` (first alphabetically), not
+    ``model.model.language_model.embed_tokens.weight``. Returns the key used, or None.
+    """
+    if prefix + EMBED in state:
+        return None
+    tied = bool(getattr(config, "tie_word_embeddings", False)
+                or getattr(config.text_config, "tie_word_embeddings", False))
+    owner = prefix[: -len("model.")] if prefix.endswith("model.") else prefix
+    head = owner + "lm_head.weight"
+    if tied and head in state:
+        state[prefix + EMBED] = state[head]
+        return head
+    return None
 
 
 def load_local_backbone(path: Path, *, dtype: torch.dtype = torch.float32):
@@ -206,11 +376,15 @@ def load_local_backbone(path: Path, *, dtype: torch.dtype = torch.float32):
     config = _qwen_config(path)
     config._attn_implementation = "eager"
     config.text_config._attn_implementation = "eager"
+    kind = folder_kind(path)
+    if kind.startswith("robometer"):
+        check_upstream_settings(*upstream_settings(path))
     state = read_safetensors(path)
     try:
         prefix = backbone_prefix(state)
     except ValueError as exc:
         raise InputError(f"weights hold no Qwen3-VL backbone ({exc})", source=path) from None
+    restore_tied_embedding(state, prefix, config)
     sub = {k[len(prefix):]: v for k, v in state.items()
            if k.startswith(prefix) and k[len(prefix):].split(".", 1)[0] in ("language_model", "visual")}
     try:
@@ -234,15 +408,60 @@ def load_local_backbone(path: Path, *, dtype: torch.dtype = torch.float32):
         t = base["token_ids"]
         return model, TokenIds(int(t["vision_start"]), int(t["vision_end"]), int(t["image_pad"]), int(t["progress"]),
                                int(t["pad"]))
-    progress = None
-    try:
-        from transformers import AutoTokenizer
-        tok = AutoTokenizer.from_pretrained(str(path), local_files_only=True)
+    return model, folder_token_ids(path, config)
+
+
+def folder_token_ids(path: Path, config) -> TokenIds:
+    """Structural token ids of a checkpoint folder that is not a project base model.
+
+    From the folder's tokenizer when it has one. Without one (neither upstream folder ships a
+    tokenizer), Robometer's five tokens are the last rows of the resized vocabulary
+    (``len(base tokenizer) + 5``: ``<|prog_token|>`` = 151673 for Qwen3-VL-4B's 151674), and the
+    padding id is Qwen's ``<|endoftext|>`` (151643) when the vocabulary holds it.
+    """
+    progress, pad = None, None
+    tok = load_tokenizer(path)
+    if tok is not None:
         progress = tok.convert_tokens_to_ids("<|prog_token|>")
-        pad = tok.pad_token_id if tok.pad_token_id is not None else 0
-    except Exception:  # noqa: BLE001 - no tokenizer files: fall back to Robometer's layout
-        pad = 151643
-    if progress is None or progress == getattr(config, "unk_token_id", -1):
-        progress = config.text_config.vocab_size - 1
-    return model, TokenIds(config.vision_start_token_id, config.vision_end_token_id, config.image_token_id,
-                           int(progress), int(pad))
+        if progress == tok.unk_token_id:
+            progress = None
+        pad = tok.pad_token_id
+    vocab = config.text_config.vocab_size
+    if progress is None:
+        progress = vocab - 1
+    if pad is None:
+        pad = 151643 if vocab > 151643 else 0
+    return TokenIds(config.vision_start_token_id, config.vision_end_token_id, config.image_token_id, int(progress),
+                    int(pad))
+
+
+TOKENIZER_FILES = ("tokenizer.json", "tokenizer_config.json", "vocab.json")
+
+
+def has_tokenizer(path: Path) -> bool:
+    return any((Path(path) / f).is_file() for f in TOKENIZER_FILES)
+
+
+def load_tokenizer(path: str | Path):
+    """The tokenizer of a local folder with Robometer's five special tokens added (as Robometer
+    and LeRobot add them at run time, in that order), or None when the folder has none."""
+    path = Path(path)
+    if not has_tokenizer(path):
+        return None
+    return _cached_tokenizer(str(path.resolve()))
+
+
+@functools.lru_cache(maxsize=4)
+def _cached_tokenizer(path: str):
+    from transformers import AutoTokenizer
+
+    try:
+        tok = AutoTokenizer.from_pretrained(path, local_files_only=True)
+    except Exception as exc:  # noqa: BLE001 - tokenizers raise many kinds
+        raise InputError(f"cannot load the tokenizer: {str(exc).splitlines()[0]}", source=path) from None
+    missing = [t for t in ROBOMETER_TOKENS if t not in tok.get_vocab()]
+    for t in missing:  # one at a time, in order, like Robometer's setup and LeRobot's processor
+        tok.add_special_tokens({"additional_special_tokens": [t]})
+    if tok.pad_token is None:
+        tok.pad_token = tok.eos_token
+    return tok

@@ -18,7 +18,8 @@ from rigtools.errors import InputError
 
 from .backbone import build_backbone
 from .geometry import QKRayAdapter, RayEncoder, register_attention
-from .sequence import AttentionMode, additive_mask, attention_allowed, batch_layout, block_mask_from_allowed
+from .sequence import (AttentionMode, additive_mask, attention_allowed, batch_layout, block_mask_from_allowed,
+                       prompt_text)
 
 Geometry = Literal["none", "patch", "qk", "patch+qk"]
 N_BINS = 10
@@ -47,7 +48,8 @@ class AdapterConfig:
         readout: progress from the ``last`` view's token, or the ``mean`` over views.
         qk_layers: decoder layers with Q/K adapters (default 27, 31, 35 for 36 layers; the last
             two for smaller backbones).
-        bin_centres: ``paper`` or ``robometer``.
+        bin_centres: ``paper`` or ``robometer``; None: the backbone's own (``robometer`` for a
+            Robometer checkpoint, ``paper`` otherwise; ``adapter.backbone.backbone_defaults``).
         inner_attention: the attention kernel under the Q/K adapters: ``sdpa`` with the dense
             additive mask, ``eager``, or ``flex_attention`` with a BlockMask of the same visibility
             (GPU training; on CPU inference only, compiled).
@@ -58,7 +60,7 @@ class AdapterConfig:
     attention: AttentionMode = "causal"
     readout: Literal["last", "mean"] = "last"
     qk_layers: tuple[int, ...] | None = None
-    bin_centres: Literal["paper", "robometer"] = "paper"
+    bin_centres: Literal["paper", "robometer"] | None = None
     ray_hidden: int | None = None        # default D / 2 (1280 for the 4B: 5.02M geometry parameters)
     image_size: int = 256
     lora_rank: int = 32
@@ -136,7 +138,9 @@ class AnyviewMeter(nn.Module):
                                                               tc.head_dim, seed=config.seed + i) for i in layers})
             else:
                 self.qk = None
-        self.register_buffer("centres", bin_centres(config.bin_centres), persistent=False)
+        from .backbone import backbone_defaults
+        self.bin_convention = config.bin_centres or backbone_defaults(config.backbone).bin_centres
+        self.register_buffer("centres", bin_centres(self.bin_convention), persistent=False)
 
     def _use_attention(self, backbone, inner: str) -> None:
         self.attn_name = register_attention(inner)
@@ -229,7 +233,7 @@ class AnyviewMeter(nn.Module):
 
         Args:
             frames: (B, T, V, 3, H, W) images in [0, 1], already resized to the model input.
-            prompt_ids: B lists of prompt token ids.
+            prompt_ids: B prompts: lists of token ids, or ``PromptIds`` (text labels before frames).
             rays: (B, T, V, N, 6) token rays (required when the model uses geometry).
 
         Returns:
@@ -240,12 +244,14 @@ class AnyviewMeter(nn.Module):
         N = (H // 32) * (W // 32)
         dev = frames.device
         bb = self.backbone
-        layout = batch_layout([len(p) for p in prompt_ids], T, V, tokens_per_image=N)
+        texts = [prompt_text(p, T * V) for p in prompt_ids]                           # (prompt, labels)
+        layout = batch_layout([len(p) for p, _ in texts], T, V, tokens_per_image=N,
+                              label_lens=[[len(x) for x in lab] for _, lab in texts])
         L = layout.shape[1]
         ids = torch.full((B, L), self.token_ids.pad, dtype=torch.long)
         kind = layout.kind
-        for b, p in enumerate(prompt_ids):
-            ids[b, : len(p)] = torch.as_tensor(p, dtype=torch.long)
+        for b, (p, lab) in enumerate(texts):
+            ids[b, kind[b] == 0] = torch.as_tensor(p + [i for x in lab for i in x], dtype=torch.long)
         ids[kind == 1] = self.token_ids.vision_start
         ids[kind == 2] = self.token_ids.image_pad
         ids[kind == 3] = self.token_ids.vision_end

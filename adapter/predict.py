@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import cv2
 import numpy as np
 import torch
@@ -10,47 +13,139 @@ from rigtools.episode import Episode
 from rigtools.errors import InputError
 from rigtools.rays import camera_token_rays
 
+from .backbone import ResizeMode, SequenceForm
 from .model import AnyviewMeter
+from .sequence import PromptIds
 
 # Robometer's progress prompt (robometer/data/collators/rbm_heads.py; LeRobot's processor_robometer.py)
 PROGRESS_PROMPT = ("The task for the robot is '{task}'. Given the trajectory video, predict the task progress at "
                    "each frame, how far along the robot is towards completing the task, a float between 0 and 1, "
                    "where 0 is the starting state and 1 is when the task is completed. If the robot is not "
                    "performing the same task, predict 0 progress.")
-# With a real tokenizer the prompt opens Qwen's user turn, as Robometer's chat template does.
+# The prompt opens Qwen's user turn, as Robometer's chat template renders it.
 CHAT_USER_PREFIX = "<|im_start|>user\n"
-# Byte-level backbones without a tokenizer (tiny, tiny-base, random 4B) use a short prompt: one
-# token per byte would make Robometer's 330-character prompt longer than a clip's frames.
+# Byte-level backbones without a tokenizer (tiny, tiny-base, random 4B) use a short prompt (the
+# ``short`` form): one token per byte would make Robometer's 330-character prompt longer than a
+# clip's frames.
 SHORT_PROMPT = "Task: {task}\nPredict the task progress, from 0 to 1, after each frame."
+# "Picture k: " labels are precomputed for this many images per clip (T x V).
+MAX_LABELED_FRAMES = 512
+# qwen_vl_utils for Qwen3-VL (image_patch_size 16): factor 32, 4 to 16384 tokens per image.
+QWEN_FACTOR_PX = 32
+QWEN_MIN_PIXELS = 4 * QWEN_FACTOR_PX ** 2
+QWEN_MAX_PIXELS = 16384 * QWEN_FACTOR_PX ** 2
+QWEN_MAX_RATIO = 200
 
 
-def encode_prompt(model: AnyviewMeter, task: str) -> list[int]:
-    """Prompt token ids: Robometer's prompt through the checkpoint's tokenizer, or the short
-    prompt as bytes for backbones without one."""
-    backbone = model.config.backbone
-    from .backbone import backbone_folder, read_base_info
+def smart_resize(height_px: int, width_px: int, *, factor: int = QWEN_FACTOR_PX, min_pixels: int = QWEN_MIN_PIXELS,
+                 max_pixels: int = QWEN_MAX_PIXELS) -> tuple[int, int]:
+    """Qwen-VL's input size (height, width) for an image: both multiples of ``factor``, the aspect
+    ratio kept as closely as rounding allows, the area within [min_pixels, max_pixels].
 
-    folder = backbone_folder(backbone)
-    info = None if folder is None else read_base_info(folder)
-    if backbone in ("tiny", "qwen3-vl-4b") or (info is not None and info.get("prompt") == "bytes"):
-        limit = 151_000 if backbone == "qwen3-vl-4b" else 255
-        return [min(b, limit) for b in SHORT_PROMPT.format(task=task).encode("utf-8")]
-    from transformers import AutoTokenizer
-    try:
-        tok = AutoTokenizer.from_pretrained(str(folder), local_files_only=True)
-    except Exception as exc:  # noqa: BLE001
-        raise InputError(f"cannot load the tokenizer: {str(exc).splitlines()[0]}", source=backbone) from None
-    return tok(CHAT_USER_PREFIX + PROGRESS_PROMPT.format(task=task), add_special_tokens=False)["input_ids"]
-
-
-def episode_inputs(episode: Episode, views: list[str], *, image_size: int = 256, rig=None
-                   ) -> tuple[torch.Tensor, torch.Tensor]:
-    """Frames (1, T, V, 3, S, S) in [0, 1] (plain stretch) and rays (1, T, V, N, 6).
-
-    With ``rig``, a view named like a rig camera takes that camera's intrinsics and pose (a
-    mounted one through the episode's recorded joints).
+    The semantics of ``qwen_vl_utils.smart_resize``, which Robometer's collator and LeRobot's
+    processor reach through ``fetch_image`` (the processor then runs with ``do_resize=False``):
+    each side rounded to the nearest multiple (Python's round: halves to even), then scaled down
+    (floor) or up (ceil) when the area is out of range. 320 x 240 -> 256 x 320 (h, w).
     """
-    frames, rays = [], []
+    if max(height_px, width_px) / min(height_px, width_px) > QWEN_MAX_RATIO:
+        raise ValueError(f"aspect ratio above {QWEN_MAX_RATIO}")
+    h = max(factor, round(height_px / factor) * factor)
+    w = max(factor, round(width_px / factor) * factor)
+    if h * w > max_pixels:
+        beta = math.sqrt(height_px * width_px / max_pixels)
+        h = math.floor(height_px / beta / factor) * factor
+        w = math.floor(width_px / beta / factor) * factor
+    elif h * w < min_pixels:
+        beta = math.sqrt(min_pixels / (height_px * width_px))
+        h = math.ceil(height_px * beta / factor) * factor
+        w = math.ceil(width_px * beta / factor) * factor
+    return h, w
+
+
+def resize_qwen(images: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
+    """(T, H, W, 3) uint8 -> (T, h, w, 3) uint8 with PIL's bicubic filter (``Image.resize``'s
+    default for RGB, which ``fetch_image`` uses)."""
+    from PIL import Image
+
+    h, w = size_hw
+    return np.stack([np.asarray(Image.fromarray(im).resize((w, h), resample=Image.BICUBIC)) for im in images])
+
+
+def robometer_prompt(tokenizer, task: str, *, n_frames: int = MAX_LABELED_FRAMES) -> PromptIds:
+    """Robometer's progress prompt, token for token as its collator builds it for up to
+    ``n_frames`` images: Qwen's chat template with ``add_vision_id=True`` renders
+    ``<|im_start|>user\\n{prompt}Picture 1: <|vision_start|>...<|vision_end|><|prog_token|>Picture 2: ...``.
+
+    The text before the first frame is tokenized as one piece ("Picture 1: " joins the prompt's
+    final "." in the byte-level pre-tokenizer); each later label follows ``<|prog_token|>``, a
+    special token, which splits the text, so it is tokenized on its own. The template's closing
+    ``<|im_end|>\\n`` follows the last progress token; causal attention never lets it reach a
+    progress token, so it is not fed.
+    """
+    head = tokenizer(CHAT_USER_PREFIX + PROGRESS_PROMPT.format(task=task) + "Picture 1: ",
+                     add_special_tokens=False)["input_ids"]
+    labels = tokenizer([f"Picture {k}: " for k in range(2, n_frames + 1)], add_special_tokens=False)["input_ids"]
+    return PromptIds(tuple(head), tuple(tuple(x) for x in labels))
+
+
+def prompt_tokenizer(model: AnyviewMeter, tokenizer: str | Path | None = None):
+    """The tokenizer for a model's prompt: ``tokenizer`` (a local base-tokenizer folder), else
+    the one saved in the adapter checkpoint (``model.tokenizer_dir``), else the backbone
+    folder's own. Robometer's five tokens are added at load (``backbone.load_tokenizer``) and
+    must land on the ids the checkpoint's vocabulary has."""
+    from .backbone import backbone_folder, has_tokenizer, load_tokenizer
+
+    folder = backbone_folder(model.config.backbone)
+    if tokenizer is not None and not has_tokenizer(Path(tokenizer)):
+        raise InputError("has no tokenizer files (tokenizer.json, tokenizer_config.json or vocab.json)",
+                         source=tokenizer, key="--tokenizer")
+    tried = [Path(tokenizer)] if tokenizer is not None else []
+    if getattr(model, "tokenizer_dir", None) is not None:
+        tried.append(Path(model.tokenizer_dir))
+    if folder is not None:
+        tried.append(folder)
+    for d in tried:
+        tok = load_tokenizer(d)
+        if tok is None:
+            continue
+        for name, token in (("progress", "<|prog_token|>"), ("vision_start", "<|vision_start|>"),
+                            ("vision_end", "<|vision_end|>"), ("image_pad", "<|image_pad|>")):
+            got, want = tok.convert_tokens_to_ids(token), getattr(model.token_ids, name)
+            if got != want:
+                raise InputError(f"the tokenizer gives {token} id {got}, the checkpoint expects {want} (use the base "
+                                 "model's own tokenizer: Qwen/Qwen3-VL-4B-Instruct for Robometer-4B)", source=d)
+        return tok
+    where = folder if folder is not None else model.config.backbone
+    raise InputError("has no tokenizer (Robometer and LeRobot checkpoints ship none): give --tokenizer DIR, a local "
+                     "copy of the base model's tokenizer (Qwen/Qwen3-VL-4B-Instruct), or --sequence short",
+                     source=where)
+
+
+def encode_prompt(model: AnyviewMeter, task: str, *, sequence: SequenceForm | None = None,
+                  tokenizer: str | Path | None = None) -> list[int] | PromptIds:
+    """A model's prompt: Robometer's sequence (``robometer_prompt``, through a tokenizer) or the
+    short prompt as bytes (``short``, for backbones without a tokenizer). The default form is
+    ``model.sequence_form`` when set, else the backbone's (``backbone_defaults``)."""
+    from .backbone import backbone_defaults
+
+    form = sequence or getattr(model, "sequence_form", None) or backbone_defaults(model.config.backbone).sequence
+    if form == "short":
+        limit = 255 if model.backbone.config.text_config.vocab_size < 151_000 else 151_000
+        return [min(b, limit) for b in SHORT_PROMPT.format(task=task).encode("utf-8")]
+    return robometer_prompt(prompt_tokenizer(model, tokenizer), task)
+
+
+def episode_inputs(episode: Episode, views: list[str], *, image_size: int = 256, rig=None,
+                   resize: ResizeMode = "square") -> tuple[torch.Tensor, torch.Tensor]:
+    """Frames (1, T, V, 3, H, W) in [0, 1] and rays (1, T, V, N, 6), N = (H / 32) (W / 32).
+
+    ``square``: every view stretched to S x S (S = ``image_size``, OpenCV INTER_AREA). ``smart``:
+    the camera's size through Qwen's ``smart_resize`` (aspect kept, PIL bicubic), as Robometer
+    feeds frames; the rays follow that (possibly non-square) token grid, and the views must
+    share one input size. With ``rig``, a view named like a rig camera takes that camera's
+    intrinsics and pose (a mounted one through the episode's recorded joints).
+    """
+    frames, rays, sizes = [], [], {}
     for view in views:
         ev = episode.cameras[view]
         cam, T_world_cam = ev.camera, ev.T_world_cam
@@ -73,26 +168,47 @@ def episode_inputs(episode: Episode, views: list[str], *, image_size: int = 256,
         if (imgs.shape[2], imgs.shape[1]) != (cam.width, cam.height):
             raise InputError(f"view '{view}' frames are {imgs.shape[2]}x{imgs.shape[1]}, the camera is "
                              f"{cam.width}x{cam.height}", source=episode.path)
-        small = np.stack([cv2.resize(im, (image_size, image_size), interpolation=cv2.INTER_AREA) for im in imgs])
-        frames.append(torch.from_numpy(small).permute(0, 3, 1, 2).float() / 255.0)        # (T, 3, S, S)
-        rays.append(camera_token_rays(cam, T_world_cam, image_size=(image_size, image_size)))  # (T, N, 6)
+        if resize == "smart":
+            hw = smart_resize(cam.height, cam.width)
+            small = resize_qwen(imgs, hw)
+        else:
+            hw = (image_size, image_size)
+            small = np.stack([cv2.resize(im, (image_size, image_size), interpolation=cv2.INTER_AREA) for im in imgs])
+        sizes[view] = hw
+        frames.append(torch.from_numpy(small).permute(0, 3, 1, 2).float() / 255.0)        # (T, 3, H, W)
+        rays.append(camera_token_rays(cam, T_world_cam, image_size=hw))                     # (T, N, 6)
+    if len(set(sizes.values())) > 1:
+        raise InputError("views resize to different model inputs ("
+                         + ", ".join(f"{v} {h}x{w}" for v, (h, w) in sizes.items())
+                         + "); predict one view at a time (--views) or use --resize square", source=episode.path)
     return torch.stack(frames, dim=1)[None], torch.stack(rays, dim=1)[None]
 
 
 @torch.no_grad()
-def predict_episode(model: AnyviewMeter, episode: Episode, *, views: list[str] | None = None, rig=None) -> dict:
-    """``{"progress": [T], "views": [...], "per_view": {view: [T]}}`` (causal at every step)."""
+def predict_episode(model: AnyviewMeter, episode: Episode, *, views: list[str] | None = None, rig=None,
+                    sequence: SequenceForm | None = None, resize: ResizeMode | None = None,
+                    tokenizer: str | Path | None = None) -> dict:
+    """``{"progress": [T], "views": [...], "per_view": {view: [T]}, "settings": {...}}`` (causal at
+    every step). ``sequence`` / ``resize`` default to the backbone's (``backbone_defaults``)."""
+    from .backbone import backbone_defaults
+
     views = views or episode.views
     unknown = [v for v in views if v not in episode.cameras]
     if unknown:
         raise InputError(f"unknown view(s) {', '.join(unknown)} (episode has {', '.join(episode.views)})",
                          source=episode.path)
-    frames, rays = episode_inputs(episode, views, image_size=model.config.image_size, rig=rig)
+    defaults = backbone_defaults(model.config.backbone)
+    resize = resize or defaults.resize
+    prompt = encode_prompt(model, episode.task, sequence=sequence, tokenizer=tokenizer)
+    frames, rays = episode_inputs(episode, views, image_size=model.config.image_size, rig=rig, resize=resize)
     model.eval()
-    out = model(frames, [encode_prompt(model, episode.task)], rays)
+    out = model(frames, [prompt], rays)
     per_view = out["per_view"][0]                                                       # (T, V)
+    settings = {"backbone": defaults.kind, "bin_centres": model.bin_convention,
+                "sequence": "robometer" if isinstance(prompt, PromptIds) else "short", "resize": resize,
+                "input_hw": list(frames.shape[-2:])}
     return {"progress": out["progress"][0].tolist(), "views": views,
-            "per_view": {v: per_view[:, k].tolist() for k, v in enumerate(views)}}
+            "per_view": {v: per_view[:, k].tolist() for k, v in enumerate(views)}, "settings": settings}
 
 
 def cmd_predict(args) -> int:
@@ -109,9 +225,13 @@ def cmd_predict(args) -> int:
     rig = load_rig(args.rig) if args.rig else None
     model = load_checkpoint(args.checkpoint)
     views = [v.strip() for v in args.views.split(",")] if args.views else None
-    pred = predict_episode(model, episode, views=views, rig=rig)
+    pred = predict_episode(model, episode, views=views, rig=rig, sequence=args.sequence, resize=args.resize,
+                           tokenizer=args.tokenizer)
     write_text_atomic(out, json.dumps(pred))
-    print(f"wrote progress for {episode.T} steps of {', '.join(pred['views'])} to {out}")
+    s = pred["settings"]
+    print(f"wrote progress for {episode.T} steps of {', '.join(pred['views'])} to {out} ({s['backbone']} backbone: "
+          f"bin centres {s['bin_centres']}, {s['sequence']} sequence, {s['resize']} resize to "
+          f"{s['input_hw'][0]}x{s['input_hw'][1]})")
     return 0
 
 
@@ -123,4 +243,11 @@ def register(cli) -> None:
     p.add_argument("--episode", required=True, help="episode folder (episode.json + frames)")
     p.add_argument("--views", help="comma-separated views (default: all, in the episode's order)")
     p.add_argument("--rig", help="rig file whose cameras override the episode's (by view name)")
+    p.add_argument("--tokenizer", help="local folder of the base model's tokenizer (Robometer checkpoints ship none)")
+    p.add_argument("--sequence", choices=("robometer", "short"),
+                   help="robometer: Robometer's chat prompt with 'Picture k: ' labels (needs a tokenizer); short: the "
+                        "byte prompt of the tiny models (default: the backbone's; see anyview model inspect)")
+    p.add_argument("--resize", choices=("smart", "square"),
+                   help="smart: Qwen's aspect-keeping resize to multiples of 32; square: stretch to the checkpoint's "
+                        "image_size (default: the backbone's)")
     p.add_argument("--out", required=True, help="output JSON")

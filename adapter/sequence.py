@@ -9,12 +9,16 @@ Layout of one clip with T time steps and V views (frames interleaved per time st
 ``F_t^v`` is view v's frame at step t (vision start to vision end), ``p_t^v`` its progress token,
 ``B_t`` the block of step t (first view's vision start through the last view's progress token).
 Batches are right-padded.
+
+Robometer's own sequence (``PromptIds``, Qwen's chat template with ``add_vision_id``) puts a text
+label before every frame: ``<|im_start|>user\n{prompt}Picture 1: F_1 p_1 Picture 2: F_2 p_2 ...``;
+label tokens are text (kind 0) between the progress token of one frame and the next frame.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Literal, Sequence
 
 import torch
 
@@ -49,23 +53,60 @@ class Layout:
         return self.kind.shape
 
 
-def clip_layout(prompt_len: int, T: int, V: int, *, tokens_per_image: int = 64) -> dict[str, list[int]]:
-    """Token metadata of one clip as lists (see ``Layout``)."""
+@dataclass(frozen=True)
+class PromptIds:
+    """Text token ids of a clip whose frames carry labels (Robometer's "Picture k: ").
+
+    Attributes:
+        prompt: every token before the first frame's vision start (the chat turn's opening, the
+            prompt and the first frame's label).
+        labels: ``labels[k]`` is the text before frame k + 2 (k = 0, 1, ...), for as many frames
+            as a clip may hold.
+    """
+
+    prompt: tuple[int, ...]
+    labels: tuple[tuple[int, ...], ...]
+
+    def text(self, n_frames: int) -> tuple[list[int], list[list[int]]]:
+        """(prompt ids, the label ids before frames 1..n-1 (0-based))."""
+        if n_frames - 1 > len(self.labels):
+            raise ValueError(f"the prompt has labels for {len(self.labels) + 1} frames, the clip has {n_frames}")
+        return list(self.prompt), [list(x) for x in self.labels[: max(0, n_frames - 1)]]
+
+
+def prompt_text(prompt, n_frames: int) -> tuple[list[int], list[list[int]]]:
+    """(prompt ids, per-frame label ids) of a plain id list (no labels) or a ``PromptIds``."""
+    if isinstance(prompt, PromptIds):
+        return prompt.text(n_frames)
+    return list(prompt), [[] for _ in range(max(0, n_frames - 1))]
+
+
+def clip_layout(prompt_len: int, T: int, V: int, *, tokens_per_image: int = 64,
+                label_lens: Sequence[int] | None = None) -> dict[str, list[int]]:
+    """Token metadata of one clip as lists (see ``Layout``); ``label_lens[f - 1]`` text tokens
+    precede frame f (t * V + v) for f >= 1."""
     kind, step, view, frame, readout = [], [], [], [], []
     for _ in range(prompt_len):
         kind.append(0), step.append(-1), view.append(-1), frame.append(-1), readout.append(-1)
     for t in range(T):
         for v in range(V):
             f = t * V + v
+            if f and label_lens is not None:
+                for _ in range(label_lens[f - 1]):
+                    kind.append(0), step.append(-1), view.append(-1), frame.append(-1), readout.append(-1)
             for k in [1] + [2] * tokens_per_image + [3]:
                 kind.append(k), step.append(t), view.append(v), frame.append(f), readout.append(-1)
             kind.append(4), step.append(t), view.append(v), frame.append(-1), readout.append(f)
     return {"kind": kind, "step": step, "view": view, "frame": frame, "readout": readout}
 
 
-def batch_layout(prompt_lens: list[int], T: int, V: int, *, tokens_per_image: int = 64) -> Layout:
-    """Right-padded layout of a batch of clips (same T and V, prompts of any length)."""
-    clips = [clip_layout(p, T, V, tokens_per_image=tokens_per_image) for p in prompt_lens]
+def batch_layout(prompt_lens: list[int], T: int, V: int, *, tokens_per_image: int = 64,
+                 label_lens: list[Sequence[int]] | None = None) -> Layout:
+    """Right-padded layout of a batch of clips (same T and V, prompts of any length, optional
+    per-frame labels as in ``clip_layout``)."""
+    labels = label_lens if label_lens is not None else [None] * len(prompt_lens)
+    clips = [clip_layout(p, T, V, tokens_per_image=tokens_per_image, label_lens=lab)
+             for p, lab in zip(prompt_lens, labels)]
     L = max(len(c["kind"]) for c in clips)
     out = {k: torch.full((len(clips), L), -1, dtype=torch.long) for k in ("kind", "step", "view", "frame", "readout")}
     for b, c in enumerate(clips):
