@@ -436,6 +436,9 @@ def folder_token_ids(path: Path, config) -> TokenIds:
 
 
 TOKENIZER_FILES = ("tokenizer.json", "tokenizer_config.json", "vocab.json")
+# what a tokenizer folder holds (copied into an adapter checkpoint by ``model init --tokenizer``)
+TOKENIZER_COPY = frozenset(TOKENIZER_FILES + ("merges.txt", "special_tokens_map.json", "added_tokens.json",
+                                               "chat_template.json", "chat_template.jinja"))
 
 
 def has_tokenizer(path: Path) -> bool:
@@ -465,3 +468,94 @@ def _cached_tokenizer(path: str):
     if tok.pad_token is None:
         tok.pad_token = tok.eos_token
     return tok
+
+
+def _tensor_shapes(path: Path, pattern: str) -> dict[str, tuple[int, ...]]:
+    """Shapes of the tensors whose names match ``pattern`` (a regex), read from headers only."""
+    import re
+
+    from safetensors import safe_open
+
+    rx = re.compile(pattern)
+    out: dict[str, tuple[int, ...]] = {}
+    for f in weight_files(path):
+        with safe_open(str(f), framework="pt") as sf:
+            for k in sf.keys():
+                if rx.search(k):
+                    out[k] = tuple(sf.get_slice(k).get_shape())
+    return out
+
+
+LAYOUTS = {"": "bare Qwen3VLModel", "model.": "Qwen3VLModel as .model (Robometer's RBM) or a "
+           "Qwen3VLForConditionalGeneration", "model.model.": "Qwen3VLForConditionalGeneration inside .model "
+           "(LeRobot's Robometer port)"}
+
+
+def describe_folder(path: str | Path) -> dict:
+    """What a backbone folder is and how it will be read, from its config and tensor headers
+    only (no weights loaded): kind, layout, tied embedding, head, tokenizer, Robometer settings
+    and the defaults (``backbone_defaults``). Raises InputError when it is no checkpoint."""
+    path = Path(path)
+    if not path.is_dir():
+        raise InputError("is not a folder", source=path)
+    if not (path / "config.json").is_file():
+        raise InputError("is not a checkpoint folder (no config.json, no adapter_config.json)", source=path)
+    config = _qwen_config(path)
+    names = tensor_names(path)
+    if not names:
+        raise InputError("has no *.safetensors weights", source=path)
+    try:
+        prefix = backbone_prefix(names)
+    except ValueError as exc:
+        raise InputError(f"weights hold no Qwen3-VL backbone ({exc})", source=path) from None
+    kind = folder_kind(path)
+    info: dict = {"folder": str(path), "kind": kind, "prefix": prefix, "layout": LAYOUTS.get(prefix, "other"),
+                  "weight_files": [f.name for f in weight_files(path)], "vocab_size": config.text_config.vocab_size}
+    names_set = set(names)
+    if prefix + EMBED in names_set:
+        info["embedding"] = "stored"
+    else:
+        tied = restore_tied_embedding({k: None for k in names}, prefix, config)
+        info["embedding"] = f"tied: restored from {tied}" if tied else "MISSING (not tied, no lm_head)"
+    shapes = _tensor_shapes(path, r"(?:^|\.)progress_head\.\d+\.weight$")
+    own = path / HEAD_WEIGHTS
+    if own.is_file():
+        info["head"] = f"{HEAD_WEIGHTS} (this project's)"
+    elif shapes:
+        last = shapes[max(shapes, key=lambda k: int(k.rsplit(".", 2)[-2]))]
+        info["head"] = (f"Robometer progress_head, {last[0]} bins" if last[0] > 1
+                        else "Robometer progress_head, continuous (1 output): not supported")
+    else:
+        info["head"] = "none (a new head is initialised)"
+    d = backbone_defaults(str(path))
+    if has_tokenizer(path):
+        info["tokenizer"] = "present"
+    elif d.sequence == "short":
+        info["tokenizer"] = "absent (not needed: the short byte prompt)"
+    else:
+        info["tokenizer"] = "absent: give predict --tokenizer DIR or model init --tokenizer DIR"
+    settings, source = upstream_settings(path) if kind.startswith("robometer") else ({}, None)
+    if source is not None:
+        info["upstream_settings"] = {"file": str(source), **settings}
+    try:
+        if kind.startswith("robometer"):
+            check_upstream_settings(settings, source)
+        info["usable"] = True
+    except InputError as exc:
+        info["usable"], info["refused"] = False, str(exc)
+    if kind == "anyview-base":
+        t = (read_base_info(path) or {})["token_ids"]
+        ids = TokenIds(int(t["vision_start"]), int(t["vision_end"]), int(t["image_pad"]), int(t["progress"]),
+                       int(t["pad"]))
+    else:
+        ids = folder_token_ids(path, config)
+    info["token_ids"] = {"vision_start": ids.vision_start, "vision_end": ids.vision_end, "image_pad": ids.image_pad,
+                         "progress": ids.progress, "pad": ids.pad}
+    info["will_use"] = {
+        "bin_centres": "robometer (b / 9)" if d.bin_centres == "robometer" else "paper ((b + 0.5) / 10)",
+        "sequence": ("robometer: <|im_start|>user\\n{prompt}Picture 1: <|vision_start|>...<|vision_end|><|prog_token|>"
+                     "Picture 2: ..." if d.sequence == "robometer" else "short byte prompt"),
+        "resize": ("smart: Qwen smart_resize (aspect kept, sides multiples of 32, PIL bicubic)" if d.resize == "smart"
+                   else "square: stretched to the checkpoint's image_size"),
+    }
+    return info

@@ -3,7 +3,8 @@
 A checkpoint folder holds ``adapter_config.json`` (the AdapterConfig) and
 ``adapter.safetensors`` (LoRA, head and geometry tensors only; the frozen backbone comes from
 ``config.backbone``: builtin architectures are rebuilt from their seed, a checkpoint folder is
-re-read).
+re-read). It may hold ``tokenizer/``: the base model's tokenizer for a backbone folder that has
+none (Robometer's and LeRobot's checkpoints), given to ``model init --tokenizer``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ from .model import AdapterConfig, AnyviewMeter
 
 CONFIG_NAME = "adapter_config.json"
 WEIGHTS_NAME = "adapter.safetensors"
+TOKENIZER_DIR = "tokenizer"
 
 
 def trainable_state(model: AnyviewMeter) -> dict[str, torch.Tensor]:
@@ -29,8 +31,19 @@ def trainable_state(model: AnyviewMeter) -> dict[str, torch.Tensor]:
     return {n: t.detach().contiguous().cpu() for n, t in model.state_dict().items() if n in names}
 
 
+def copy_tokenizer(source: str | Path, dest: Path) -> None:
+    """Copy a tokenizer's files (not a model's weights) from ``source`` into ``dest``."""
+    from .backbone import TOKENIZER_COPY
+
+    dest.mkdir()
+    for f in Path(source).iterdir():
+        if f.is_file() and f.name in TOKENIZER_COPY:
+            shutil.copy2(f, dest / f.name)
+
+
 def save_checkpoint(model: AnyviewMeter, folder: str | Path, *, extra: dict | None = None) -> Path:
-    """Write a checkpoint folder atomically (a temporary folder renamed into place)."""
+    """Write a checkpoint folder atomically (a temporary folder renamed into place); the model's
+    tokenizer folder (``model.tokenizer_dir``), when set, is copied into it."""
     from safetensors.torch import save_file
 
     folder = Path(folder)
@@ -40,6 +53,9 @@ def save_checkpoint(model: AnyviewMeter, folder: str | Path, *, extra: dict | No
         meta = {"config": model.config.to_dict(), "format": "anyviewmeter-adapter-1", **(extra or {})}
         (tmp / CONFIG_NAME).write_text(json.dumps(meta, indent=2))
         save_file(trainable_state(model), str(tmp / WEIGHTS_NAME))
+        tok = getattr(model, "tokenizer_dir", None)
+        if tok is not None:
+            copy_tokenizer(tok, tmp / TOKENIZER_DIR)
         replace_folder(tmp, folder)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -72,6 +88,8 @@ def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
     except TypeError as exc:
         raise InputError(f"unknown adapter settings: {exc}", source=folder / CONFIG_NAME) from None
     model = AnyviewMeter(config, meta=meta)
+    if (folder / TOKENIZER_DIR).is_dir():
+        model.tokenizer_dir = folder / TOKENIZER_DIR
     if meta:
         return model
     weights = folder / WEIGHTS_NAME

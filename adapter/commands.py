@@ -1,4 +1,4 @@
-"""``anyview model init|summary``."""
+"""``anyview model init|summary|inspect``."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def _config_from_args(args):
         raise InputError("--backbone must be tiny, tiny-base, qwen3-vl-4b or a local checkpoint folder",
                          source=backbone)
     return AdapterConfig(backbone=backbone, geometry=args.geometry, attention=args.attention, readout=args.readout,
-                         seed=args.seed)
+                         seed=args.seed, bin_centres=getattr(args, "bin_centres", None))
 
 
 def _add_model_flags(p, *, required: bool):
@@ -29,6 +29,9 @@ def _add_model_flags(p, *, required: bool):
                    help="causal (Robometer), synchronous block, or block with the self-readout mask")
     p.add_argument("--readout", choices=("last", "mean"), default="last", help="progress from the last view or the mean")
     p.add_argument("--seed", type=int, default=0, help="initialisation seed")
+    p.add_argument("--bin-centres", choices=("paper", "robometer"),
+                   help="progress bin centres: paper (b+0.5)/10 or robometer b/9 (default: robometer for a Robometer "
+                        "checkpoint, paper otherwise)")
 
 
 def cmd_init(args) -> int:
@@ -38,7 +41,16 @@ def cmd_init(args) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("exists and is not a folder", source=out)
+    from .backbone import has_tokenizer
+
     model = AnyviewMeter(_config_from_args(args))
+    if args.tokenizer:
+        if not has_tokenizer(Path(args.tokenizer)):
+            raise InputError("has no tokenizer files (tokenizer.json, tokenizer_config.json or vocab.json)",
+                             source=args.tokenizer, key="--tokenizer")
+        model.tokenizer_dir = Path(args.tokenizer)
+        from .predict import prompt_tokenizer
+        prompt_tokenizer(model)  # its special tokens must match the checkpoint's ids, before anything is written
     save_checkpoint(model, out)
     print(json.dumps({"checkpoint": str(out), **model.parameter_counts()}))
     return 0
@@ -62,6 +74,29 @@ def cmd_summary(args) -> int:
     return 0
 
 
+def cmd_inspect(args) -> int:
+    from .backbone import describe_folder
+    from .checkpoint import CONFIG_NAME, read_config
+
+    folder = Path(args.checkpoint)
+    if (folder / CONFIG_NAME).is_file():
+        data = read_config(folder)
+        cfg = data.get("config", {})
+        info = {"folder": str(folder), "kind": "adapter checkpoint", "config": cfg,
+                "tokenizer": "present (tokenizer/)" if (folder / "tokenizer").is_dir() else "from the backbone"}
+        backbone = cfg.get("backbone", "tiny")
+        from .backbone import backbone_folder
+        bf = backbone_folder(backbone)
+        if bf is not None:
+            info["backbone"] = describe_folder(bf)
+        if cfg.get("bin_centres"):
+            info["bin_centres"] = cfg["bin_centres"]
+    else:
+        info = describe_folder(folder)
+    print(json.dumps(info, indent=2))
+    return 0
+
+
 def register(cli) -> None:
     from .predict import register as register_predict
     register_predict(cli)
@@ -71,9 +106,17 @@ def register(cli) -> None:
                             "--out runs/p1_init")
     _add_model_flags(p, required=True)
     p.add_argument("--out", required=True, help="checkpoint folder")
+    p.add_argument("--tokenizer", help="local folder of the base model's tokenizer, copied into the checkpoint "
+                                       "(Robometer and LeRobot checkpoints ship none)")
     p = cli.command("summary", group="model", group_help=GROUP_HELP, handler=cmd_summary,
                     help="Print trainable parameter counts (lora, head, geometry, trainable) as JSON.",
                     example="anyview model summary --backbone qwen3-vl-4b --geometry patch+qk --attention "
                             "block+self-readout")
     p.add_argument("--checkpoint", help="checkpoint folder (instead of the flags)")
     _add_model_flags(p, required=False)
+    p = cli.command("inspect", group="model", group_help=GROUP_HELP, handler=cmd_inspect,
+                    help="Say what a folder is (adapter checkpoint, Robometer / LeRobot / Qwen3-VL / base model), its "
+                         "layout, head and tokenizer, and the settings it will be read with, as JSON; nothing is "
+                         "loaded.",
+                    example="anyview model inspect --checkpoint /models/robometer-4b")
+    p.add_argument("--checkpoint", required=True, help="adapter checkpoint or backbone folder")

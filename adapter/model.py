@@ -18,8 +18,7 @@ from rigtools.errors import InputError
 
 from .backbone import build_backbone
 from .geometry import QKRayAdapter, RayEncoder, register_attention
-from .sequence import (AttentionMode, additive_mask, attention_allowed, batch_layout, block_mask_from_allowed,
-                       prompt_text)
+from .sequence import AttentionMode, additive_mask, attention_allowed, block_mask_from_allowed, input_ids
 
 Geometry = Literal["none", "patch", "qk", "patch+qk"]
 N_BINS = 10
@@ -244,18 +243,9 @@ class AnyviewMeter(nn.Module):
         N = (H // 32) * (W // 32)
         dev = frames.device
         bb = self.backbone
-        texts = [prompt_text(p, T * V) for p in prompt_ids]                           # (prompt, labels)
-        layout = batch_layout([len(p) for p, _ in texts], T, V, tokens_per_image=N,
-                              label_lens=[[len(x) for x in lab] for _, lab in texts])
+        ids, layout = input_ids(prompt_ids, T, V, tokens_per_image=N, token_ids=self.token_ids)
         L = layout.shape[1]
-        ids = torch.full((B, L), self.token_ids.pad, dtype=torch.long)
         kind = layout.kind
-        for b, (p, lab) in enumerate(texts):
-            ids[b, kind[b] == 0] = torch.as_tensor(p + [i for x in lab for i in x], dtype=torch.long)
-        ids[kind == 1] = self.token_ids.vision_start
-        ids[kind == 2] = self.token_ids.image_pad
-        ids[kind == 3] = self.token_ids.vision_end
-        ids[kind == 4] = self.token_ids.progress
         ids = ids.to(dev)
         mm_types = (kind == 2).to(torch.int32).to(dev)
         grid = torch.tensor([[1, H // 16, W // 16]] * (B * T * V), device=dev)

@@ -117,6 +117,28 @@ def batch_layout(prompt_lens: list[int], T: int, V: int, *, tokens_per_image: in
     return Layout(out["kind"], out["step"], out["view"], out["frame"], out["readout"], prog, valid)
 
 
+def input_ids(prompts: list, T: int, V: int, *, tokens_per_image: int, token_ids) -> tuple[torch.Tensor, Layout]:
+    """Token ids (B, L) of a padded batch and its layout.
+
+    Args:
+        prompts: B prompts, each a list of ids or a ``PromptIds`` (labels before frames).
+        tokens_per_image: N image tokens per frame.
+        token_ids: the backbone's ``TokenIds`` (vision start / end, image pad, progress, pad).
+    """
+    texts = [prompt_text(p, T * V) for p in prompts]                                # (prompt, labels)
+    layout = batch_layout([len(p) for p, _ in texts], T, V, tokens_per_image=tokens_per_image,
+                          label_lens=[[len(x) for x in lab] for _, lab in texts])
+    kind = layout.kind
+    ids = torch.full(kind.shape, token_ids.pad, dtype=torch.long)
+    for b, (p, lab) in enumerate(texts):
+        ids[b, kind[b] == 0] = torch.as_tensor(p + [i for x in lab for i in x], dtype=torch.long)
+    ids[kind == 1] = token_ids.vision_start
+    ids[kind == 2] = token_ids.image_pad
+    ids[kind == 3] = token_ids.vision_end
+    ids[kind == 4] = token_ids.progress
+    return ids, layout
+
+
 def attention_allowed(layout: Layout, mode: AttentionMode) -> torch.Tensor:
     """Boolean (B, L, L) visibility, query i (rows) to key j (columns).
 
