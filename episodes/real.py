@@ -133,29 +133,116 @@ def _state_joint_columns(info: dict, source: Path) -> tuple[list[int], str]:
     return list(range(7)), "first seven values of observation.state"
 
 
-def _video_frames(path: Path, start_s: float, n: int, fps: float) -> np.ndarray:
-    """(n, H, W, 3) uint8 RGB frames of a (concatenated) video from ``start_s``."""
-    import cv2
+AV1_CODECS = ("av1", "libdav1d", "libaom-av1", "libsvtav1")
+V21_CONVERSION = "python -m lerobot.scripts.convert_dataset_v21_to_v30 --repo-id=REPO --root=DIR --push-to-hub=false"
 
+
+def _check_video_codecs(info: dict, keys, source: Path) -> None:
+    """Refuse, before any work, a video whose codec (``features[key].info["video.codec"]``, what
+    LeRobot's writer records) this machine cannot decode."""
+    for key in keys:
+        codec = str((info["features"][key].get("info") or {}).get("video.codec", "")).lower()
+        if not codec:
+            continue
+        try:
+            import av
+        except ImportError:
+            raise InputError(f"'{key}' is {codec} video and decoding needs PyAV (pip install av)", source=source,
+                             key=f"features.{key}.info.video.codec") from None
+        name = "libdav1d" if codec in AV1_CODECS else codec
+        try:
+            av.codec.Codec(name, "r")
+        except Exception:  # noqa: BLE001 - PyAV raises its own kinds for an unknown codec
+            if codec not in AV1_CODECS or not _has_decoder(av, "av1"):
+                raise InputError(f"'{key}' is {codec} video and this PyAV build has no {codec} decoder (PyAV's "
+                                 "wheels ship libdav1d for AV1; re-encode to H.264 otherwise)", source=source,
+                                 key=f"features.{key}.info.video.codec") from None
+
+
+def _has_decoder(av, name: str) -> bool:
+    try:
+        av.codec.Codec(name, "r")
+        return True
+    except Exception:  # noqa: BLE001
+        return False
+
+
+def _video_frames(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray:
+    """(n, H, W, 3) uint8 RGB frames of a (concatenated) video at ``times_s`` (seconds in the file:
+    the episode's ``from_timestamp`` plus its frame timestamps), each the decoded frame nearest in
+    presentation time, within half a frame period (LeRobot reads frames by timestamp too).
+
+    Decoded with PyAV (FFmpeg with libdav1d: AV1, LeRobot's default codec, H.264, ...); OpenCV
+    when PyAV is not installed.
+    """
     if not path.is_file():
         raise InputError("video file is missing", source=path)
+    tol = 0.5 / fps
+    try:
+        import av
+    except ImportError:
+        return _video_frames_cv2(path, times_s, fps)
+    try:
+        container = av.open(str(path))
+    except Exception as exc:  # noqa: BLE001 - FFmpeg errors come in many kinds
+        raise InputError(f"cannot open the video: {str(exc).splitlines()[0]}", source=path) from None
+    with container:
+        stream = container.streams.video[0] if container.streams.video else None
+        if stream is None:
+            raise InputError("has no video stream", source=path)
+        start = float(times_s.min()) - tol
+        if start > 0 and stream.time_base is not None:
+            container.seek(int(start / float(stream.time_base)), stream=stream, backward=True, any_frame=False)
+        stamps, images = [], []
+        try:
+            for frame in container.decode(stream):
+                if frame.pts is None:
+                    continue
+                t = float(frame.pts * stream.time_base)
+                if t > float(times_s.max()) + tol:
+                    break
+                if t >= start:
+                    stamps.append(t)
+                    images.append(frame.to_ndarray(format="rgb24"))
+        except Exception as exc:  # noqa: BLE001
+            raise InputError(f"cannot decode the {stream.codec_context.name} video: {str(exc).splitlines()[0]}",
+                             source=path) from None
+    if not stamps:
+        raise InputError(f"has no frames from {float(times_s.min()):.3f} s (codec {stream.codec_context.name})",
+                         source=path)
+    stamps_a = np.asarray(stamps)
+    nearest = np.abs(stamps_a[None, :] - np.asarray(times_s)[:, None]).argmin(axis=1)
+    off = np.abs(stamps_a[nearest] - times_s)
+    if off.max() > tol:
+        k = int(off.argmax())
+        raise InputError(f"has no frame within {tol * 1e3:.0f} ms of {times_s[k]:.3f} s (nearest {stamps_a[nearest[k]]:.3f}"
+                         " s)", source=path)
+    return np.stack([images[i] for i in nearest])
+
+
+def _video_frames_cv2(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray:
+    """OpenCV fallback of ``_video_frames`` (frames counted from ``times_s[0]`` at ``fps``)."""
+    import cv2
+
     cap = cv2.VideoCapture(str(path))
     if not cap.isOpened():
-        raise InputError("cannot open the video (OpenCV's FFmpeg may lack this codec, e.g. AV1: re-encode to H.264)",
+        raise InputError("cannot open the video (OpenCV's FFmpeg may lack this codec, e.g. AV1: pip install av)",
                          source=path)
-    first = int(round(start_s * fps))
+    first = int(round(float(times_s[0]) * fps))
+    idx = np.round(np.asarray(times_s) * fps).astype(int) - first
     if first:
         cap.set(cv2.CAP_PROP_POS_FRAMES, first)
     out = []
-    while len(out) < n:
+    while len(out) <= idx.max():
         ok, img = cap.read()
         if not ok:
             break
         out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
     cap.release()
-    if len(out) != n:
-        raise InputError(f"has {len(out)} frames from {start_s:.3f} s, the episode needs {n}", source=path)
-    return np.stack(out)
+    if len(out) <= idx.max():
+        raise InputError(f"has {len(out)} frames from {float(times_s[0]):.3f} s, the episode needs {idx.max() + 1}",
+                         source=path)
+    return np.stack([out[i] for i in idx])
 
 
 def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path, camera_map: str,
@@ -184,8 +271,8 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
         raise InputError(f"invalid JSON: {exc}", source=info_path) from None
     version = str(info.get("codebase_version", ""))
     if not version.startswith("v3"):
-        raise InputError(f"codebase_version {version or '?'} is not LeRobot v3 (convert it with LeRobot's "
-                         "v2.1-to-v3.0 script)", source=info_path, key="codebase_version")
+        raise InputError(f"codebase_version {version or '?'} is not LeRobot v3; convert it with {V21_CONVERSION}",
+                         source=info_path, key="codebase_version")
     rig = load_rig(rig_path)
     pairs = {}
     for item in [p for p in camera_map.split(",") if p.strip()]:
@@ -200,6 +287,7 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
         pairs[k] = v
     if not pairs:
         raise InputError("needs at least one video_key=rig_camera pair", key="--cameras")
+    _check_video_codecs(info, pairs, info_path)
     out = Path(out)
     _check_out(out, [root])
     fps = float(info["fps"])
@@ -235,7 +323,8 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
             if n == 0:
                 raise InputError(f"episode {ep} has no rows", source=data_path)
             keep = np.arange(n) if not frames or frames >= n else np.unique(uniform_indices(n, frames))
-            t_s = np.asarray([float(data["timestamp"][rows[i]]) for i in keep])
+            t_all = np.asarray([float(data["timestamp"][rows[i]]) for i in range(n)])
+            t_s = t_all[keep]
             q = None
             if need_joints:
                 state = np.asarray([data["observation.state"][rows[i]] for i in keep], dtype=np.float64)
@@ -246,7 +335,7 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
                 vfile = int(eps[f"videos/{key}/file_index"][row])
                 start = float(eps[f"videos/{key}/from_timestamp"][row])
                 vpath = root / info["video_path"].format(video_key=key, chunk_index=vchunk, file_index=vfile)
-                imgs = _video_frames(vpath, start, n, fps)[keep]
+                imgs = _video_frames(vpath, start + t_s, fps)
                 cam = rig.camera(view).camera
                 if (imgs.shape[2], imgs.shape[1]) != (cam.width, cam.height):
                     raise InputError(f"frames are {imgs.shape[2]}x{imgs.shape[1]}, rig camera '{view}' is "
