@@ -248,7 +248,7 @@ def test_lerobot_v21_is_refused(tmp_path, rig_path, capsys):
         import_lerobot(src, rig_path=rig_path, out=tmp_path / "out", camera_map=CAMERA_MAP, progress=False)
     rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", CAMERA_MAP,
                           "--out", tmp_path / "out"], capsys)
-    assert_one_line_error(rc, err, "info.json", "codebase_version")
+    assert_one_line_error(rc, err, "info.json", "codebase_version", "lerobot.scripts.convert_dataset_v21_to_v30")
     assert not (tmp_path / "out").exists()
 
 
@@ -327,3 +327,103 @@ def test_import_folder_without_joints_is_refused(tmp_path, rig_path, capsys):
     assert_one_line_error(rc, err, "joints.csv")
     assert not (tmp_path / "out").exists()                       # nothing half-written
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out")]
+
+
+# ---- a LeRobot v3 recording as its writer lays it out, AV1 video ----------------------------------
+AV1_LENGTHS = (6, 5, 7)
+
+
+def encode_av1(path: Path, levels) -> list[float]:
+    """Encode solid frames with libsvtav1 (LeRobot's default vcodec) at FPS; returns each frame's
+    presentation time read back from the file."""
+    import av
+
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with av.open(str(path), "w") as out:
+        s = out.add_stream("libsvtav1", rate=FPS)
+        s.width, s.height, s.pix_fmt = W, H, "yuv420p"
+        for g in levels:
+            for p in s.encode(av.VideoFrame.from_ndarray(np.full((H, W, 3), g, np.uint8), format="rgb24")):
+                out.mux(p)
+        for p in s.encode():
+            out.mux(p)
+    with av.open(str(path)) as f:
+        st = f.streams.video[0]
+        return sorted(float(fr.pts * st.time_base) for fr in f.decode(st))
+
+
+def make_lerobot_av1(root: Path) -> Path:
+    """Three episodes over two data files and two video chunks: episode 0 alone in
+    data/chunk-000/file-000 and videos/.../chunk-000/file-000, episodes 1 and 2 concatenated in
+    data/chunk-000/file-001 and videos/.../chunk-001/file-000 (from_timestamp measured from the
+    encoded file, as the writer does); meta/tasks.parquet indexed by task; per-video info blocks."""
+    lengths = AV1_LENGTHS
+    info = json.loads(write_info(root).joinpath("meta", "info.json").read_text())
+    info.update(total_episodes=3, total_frames=sum(lengths), total_tasks=1, chunks_size=1)
+    info["features"] = {k: v for k, v in info["features"].items() if k != WRIST}
+    info["features"]["task_index"] = {"dtype": "int64", "shape": [1], "names": None}
+    rows = {"episode_index": [], "frame_index": [], "timestamp": [], "index": [], "task_index": [],
+            "observation.state": []}
+    eps = {k: [] for k in ("episode_index", "tasks", "length", "data/chunk_index", "data/file_index",
+                           "dataset_from_index", "dataset_to_index", f"videos/{FRONT}/chunk_index",
+                           f"videos/{FRONT}/file_index", f"videos/{FRONT}/from_timestamp",
+                           f"videos/{FRONT}/to_timestamp")}
+    level = lambda e, k: 20 + 60 * e + 10 * k  # noqa: E731
+    files = {0: [0], 1: [1, 2]}                                   # video chunk -> episodes
+    g = 0
+    for chunk, members in files.items():
+        stamps = encode_av1(root / "videos" / FRONT / f"chunk-{chunk:03d}" / "file-000.mp4",
+                            [level(e, k) for e in members for k in range(lengths[e])])
+        at = 0
+        for e in members:
+            eps["episode_index"].append(e), eps["tasks"].append(["stack the blocks"]), eps["length"].append(lengths[e])
+            eps["data/chunk_index"].append(0), eps["data/file_index"].append(0 if e == 0 else 1)
+            eps["dataset_from_index"].append(g), eps["dataset_to_index"].append(g + lengths[e])
+            eps[f"videos/{FRONT}/chunk_index"].append(chunk), eps[f"videos/{FRONT}/file_index"].append(0)
+            eps[f"videos/{FRONT}/from_timestamp"].append(stamps[at])
+            eps[f"videos/{FRONT}/to_timestamp"].append(stamps[at + lengths[e] - 1] + 1 / FPS)
+            for k in range(lengths[e]):
+                for col, v in (("episode_index", e), ("frame_index", k), ("timestamp", k / FPS), ("index", g),
+                               ("task_index", 0), ("observation.state", joints_at(g).astype(np.float32).tolist())):
+                    rows[col].append(v)
+                g += 1
+            at += lengths[e]
+    for f in (0, 1):
+        sel = [i for i, e in enumerate(rows["episode_index"]) if (e == 0) == (f == 0)]
+        write_parquet(root / "data" / "chunk-000" / f"file-{f:03d}.parquet",
+                      {k: [v[i] for i in sel] for k, v in rows.items()})
+    write_parquet(root / "meta" / "episodes" / "chunk-000" / "file-000.parquet", eps)
+    # pandas writes the task index as a column named "task"
+    write_parquet(root / "meta" / "tasks.parquet", {"task_index": [0], "task": ["stack the blocks"]})
+    info["features"][FRONT]["info"] = {"video.height": H, "video.width": W, "video.codec": "av1",
+                                       "video.pix_fmt": "yuv420p", "video.is_depth_map": False, "video.fps": FPS,
+                                       "video.channels": 3, "has_audio": False}
+    (root / "meta" / "info.json").write_text(json.dumps(info, indent=1))
+    return root
+
+
+def test_lerobot_av1_multi_file_import(tmp_path, rig_path):
+    import av
+
+    src = make_lerobot_av1(tmp_path / "ds")
+    with av.open(str(src / "videos" / FRONT / "chunk-001" / "file-000.mp4")) as f:
+        assert f.streams.video[0].codec_context.name in ("libdav1d", "av1")
+    out = tmp_path / "out"
+    manifest = import_lerobot(src, rig_path=rig_path, out=out, camera_map=f"{FRONT}=front", progress=False)
+    assert [e["name"] for e in manifest["episodes"]] == [f"episode-{e:06d}" for e in range(3)]
+    for e, n in enumerate(AV1_LENGTHS):
+        ep = read_episode(out / f"episode-{e:06d}")
+        assert ep.T == n and ep.task == "stack the blocks"
+        means = ep.frames("front").reshape(n, -1).mean(axis=1)
+        np.testing.assert_allclose(means, [20 + 60 * e + 10 * k for k in range(n)], atol=4)
+
+
+def test_lerobot_undecodable_codec_is_named_up_front(tmp_path, rig_path, capsys):
+    src = write_info(tmp_path / "ds")
+    info = json.loads((src / "meta" / "info.json").read_text())
+    info["features"][FRONT]["info"] = {"video.codec": "nosuchcodec"}
+    (src / "meta" / "info.json").write_text(json.dumps(info))
+    rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras",
+                          f"{FRONT}=front", "--out", tmp_path / "out"], capsys)  # before any parquet or video
+    assert_one_line_error(rc, err, "nosuchcodec", FRONT)
+    assert not (tmp_path / "out").exists()
