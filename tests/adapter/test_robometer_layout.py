@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import pytest
 import torch
 from safetensors.torch import save_file
@@ -346,3 +347,27 @@ def test_inspect_adapter_checkpoint_and_non_checkpoint(tmp_path, capsys, lerobot
         assert main(["model", "inspect", "--checkpoint", str(bad)]) == 2
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and "not a checkpoint folder" in err[0]
+
+
+def test_frames_match_the_qwen_image_processor():
+    """Our smart-resized frames, normalised and patchified, are the pixel rows Qwen's image
+    processor gives for the same resized image (as upstream calls it: do_resize=False after
+    fetch_image), and the grid gives the token count the sequence uses."""
+    from PIL import Image
+    from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import Qwen2VLImageProcessorPil
+
+    from adapter.model import patchify
+    from adapter.predict import resize_qwen, smart_resize
+
+    proc = Qwen2VLImageProcessorPil(patch_size=16, temporal_patch_size=2, merge_size=2, image_mean=[0.5] * 3,
+                                    image_std=[0.5] * 3)                # Qwen3-VL-4B-Instruct's preprocessor values
+    img = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    hw = smart_resize(240, 320)
+    small = resize_qwen(img[None], hw)
+    assert small.shape == (1, 256, 320, 3)
+    want = proc(images=[Image.fromarray(small[0])], do_resize=False, return_tensors="pt")
+    x = torch.from_numpy(small).permute(0, 3, 1, 2).float() / 255.0
+    got = patchify((x - 0.5) / 0.5)
+    assert want["image_grid_thw"].tolist() == [[1, 16, 20]]
+    assert torch.equal(got, want["pixel_values"])
+    assert int(want["image_grid_thw"].prod()) // 4 == (hw[0] // 32) * (hw[1] // 32) == 80
