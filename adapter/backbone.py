@@ -7,6 +7,7 @@ Shapes: B batch, L sequence length, D text hidden size.
 from __future__ import annotations
 
 import functools
+import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -385,6 +386,11 @@ def load_local_backbone(path: Path, *, dtype: torch.dtype = torch.float32):
     except ValueError as exc:
         raise InputError(f"weights hold no Qwen3-VL backbone ({exc})", source=path) from None
     restore_tied_embedding(state, prefix, config)
+    embed = state.get(prefix + EMBED)
+    if embed is not None and embed.ndim == 2 and embed.shape[0] != config.text_config.vocab_size:
+        # the embedding defines the vocabulary: a resize_token_embeddings (Robometer's five tokens)
+        # whose config.json still carries the base model's vocab_size
+        config.text_config.vocab_size = int(embed.shape[0])
     sub = {k[len(prefix):]: v for k, v in state.items()
            if k.startswith(prefix) and k[len(prefix):].split(".", 1)[0] in ("language_model", "visual")}
     try:
@@ -491,7 +497,7 @@ LAYOUTS = {"": "bare Qwen3VLModel", "model.": "Qwen3VLModel as .model (Robometer
            "(LeRobot's Robometer port)"}
 
 
-def describe_folder(path: str | Path) -> dict:
+def describe_folder(path: str | Path) -> dict:  # noqa: C901 - one report, read top to bottom
     """What a backbone folder is and how it will be read, from its config and tensor headers
     only (no weights loaded): kind, layout, tied embedding, head, tokenizer, Robometer settings
     and the defaults (``backbone_defaults``). Raises InputError when it is no checkpoint."""
@@ -511,12 +517,12 @@ def describe_folder(path: str | Path) -> dict:
     kind = folder_kind(path)
     info: dict = {"folder": str(path), "kind": kind, "prefix": prefix, "layout": LAYOUTS.get(prefix, "other"),
                   "weight_files": [f.name for f in weight_files(path)], "vocab_size": config.text_config.vocab_size}
-    names_set = set(names)
-    if prefix + EMBED in names_set:
-        info["embedding"] = "stored"
-    else:
-        tied = restore_tied_embedding({k: None for k in names}, prefix, config)
-        info["embedding"] = f"tied: restored from {tied}" if tied else "MISSING (not tied, no lm_head)"
+    tied = None if prefix + EMBED in set(names) else restore_tied_embedding({k: None for k in names}, prefix, config)
+    info["embedding"] = "stored" if prefix + EMBED in set(names) else (
+        f"tied: restored from {tied}" if tied else "MISSING (not tied, no lm_head)")
+    rows = _tensor_shapes(path, "^" + re.escape(tied or prefix + EMBED) + "$")
+    if rows:
+        config.text_config.vocab_size = info["vocab_size"] = int(next(iter(rows.values()))[0])
     shapes = _tensor_shapes(path, r"(?:^|\.)progress_head\.\d+\.weight$")
     own = path / HEAD_WEIGHTS
     if own.is_file():

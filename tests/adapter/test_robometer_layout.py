@@ -284,7 +284,9 @@ def rbm_folder(root, *, settings: dict):
     state = {"model." + k: v for k, v in backbone.state_dict().items()}
     state.update({f"progress_head.{k.split('.', 1)[1]}": v for k, v in head.state_dict().items()})
     save_torch_state_dict(state, str(folder), max_shard_size="2MB")
-    (folder / "config.json").write_text(json.dumps(tiny_config().to_dict()))
+    cfg = tiny_config().to_dict()
+    cfg["text_config"]["vocab_size"] += 64        # config.json may keep the base vocabulary after a resize
+    (folder / "config.json").write_text(json.dumps(cfg))
     doc = {"model": {"base_model_id": "Qwen/Qwen3-VL-4B-Instruct", "use_per_frame_progress_token": True,
                      "use_multi_image": "${data.use_multi_image}", "progress_loss_type": "${loss.progress_loss_type}",
                      "use_peft": False},
@@ -308,6 +310,7 @@ def test_rbm_sharded_folder_with_config_yaml(tmp_path, capsys):
     assert main(["model", "inspect", "--checkpoint", str(folder)]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["kind"] == "robometer" and info["prefix"] == "model." and info["usable"]
+    assert info["vocab_size"] == tiny_config().text_config.vocab_size == model.token_ids.progress + 1
     assert info["head"] == "Robometer progress_head, 10 bins" and info["tokenizer"].startswith("absent")
     assert info["upstream_settings"]["file"] == str(tmp_path / "run" / "config.yaml")
     assert info["will_use"]["bin_centres"] == "robometer (b / 9)" and info["will_use"]["resize"].startswith("smart")
