@@ -10,7 +10,9 @@ LeRobot v3 layout (``codebase_version`` v3.x): ``meta/info.json`` (fps, features
 ``tasks``, ``dataset_from_index``/``dataset_to_index``, ``videos/<key>/chunk_index|file_index|
 from_timestamp``), ``data/chunk-*/file-*.parquet`` (``episode_index``, ``frame_index``,
 ``timestamp``, ``observation.state``) and ``videos/<key>/chunk-*/file-*.mp4`` (episodes
-concatenated).
+concatenated; ``features[key].info`` records ``video.codec``, AV1 by default). Frames are read by
+time, ``from_timestamp`` + the frame's ``timestamp``, with PyAV. v2.1 datasets are refused with
+LeRobot's conversion command.
 """
 
 from __future__ import annotations
@@ -138,32 +140,32 @@ V21_CONVERSION = "python -m lerobot.scripts.convert_dataset_v21_to_v30 --repo-id
 
 
 def _check_video_codecs(info: dict, keys, source: Path) -> None:
-    """Refuse, before any work, a video whose codec (``features[key].info["video.codec"]``, what
+    """Refuse, before any work, a video whose codec (``features[key].info["video.codec"]``, which
     LeRobot's writer records) this machine cannot decode."""
+    try:
+        import av
+    except ImportError:
+        av = None
     for key in keys:
         codec = str((info["features"][key].get("info") or {}).get("video.codec", "")).lower()
         if not codec:
             continue
-        try:
-            import av
-        except ImportError:
-            raise InputError(f"'{key}' is {codec} video and decoding needs PyAV (pip install av)", source=source,
-                             key=f"features.{key}.info.video.codec") from None
-        name = "libdav1d" if codec in AV1_CODECS else codec
-        try:
-            av.codec.Codec(name, "r")
-        except Exception:  # noqa: BLE001 - PyAV raises its own kinds for an unknown codec
-            if codec not in AV1_CODECS or not _has_decoder(av, "av1"):
-                raise InputError(f"'{key}' is {codec} video and this PyAV build has no {codec} decoder (PyAV's "
-                                 "wheels ship libdav1d for AV1; re-encode to H.264 otherwise)", source=source,
-                                 key=f"features.{key}.info.video.codec") from None
+        where = dict(source=source, key=f"features.{key}.info.video.codec")
+        if av is None:
+            if codec in AV1_CODECS:  # OpenCV's pinned FFmpeg has no AV1 decoder
+                raise InputError(f"'{key}' is {codec} video: decoding it needs PyAV (pip install av)", **where)
+            continue
+        names = ("libdav1d", "av1", "libaom-av1") if codec in AV1_CODECS else (codec,)
+        if not any(_has_decoder(av, n) for n in names):
+            raise InputError(f"'{key}' is {codec} video and this PyAV build has no decoder for it (PyAV's wheels "
+                             "ship libdav1d for AV1); re-encode it, e.g. to H.264", **where)
 
 
 def _has_decoder(av, name: str) -> bool:
     try:
         av.codec.Codec(name, "r")
         return True
-    except Exception:  # noqa: BLE001
+    except Exception:  # noqa: BLE001 - PyAV raises its own kinds for an unknown codec
         return False
 
 
