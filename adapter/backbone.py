@@ -207,10 +207,22 @@ ROBOMETER_REQUIRED = (
 
 def upstream_config_file(path: Path) -> Path | None:
     """Robometer's ``config.yaml``: beside the weights, or one folder up (where its training run
-    writes it; ``robometer.utils.save`` looks in both places)."""
+    writes it; ``robometer.utils.save`` looks in both places). A YAML file there counts only when
+    it reads as Robometer's (a ``model`` section with its settings)."""
+    import yaml
+
     for f in (path / "config.yaml", path.parent / "config.yaml"):
-        if f.is_file():
+        if not f.is_file():
+            continue
+        try:
+            doc = yaml.safe_load(f.read_text())
+        except yaml.YAMLError:
+            doc = None
+        model = doc.get("model") if isinstance(doc, dict) else None
+        if isinstance(model, dict) and ({"base_model_id", *(k for k, *_ in ROBOMETER_REQUIRED)} & set(model)):
             return f
+        if f.parent == path and doc is None:
+            raise InputError("is not YAML (Robometer's config.yaml expected beside the weights)", source=f)
     return None
 
 
@@ -229,12 +241,7 @@ def upstream_settings(path: Path) -> tuple[dict, Path | None]:
         return {}, None
     import yaml
 
-    try:
-        doc = yaml.safe_load(f.read_text())
-    except yaml.YAMLError as exc:
-        raise InputError(f"is not YAML: {str(exc).splitlines()[0]}", source=f) from None
-    if not isinstance(doc, dict):
-        raise InputError("is not a Robometer config (not a mapping)", source=f)
+    doc = yaml.safe_load(f.read_text())  # parsed and checked by upstream_config_file
     flat: dict = {}
     for section in ("loss", "data", "model"):  # model's own values win
         if isinstance(doc.get(section), dict):

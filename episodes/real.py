@@ -325,8 +325,7 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
             if n == 0:
                 raise InputError(f"episode {ep} has no rows", source=data_path)
             keep = np.arange(n) if not frames or frames >= n else np.unique(uniform_indices(n, frames))
-            t_all = np.asarray([float(data["timestamp"][rows[i]]) for i in range(n)])
-            t_s = t_all[keep]
+            t_s = np.asarray([float(data["timestamp"][rows[i]]) for i in keep])   # from the episode's start
             q = None
             if need_joints:
                 state = np.asarray([data["observation.state"][rows[i]] for i in keep], dtype=np.float64)

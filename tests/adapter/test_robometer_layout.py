@@ -333,6 +333,16 @@ def test_rbm_variants_are_refused_by_setting(tmp_path, capsys, setting, value):
     assert info["usable"] is False and name in info["refused"]
 
 
+def test_unrelated_yaml_one_folder_up_is_ignored(tmp_path):
+    from adapter.backbone import folder_kind
+
+    model, _ = build_backbone("tiny", seed=3)
+    model.save_pretrained(tmp_path / "qwen_tiny")
+    (tmp_path / "config.yaml").write_text("robot: franka\ncameras: [front]\n")
+    assert folder_kind(tmp_path / "qwen_tiny") == "qwen3-vl"
+    AnyviewMeter(AdapterConfig(backbone=str(tmp_path / "qwen_tiny"), image_size=64))
+
+
 def test_inspect_adapter_checkpoint_and_non_checkpoint(tmp_path, capsys, lerobot_folder):
     from rigtools.cli import main
 
