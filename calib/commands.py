@@ -79,8 +79,9 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
 
 def register(cli) -> None:
     """Entry point of the ``anyview.commands`` group for the calib package."""
-    from . import export
+    from . import export, show
     export.register(cli)
+    show.register(cli)
     p = cli.command("intrinsics", group="calib", group_help=GROUP_HELP, handler=cmd_intrinsics,
                     help="Calibrate a camera's intrinsics from images of a checkerboard, ChArUco board or "
                          "AprilGrid, with outlier rejection, distortion-model selection and uncertainty.",

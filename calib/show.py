@@ -1,0 +1,262 @@
+"""``anyview rig show``: a 3D picture of a calibrated rig, and the scene of a hand-eye report.
+
+The geometry and the plotting are ``rigtools.draw``; this module decides what to draw:
+
+- ``rig_scene``: a rig file's robot at the given joint positions (a joint log, the hand-eye
+  captures the rig records, or a neutral pose), every camera that has a pose (fixed ones by
+  ``T_world_cam``, mounted ones by ``mount`` + ``T_link_cam`` at each robot pose), and the board
+  of each camera's hand-eye calibration (``calibration.handeye.T_nuisance`` and ``target``).
+- ``handeye_scene``: what one hand-eye calibration saw: the robot at each used capture, the
+  camera's frustum(s) and the board.
+
+It lives in ``calib`` because the board's outline comes from the calibration target.
+"""
+
+from __future__ import annotations
+
+import argparse
+import html
+from pathlib import Path
+
+import numpy as np
+
+from rigtools.draw import (DEFAULT_DEPTH_M, CameraShape, RigScene, board_outline, chain_points, default_end_link,
+                           draw_scene, frustum_corners, pose_subset)
+from rigtools.errors import InputError
+from rigtools.io import atomic_path
+from rigtools.logs import read_joint_table
+from rigtools.rig import Rig, load_rig
+from rigtools.robot import Robot
+
+from .targets import target_from_dict
+
+MAX_POSES = 12
+# Franka's "ready" configuration (franka_ros, libfranka examples): the arm upright, hand down.
+PANDA_READY_Q = (0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398)
+IMAGE_NAME = "rig.png"
+
+
+def neutral_q(robot: Robot, end_link: str) -> np.ndarray:
+    """(n,) a pose to draw when none is given: the Panda's ready pose, else zero clipped to the
+    joint limits."""
+    names = robot.joint_names(end_link)
+    if names == [f"panda_joint{i}" for i in range(1, 8)]:
+        return np.array(PANDA_READY_Q)
+    lim = robot.joint_limits(end_link)
+    return np.clip(np.zeros(len(names)), lim[:, 0], lim[:, 1]) if len(names) else np.zeros(0)
+
+
+def _columns(robot: Robot, q: np.ndarray, *, end_link: str, link: str) -> np.ndarray | None:
+    """The columns of ``q`` (joints of ``end_link``) that ``link`` needs, or None when ``link``
+    is moved by a joint outside that chain."""
+    names = robot.joint_names(end_link)
+    need = robot.joint_names(link)
+    if not set(need) <= set(names):
+        return None
+    return q[..., [names.index(n) for n in need]]
+
+
+def _board_extent(calibration: dict) -> tuple[float, float, float, float] | None:
+    target = calibration.get("target")
+    if not isinstance(target, dict):
+        return None
+    try:
+        return target_from_dict(target).extent()
+    except InputError:
+        return None
+
+
+def rig_scene(rig: Rig, *, q: np.ndarray | None = None, end_link: str | None = None,
+              depth_m: float = DEFAULT_DEPTH_M, title: str = "rig", notes: tuple[str, ...] = ()) -> RigScene:
+    """The scene of a rig file with its robot at joint positions ``q``.
+
+    Args:
+        rig: the rig.
+        q: (P, n) joint positions for ``robot.joint_names(end_link)``; None draws ``neutral_q``.
+        end_link: last link of the drawn chain (default: the robot's deepest link).
+        depth_m: frustum depth.
+        title: figure title.
+        notes: lines for the figure (what the poses are).
+
+    Returns:
+        The scene; cameras without a pose, or mounted on a link the chain does not reach, are
+        listed in ``notes`` instead of drawn.
+    """
+    robot = rig.robot()
+    end_link = end_link or default_end_link(robot)
+    q = neutral_q(robot, end_link)[None] if q is None else np.atleast_2d(np.asarray(q, dtype=np.float64))
+    notes = list(notes)
+    cameras, boards = [], []
+    for name, rc in rig.cameras.items():
+        if not rc.has_pose:
+            notes.append(f"camera {name}: intrinsics only, no pose yet (not drawn)")
+            continue
+        if rc.is_mounted:
+            qm = _columns(robot, q, end_link=end_link, link=rc.mount)
+            if qm is None:
+                notes.append(f"camera {name}: mount {rc.mount} is not on the drawn chain to {end_link} (not drawn)")
+                continue
+            T_world_cam = rig.T_world_cam(name, qm)
+        else:
+            T_world_cam = rig.T_world_cam(name)[None]
+        cameras.append(CameraShape(name, frustum_corners(rc.camera, T_world_cam, depth_m=depth_m), rc.is_mounted))
+        he = rc.calibration.get("handeye") if isinstance(rc.calibration, dict) else None
+        if not isinstance(he, dict) or not isinstance(he.get("T_nuisance"), dict):
+            continue
+        extent = _board_extent(he)
+        try:
+            N = np.array(he["T_nuisance"]["matrix"], dtype=np.float64).reshape(4, 4)
+        except (KeyError, TypeError, ValueError):
+            continue
+        if extent is None:
+            continue
+        if he["T_nuisance"].get("name") == "T_world_board":
+            boards.append(board_outline(extent, N)[None])
+        elif he.get("link") in robot.links:
+            ql = _columns(robot, q, end_link=end_link, link=he["link"])
+            if ql is not None:
+                boards.append(board_outline(extent, robot.fk(ql, he["link"]) @ N))
+    return RigScene(chains=chain_points(robot, q, end_link=end_link), cameras=tuple(cameras),
+                    boards=np.concatenate(boards) if boards else None, title=title, notes=tuple(notes))
+
+
+def handeye_scene(*, mode: str, camera, camera_name: str, T: np.ndarray, T_nuisance: np.ndarray,
+                  T_world_link: np.ndarray, extent: tuple[float, float, float, float] | None = None,
+                  robot: Robot | None = None, q: np.ndarray | None = None, link: str | None = None,
+                  max_poses: int = MAX_POSES, depth_m: float = DEFAULT_DEPTH_M) -> RigScene:
+    """What a hand-eye calibration saw: the robot at each capture, the camera and the board.
+
+    Args:
+        mode: ``eye-in-hand`` (T = ``T_link_cam``, T_nuisance = ``T_world_board``) or
+            ``eye-to-hand`` (T = ``T_world_cam``, T_nuisance = ``T_link_board``).
+        camera: the camera's intrinsics (``rigtools.camera.Camera``).
+        camera_name: its name.
+        T, T_nuisance: (4, 4) the calibration and its nuisance pose.
+        T_world_link: (N, 4, 4) the link's pose at each used capture.
+        extent: the board's printed area in its own frame (``Target.extent()``); None: no board.
+        robot, q, link: the robot, its (N, n) joint positions for ``robot.joint_names(link)`` and
+            the link; with them the arm is drawn as a chain, without them the link poses as axes
+            (a session logged as poses).
+        max_poses: at most this many captures are drawn (evenly spread).
+        depth_m: frustum depth.
+    """
+    T_world_link = np.asarray(T_world_link, dtype=np.float64).reshape(-1, 4, 4)
+    idx = pose_subset(len(T_world_link), max_poses)
+    L = T_world_link[idx]
+    notes = [f"{mode}, {len(T_world_link)} captures" + (f" ({len(idx)} drawn)" if len(idx) < len(T_world_link) else "")]
+    if mode == "eye-in-hand":
+        shape = CameraShape(camera_name, frustum_corners(camera, L @ T, depth_m=depth_m), mounted=True)
+        boards = None if extent is None else board_outline(extent, T_nuisance)[None]
+    else:
+        shape = CameraShape(camera_name, frustum_corners(camera, np.asarray(T)[None], depth_m=depth_m))
+        boards = None if extent is None else board_outline(extent, L @ T_nuisance)
+    chains = frames = None
+    if robot is not None and q is not None and link is not None:
+        chains = chain_points(robot, np.asarray(q, dtype=np.float64).reshape(len(T_world_link), -1)[idx],
+                              end_link=link)
+    else:
+        frames = L
+        notes.append("no joint angles: the link's logged poses are drawn as axes")
+    return RigScene(chains=chains, link_frames=frames, cameras=(shape,), boards=boards,
+                    title=f"hand-eye calibration of {camera_name}", notes=tuple(notes))
+
+
+# ---- the command -----------------------------------------------------------------------------
+
+def _captures_q(rig: Rig, robot: Robot, end_link: str) -> tuple[np.ndarray | None, str | None]:
+    """Joint positions of the hand-eye captures a rig records (first camera that has them)."""
+    names = robot.joint_names(end_link)
+    for name, rc in rig.cameras.items():
+        he = rc.calibration.get("handeye") if isinstance(rc.calibration, dict) else None
+        if not isinstance(he, dict) or not isinstance(he.get("captures"), str) or not Path(he["captures"]).is_file():
+            continue
+        try:
+            table = read_joint_table(he["captures"], joint_names=names, time_column=None, text_columns=("image",))
+        except InputError:
+            continue
+        used = set(he.get("captures_used") or table.text["image"])
+        keep = [k for k, img in enumerate(table.text["image"]) if img in used]
+        if keep:
+            return table.q[keep], f"the {len(keep)} hand-eye captures of camera {name}"
+    return None, None
+
+
+def _page(scene_title: str, notes: list[str], rig: Rig, *, depth_m: float) -> str:
+    e = html.escape
+    rows = []
+    for name, rc in rig.cameras.items():
+        c = rc.camera
+        where = (f"mounted on {rc.mount}" if rc.is_mounted else "fixed") if rc.has_pose else "no pose yet"
+        rows.append(f"<tr><td>{e(name)}</td><td>{e(where)}</td><td>{c.width} x {c.height}</td>"
+                    f"<td>{e(c.model)}</td><td class='num'>{c.fx:.2f} / {c.fy:.2f}</td>"
+                    f"<td class='num'>{c.cx:.2f} / {c.cy:.2f}</td></tr>")
+    note_items = "".join(f"<li>{e(n)}</li>" for n in notes)
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{e(scene_title)}</title>
+<style>body{{font-family:system-ui,sans-serif;max-width:1300px;margin:2em auto;padding:0 1em;color:#222}}
+table{{border-collapse:collapse}}td,th{{border:1px solid #ccc;padding:3px 8px;text-align:left}}
+th{{background:#f3f3f3}}td.num{{text-align:right;font-family:monospace}}img{{max-width:100%}}</style></head>
+<body><h1>{e(scene_title)}</h1>
+<figure><img src="{IMAGE_NAME}" alt="rig in 3D from two views"><figcaption>The robot as a chain through its link
+origins (grey), each camera's viewing pyramid to {depth_m:g} m (OpenCV frame: x right, y down, z forward;
+the thick edge is the image's top), the boards (dark) and the world frame at the robot base (x red, y green,
+z blue), from two viewpoints.</figcaption></figure>
+<ul>{note_items}</ul>
+<h2>Cameras</h2>
+<table><tr><th>camera</th><th>pose</th><th>size (px)</th><th>model</th><th>fx / fy (px)</th><th>cx / cy (px)</th></tr>
+{''.join(rows)}</table>
+</body></html>
+"""
+
+
+def cmd_show(args: argparse.Namespace) -> int:
+    rig = load_rig(args.rig)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise InputError("exists and is not a folder; give a folder for the picture", source=out)
+    if args.max_poses < 1:
+        raise InputError(f"--max-poses must be at least 1, got {args.max_poses}")
+    if not args.depth_m > 0:
+        raise InputError(f"--depth-m must be positive, got {args.depth_m}")
+    robot = rig.robot()
+    end_link = default_end_link(robot)
+    if args.joints is not None:
+        table = read_joint_table(args.joints, joint_names=robot.joint_names(end_link),
+                                 limits=robot.joint_limits(end_link))
+        q, what = table.q, f"{len(table)} rows of {Path(args.joints).name}"
+    else:
+        q, what = _captures_q(rig, robot, end_link)
+        if q is None:
+            q, what = neutral_q(robot, end_link)[None], "a neutral pose (give --joints LOG.csv for others)"
+    idx = pose_subset(len(q), args.max_poses)
+    notes = [f"robot {robot.path.name} at {what}" + (f", {len(idx)} of them drawn" if len(idx) < len(q) else "")]
+    scene = rig_scene(rig, q=q[idx], end_link=end_link, depth_m=args.depth_m, title=f"rig {Path(args.rig).name}",
+                      notes=tuple(notes))
+    out.mkdir(parents=True, exist_ok=True)
+    draw_scene(scene, out / IMAGE_NAME)
+    with atomic_path(out / "index.html") as tmp:
+        tmp.write_text(_page(scene.title, list(scene.notes), rig, depth_m=args.depth_m), encoding="utf-8")
+    drawn = ", ".join(c.name for c in scene.cameras) or "none"
+    print(f"drew the robot at {len(idx)} pose(s) and cameras {drawn}; wrote {out / IMAGE_NAME} and "
+          f"{out / 'index.html'}")
+    for n in scene.notes[1:]:
+        print(f"note: {n}")
+    return 0
+
+
+def register(cli) -> None:
+    """Add ``anyview rig show``."""
+    from rigtools.commands import GROUP_HELP
+
+    p = cli.command("show", group="rig", group_help=GROUP_HELP, handler=cmd_show,
+                    help="Draw the robot, every camera's frustum and the calibration boards in 3D from two views "
+                         "(DIR/rig.png and DIR/index.html).",
+                    example="anyview rig show --rig rig.yaml --joints log.csv --out rig_picture/")
+    p.add_argument("--rig", required=True, help="rig file (YAML)")
+    p.add_argument("--out", required=True, help="output folder (created): rig.png and index.html")
+    p.add_argument("--joints", help="joint log CSV: the robot (and the mounted cameras) at its rows; default: "
+                                    "the hand-eye captures the rig records, else a neutral pose")
+    p.add_argument("--max-poses", type=int, default=MAX_POSES,
+                   help=f"draw at most this many poses, evenly spread (default {MAX_POSES})")
+    p.add_argument("--depth-m", type=float, default=DEFAULT_DEPTH_M,
+                   help=f"frustum depth in metres (default {DEFAULT_DEPTH_M:g})")
