@@ -144,7 +144,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
             skipped[f"line {line}: {name}"] = "image file missing"
             continue
         rows.append((k, name))
-    captures = []
+    captures, joints = [], {}
     for k, name in (rows if args.quiet else __import__("tqdm").tqdm(rows, desc="detecting", unit="image",
                                                                           leave=False)):
         img = read_gray(images / name)
@@ -156,6 +156,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
             skipped[name] = f"no target: {det.reason}"
             continue
         captures.append(Capture(name, robot.fk(table.q[k], args.link), target.object_points()[det.ids], det.uv))
+        joints[name] = table.q[k]
     if not captures:
         raise InputError(f"no capture has both an image and a detected target ({len(skipped)} skipped)",
                          source=args.captures)
@@ -192,7 +193,10 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     new_rig = rig.with_camera(cam)
     report_dir = Path(args.report) if args.report else out.parent / f"{out.stem}_{args.camera}_handeye_report"
     report_dir.mkdir(parents=True, exist_ok=True)
-    page = write_handeye_report(res, report_dir, camera_name=args.camera, skipped=skipped)
+    from .show import handeye_result_scene
+    scene = handeye_result_scene(res, captures, camera_name=args.camera, extent=target.extent(), robot=robot,
+                                 joints=joints, link=args.link)
+    page = write_handeye_report(res, report_dir, camera_name=args.camera, skipped=skipped, scene=scene)
     save_rig(new_rig, out)
     key = "T_link_cam" if args.mode == "eye-in-hand" else "T_world_cam"
     t = res.T[:3, 3]

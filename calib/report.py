@@ -525,8 +525,25 @@ def _handeye_figure(result, path: Path) -> None:
     _save(fig, path)
 
 
-def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipped: dict[str, str]) -> Path:
-    """A one-page hand-eye report (``index.html`` + ``handeye.png``) in ``out_dir``."""
+def _matrix_table(T: np.ndarray) -> str:
+    """A matrix as an HTML table of right-aligned numbers."""
+    rows = "".join("<tr>" + "".join(f'<td class="num">{v:.6f}</td>' for v in row) + "</tr>" for row in np.asarray(T))
+    return f"<table>{rows}</table>"
+
+
+def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipped: dict[str, str],
+                         scene=None) -> Path:
+    """A one-page hand-eye report (``index.html``, ``handeye.png`` and, given ``scene``, ``rig.png``).
+
+    Args:
+        result: the ``HandEyeResult``.
+        out_dir: the report folder (created).
+        camera_name: the camera's name.
+        skipped: capture -> why it was not used.
+        scene: a ``rigtools.draw.RigScene`` of the session (``calib.show.handeye_result_scene``):
+            the robot at the captures, the camera's frustums and the board, drawn in 3D from two
+            views as ``rig.png``; None leaves the picture out.
+    """
     if "matplotlib.pyplot" not in sys.modules:
         matplotlib.use("Agg")
     out = Path(out_dir)
@@ -534,13 +551,25 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
         raise InputError("is not a folder; give a folder for the report", source=out)
     out.mkdir(parents=True, exist_ok=True)
     _handeye_figure(result, out / "handeye.png")
+    rig_figure = ""
+    if scene is not None:
+        from rigtools.draw import draw_scene
+        draw_scene(scene, out / "rig.png")
+        what = ("the camera's viewing pyramid at each capture (mounted on the link) and the fixed board"
+                if result.mode == "eye-in-hand" else "the fixed camera's viewing pyramid and the board the link carried "
+                "at each capture")
+        rig_figure = ('<h2>The calibrated rig</h2><figure><img src="rig.png" alt="rig in 3D"><figcaption>The robot '
+                      f"at the captures (grey chain through the link origins), {_e(what)}, from two viewpoints; "
+                      "the thick pyramid edge is the image's top (OpenCV frame: x right, y down, z forward). A "
+                      "camera looking away from the board or a board off in space means a wrong mode, link or "
+                      "convention.</figcaption></figure>")
     key = "T_link_cam" if result.mode == "eye-in-hand" else "T_world_cam"
     std = result.std_deg_mm
     forms = [[n, _fmt_px(v["rms_px"]) if "rms_px" in v else v.get("rejected", "")] for n, v in result.closed_forms.items()]
     body = [f"<h1>Hand-eye calibration: {_e(camera_name)}</h1>",
             f"<p>{_e(result.mode)}; best closed form <b>{_e(result.method)}</b>, then gtsam; rms "
             f"{result.rms_px:.3f} px over {len(result.captures_used)} captures.</p>",
-            f"<h2>{_e(key)}</h2><pre>{_e(np.array2string(result.T, precision=6, suppress_small=True))}</pre>",
+            f"<h2>{_e(key)}</h2>", _matrix_table(result.T),
             _table(["axis", "std"], [[k, f"{v:.4f}"] for k, v in std.items()], num_cols=(1,)),
             "<h2>Warnings</h2>" + (_table(["warning"], [[w] for w in result.warnings]) if result.warnings
                                    else '<p class="none">none</p>'),
@@ -551,7 +580,8 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
             "<h2>Captures skipped</h2>", _table(["row", "reason"], [[k, v] for k, v in sorted(skipped.items())]),
             '<figure><img src="handeye.png" alt="residuals"><figcaption>Left: reprojection rms of each capture '
             "after the joint refinement; a capture far above the line was paired with the wrong joint row or "
-            "badly detected. Right: what each OpenCV closed form leaves, before refinement.</figcaption></figure>"]
+            "badly detected. Right: what each OpenCV closed form leaves, before refinement.</figcaption></figure>",
+            rig_figure]
     page = out / "index.html"
     text = (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>Hand-eye: {_e(camera_name)}</title>"
             f"<style>{CSS}</style></head><body>" + "\n".join(body) + "</body></html>")

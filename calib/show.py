@@ -123,7 +123,7 @@ def rig_scene(rig: Rig, *, q: np.ndarray | None = None, end_link: str | None = N
 def handeye_scene(*, mode: str, camera, camera_name: str, T: np.ndarray, T_nuisance: np.ndarray,
                   T_world_link: np.ndarray, extent: tuple[float, float, float, float] | None = None,
                   robot: Robot | None = None, q: np.ndarray | None = None, link: str | None = None,
-                  max_poses: int = MAX_POSES, depth_m: float = DEFAULT_DEPTH_M) -> RigScene:
+                  max_poses: int = MAX_POSES, depth_m: float | None = None) -> RigScene:
     """What a hand-eye calibration saw: the robot at each capture, the camera and the board.
 
     Args:
@@ -138,11 +138,22 @@ def handeye_scene(*, mode: str, camera, camera_name: str, T: np.ndarray, T_nuisa
             the link; with them the arm is drawn as a chain, without them the link poses as axes
             (a session logged as poses).
         max_poses: at most this many captures are drawn (evenly spread).
-        depth_m: frustum depth.
+        depth_m: frustum depth; None: the median distance of the board's centre along the optical
+            axis, so that each pyramid reaches the board it saw (``DEFAULT_DEPTH_M`` without a board).
     """
     T_world_link = np.asarray(T_world_link, dtype=np.float64).reshape(-1, 4, 4)
     idx = pose_subset(len(T_world_link), max_poses)
     L = T_world_link[idx]
+    if depth_m is None:
+        depth_m = DEFAULT_DEPTH_M
+        if extent is not None:
+            T_world_cam = L @ T if mode == "eye-in-hand" else np.broadcast_to(T, L.shape)
+            T_world_board = T_nuisance if mode == "eye-in-hand" else L @ T_nuisance
+            x0, x1, y0, y1 = extent
+            centre = T_world_board[..., :3, :] @ np.array([(x0 + x1) / 2, (y0 + y1) / 2, 0.0, 1.0])
+            z = np.einsum("bi,bi->b", centre - T_world_cam[:, :3, 3], T_world_cam[:, :3, 2])
+            if np.any(z > 0):
+                depth_m = float(np.median(z[z > 0]))
     notes = [f"{mode}, {len(T_world_link)} captures" + (f" ({len(idx)} drawn)" if len(idx) < len(T_world_link) else "")]
     if mode == "eye-in-hand":
         shape = CameraShape(camera_name, frustum_corners(camera, L @ T, depth_m=depth_m), mounted=True)
@@ -159,6 +170,27 @@ def handeye_scene(*, mode: str, camera, camera_name: str, T: np.ndarray, T_nuisa
         notes.append("no joint angles: the link's logged poses are drawn as axes")
     return RigScene(chains=chains, link_frames=frames, cameras=(shape,), boards=boards,
                     title=f"hand-eye calibration of {camera_name}", notes=tuple(notes))
+
+
+def handeye_result_scene(result, captures, *, camera_name: str, extent=None, robot: Robot | None = None,
+                         joints: dict[str, np.ndarray] | None = None, link: str | None = None) -> RigScene:
+    """``handeye_scene`` of a ``calib.handeye.HandEyeResult`` and the captures it was solved from.
+
+    Args:
+        result: the calibration (its ``mode``, ``T``, ``T_nuisance``, ``camera``, ``captures_used``).
+        captures: the ``calib.handeye.Capture`` list given to ``calibrate_handeye``.
+        camera_name: the camera's name.
+        extent: the board's ``Target.extent()``, or None.
+        robot, joints, link: the robot, each capture's joint positions by capture name and the
+            link; without them the logged link poses are drawn instead of the arm.
+    """
+    used = [c for c in captures if c.name in set(result.captures_used)] or list(captures)
+    q = None
+    if robot is not None and joints is not None and link is not None and all(c.name in joints for c in used):
+        q = np.stack([np.asarray(joints[c.name], dtype=np.float64) for c in used])
+    return handeye_scene(mode=result.mode, camera=result.camera, camera_name=camera_name, T=result.T,
+                         T_nuisance=result.T_nuisance, T_world_link=np.stack([c.T_world_link for c in used]),
+                         extent=extent, robot=robot if q is not None else None, q=q, link=link)
 
 
 # ---- the command -----------------------------------------------------------------------------
