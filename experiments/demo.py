@@ -298,14 +298,14 @@ def write_report(out: Path, report: dict, metrics: dict) -> None:
         he_rows.append(f"<tr><td>{e(name)}</td><td>{c['rotation_error_deg']:.3f} deg</td>"
                        f"<td>{c['translation_error_mm']:.2f} mm</td>"
                        f"<td><a href='{e(links.get(name + ' hand-eye', ''))}'>residuals</a></td></tr>")
-    table = results_table(list(metrics.items()), fmt="md")
+    table = results_table(list(metrics.items()), fmt="html")
     cmp = st["eval"]["p1_vs_r1_late"]["overall"]
     figures = "".join(f"<figure><img src='eval/{p.name}' width='720'><figcaption>{e(p.stem)}</figcaption></figure>"
                       for p in sorted((out / "eval").glob("*.png")))
     calib_figs = ""
     for key, rel in links.items():
         folder = Path(rel).parent
-        for fig in ("residuals.png", "handeye.png"):
+        for fig in ("residuals.png", "handeye.png", "rig.png"):
             if (out / folder / fig).is_file():
                 calib_figs += (f"<figure><img src='{e(str(folder / fig))}' width='460'>"
                                f"<figcaption>{e(key)}: {e(fig[:-4])}</figcaption></figure>")
@@ -324,7 +324,7 @@ Total {report['total_seconds']:.0f} s.</p>
 <h2>3. Wrist poses</h2><p>{st['wrist_poses']['poses']} TUM poses in <code>wrist.tum</code>.</p>
 <h2>4. Data</h2><p>PickCube episodes per split: {e(json.dumps(st['data']['episodes']))}</p>
 <h2>5-6. Progress prediction on the test split (MAE / tau_a per camera)</h2>
-<pre>{e(table)}</pre>
+{table}
 <p>P1 minus R1 late fusion, paired trajectory bootstrap 95 %: MAE {cmp['mae']['diff']:+.4f}
 [{cmp['mae']['low']:+.4f}, {cmp['mae']['high']:+.4f}], tau_a {cmp['tau_a']['diff']:+.4f}
 [{cmp['tau_a']['low']:+.4f}, {cmp['tau_a']['high']:+.4f}] over {cmp['mae']['n_episodes']} test episodes.

@@ -9,6 +9,7 @@ sigma_view is the spread, over the cameras of one episode, of predictions for th
 from __future__ import annotations
 
 import csv
+import html
 import io
 import json
 from dataclasses import dataclass
@@ -164,8 +165,12 @@ def _num(v, digits: int = 4) -> str:
 GROUP_ORDER = ("seen-azimuth", "edge-azimuth", "far-azimuth", "changed-fov")
 
 
-def results_table(rows: Sequence[tuple[str, dict]], *, fmt: Literal["md", "csv"] = "md") -> str:
-    """A table shaped like the paper's Table I: one row per method, MAE / tau_a per camera group."""
+def results_table(rows: Sequence[tuple[str, dict]], *, fmt: Literal["md", "csv", "html"] = "md") -> str:
+    """A table shaped like the paper's Table I: one row per method, MAE / tau_a per camera group.
+
+    ``md`` and ``html`` show ``MAE / tau_a`` per cell (``-`` where a method has no such camera);
+    ``csv`` has one column per number (empty where missing).
+    """
     groups = [g for g in GROUP_ORDER if any(g in m["groups"] for _, m in rows)]
     groups += sorted({g for _, m in rows for g in m["groups"]} - set(groups))
     if fmt == "csv":
@@ -176,9 +181,8 @@ def results_table(rows: Sequence[tuple[str, dict]], *, fmt: Literal["md", "csv"]
             w.writerow([name] + [_num(m["groups"].get(g, {}).get(k)) for g in groups
                                  for k in ("mae", "tau_a")] + [_num(m.get(k)) for k in ("mae", "tau_a", "sigma_view")])
         return buf.getvalue()
-    head = "| method | " + " | ".join(groups) + " | all | sigma_view |"
-    sep = "|---" * (len(groups) + 3) + "|"
-    lines = [head, sep]
+    header = ["method"] + groups + ["all", "sigma_view"]
+    body = []
     for name, m in rows:
         cells = []
         for g in groups:
@@ -186,7 +190,15 @@ def results_table(rows: Sequence[tuple[str, dict]], *, fmt: Literal["md", "csv"]
             cells.append("-" if s is None or s.get("mae") is None else f"{s['mae']:.4f} / {_num(s['tau_a'], 3)}")
         sv = m.get("sigma_view")
         sv = "-" if sv is None or not np.isfinite(sv) else f"{sv:.4f}"
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {_num(m.get('mae'))} / {_num(m.get('tau_a'), 3)} | {sv} |")
+        body.append([name] + cells + [f"{_num(m.get('mae'))} / {_num(m.get('tau_a'), 3)}", sv])
+    if fmt == "html":
+        e = html.escape
+        lines = ["<table>", "<tr>" + "".join(f"<th>{e(h)}</th>" for h in header) + "</tr>"]
+        lines += ["<tr>" + f"<td>{e(r[0])}</td>" + "".join(f"<td class='num'>{e(c)}</td>" for c in r[1:]) + "</tr>"
+                  for r in body]
+        return "\n".join(lines + ["</table>"]) + "\n"
+    lines = ["| " + " | ".join(header) + " |", "|---" * len(header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in body]
     return "\n".join(lines) + "\n"
 
 

@@ -44,6 +44,8 @@ def test_report_html_figures_exist(demo):
     page = (demo / "report.html").read_text()
     srcs = re.findall(r"<img src='([^']+)'", page)
     assert any("residuals.png" in s for s in srcs) and any("handeye.png" in s for s in srcs)
+    assert sum(s.endswith("_handeye_report/rig.png") for s in srcs) == 2    # the rig in 3D, per hand-eye session
+    assert "<pre>" not in page and page.count("<table>") >= 4              # results are HTML tables
     assert "sweep/sweep.png" in srcs and any(s.startswith("eval/") for s in srcs)
     for s in srcs:
         assert (demo / s).is_file(), s

@@ -118,6 +118,39 @@ def test_results_table_markdown():
     assert len(lines) == 4
 
 
+def test_results_table_html_is_a_table_with_the_markdown_cells():
+    import re
+    from html.parser import HTMLParser
+
+    class Cells(HTMLParser):
+        def __init__(self):
+            super().__init__()
+            self.rows, self.open = [], None
+
+        def handle_starttag(self, tag, attrs):
+            if tag == "tr":
+                self.rows.append([])
+            elif tag in ("td", "th"):
+                self.open = ""
+
+        def handle_endtag(self, tag):
+            if tag in ("td", "th"):
+                self.rows[-1].append(self.open)
+                self.open = None
+
+        def handle_data(self, data):
+            if self.open is not None:
+                self.open += data
+
+    page = results_table(ROWS + [("<b>&", ROWS[1][1])], fmt="html")
+    assert page.startswith("<table>") and "&lt;b&gt;&amp;" in page
+    parser = Cells()
+    parser.feed(page)
+    md = [[c.strip() for c in line.strip("|").split("|")] for line in results_table(ROWS, fmt="md").splitlines()]
+    assert parser.rows[:3] == [md[0]] + md[2:]
+    assert parser.rows[3][0] == "<b>&" and not re.search(r"\|", page)
+
+
 def test_results_table_only_groups_present():
     head = results_table([ROWS[1]], fmt="md").splitlines()[0]
     assert head == "| method | seen-azimuth | all | sigma_view |"
