@@ -67,7 +67,8 @@ def _board_extent(calibration: dict) -> tuple[float, float, float, float] | None
 
 
 def rig_scene(rig: Rig, *, q: np.ndarray | None = None, end_link: str | None = None,
-              depth_m: float = DEFAULT_DEPTH_M, title: str = "rig", notes: tuple[str, ...] = ()) -> RigScene:
+              depth_m: float = DEFAULT_DEPTH_M, title: str = "rig", notes: tuple[str, ...] = (),
+              carried_board_of: str | None = None) -> RigScene:
     """The scene of a rig file with its robot at joint positions ``q``.
 
     Args:
@@ -77,6 +78,9 @@ def rig_scene(rig: Rig, *, q: np.ndarray | None = None, end_link: str | None = N
         depth_m: frustum depth.
         title: figure title.
         notes: lines for the figure (what the poses are).
+        carried_board_of: the camera whose eye-to-hand board (carried by a link) is drawn at the
+            poses ``q``: only meaningful when ``q`` are that session's captures, so by default no
+            carried board is drawn (boards fixed in the world always are).
 
     Returns:
         The scene; cameras without a pose, or mounted on a link the chain does not reach, are
@@ -114,8 +118,11 @@ def rig_scene(rig: Rig, *, q: np.ndarray | None = None, end_link: str | None = N
             boards.append(board_outline(extent, N)[None])
         elif he.get("link") in robot.links:
             ql = _columns(robot, q, end_link=end_link, link=he["link"])
-            if ql is not None:
+            if ql is not None and name == carried_board_of:
                 boards.append(board_outline(extent, robot.fk(ql, he["link"]) @ N))
+            elif ql is not None:
+                notes.append(f"camera {name}: its calibration board rode on {he['link']} (drawn only at that "
+                             "session's captures)")
     return RigScene(chains=chain_points(robot, q, end_link=end_link), cameras=tuple(cameras),
                     boards=np.concatenate(boards) if boards else None, title=title, notes=tuple(notes))
 
@@ -195,8 +202,9 @@ def handeye_result_scene(result, captures, *, camera_name: str, extent=None, rob
 
 # ---- the command -----------------------------------------------------------------------------
 
-def _captures_q(rig: Rig, robot: Robot, end_link: str) -> tuple[np.ndarray | None, str | None]:
-    """Joint positions of the hand-eye captures a rig records (first camera that has them)."""
+def _captures_q(rig: Rig, robot: Robot, end_link: str) -> tuple[np.ndarray | None, str | None, str | None]:
+    """Joint positions of the hand-eye captures a rig records (first camera that has them), what
+    they are, and that camera's name."""
     names = robot.joint_names(end_link)
     for name, rc in rig.cameras.items():
         he = rc.calibration.get("handeye") if isinstance(rc.calibration, dict) else None
@@ -209,8 +217,8 @@ def _captures_q(rig: Rig, robot: Robot, end_link: str) -> tuple[np.ndarray | Non
         used = set(he.get("captures_used") or table.text["image"])
         keep = [k for k, img in enumerate(table.text["image"]) if img in used]
         if keep:
-            return table.q[keep], f"the {len(keep)} hand-eye captures of camera {name}"
-    return None, None
+            return table.q[keep], f"the {len(keep)} hand-eye captures of camera {name}", name
+    return None, None, None
 
 
 def _page(scene_title: str, notes: list[str], rig: Rig, *, depth_m: float) -> str:
@@ -255,15 +263,15 @@ def cmd_show(args: argparse.Namespace) -> int:
     if args.joints is not None:
         table = read_joint_table(args.joints, joint_names=robot.joint_names(end_link),
                                  limits=robot.joint_limits(end_link))
-        q, what = table.q, f"{len(table)} rows of {Path(args.joints).name}"
+        q, what, session = table.q, f"{len(table)} rows of {Path(args.joints).name}", None
     else:
-        q, what = _captures_q(rig, robot, end_link)
+        q, what, session = _captures_q(rig, robot, end_link)
         if q is None:
             q, what = neutral_q(robot, end_link)[None], "a neutral pose (give --joints LOG.csv for others)"
     idx = pose_subset(len(q), args.max_poses)
     notes = [f"robot {robot.path.name} at {what}" + (f", {len(idx)} of them drawn" if len(idx) < len(q) else "")]
     scene = rig_scene(rig, q=q[idx], end_link=end_link, depth_m=args.depth_m, title=f"rig {Path(args.rig).name}",
-                      notes=tuple(notes))
+                      notes=tuple(notes), carried_board_of=session)
     out.mkdir(parents=True, exist_ok=True)
     draw_scene(scene, out / IMAGE_NAME)
     with atomic_path(out / "index.html") as tmp:

@@ -109,8 +109,10 @@ def test_handeye_report_and_rig_show_draw_the_board_and_the_captures(tmp_path, c
     rc, stdout, err = run_cli(["rig", "show", "--rig", tmp_path / "he.yaml", "--out", tmp_path / "show"], capsys)
     assert rc == 0, err
     assert "hand-eye captures of camera fixed" in (tmp_path / "show" / "index.html").read_text()
-    scene = rig_scene(load_rig(tmp_path / "he.yaml"), q=session.q_logged)
+    scene = rig_scene(load_rig(tmp_path / "he.yaml"), q=session.q_logged, carried_board_of="fixed")
     assert scene.boards.shape == (10, 4, 3)
+    other = rig_scene(load_rig(tmp_path / "he.yaml"), q=session.q_logged[:2])     # e.g. a task's joint log
+    assert other.boards is None and any("rode on panda_link8" in n for n in other.notes)
     # the board the calibration found sits where the simulated one was (within a few mm)
     robot = load_robot()
     x0, _, y0, _ = GRID.extent()
