@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from rigtools.draw import (DEFAULT_DEPTH_M, CameraShape, RigScene, board_outline, chain_points, default_end_link,
-                           draw_scene, frustum_corners, pose_subset)
+                           draw_scene, frustum_corners, optical_axis_points, pose_subset)
 from rigtools.errors import InputError
 from rigtools.io import atomic_path
 from rigtools.logs import read_joint_table
@@ -31,6 +31,7 @@ from rigtools.robot import Robot
 from .targets import target_from_dict
 
 MAX_POSES = 12
+EYE_IN_HAND_PYRAMID = 0.3     # wrist pyramids drawn to this fraction of the board's distance
 # Franka's "ready" configuration (franka_ros, libfranka examples): the arm upright, hand down.
 PANDA_READY_Q = (0.0, -0.785398, 0.0, -2.356194, 0.0, 1.570796, 0.785398)
 IMAGE_NAME = "rig.png"
@@ -145,12 +146,15 @@ def handeye_scene(*, mode: str, camera, camera_name: str, T: np.ndarray, T_nuisa
             the link; with them the arm is drawn as a chain, without them the link poses as axes
             (a session logged as poses).
         max_poses: at most this many captures are drawn (evenly spread).
-        depth_m: frustum depth; None: the median distance of the board's centre along the optical
-            axis, so that each pyramid reaches the board it saw (``DEFAULT_DEPTH_M`` without a board).
+        depth_m: frustum depth; None: from the median distance z of the board's centre along the
+            optical axis: the fixed camera's pyramid (eye-to-hand) reaches the board (z); the wrist
+            camera's many pyramids (eye-in-hand) are drawn to 0.3 z, with dashed optical axes to z,
+            so they do not hide each other. ``DEFAULT_DEPTH_M`` without a board.
     """
     T_world_link = np.asarray(T_world_link, dtype=np.float64).reshape(-1, 4, 4)
     idx = pose_subset(len(T_world_link), max_poses)
     L = T_world_link[idx]
+    axis_m = None
     if depth_m is None:
         depth_m = DEFAULT_DEPTH_M
         if extent is not None:
@@ -161,9 +165,12 @@ def handeye_scene(*, mode: str, camera, camera_name: str, T: np.ndarray, T_nuisa
             z = np.einsum("bi,bi->b", centre - T_world_cam[:, :3, 3], T_world_cam[:, :3, 2])
             if np.any(z > 0):
                 depth_m = float(np.median(z[z > 0]))
+                if mode == "eye-in-hand":
+                    axis_m, depth_m = depth_m, EYE_IN_HAND_PYRAMID * depth_m
     notes = [f"{mode}, {len(T_world_link)} captures" + (f" ({len(idx)} drawn)" if len(idx) < len(T_world_link) else "")]
     if mode == "eye-in-hand":
-        shape = CameraShape(camera_name, frustum_corners(camera, L @ T, depth_m=depth_m), mounted=True)
+        ends = None if axis_m is None else optical_axis_points(L @ T, depth_m=axis_m)
+        shape = CameraShape(camera_name, frustum_corners(camera, L @ T, depth_m=depth_m), mounted=True, axis_ends=ends)
         boards = None if extent is None else board_outline(extent, T_nuisance)[None]
     else:
         shape = CameraShape(camera_name, frustum_corners(camera, np.asarray(T)[None], depth_m=depth_m))

@@ -73,6 +73,12 @@ def frustum_corners(camera: Camera, T_world_cam: np.ndarray, *, depth_m: float =
     return transform_points(T, p_cam)
 
 
+def optical_axis_points(T_world_cam: np.ndarray, *, depth_m: float) -> np.ndarray:
+    """(..., 3) the point at ``depth_m`` on each camera's optical axis (camera +z), in the world."""
+    T = np.asarray(T_world_cam, dtype=np.float64)
+    return T[..., :3, 3] + depth_m * T[..., :3, 2]
+
+
 def frustum_segments(corners: np.ndarray) -> np.ndarray:
     """(..., 8, 2, 3) line segments of pyramids from ``frustum_corners``: four edges from the apex,
     then the image border (top edge first)."""
@@ -146,11 +152,14 @@ class CameraShape:
         name: camera name.
         corners: (P, 5, 3) ``frustum_corners`` at each drawn pose (P = 1 for a fixed camera).
         mounted: the camera rides on a link (drawn at every robot pose).
+        axis_ends: (P, 3) points on each pose's optical axis up to which a thin dashed line is
+            drawn from the camera centre (e.g. the board's distance), or None.
     """
 
     name: str
     corners: np.ndarray
     mounted: bool = False
+    axis_ends: np.ndarray | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,6 +192,8 @@ class RigScene:
             parts.append(np.asarray(self.link_frames)[:, :3, 3])
         for c in self.cameras:
             parts.append(np.asarray(c.corners).reshape(-1, 3))
+            if c.axis_ends is not None:
+                parts.append(np.asarray(c.axis_ends).reshape(-1, 3))
         if self.boards is not None:
             parts.append(np.asarray(self.boards).reshape(-1, 3))
         pts = np.concatenate(parts)
@@ -238,6 +249,9 @@ def _draw(ax, scene: RigScene, axis_len: float) -> list:
         ax.add_collection3d(Line3DCollection(list(seg[:, :4].reshape(-1, 2, 3)) + list(seg[:, 5:].reshape(-1, 2, 3)),
                                              colors=colour, lw=1.0))
         ax.add_collection3d(Line3DCollection(list(seg[:, 4]), colors=colour, lw=2.6))   # the image's top edge
+        if cam.axis_ends is not None:
+            axis = np.stack([corners[:, 0], np.asarray(cam.axis_ends)], axis=1)
+            ax.add_collection3d(Line3DCollection(list(axis), colors=colour, lw=0.7, linestyles="dashed", alpha=0.7))
         ax.scatter(corners[:, 0, 0], corners[:, 0, 1], corners[:, 0, 2], color=colour, s=8)
         ax.text(*corners[0, 0], f" {cam.name}", color=colour, fontsize=8)
         kind = "mounted" if cam.mounted else "fixed"

@@ -21,11 +21,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-import numpy as np
 import yaml
 
 from calib.synthetic import (default_handeye_geometry, synthetic_handeye_session, synthetic_intrinsics_session,
                              write_handeye_session, write_session)
+from calib.render import RenderSettings
 from calib.targets import AprilGrid, target_to_dict
 from rigtools.camera import Camera
 from rigtools.rig import Rig, RigCamera, save_rig
@@ -49,7 +49,8 @@ def main() -> None:
                    [-0.05, 0.02, -0.0005, 0.0003, 0.0])
     truth = {}
     for k, (name, cam, mode) in enumerate((("wrist", wrist, "eye-in-hand"), ("fixed", fixed, "eye-to-hand"))):
-        write_session(synthetic_intrinsics_session(board, cam, args.views, seed=10 + k), out / f"{name}_intrinsics")
+        views = synthetic_intrinsics_session(board, cam, args.views, seed=10 + k, settings=RenderSettings(supersample=2))
+        write_session(views, out / f"{name}_intrinsics")
         T, _ = default_handeye_geometry(board, mode)   # T_link_cam (wrist) or T_world_cam (fixed)
         session = synthetic_handeye_session(board, cam, mode=mode, n_captures=args.captures, seed=20 + k, T=T)
         write_handeye_session(session, out / f"{name}_handeye")
@@ -61,5 +62,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    np.seterr(all="ignore")
     main()

@@ -16,6 +16,7 @@ from clitools import assert_one_line_error, run_cli
 from rigtools.draw import frustum_corners
 from rigtools.rig import Rig, RigCamera, load_rig, save_rig
 from rigtools.robot import load_robot
+from rigtools.se3 import invert, make_transform
 
 from conftest import TRUE_OPENCV
 
@@ -88,7 +89,16 @@ def test_handeye_scene_without_joints_draws_the_link_poses():
                                T_nuisance=np.eye(4), T_world_link=L, extent=None, robot=robot, q=q,
                                link="panda_link8")
     np.testing.assert_allclose(with_chain.chains[:, -1], L[:, :3, 3], atol=1e-12)
-    assert with_chain.cameras[0].mounted and with_chain.boards is None
+    assert with_chain.cameras[0].mounted and with_chain.boards is None and with_chain.cameras[0].axis_ends is None
+    # a board 0.5 m straight ahead of each camera: the dashed axes end at it, the pyramids at 0.3 of it
+    x0, x1, y0, y1 = GRID.extent()
+    T_cam_board = make_transform(np.eye(3), [-(x0 + x1) / 2, -(y0 + y1) / 2, 0.5])
+    board = handeye_scene(mode="eye-in-hand", camera=TRUE_OPENCV, camera_name="wrist", T=np.eye(4),
+                          T_nuisance=L[0] @ T_cam_board, T_world_link=L[:1], extent=GRID.extent())
+    cam = board.cameras[0]
+    np.testing.assert_allclose(cam.axis_ends[0], (L[0] @ T_cam_board)[:3, :] @ [(x0 + x1) / 2, (y0 + y1) / 2, 0, 1],
+                               atol=1e-12)
+    np.testing.assert_allclose((invert(L[0]) @ np.r_[cam.corners[0, 1], 1])[2], 0.3 * 0.5, atol=1e-12)
 
 
 def test_handeye_report_and_rig_show_draw_the_board_and_the_captures(tmp_path, capsys):

@@ -7,7 +7,8 @@ import pytest
 
 from rigtools.camera import Camera
 from rigtools.draw import (CameraShape, RigScene, board_outline, chain_links, chain_points, default_end_link,
-                           draw_scene, frustum_corners, frustum_segments, image_corner_pixels, pose_subset)
+                           draw_scene, frustum_corners, frustum_segments, image_corner_pixels, optical_axis_points,
+                           pose_subset)
 from rigtools.robot import franka_fk_dh, load_robot
 from rigtools.se3 import invert, make_transform, matrix_from_rotvec, transform_points
 
@@ -35,6 +36,12 @@ def test_frustum_corners_back_project_to_the_image_corners_at_the_depth(camera, 
     # OpenCV frame: the first corner (top-left pixel) is left (x < 0) and up (y < 0) of the axis
     assert np.all(p_cam[:, 1, 0] < 0) and np.all(p_cam[:, 1, 1] < 0)
     assert np.all(p_cam[:, 3, 0] > 0) and np.all(p_cam[:, 3, 1] > 0)
+
+
+def test_optical_axis_points_are_on_the_camera_z_axis():
+    T = _poses(3, seed=5)
+    p = transform_points(invert(T), optical_axis_points(T, depth_m=0.7)[:, None])[:, 0]
+    np.testing.assert_allclose(p, np.broadcast_to([0, 0, 0.7], p.shape), atol=1e-12)
 
 
 def test_frustum_of_a_single_pose_and_bad_depth():
