@@ -19,6 +19,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -214,48 +215,93 @@ def _equal_limits(ax, pts: np.ndarray) -> float:
     return float(half.max())
 
 
-def _draw(ax, scene: RigScene, axis_len: float) -> list:
-    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+@dataclass(frozen=True, eq=False)
+class Stroke:
+    """One styled group of primitives of a picture (what the PNG and the interactive view draw).
 
-    handles = []
-    for k, (colour, label) in enumerate((("r", "x"), ("g", "y"), ("b", "z"))):
-        e = np.zeros(3)
-        e[k] = axis_len
-        ax.plot([0, e[0]], [0, e[1]], [0, e[2]], color=colour, lw=2)
-    ax.text(0, 0, -0.4 * axis_len, "world", fontsize=7, color="0.3")
+    Attributes:
+        kind: ``lines`` (polylines), ``polygons`` (filled), ``points`` or ``label``.
+        points: ``lines``/``polygons``: (S, N, 3), S polylines of N points; ``points``: (S, 3);
+            ``label``: (1, 3), where the text starts.
+        colour: a matplotlib colour.
+        width: line width (points) or marker size.
+        alpha: opacity (fill opacity for polygons).
+        dashed: dashed lines.
+        text: the label's text.
+        legend: legend entry of this stroke ("" for none).
+    """
+
+    kind: Literal["lines", "polygons", "points", "label"]
+    points: np.ndarray
+    colour: str
+    width: float = 1.0
+    alpha: float = 1.0
+    dashed: bool = False
+    text: str = ""
+    legend: str = ""
+
+
+def scene_strokes(scene: RigScene, *, axis_len: float) -> list[Stroke]:
+    """The primitives of ``scene`` in drawing order: world axes, boards, robot, link frames, cameras.
+
+    Args:
+        scene: what to draw.
+        axis_len: length of the world axes (metres); link frames get half of it.
+    """
+    out = [Stroke("lines", np.array([[[0, 0, 0], e] for e in np.eye(3) * axis_len])[k:k + 1], c, 2.0)
+           for k, c in enumerate(("r", "g", "b"))]
+    out.append(Stroke("label", np.array([[0, 0, -0.4 * axis_len]]), "0.3", 7, text="world"))
     if scene.boards is not None and len(scene.boards):
-        poly = Poly3DCollection(list(np.asarray(scene.boards)), facecolor=(0.2, 0.2, 0.2, 0.25),
-                                edgecolor="0.2", lw=0.8)
-        ax.add_collection3d(poly)
-        handles.append(ax.plot([], [], color="0.2", lw=4, alpha=0.4, label="board")[0])
+        out.append(Stroke("polygons", np.asarray(scene.boards), "0.2", 0.8, alpha=0.25, legend="board"))
     if scene.chains is not None and len(scene.chains):
         chains = np.asarray(scene.chains)
         alpha = 0.9 if len(chains) == 1 else 0.55
-        for c in chains:
-            ax.plot(c[:, 0], c[:, 1], c[:, 2], color="0.25", lw=2.2, alpha=alpha, marker="o", ms=2.5,
-                    solid_capstyle="round")
-        handles.append(ax.plot([], [], color="0.25", lw=2.2, marker="o", ms=2.5,
-                               label=f"robot ({len(chains)} pose{'s' * (len(chains) != 1)})")[0])
+        out.append(Stroke("lines", chains, "0.25", 2.2, alpha=alpha,
+                          legend=f"robot ({len(chains)} pose{'s' * (len(chains) != 1)})"))
+        out.append(Stroke("points", chains.reshape(-1, 3), "0.25", 2.5, alpha=alpha))
     if scene.link_frames is not None and len(scene.link_frames):
         F = np.asarray(scene.link_frames)
         for k, colour in enumerate(("r", "g", "b")):
-            seg = np.stack([F[:, :3, 3], F[:, :3, 3] + 0.5 * axis_len * F[:, :3, k]], axis=1)
-            ax.add_collection3d(Line3DCollection(list(seg), colors=colour, lw=1.2))
-        handles.append(ax.plot([], [], color="0.4", lw=1.2, label=f"link poses ({len(F)})")[0])
+            out.append(Stroke("lines", np.stack([F[:, :3, 3], F[:, :3, 3] + 0.5 * axis_len * F[:, :3, k]], axis=1),
+                              colour, 1.2, legend=f"link poses ({len(F)})" if k == 0 else ""))
     for i, cam in enumerate(scene.cameras):
         colour = CAMERA_COLOURS[i % len(CAMERA_COLOURS)]
         corners = np.asarray(cam.corners)
-        seg = frustum_segments(corners)                             # (P, 8, 2, 3)
-        ax.add_collection3d(Line3DCollection(list(seg[:, :4].reshape(-1, 2, 3)) + list(seg[:, 5:].reshape(-1, 2, 3)),
-                                             colors=colour, lw=1.0))
-        ax.add_collection3d(Line3DCollection(list(seg[:, 4]), colors=colour, lw=2.6))   # the image's top edge
-        if cam.axis_ends is not None:
-            axis = np.stack([corners[:, 0], np.asarray(cam.axis_ends)], axis=1)
-            ax.add_collection3d(Line3DCollection(list(axis), colors=colour, lw=0.7, linestyles="dashed", alpha=0.7))
-        ax.scatter(corners[:, 0, 0], corners[:, 0, 1], corners[:, 0, 2], color=colour, s=8)
-        ax.text(*corners[0, 0], f" {cam.name}", color=colour, fontsize=8)
+        seg = frustum_segments(corners)                                           # (P, 8, 2, 3)
         kind = "mounted" if cam.mounted else "fixed"
-        handles.append(ax.plot([], [], color=colour, lw=1.5, label=f"camera {cam.name} ({kind})")[0])
+        out.append(Stroke("lines", np.concatenate([seg[:, :4], seg[:, 5:]], axis=1).reshape(-1, 2, 3), colour, 1.0,
+                          legend=f"camera {cam.name} ({kind})"))
+        out.append(Stroke("lines", seg[:, 4], colour, 2.6))                       # the image's top edge
+        if cam.axis_ends is not None:
+            out.append(Stroke("lines", np.stack([corners[:, 0], np.asarray(cam.axis_ends)], axis=1), colour, 0.7,
+                              alpha=0.7, dashed=True))
+        out.append(Stroke("points", corners[:, 0], colour, 3.0))
+        out.append(Stroke("label", corners[:1, 0], colour, 8, text=f" {cam.name}"))
+    return out
+
+
+def _draw(ax, scene: RigScene, axis_len: float) -> list:
+    """Draw the strokes of ``scene`` on a 3D axis; returns the legend handles."""
+    from mpl_toolkits.mplot3d.art3d import Line3DCollection, Poly3DCollection
+
+    handles = []
+    for st in scene_strokes(scene, axis_len=axis_len):
+        if st.kind == "lines":
+            ax.add_collection3d(Line3DCollection(list(st.points), colors=st.colour, lw=st.width, alpha=st.alpha,
+                                                 linestyles="dashed" if st.dashed else "solid"))
+        elif st.kind == "polygons":
+            from matplotlib.colors import to_rgba
+            ax.add_collection3d(Poly3DCollection(list(st.points), facecolor=to_rgba(st.colour, st.alpha),
+                                                 edgecolor=st.colour, lw=st.width))
+        elif st.kind == "points":
+            ax.scatter(st.points[:, 0], st.points[:, 1], st.points[:, 2], color=st.colour, s=st.width ** 2,
+                       alpha=st.alpha, depthshade=False)
+        else:
+            ax.text(*st.points[0], st.text, color=st.colour, fontsize=st.width)
+        if st.legend:
+            lw = 4 if st.kind == "polygons" else max(st.width, 1.5)
+            handles.append(ax.plot([], [], color=st.colour, lw=lw, alpha=0.5 if st.kind == "polygons" else 1.0,
+                                   label=st.legend)[0])
     ax.set_xlabel("x (m)", fontsize=8, labelpad=-2)
     ax.set_ylabel("y (m)", fontsize=8, labelpad=-2)
     ax.set_zlabel("z (m)", fontsize=8, labelpad=-2)
