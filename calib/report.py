@@ -542,7 +542,7 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
         skipped: capture -> why it was not used.
         scene: a ``rigtools.draw.RigScene`` of the session (``calib.show.handeye_result_scene``):
             the robot at the captures, the camera's frustums and the board, drawn in 3D from two
-            views as ``rig.png``; None leaves the picture out.
+            views as ``rig.png`` and as an interactive view in the page; None leaves them out.
     """
     if "matplotlib.pyplot" not in sys.modules:
         matplotlib.use("Agg")
@@ -553,7 +553,7 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
     _handeye_figure(result, out / "handeye.png")
     rig_figure = ""
     if scene is not None:
-        from rigtools.draw import draw_scene
+        from rigtools.draw import draw_scene, interactive_view_html
         draw_scene(scene, out / "rig.png")
         what = ("the camera's viewing pyramid at each capture (mounted on the link) and the fixed board"
                 if result.mode == "eye-in-hand" else "the fixed camera's viewing pyramid and the board the link carried "
@@ -562,7 +562,7 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
                       f"at the captures (grey chain through the link origins), {_e(what)}, from two viewpoints; "
                       "the thick pyramid edge is the image's top (OpenCV frame: x right, y down, z forward). A "
                       "camera looking away from the board or a board off in space means a wrong mode, link or "
-                      "convention.</figcaption></figure>")
+                      "convention.</figcaption></figure>" + interactive_view_html(scene))
     key = "T_link_cam" if result.mode == "eye-in-hand" else "T_world_cam"
     std = result.std_deg_mm
     forms = [[n, _fmt_px(v["rms_px"]) if "rms_px" in v else v.get("rejected", "")] for n, v in result.closed_forms.items()]

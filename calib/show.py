@@ -21,7 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from rigtools.draw import (DEFAULT_DEPTH_M, CameraShape, RigScene, board_outline, chain_points, default_end_link,
-                           draw_scene, frustum_corners, optical_axis_points, pose_subset)
+                           draw_scene, frustum_corners, interactive_view_html, optical_axis_points,
+                           pose_subset)
 from rigtools.errors import InputError
 from rigtools.io import atomic_path
 from rigtools.logs import read_joint_table
@@ -228,7 +229,7 @@ def _captures_q(rig: Rig, robot: Robot, end_link: str) -> tuple[np.ndarray | Non
     return None, None, None
 
 
-def _page(scene_title: str, notes: list[str], rig: Rig, *, depth_m: float) -> str:
+def _page(scene: RigScene, rig: Rig, *, depth_m: float) -> str:
     e = html.escape
     rows = []
     for name, rc in rig.cameras.items():
@@ -237,7 +238,8 @@ def _page(scene_title: str, notes: list[str], rig: Rig, *, depth_m: float) -> st
         rows.append(f"<tr><td>{e(name)}</td><td>{e(where)}</td><td>{c.width} x {c.height}</td>"
                     f"<td>{e(c.model)}</td><td class='num'>{c.fx:.2f} / {c.fy:.2f}</td>"
                     f"<td class='num'>{c.cx:.2f} / {c.cy:.2f}</td></tr>")
-    note_items = "".join(f"<li>{e(n)}</li>" for n in notes)
+    note_items = "".join(f"<li>{e(n)}</li>" for n in scene.notes)
+    scene_title = scene.title
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{e(scene_title)}</title>
 <style>body{{font-family:system-ui,sans-serif;max-width:1300px;margin:2em auto;padding:0 1em;color:#222}}
@@ -249,6 +251,8 @@ origins (grey), each camera's viewing pyramid to {depth_m:g} m (OpenCV frame: x 
 the thick edge is the image's top), the boards (dark) and the world frame at the robot base (x red, y green,
 z blue), from two viewpoints.</figcaption></figure>
 <ul>{note_items}</ul>
+<h2>Interactive view</h2>
+{interactive_view_html(scene)}
 <h2>Cameras</h2>
 <table><tr><th>camera</th><th>pose</th><th>size (px)</th><th>model</th><th>fx / fy (px)</th><th>cx / cy (px)</th></tr>
 {''.join(rows)}</table>
@@ -282,7 +286,7 @@ def cmd_show(args: argparse.Namespace) -> int:
     out.mkdir(parents=True, exist_ok=True)
     draw_scene(scene, out / IMAGE_NAME)
     with atomic_path(out / "index.html") as tmp:
-        tmp.write_text(_page(scene.title, list(scene.notes), rig, depth_m=args.depth_m), encoding="utf-8")
+        tmp.write_text(_page(scene, rig, depth_m=args.depth_m), encoding="utf-8")
     drawn = ", ".join(c.name for c in scene.cameras) or "none"
     print(f"drew the robot at {len(idx)} pose(s) and cameras {drawn}; wrote {out / IMAGE_NAME} and "
           f"{out / 'index.html'}")

@@ -339,3 +339,98 @@ def draw_scene(scene: RigScene, path: str | Path, *, views_deg=VIEWS_DEG) -> Pat
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png", dpi=DPI)
     return path
+
+
+# ---- the interactive view ---------------------------------------------------------------------
+
+def scene_json(scene: RigScene) -> dict:
+    """The strokes of ``scene`` as plain JSON data for the interactive view: colours as hex,
+    points in metres rounded to 0.1 mm, the centre and radius of everything drawn."""
+    from matplotlib.colors import to_hex
+
+    pts = scene.points()
+    lo, hi = pts.min(axis=0), pts.max(axis=0)
+    radius = max(float(np.linalg.norm(hi - lo)) / 2, 0.05)
+    strokes = [{"kind": st.kind, "points": np.round(np.asarray(st.points, dtype=float), 4).tolist(),
+                "colour": to_hex(st.colour), "width": float(st.width), "alpha": float(st.alpha),
+                "dashed": bool(st.dashed), "text": st.text, "legend": st.legend}
+               for st in scene_strokes(scene, axis_len=max(0.08, 0.12 * radius))]
+    return {"strokes": strokes, "centre": ((lo + hi) / 2).round(4).tolist(), "radius": round(radius, 4),
+            "views_deg": [list(v) for v in VIEWS_DEG]}
+
+
+# Orthographic view of the strokes on a canvas: drag to turn, wheel to zoom, buttons for the
+# PNG's viewpoints. Azimuth and elevation as matplotlib's: the viewer sits at
+# (cos az cos el, sin az cos el, sin el) from the centre, world z up on the screen.
+VIEWER_JS = r"""
+(function () {
+  const S = JSON.parse(document.getElementById("rig-data").textContent);
+  const cv = document.getElementById("rig-view"), ctx = cv.getContext("2d");
+  let az = S.views_deg[0][1] * Math.PI / 180, el = S.views_deg[0][0] * Math.PI / 180, zoom = 1;
+  function project(p) {
+    const x = p[0] - S.centre[0], y = p[1] - S.centre[1], z = p[2] - S.centre[2];
+    const ca = Math.cos(az), sa = Math.sin(az), ce = Math.cos(el), se = Math.sin(el);
+    const right = -sa * x + ca * y, toward = ca * x + sa * y, up = -se * toward + ce * z;
+    const k = zoom * Math.min(cv.width, cv.height) / (2.1 * S.radius);  // the whole scene fits
+    return [cv.width / 2 + k * right, cv.height / 2 - k * up];
+  }
+  function rgba(hex, a) {
+    const n = parseInt(hex.slice(1), 16);
+    return "rgba(" + (n >> 16) + "," + ((n >> 8) & 255) + "," + (n & 255) + "," + a + ")";
+  }
+  function path(pts, close) {
+    ctx.beginPath();
+    pts.forEach(function (p, i) { const q = project(p); if (i) ctx.lineTo(q[0], q[1]); else ctx.moveTo(q[0], q[1]); });
+    if (close) ctx.closePath();
+  }
+  function draw() {
+    ctx.clearRect(0, 0, cv.width, cv.height);
+    S.strokes.forEach(function (st) {
+      ctx.strokeStyle = rgba(st.colour, st.kind === "polygons" ? 1 : st.alpha);
+      ctx.fillStyle = rgba(st.colour, st.alpha);
+      ctx.lineWidth = st.width;
+      ctx.setLineDash(st.dashed ? [5, 4] : []);
+      if (st.kind === "lines") st.points.forEach(function (l) { path(l, false); ctx.stroke(); });
+      else if (st.kind === "polygons") st.points.forEach(function (l) { path(l, true); ctx.fill(); ctx.stroke(); });
+      else if (st.kind === "points") st.points.forEach(function (p) {
+        const q = project(p); ctx.beginPath(); ctx.arc(q[0], q[1], st.width / 2 + 0.5, 0, 2 * Math.PI); ctx.fill(); });
+      else { const q = project(st.points[0]); ctx.font = (st.width + 4) + "px sans-serif"; ctx.fillText(st.text, q[0], q[1]); }
+    });
+    document.getElementById("rig-angles").textContent =
+      "elevation " + Math.round(el * 180 / Math.PI) + " deg, azimuth " + Math.round(az * 180 / Math.PI) + " deg";
+  }
+  let drag = null;
+  cv.addEventListener("mousedown", function (e) { drag = [e.clientX, e.clientY]; });
+  window.addEventListener("mouseup", function () { drag = null; });
+  window.addEventListener("mousemove", function (e) {
+    if (!drag) return;
+    az -= (e.clientX - drag[0]) * 0.01;
+    el = Math.max(-Math.PI / 2, Math.min(Math.PI / 2, el + (e.clientY - drag[1]) * 0.01));
+    drag = [e.clientX, e.clientY];
+    draw();
+  });
+  cv.addEventListener("wheel", function (e) { e.preventDefault(); zoom *= Math.exp(-e.deltaY * 0.001); draw(); },
+                      {passive: false});
+  document.querySelectorAll("button[data-view]").forEach(function (b) {
+    b.addEventListener("click", function () {
+      const v = JSON.parse(b.dataset.view); el = v[0] * Math.PI / 180; az = v[1] * Math.PI / 180; zoom = 1; draw();
+    });
+  });
+  draw();
+})();
+"""
+
+
+def interactive_view_html(scene: RigScene, *, width_px: int = 900, height_px: int = 640) -> str:
+    """An HTML fragment that draws ``scene`` on a canvas the user can turn (drag) and zoom
+    (wheel): the data as JSON and a small script, no external file or library."""
+    import html
+    import json
+
+    data = json.dumps(scene_json(scene), separators=(",", ":")).replace("</", "<\\/")
+    buttons = " ".join(f"<button data-view='{json.dumps(list(v))}'>elevation {v[0]:g}, azimuth {v[1]:g}</button>"
+                       for v in VIEWS_DEG + ((90.0, -90.0), (0.0, -90.0)))
+    return (f"<div class='rig-viewer'><canvas id='rig-view' width='{width_px}' height='{height_px}' "
+            f"style='border:1px solid #ddd;cursor:grab'></canvas><br>{buttons} <span id='rig-angles'></span>"
+            f"<p>Drag to turn, scroll to zoom; {html.escape(scene.title)}.</p></div>\n"
+            f"<script type='application/json' id='rig-data'>{data}</script>\n<script>{VIEWER_JS}</script>")

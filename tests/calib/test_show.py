@@ -113,7 +113,7 @@ def test_handeye_report_and_rig_show_draw_the_board_and_the_captures(tmp_path, c
     report = tmp_path / "he_fixed_handeye_report"
     assert (report / "rig.png").stat().st_size > 20_000
     page = (report / "index.html").read_text()
-    assert 'src="rig.png"' in page and "<pre>" not in page
+    assert 'src="rig.png"' in page and "<pre>" not in page and "id='rig-view'" in page   # picture + interactive
     assert len(re.findall(r'<td class="num">-?\d+\.\d{6}</td>', page)) >= 16   # T_world_cam as a 4x4 table
 
     rc, stdout, err = run_cli(["rig", "show", "--rig", tmp_path / "he.yaml", "--out", tmp_path / "show"], capsys)
@@ -128,3 +128,47 @@ def test_handeye_report_and_rig_show_draw_the_board_and_the_captures(tmp_path, c
     x0, _, y0, _ = GRID.extent()
     corner_true = (robot.fk(session.q_true, "panda_link8") @ session.T_nuisance_true)[:, :3, :] @ [x0, y0, 0, 1]
     assert np.max(np.linalg.norm(scene.boards[:, 0] - corner_true, axis=1)) < 5e-3
+
+
+def test_interactive_view_draws_every_stroke_inside_the_canvas_and_turns(tmp_path, capsys):
+    """The page's script, run by node on a recording canvas: every polyline drawn, inside the
+    canvas, projected as an orthographic camera at the first view's azimuth and elevation would
+    (right-handed: not mirrored), and a drag turns the view."""
+    import json
+    import shutil
+    import subprocess
+
+    from rigtools.draw import VIEWS_DEG
+
+    node = shutil.which("node")
+    if node is None:
+        pytest.skip("node (a JavaScript runtime) is not installed: the viewer script cannot be run here")
+    out = tmp_path / "show"
+    rc, _, err = run_cli(["rig", "show", "--rig", EXAMPLE_RIG, "--joints", EXAMPLE_LOG, "--out", out], capsys)
+    assert rc == 0, err
+    page = (out / "index.html").read_text()
+    proc = subprocess.run([node, str(Path(__file__).with_name("rig_view_harness.js")), str(out / "index.html")],
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    result = json.loads(proc.stdout)
+    first, turned = result["frames"][0], result["frames"][-1]
+    data = json.loads(re.search(r"<script type='application/json' id='rig-data'>(.*?)</script>", page, re.S)[1])
+    n_paths = sum(len(st["points"]) for st in data["strokes"] if st["kind"] in ("lines", "polygons"))
+    assert sum(op[0] == "stroke" for op in first) == n_paths
+    xy = np.array([op[1:3] for op in first if op[0] in ("M", "L")])
+    assert np.all(np.isfinite(xy)) and np.all((xy >= 0) & (xy <= [900, 640]))
+    # the robot's first chain, projected here with an explicit right-handed view frame
+    el, az = np.radians(VIEWS_DEG[0])
+    v = np.array([np.cos(az) * np.cos(el), np.sin(az) * np.cos(el), np.sin(el)])   # towards the viewer
+    right = np.cross([0, 0, 1.0], v)
+    right /= np.linalg.norm(right)
+    up = np.cross(v, right)
+    chain = np.array(next(st for st in data["strokes"] if st["legend"].startswith("robot"))["points"][0])
+    k = min(900, 640) / (2.1 * data["radius"])
+    p = chain - data["centre"]
+    expected = np.stack([450 + k * p @ right, 320 - k * p @ up], axis=1)
+    starts = [i for i, op in enumerate(first) if op[0] == "M"]
+    chain_ops = [op for op in first[starts[3]:] if op[0] in ("M", "L")][:len(chain)]  # after the 3 world axes
+    np.testing.assert_allclose(np.array([op[1:3] for op in chain_ops]), expected, atol=1e-6)
+    assert result["angles"][0] == f"elevation {VIEWS_DEG[0][0]:g} deg, azimuth {VIEWS_DEG[0][1]:g} deg"
+    assert result["angles"][1] != result["angles"][0] and turned != first
