@@ -86,10 +86,13 @@ def rig_scene(rig: Rig, *, q: np.ndarray | None = None, end_link: str | None = N
 
     Returns:
         The scene; cameras without a pose, or mounted on a link the chain does not reach, are
-        listed in ``notes`` instead of drawn.
+        listed in ``notes`` instead of drawn. Without ``q``, a rig that names no robot, mounts
+        no camera and records no hand-eye session is drawn without a robot.
     """
     robot = rig.robot()
     end_link = end_link or default_end_link(robot)
+    no_robot = q is None and rig.urdf is None and not any(
+        rc.is_mounted or (isinstance(rc.calibration, dict) and "handeye" in rc.calibration) for rc in rig.cameras.values())
     q = neutral_q(robot, end_link)[None] if q is None else np.atleast_2d(np.asarray(q, dtype=np.float64))
     notes = list(notes)
     cameras, boards = [], []
@@ -125,7 +128,12 @@ def rig_scene(rig: Rig, *, q: np.ndarray | None = None, end_link: str | None = N
             elif ql is not None:
                 notes.append(f"camera {name}: its calibration board rode on {he['link']} (drawn only at that "
                              "session's captures)")
-    return RigScene(chains=chain_points(robot, q, end_link=end_link), cameras=tuple(cameras),
+    if no_robot:
+        notes.append("no robot: the rig file names none, mounts no camera and records no hand-eye session")
+        chains = None
+    else:
+        chains = chain_points(robot, q, end_link=end_link)
+    return RigScene(chains=chains, cameras=tuple(cameras),
                     boards=np.concatenate(boards) if boards else None, title=title, notes=tuple(notes))
 
 

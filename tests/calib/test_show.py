@@ -70,6 +70,8 @@ def test_rig_scene_places_mounted_cameras_through_fk_and_lists_what_it_leaves_ou
     np.testing.assert_allclose(scene.chains[:, -1], robot.fk(q, "panda_hand_tcp")[:, :3, 3], atol=1e-12)
     assert scene.boards is None
     assert rig_scene(rig).chains.shape[0] == 1                              # the neutral pose
+    fixed_only = Rig({"fixed": rig.cameras["fixed"]})                       # no robot named, nothing mounted
+    assert rig_scene(fixed_only).chains is None and len(rig_scene(fixed_only).cameras) == 1
     np.testing.assert_allclose(neutral_q(robot, "panda_hand_tcp")[3], -2.356194)
 
 
@@ -119,6 +121,7 @@ def test_handeye_report_and_rig_show_draw_the_board_and_the_captures(tmp_path, c
     rc, stdout, err = run_cli(["rig", "show", "--rig", tmp_path / "he.yaml", "--out", tmp_path / "show"], capsys)
     assert rc == 0, err
     assert "hand-eye captures of camera fixed" in (tmp_path / "show" / "index.html").read_text()
+    assert re.search(r"robot \(\d+ poses\)", (tmp_path / "show" / "index.html").read_text())   # the robot is drawn
     scene = rig_scene(load_rig(tmp_path / "he.yaml"), q=session.q_logged, carried_board_of="fixed")
     assert scene.boards.shape == (10, 4, 3)
     other = rig_scene(load_rig(tmp_path / "he.yaml"), q=session.q_logged[:2])     # e.g. a task's joint log
