@@ -18,12 +18,14 @@ from rigtools.rig import Rig, RigCamera, load_rig, save_rig
 from rigtools.robot import load_robot
 from rigtools.se3 import invert, make_transform
 
-from conftest import TRUE_OPENCV
+from rigtools.camera import Camera
 
 REPO = Path(__file__).resolve().parents[2]
 EXAMPLE_RIG = REPO / "examples" / "franka_rig.yaml"
 EXAMPLE_LOG = REPO / "examples" / "joint_log.csv"
 GRID = AprilGrid(6, 6, 0.04, 0.3)
+TRUE_OPENCV = Camera(640, 480, "opencv", [[600.0, 0, 320.5], [0, 602.0, 239.5], [0, 0, 1]],
+                     [-0.1, 0.05, 0.001, -0.0005, 0.0])
 
 
 def test_rig_show_draws_the_example_rig_at_the_joint_log(tmp_path, capsys):
