@@ -2,19 +2,22 @@
 
 Pipeline (``calibrate_intrinsics``):
 
-1. OpenCV initialisation (``cv2.calibrateCamera``, k1 k2 only) for focal lengths, principal
-   point and board poses.
-2. A joint Levenberg-Marquardt refinement (scipy ``least_squares``, sparse Jacobian) of the
-   intrinsics and every board pose through the project's own camera models, so pinhole, opencv
-   and fisheye share one path and one covariance.
+1. OpenCV initialisation (``cv2.initCameraMatrix2D`` and one planar PnP per view, then k1 k2)
+   for focal lengths, principal point and board poses.
+2. A joint Levenberg-Marquardt refinement of the intrinsics and every board pose with OpenCV's
+   analytic Jacobians (``cv2.projectPoints`` / ``cv2.fisheye.projectPoints``, the same models as
+   ``rigtools.camera``), the board poses eliminated in each step by a Schur complement, so
+   pinhole, opencv and fisheye share one path and one covariance. Warm starts (every
+   cross-validation fold starts from the fit on all views) keep each fit to a few iterations.
 3. Outlier rejection with a reason each: corners beyond ``corner_outlier_sigma`` robust standard
    deviations, views whose rms exceeds ``view_outlier_factor`` times the median view rms, views
    with too few corners.
 4. Distortion-model selection by k-fold cross-validation over views: each candidate term set is
    fitted on the other folds and scored by the reprojection rms of the held-out views (their
-   board poses refitted with the intrinsics fixed); the simplest set within
-   ``selection_tolerance`` of the best wins. Terms the data cannot support (k3 on boards that
-   never reach the image corners) lose because they extrapolate badly.
+   board poses refitted with the intrinsics fixed); the simplest set whose held-out error is
+   within one standard error (paired over held-out views) of the best, or within
+   ``selection_tolerance``, wins. Terms the data cannot support (k3 on boards that never reach
+   the image corners) do not predict better than the simpler set and are left out.
 5. Uncertainty: parameter covariance ``sigma^2 (J^T J)^-1`` (sigma from the residuals), marginal
    over the board poses; a projection-uncertainty map (worst-direction 1-sigma of the projection
    of a fixed camera-frame direction, from the intrinsics covariance alone; like mrcal's naive
@@ -31,7 +34,6 @@ from typing import Sequence
 import cv2
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.sparse import lil_matrix
 
 from rigtools.camera import Camera, CameraModelName
 from rigtools.se3 import make_transform, matrix_from_rotvec
@@ -62,7 +64,8 @@ class IntrinsicsConfig:
         min_view_rms_px: ... but never below this rms (clean data has tiny, uneven rms).
         min_view_points: views with fewer corners are rejected.
         cv_folds: folds of the model-selection cross-validation.
-        selection_tolerance: relative held-out rms within which the simpler model is preferred.
+        selection_tolerance: relative held-out rms within which the simpler model is preferred even
+            when the difference exceeds its standard error.
         uncertainty_grid: (columns, rows) of the uncertainty and diff maps.
     """
 
@@ -136,19 +139,6 @@ def _theta_from(camera: Camera, terms: tuple[str, ...]) -> np.ndarray:
     return np.r_[camera.fx, camera.fy, camera.cx, camera.cy, [d[layout.index(t)] for t in terms]]
 
 
-def _rodrigues(rvec: np.ndarray) -> np.ndarray:
-    """(V, 3) rotation vectors to (V, 3, 3), vectorised (scipy's per-call overhead dominates here)."""
-    theta = np.linalg.norm(rvec, axis=-1)[:, None, None]
-    small = theta < 1e-12
-    th = np.where(small, 1.0, theta)
-    k = rvec / th[:, :, 0]
-    Kx = np.zeros((len(rvec), 3, 3))
-    Kx[:, 0, 1], Kx[:, 0, 2], Kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    Kx[:, 1, 0], Kx[:, 2, 0], Kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    R = np.eye(3) + np.sin(th) * Kx + (1 - np.cos(th)) * (Kx @ Kx)
-    return np.where(small, np.eye(3), R)
-
-
 def _project(camera: Camera, rvec: np.ndarray, tvec: np.ndarray, obj: np.ndarray) -> np.ndarray:
     p_cam = obj @ matrix_from_rotvec(rvec).T + tvec
     return camera.project(p_cam)
@@ -156,65 +146,195 @@ def _project(camera: Camera, rvec: np.ndarray, tvec: np.ndarray, obj: np.ndarray
 
 # ---- the joint refinement ---------------------------------------------------------------------
 
-def _refine(views: Sequence[View], camera0: Camera, poses0: list[np.ndarray], terms: tuple[str, ...],
-            *, fix_intrinsics: bool = False):
-    """Least-squares over intrinsics (unless fixed) and all board poses.
+def _jacobian_columns(model: str, terms: tuple[str, ...]) -> tuple[list[int], list[int]]:
+    """Columns of OpenCV's projectPoints Jacobian for (fx fy cx cy terms...) and (rvec tvec)."""
+    layout = _dist_layout(model)
+    if model == "fisheye":      # cv2.fisheye: f(2) c(2) k(4) rvec(3) tvec(3) alpha
+        return [0, 1, 2, 3] + [4 + layout.index(t) for t in terms], list(range(8, 14))
+    return [6, 7, 8, 9] + [10 + layout.index(t) for t in terms], list(range(6))   # r t f c dist
 
-    Returns (camera, poses, residuals per view, jacobian, param count of intrinsics).
+
+class _Problem:
+    """Residuals and analytic Jacobians (OpenCV's ``projectPoints``) of many views of one camera.
+
+    Rows follow ``uv.reshape(-1)`` of each view in turn (u, v of point 0, then point 1, ...).
     """
-    ni = 0 if fix_intrinsics else 4 + len(terms)
-    theta0 = _theta_from(camera0, terms)
-    x0 = np.concatenate(([] if fix_intrinsics else [theta0]) + [p for p in poses0])
-    counts = [len(v.obj) for v in views]
-    offsets = np.cumsum([0] + counts)
 
-    def unpack(x):
-        theta = theta0 if fix_intrinsics else x[:ni]
-        return theta, x[ni:].reshape(len(views), 6)
+    def __init__(self, views: Sequence[View], camera0: Camera, terms: tuple[str, ...], *, fixed: bool = False):
+        self.views = list(views)
+        self.base = camera0
+        self.fixed = fixed                     # intrinsics held at camera0 exactly (any OpenCV dist length)
+        self.terms = () if fixed else tuple(terms)
+        self.model = camera0.model
+        self.cols_theta, self.cols_pose = _jacobian_columns(self.model, self.terms)
+        self.obj = [np.ascontiguousarray(v.obj, dtype=np.float64) for v in self.views]
+        self.uv = [np.asarray(v.uv, dtype=np.float64) for v in self.views]
+        self.offsets = np.cumsum([0] + [len(o) for o in self.obj])
 
-    obj_all = np.concatenate([v.obj for v in views])           # (P, 3)
-    uv_all = np.concatenate([v.uv for v in views])             # (P, 2)
-    view_of = np.repeat(np.arange(len(views)), counts)         # (P,)
-
-    def fun(x):
-        theta, poses = unpack(x)
+    def camera(self, theta: np.ndarray) -> Camera | None:
+        if self.fixed:
+            return self.base
         try:
-            cam = _camera_from(theta, camera0, terms)
+            return _camera_from(theta, self.base, self.terms)
         except ValueError:
-            return np.full(2 * offsets[-1], 1e6)
-        R = _rodrigues(poses[:, :3])                            # (V, 3, 3)
-        p_cam = np.einsum("pij,pj->pi", R[view_of], obj_all) + poses[view_of, 3:]
-        out = cam.project(p_cam) - uv_all
-        out[~np.isfinite(out)] = 1e6
-        return out.reshape(-1)
+            return None
 
-    S = lil_matrix((2 * offsets[-1], len(x0)), dtype=int)
-    for k in range(len(views)):
-        rows = slice(2 * offsets[k], 2 * offsets[k + 1])
-        if ni:
-            S[rows, :ni] = 1
-        S[rows, ni + 6 * k: ni + 6 * k + 6] = 1
-    res = least_squares(fun, x0, jac_sparsity=S, method="trf", x_scale="jac", ftol=1e-9, xtol=1e-9,
-                        gtol=1e-9, max_nfev=60)
-    theta, poses = unpack(res.x)
-    cam = _camera_from(theta, camera0, terms)
-    r = res.fun.reshape(-1, 2)
-    resid = [r[offsets[k]:offsets[k + 1]] for k in range(len(views))]
-    return cam, [p.copy() for p in poses], resid, res.jac, ni
+    def evaluate(self, theta: np.ndarray, poses: np.ndarray):
+        """(residuals (2P,), J_theta (2P, ni), J_pose (2P, 6)) or None where the model is invalid."""
+        cam = self.camera(theta)
+        if cam is None:
+            return None
+        K = cam.K
+        dist = cam.dist if len(cam.dist) else np.zeros(4)
+        res, jt, jp = [], [], []
+        for k, (obj, uv) in enumerate(zip(self.obj, self.uv)):
+            rvec, tvec = poses[k, :3], poses[k, 3:]
+            R = cv2.Rodrigues(rvec)[0]
+            if np.any(obj @ R[2] + tvec[2] <= 1e-9):       # a point behind the camera
+                return None
+            if self.model == "fisheye":
+                proj, J = cv2.fisheye.projectPoints(obj.reshape(1, -1, 3), rvec, tvec, K, dist)
+            else:
+                proj, J = cv2.projectPoints(obj, rvec, tvec, K, dist)
+            res.append(proj.reshape(-1) - uv.reshape(-1))
+            jt.append(J[:, self.cols_theta])
+            jp.append(J[:, self.cols_pose])
+        r = np.concatenate(res)
+        if not np.all(np.isfinite(r)):
+            return None
+        return r, np.concatenate(jt), np.concatenate(jp)
+
+    def normal_equations(self, Jt: np.ndarray, Jp: np.ndarray, r: np.ndarray):
+        """Blocks of J^T J and J^T r: U (ni, ni), W (V, ni, 6), Vb (V, 6, 6), gt (ni,), gp (V, 6)."""
+        n = len(self.views)
+        Vb, W, gp = np.empty((n, 6, 6)), np.empty((n, Jt.shape[1], 6)), np.empty((n, 6))
+        for k in range(n):
+            rows = slice(2 * self.offsets[k], 2 * self.offsets[k + 1])
+            jp = Jp[rows]
+            Vb[k] = jp.T @ jp
+            W[k] = Jt[rows].T @ jp
+            gp[k] = r[rows] @ jp
+        return Jt.T @ Jt, W, Vb, Jt.T @ r, gp
 
 
-def _init_opencv(views: Sequence[View], width: int, height: int) -> tuple[Camera, list[np.ndarray]]:
-    """OpenCV's closed-form start: focal lengths, principal point, k1 k2, board poses."""
+def _damped_step(U, W, Vb, gt, gp, lam: float, fix_intrinsics: bool):
+    """Levenberg-Marquardt step (Marquardt's diagonal scaling), poses eliminated by Schur complement."""
+    eye6 = np.eye(6)
+    Vd = Vb + lam * np.diagonal(Vb, axis1=1, axis2=2)[:, :, None] * eye6 + 1e-12 * eye6
+    Vinv = np.linalg.inv(Vd)
+    if fix_intrinsics:
+        return np.zeros(0), -np.einsum("vij,vj->vi", Vinv, gp)
+    ni = len(gt)
+    Ud = U + lam * np.diag(np.diag(U)) + 1e-12 * np.eye(ni)
+    WV = np.einsum("vij,vjk->vik", W, Vinv)                    # (V, ni, 6)
+    S = Ud - np.einsum("vik,vjk->ij", WV, W)
+    rhs = -gt + np.einsum("vik,vk->i", WV, gp)
+    dt = np.linalg.solve(S, rhs)
+    dp = -np.einsum("vij,vj->vi", Vinv, gp + np.einsum("vij,i->vj", W, dt))
+    return dt, dp
+
+
+def _marginal_information(U, W, Vb) -> np.ndarray:
+    """J^T J of the intrinsics with the board poses eliminated (the Schur complement), (ni, ni)."""
+    Vinv = np.linalg.pinv(Vb)
+    return U - np.einsum("vik,vkl,vjl->ij", W, Vinv, W)
+
+
+@dataclass(eq=False)
+class _Fit:
+    camera: Camera
+    poses: list[np.ndarray]
+    resid: list[np.ndarray]            # (M, 2) per view
+    information: np.ndarray            # (ni, ni) J^T J of the intrinsics, poses marginalised
+    n_params: int                      # intrinsics + 6 per view
+    iterations: int
+
+
+def _refine(views: Sequence[View], camera0: Camera, poses0: Sequence[np.ndarray], terms: tuple[str, ...],
+            *, fix_intrinsics: bool = False, max_iter: int = 100, ftol: float = 1e-10) -> _Fit:
+    """Levenberg-Marquardt over the intrinsics (unless fixed) and all board poses.
+
+    Residuals and Jacobians are OpenCV's (``cv2.projectPoints`` / ``cv2.fisheye.projectPoints``,
+    analytic); the board poses are eliminated in every step (Schur complement), so one iteration
+    costs a projection of every corner and a small dense solve.
+    """
+    prob = _Problem(views, camera0, terms, fixed=fix_intrinsics)
+    theta = _theta_from(camera0, prob.terms)
+    poses = np.array(poses0, dtype=np.float64).reshape(len(prob.views), 6)
+    ev = prob.evaluate(theta, poses)
+    if ev is None:
+        raise ValueError("the starting model projects a board point behind the camera")
+    r, Jt, Jp = ev
+    cost = float(r @ r)
+    lam = 1e-4
+    it = 0
+    for it in range(1, max_iter + 1):
+        U, W, Vb, gt, gp = prob.normal_equations(Jt, Jp, r)
+        improved = False
+        while lam < 1e12:
+            dt, dp = _damped_step(U, W, Vb, gt, gp, lam, fix_intrinsics)
+            theta_new = theta if fix_intrinsics else theta + dt
+            poses_new = poses + dp
+            ev = prob.evaluate(theta_new, poses_new)
+            new_cost = float(ev[0] @ ev[0]) if ev is not None else np.inf
+            if new_cost < cost:
+                improved = True
+                break
+            lam *= 10.0
+        if not improved:
+            break
+        drop = cost - new_cost
+        theta, poses, (r, Jt, Jp), cost = theta_new, poses_new, ev, new_cost
+        lam = max(lam / 10.0, 1e-9)
+        if drop <= ftol * cost:
+            break
+    U, W, Vb, _, _ = prob.normal_equations(Jt, Jp, r)
+    info = np.zeros((0, 0)) if fix_intrinsics else _marginal_information(U, W, Vb)
+    rr = r.reshape(-1, 2)
+    resid = [rr[prob.offsets[k]:prob.offsets[k + 1]] for k in range(len(prob.views))]
+    ni = 0 if fix_intrinsics else len(theta)
+    return _Fit(prob.camera(theta), [p.copy() for p in poses], resid, info, ni + 6 * len(prob.views), it)
+
+
+def _init(views: Sequence[View], width: int, height: int, model: str) -> tuple[Camera, list[np.ndarray]]:
+    """A start for the joint refinement: OpenCV's closed-form camera matrix from the views'
+    homographies (``cv2.initCameraMatrix2D``), one planar PnP per view, then a refinement with
+    the two leading radial terms (none for pinhole).
+
+    ``cv2.calibrateCamera`` would give the same start at several times the cost (its own
+    numerical Levenberg-Marquardt); it remains the fallback when this start fails.
+    """
     obj = [v.obj.astype(np.float32) for v in views]
     img = [v.uv.astype(np.float32) for v in views]
-    flags = cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
-    _, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, (width, height), None, None, flags=flags)
-    cam = Camera(width, height, "opencv", K, dist.reshape(-1)[:5])
-    return cam, [np.r_[r.reshape(3), t.reshape(3)] for r, t in zip(rvecs, tvecs)]
+    terms = () if model == "pinhole" else ("k1", "k2")
+    try:
+        K = cv2.initCameraMatrix2D(obj, img, (width, height))
+        base = Camera(width, height, model, K, np.zeros(len(_dist_layout(model))))
+        poses = []
+        for v in views:
+            _, rvec, tvec = cv2.solvePnP(v.obj.astype(np.float64), v.uv.astype(np.float64), K, None,
+                                         flags=cv2.SOLVEPNP_IPPE)
+            poses.append(np.r_[rvec.reshape(3), tvec.reshape(3)])
+        fit = _refine(views, base, poses, terms)
+        return fit.camera, fit.poses
+    except (ValueError, cv2.error, np.linalg.LinAlgError):
+        flags = cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
+        _, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, (width, height), None, None, flags=flags)
+        d = np.zeros(len(_dist_layout(model)))
+        if model == "opencv":
+            d[:2] = dist.reshape(-1)[:2]
+        return (Camera(width, height, model, K, d),
+                [np.r_[r.reshape(3), t.reshape(3)] for r, t in zip(rvecs, tvecs)])
+
+
+_PNP_LM = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 50, 1e-12)
 
 
 def fit_pose(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """Board pose (rvec, tvec) for fixed intrinsics: planar PnP on undistorted points, then LM.
+    """Board pose (rvec, tvec) for fixed intrinsics: planar PnP (IPPE), then Levenberg-Marquardt.
+
+    Pinhole and opencv cameras use OpenCV's own ``solvePnP`` + ``solvePnPRefineLM`` on the
+    pixels; fisheye cameras undistort first and refine through ``_refine``.
 
     Args:
         camera: intrinsics.
@@ -224,35 +344,40 @@ def fit_pose(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
     Returns:
         (6,) rotation vector and translation of ``T_cam_board``.
     """
+    obj = np.ascontiguousarray(obj, dtype=np.float64)
+    uv = np.ascontiguousarray(uv, dtype=np.float64)
+    flag = cv2.SOLVEPNP_IPPE if np.allclose(obj[:, 2], 0) else cv2.SOLVEPNP_ITERATIVE
+    if camera.model != "fisheye":
+        dist = camera.dist if len(camera.dist) else np.zeros(4)
+        _, rvec, tvec = cv2.solvePnP(obj, uv, camera.K, dist, flags=flag)
+        rvec, tvec = cv2.solvePnPRefineLM(obj, uv, camera.K, dist, rvec, tvec, criteria=_PNP_LM)
+        return np.r_[rvec.reshape(3), tvec.reshape(3)]
     xy = camera.undistort(camera.pixels_to_normalized(uv))
     ok = np.all(np.isfinite(xy), axis=1)
-    flag = cv2.SOLVEPNP_IPPE if np.allclose(obj[:, 2], 0) else cv2.SOLVEPNP_ITERATIVE
-    _, rvec, tvec = cv2.solvePnP(obj[ok].astype(np.float64), xy[ok].astype(np.float64), np.eye(3), None, flags=flag)
+    _, rvec, tvec = cv2.solvePnP(obj[ok], xy[ok], np.eye(3), None, flags=flag)
     x0 = np.r_[rvec.reshape(3), tvec.reshape(3)]
-    res = least_squares(lambda x: (_project(camera, x[:3], x[3:], obj) - uv).reshape(-1), x0, method="lm",
-                        xtol=1e-12, ftol=1e-12)
-    return res.x
+    view = View("", np.arange(len(obj)), obj, uv)
+    try:
+        return _refine([view], camera, [x0], (), fix_intrinsics=True, ftol=1e-14).poses[0]
+    except ValueError:      # the PnP start puts a point behind the camera: keep it as it is
+        return x0
 
 
 def _rms(resid: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(resid**2, axis=-1)))) if len(resid) else float("nan")
 
 
-def _fit(views, width, height, model, terms, *, init=None):
-    """Initialise (unless ``init``) and refine one model on ``views``."""
-    if init is None:
-        cam0, poses0 = _init_opencv(views, width, height)
-        K = cam0.K
-        if model == "pinhole":
-            cam0 = Camera(width, height, "pinhole", K)
-        elif model == "fisheye":
-            cam0 = Camera(width, height, "fisheye", K, np.zeros(4))
-        else:
-            cam0 = Camera(width, height, "opencv", K, np.r_[cam0.dist[:2], 0.0, 0.0, 0.0])
-    else:
-        cam0, poses0 = init
-        cam0 = _camera_from(_theta_from(cam0, terms), cam0, terms)  # drop terms not estimated
+def _fit(views, width, height, model, terms, *, init=None) -> _Fit:
+    """Initialise (unless ``init``: a camera and one pose per view) and refine one model on ``views``."""
+    cam0, poses0 = _init(views, width, height, model) if init is None else init
+    cam0 = _camera_from(_theta_from(cam0, terms), cam0, terms)  # drop terms not estimated
     return _refine(views, cam0, poses0, terms)
+
+
+def _heldout_sse(camera: Camera, view: View) -> float:
+    """Sum of squared reprojection errors (px^2) of a view not used in the fit, its pose refitted."""
+    r = _project(camera, *np.split(fit_pose(camera, view.obj, view.uv), 2), view.obj) - view.uv
+    return float(np.sum(r**2))
 
 
 def select_distortion(views: Sequence[View], width: int, height: int, model: str, *, folds: int = 4,
@@ -260,8 +385,20 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
                       ) -> tuple[tuple[str, ...], list[dict]]:
     """Pick the distortion terms by k-fold cross-validation over views (see module docstring).
 
+    Every candidate term set is fitted on all folds but one and scored by the squared
+    reprojection error of the held-out views (their board poses refitted, intrinsics fixed). The
+    simplest set whose held-out mean squared error exceeds the best one's by no more than one
+    standard error of that difference (paired over held-out views: the views' own noise cancels),
+    or by no more than ``tolerance`` in rms, wins: a term the views cannot constrain predicts no
+    better than the simpler set within its noise, and is left out.
+
     ``init`` (a camera and one pose per view, e.g. the fit on all views) starts every fold's
     refinement, which then converges in a few iterations.
+
+    Returns:
+        the chosen terms and one row per candidate (``distortion``, ``heldout_rms_px``,
+        ``excess_px``: held-out rms above the best candidate's, ``excess_se_px``: its standard
+        error, ``chosen``).
     """
     candidates = CANDIDATES[model]
     if len(candidates) == 1:
@@ -270,24 +407,32 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
         return candidates[0], []
     folds = max(2, min(folds, len(views) // MIN_VIEWS))
     fold_of = np.arange(len(views)) % folds
-    table = []
-    for terms in candidates:
-        sq, n = 0.0, 0
+    sse = np.zeros((len(candidates), len(views)))      # held-out squared error per candidate and view
+    for c, terms in enumerate(candidates):
         for f in range(folds):
             train = [i for i, g in enumerate(fold_of) if g != f]
             start = None if init is None else (init[0], [init[1][i] for i in train])
-            cam = _fit([views[i] for i in train], width, height, model, terms, init=start)[0]
+            cam = _fit([views[i] for i in train], width, height, model, terms, init=start).camera
             for i in np.nonzero(fold_of == f)[0]:
-                v = views[i]
-                r = _project(cam, *np.split(fit_pose(cam, v.obj, v.uv), 2), v.obj) - v.uv
-                sq += float(np.sum(r**2))
-                n += len(r)
-        table.append({"distortion": list(terms), "heldout_rms_px": float(np.sqrt(sq / max(n, 1)))})
-    best = min(t["heldout_rms_px"] for t in table)
-    for terms, row in zip(candidates, table):
-        if row["heldout_rms_px"] <= best * (1 + tolerance):
-            return terms, table
-    return candidates[-1], table
+                sse[c, i] = _heldout_sse(cam, views[i])
+    n = float(sum(len(v.obj) for v in views))
+    mse = sse.sum(axis=1) / n
+    best = int(np.argmin(mse))
+    rms_best = float(np.sqrt(mse[best]))
+    table, chosen = [], None
+    for c, terms in enumerate(candidates):
+        x = sse[c] - sse[best]                         # paired per-view differences
+        se_mse = float(np.sqrt(len(x) * np.var(x, ddof=1)) / n)
+        excess = float(np.sqrt(mse[c]) - rms_best)
+        excess_se = se_mse / (2.0 * rms_best) if rms_best > 0 else 0.0   # d(rms) = d(mse) / (2 rms)
+        ok = mse[c] - mse[best] <= se_mse or np.sqrt(mse[c]) <= rms_best * (1 + tolerance)
+        if ok and chosen is None:
+            chosen = c
+        table.append({"distortion": list(terms), "heldout_rms_px": float(np.sqrt(mse[c])), "excess_px": excess,
+                      "excess_se_px": excess_se})
+    for c, row in enumerate(table):
+        row["chosen"] = c == chosen
+    return candidates[chosen], table
 
 
 def _reject(views, resid, cfg: IntrinsicsConfig):
@@ -348,7 +493,8 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
     if len(views) < MIN_VIEWS:
         raise ValueError(f"{len(views)} usable views; a {config.model} calibration needs at least {MIN_VIEWS}")
     richest = config.distortion if config.distortion is not None else CANDIDATES[config.model][-1]
-    cam, poses, resid, _, _ = _fit(views, width, height, config.model, richest)
+    fit = _fit(views, width, height, config.model, richest)
+    cam, poses = fit.camera, fit.poses
     # reject, refit, until stable; every pass judges ALL corners of ALL views against the current
     # model, so a corner or view condemned by an early, contaminated fit can come back
     everything = views
@@ -364,7 +510,8 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
         rejected = {**early, **rej}
         if len(kept) < MIN_VIEWS:
             raise ValueError(f"{len(kept)} usable views after outlier rejection; needs at least {MIN_VIEWS}")
-        cam, poses, resid, _, _ = _refine(kept, cam, [pose_of[v.name] for v in kept], richest)
+        fit = _refine(kept, cam, [pose_of[v.name] for v in kept], richest)
+        cam, poses = fit.camera, fit.poses
         pose_of.update({v.name: p for v, p in zip(kept, poses)})
         for v in everything:
             if v.name in rej:  # keep rejected views' poses current, to judge them again
@@ -375,13 +522,14 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
     if config.distortion is None:
         terms, selection = select_distortion(views, width, height, config.model, folds=config.cv_folds,
                                              tolerance=config.selection_tolerance, init=(cam, poses))
-    cam, poses, resid, jac, ni = _refine(views, cam, poses, terms)
+    fit = _refine(views, cam, poses, terms)
+    cam, poses, resid = fit.camera, fit.poses, fit.resid
     n_res = 2 * sum(len(v.obj) for v in views)
-    dof = max(n_res - jac.shape[1], 1)
+    dof = max(n_res - fit.n_params, 1)
     sigma2 = float(np.sum(np.concatenate(resid) ** 2)) / dof
-    JtJ = (jac.T @ jac).toarray() if hasattr(jac, "toarray") else jac.T @ jac
-    cov_all = sigma2 * np.linalg.pinv(JtJ)
-    cov = 0.5 * (cov_all[:ni, :ni] + cov_all[:ni, :ni].T)  # pinv is symmetric only to rounding
+    # the intrinsics block of sigma^2 (J^T J)^-1 is the inverse of the poses' Schur complement
+    cov = sigma2 * np.linalg.pinv(fit.information)
+    cov = 0.5 * (cov + cov.T)  # pinv is symmetric only to rounding
     names = ["fx", "fy", "cx", "cy"] + [f"dist{_dist_layout(config.model).index(t)}" for t in terms]
     result = IntrinsicsResult(
         camera=cam, distortion_terms=tuple(terms), param_names=names, covariance=cov,
@@ -481,7 +629,7 @@ def cross_validation_diff(views: Sequence[View], width: int, height: int, model:
     for parity in (0, 1):
         idx = [i for i in range(len(views)) if i % 2 == parity]
         start = None if init is None else (init[0], [init[1][i] for i in idx])
-        halves.append(_fit([views[i] for i in idx], width, height, model, terms, init=start)[0])
+        halves.append(_fit([views[i] for i in idx], width, height, model, terms, init=start).camera)
     cam_a, cam_b = halves
     diff = projection_difference(cam_a, cam_b, grid=grid)
     finite = diff[np.isfinite(diff)]
