@@ -519,6 +519,197 @@ def print_report(agg: list[dict], info: dict, cfg: Config, mrcal_note: str, comm
           f"{np.mean(LOAD_SAMPLES):.2f})")
 
 
+# ---- real data: held-out error and time against plain OpenCV ---------------------------------
+
+REAL_SETS = ("opencv_left", "doosan_charuco", "kuka_eye_in_hand")
+HELDOUT_FOLDS = 4
+REAL_REPEATS = 3
+
+
+def realdata_dir(arg: Path | None) -> Path:
+    """The real-data folder: ``--realdata``, $ANYVIEW_REALDATA, or ``shared/realdata`` beside the checkout."""
+    here = Path(__file__).resolve().parents[1]
+    for cand in ([arg] if arg else []) + ([Path(os.environ["ANYVIEW_REALDATA"])] if "ANYVIEW_REALDATA" in os.environ
+                                          else []) + [here.parent / "shared" / "realdata",
+                                                      here.parent.parent / "shared" / "realdata"]:
+        if cand is not None and (cand / "opencv_left").is_dir():
+            return cand
+    raise SystemExit("real data not found: pass --realdata DIR (the folder holding opencv_left/ ...)")
+
+
+def plain_opencv(target: Target, paths: list[Path], flags: int) -> tuple[float, dict, tuple[int, int], Camera]:
+    """Plain OpenCV as a user would write it: imread, detector (+ cornerSubPix 11x11 for checkerboards),
+    calibrateCamera. Returns (seconds, {image: (obj, uv)}, size, camera)."""
+    t0 = time.perf_counter()
+    charuco = cv2.aruco.CharucoDetector(target.board()) if isinstance(target, Charuco) else None
+    found = {}
+    for path in paths:
+        gray = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+        out = opencv_charuco(charuco, target, gray) if charuco else opencv_checkerboard(target, gray)
+        if out is not None and len(out[0]) >= MIN_VIEW_POINTS:
+            found[path.name] = (out[0].astype(np.float64), out[1].astype(np.float64))
+    size = (gray.shape[1], gray.shape[0])
+    cam = opencv_fit(found, size, flags)
+    return time.perf_counter() - t0, found, size, cam
+
+
+def opencv_fit(views: dict, size: tuple[int, int], flags: int) -> Camera:
+    obj = [o.astype(np.float32) for o, _ in views.values()]
+    img = [u.astype(np.float32).reshape(-1, 1, 2) for _, u in views.values()]
+    _, K, dist, _, _ = cv2.calibrateCamera(obj, img, size, None, None, flags=flags)
+    return Camera(size[0], size[1], "opencv", K, dist.reshape(-1)[:5])
+
+
+def ours_fit(views: dict, size: tuple[int, int]) -> Camera:
+    from calib.intrinsics import View
+    vs = [View(n, np.arange(len(o)), o, u) for n, (o, u) in sorted(views.items())]
+    return calibrate_intrinsics(vs, width=size[0], height=size[1], config=IntrinsicsConfig(diagnostics=False)).camera
+
+
+def heldout_rms(views: dict, size: tuple[int, int], fit) -> float:
+    """4-fold cross-validation over views (image i in fold i mod 4, name order): fit on three folds,
+    refit each held-out view's board pose with the intrinsics fixed (``fit_pose``: IPPE +
+    ``solvePnPRefineLM``), rms over every held-out corner (px)."""
+    from calib.intrinsics import fit_pose
+    names = sorted(views)
+    sq, n = 0.0, 0
+    for f in range(HELDOUT_FOLDS):
+        train = {k: views[k] for i, k in enumerate(names) if i % HELDOUT_FOLDS != f}
+        cam = fit(train, size)
+        for i, k in enumerate(names):
+            if i % HELDOUT_FOLDS == f:
+                obj, uv = views[k]
+                pose = fit_pose(cam, obj, uv)
+                p = obj @ cv2.Rodrigues(pose[:3])[0].T + pose[3:]
+                r = cam.project(p) - uv
+                sq += float(np.sum(r**2))
+                n += len(r)
+    return float(np.sqrt(sq / n))
+
+
+def run_real_set(root: Path, name: str, repeats: int) -> dict:
+    from calib.pipeline import calibrate_folder, list_images
+    from calib.targets import load_target
+    folder = root / name
+    target = load_target(folder / "target.yaml")
+    paths = list_images(folder / "images")
+    times = {"opencv5": [], "opencv_k3fixed": [], "ours": []}
+    for _ in range(repeats):        # interleaved, so a change of machine load hits every method alike
+        t, plain, size, cam5 = plain_opencv(target, paths, 0)
+        times["opencv5"].append(t)
+        t, _, _, cam3 = plain_opencv(target, paths, cv2.CALIB_FIX_K3)
+        times["opencv_k3fixed"].append(t)
+        t0 = time.perf_counter()
+        res, missing = calibrate_folder(target, folder / "images", progress=False)
+        times["ours"].append(time.perf_counter() - t0)
+    # the whole command in-process (report figures and rig file included), once
+    from rigtools.cli import main as cli_main
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        with open(os.devnull, "w") as devnull:
+            old, sys.stdout = sys.stdout, devnull
+            try:
+                cli_main(["calib", "intrinsics", "--target", str(folder / "target.yaml"), "--images",
+                          str(folder / "images"), "--camera", "c", "--out", str(Path(tmp) / "rig.yaml"), "--quiet"])
+            finally:
+                sys.stdout = old
+        t_cmd = time.perf_counter() - t0
+    from calib.pipeline import detect_images
+    found, _, _ = detect_images(target, paths, progress=False)
+    ours_views = {k: (target.object_points()[d.ids].astype(np.float64), d.uv) for k, d in found.items()}
+    held = {
+        "opencv5": heldout_rms(plain, size, lambda v, s: opencv_fit(v, s, 0)),
+        "opencv_k3fixed": heldout_rms(plain, size, lambda v, s: opencv_fit(v, s, cv2.CALIB_FIX_K3)),
+        "ours": heldout_rms(ours_views, size, ours_fit),
+    }
+    held_common = {    # the same corners (ours) for every fit: the fits alone compared
+        "opencv5": heldout_rms(ours_views, size, lambda v, s: opencv_fit(v, s, 0)),
+        "opencv_k3fixed": heldout_rms(ours_views, size, lambda v, s: opencv_fit(v, s, cv2.CALIB_FIX_K3)),
+        "ours": held["ours"],
+    }
+    cams = {"opencv5": cam5, "opencv_k3fixed": cam3, "ours": res.camera}
+    return {"set": name, "images": len(paths), "views": {"opencv5": len(plain), "opencv_k3fixed": len(plain),
+                                                          "ours": len(res.views_used)},
+            "missing": missing, "rejected": res.views_rejected, "terms": list(res.distortion_terms),
+            "selection": res.selection, "rms_px": res.rms_px, "std": res.std, "warnings": list(res.warnings),
+            "methods": sorted({d.method for d in found.values()}),
+            "times_s": times, "command_s": t_cmd, "heldout_px": held, "heldout_common_px": held_common,
+            "cameras": {k: {"fx": c.fx, "fy": c.fy, "cx": c.cx, "cy": c.cy, "dist": [float(x) for x in c.dist]}
+                        for k, c in cams.items()},
+            "cv_diff_px": {k: v for k, v in (res.cross_validation or {}).items() if k != "map_px"}}
+
+
+def print_real_report(rows: list[dict], info: dict, command: str) -> None:
+    print("## calib intrinsics on real photos: held-out error and time against plain OpenCV "
+          "(bench/bench_intrinsics.py --real)\n")
+    print(f"Date: {info['date']}\n")
+    print("Machine: " + "; ".join(f"{k} {v}" for k, v in info.items() if k != "date") + "\n")
+    print(f"Command: `{command}`\n")
+    print("Plain OpenCV = `imread` + `findChessboardCorners` + `cornerSubPix` (11x11) or `CharucoDetector."
+          "detectBoard` (defaults) + `calibrateCamera` (5 terms, or `CALIB_FIX_K3`). Ours = `calibrate_folder` "
+          "(reading, detection with fallbacks, refinement, outlier rejection, distortion selection by "
+          "cross-validation, uncertainty map and cross-validation diff). Times: median of "
+          f"{REAL_REPEATS} interleaved runs in this process; `command` = the whole `anyview calib intrinsics` "
+          "in-process, report figures and rig file included (once, after the others). Held-out: 4-fold over "
+          "views (image i in fold i mod 4), each held-out view's pose refitted with the intrinsics fixed, rms over "
+          "all held-out corners; 'own corners' = each pipeline on its own detections, 'our corners' = every fit on "
+          "our detections (the fits alone compared).\n")
+    for r in rows:
+        t = {k: float(np.median(v)) for k, v in r["times_s"].items()}
+        best_plain = min(r["heldout_px"]["opencv5"], r["heldout_px"]["opencv_k3fixed"])
+        best_common = min(r["heldout_common_px"]["opencv5"], r["heldout_common_px"]["opencv_k3fixed"])
+        print(f"### {r['set']} ({r['images']} images)\n")
+        print("| method | views | held-out rms, own corners (px) | held-out rms, our corners (px) | time (s) | "
+              "time / plain 5-term | fx | fy | cx | cy | dist |")
+        print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+        labels = {"opencv5": "plain OpenCV, 5 terms", "opencv_k3fixed": "plain OpenCV, k3 fixed",
+                  "ours": f"ours ({', '.join(r['terms'])})"}
+        for k in ("opencv5", "opencv_k3fixed", "ours"):
+            c = r["cameras"][k]
+            print(f"| {labels[k]} | {r['views'][k]} | {r['heldout_px'][k]:.4f} | {r['heldout_common_px'][k]:.4f} | "
+                  f"{t[k]:.2f} | {t[k] / t['opencv5']:.2f} | {c['fx']:.2f} | {c['fy']:.2f} | {c['cx']:.2f} | "
+                  f"{c['cy']:.2f} | {', '.join(f'{x:.4g}' for x in c['dist'])} |")
+        print(f"\nWhole command in-process (report figures included): {r['command_s']:.2f} s = "
+              f"{r['command_s'] / t['opencv5']:.1f}x plain. Ours held-out / best plain: own corners "
+              f"{r['heldout_px']['ours'] / best_plain:.3f}, our corners {r['heldout_px']['ours'] / best_common:.3f}. "
+              f"Model selection (held-out rms, excess over the best +- its standard error): " + "; ".join(
+                  f"{'+'.join(s['distortion'])} {s['heldout_rms_px']:.4f} (+{s['excess_px']:.4f} +- "
+                  f"{s['excess_se_px']:.4f}){' chosen' if s['chosen'] else ''}" for s in r["selection"]) + ". "
+              f"Detection methods: {', '.join(r['methods'])}. "
+              + (f"Images without the target: {len(r['missing'])}. " if r["missing"] else "")
+              + (f"Views rejected: {', '.join(sorted(r['rejected']))}. " if r["rejected"] else "")
+              + ("Warnings: " + " | ".join(r["warnings"]) if r["warnings"] else "No warnings.") + "\n")
+    print("### Verdict (computed; done-when: held-out within 5 % of plain OpenCV's best, time at most 3x)\n")
+    for r in rows:
+        t = {k: float(np.median(v)) for k, v in r["times_s"].items()}
+        best_plain = min(r["heldout_px"]["opencv5"], r["heldout_px"]["opencv_k3fixed"])
+        best_common = min(r["heldout_common_px"]["opencv5"], r["heldout_common_px"]["opencv_k3fixed"])
+        ok_h = r["heldout_px"]["ours"] <= 1.05 * best_plain
+        ok_c = r["heldout_px"]["ours"] <= 1.05 * best_common
+        ok_t = t["ours"] <= 3.0 * t["opencv5"]
+        print(f"- {r['set']}: held-out {'met' if ok_h else 'NOT met'} on own corners "
+              f"({r['heldout_px']['ours']:.4f} vs {best_plain:.4f} px), {'met' if ok_c else 'NOT met'} on our corners "
+              f"({r['heldout_px']['ours']:.4f} vs {best_common:.4f} px); time {'met' if ok_t else 'NOT met'} "
+              f"({t['ours']:.2f} s vs {t['opencv5']:.2f} s, {t['ours'] / t['opencv5']:.2f}x; whole command with "
+              f"report {r['command_s'] / t['opencv5']:.1f}x).")
+    print(f"\n(1-min load average at end {os.getloadavg()[0]:.2f})")
+
+
+def main_real(args) -> None:
+    root = realdata_dir(args.realdata)
+    sets = REAL_SETS if not args.sets else tuple(x.strip() for x in args.sets.split(","))
+    info = machine_info("not used")
+    info.pop("mrcal", None)
+    rows = []
+    for name in sets:
+        print(f"[{time.strftime('%H:%M:%S')}] {name} ...", file=sys.stderr, flush=True)
+        rows.append(run_real_set(root, name, args.repeats))
+    command = " ".join(["python bench/bench_intrinsics.py"] + sys.argv[1:])
+    print_real_report(rows, info, command)
+    if args.out_json:
+        args.out_json.write_text(json.dumps({"info": info, "command": command, "rows": rows}, indent=1, default=float))
+
+
 def machine_info(mrcal_version: str) -> dict[str, str]:
     import scipy
     return {
@@ -557,7 +748,15 @@ def main(argv=None) -> None:
     ap.add_argument("--noises", help="comma-separated subset of " + ",".join(NOISE))
     ap.add_argument("--coverages", help="comma-separated subset of " + ",".join(COVERAGES))
     ap.add_argument("--seeds", help="comma-separated seeds (default " + ",".join(map(str, SEEDS)) + ")")
+    ap.add_argument("--real", action="store_true",
+                    help="the real photo sets instead of renders: held-out error and time against plain OpenCV")
+    ap.add_argument("--realdata", type=Path, help="with --real: the folder holding opencv_left/ doosan_charuco/ ...")
+    ap.add_argument("--sets", help="with --real: comma-separated subset of " + ",".join(REAL_SETS))
+    ap.add_argument("--repeats", type=int, default=REAL_REPEATS, help="with --real: timing repeats")
     args = ap.parse_args(argv)
+    if args.real:
+        main_real(args)
+        return
     if args.from_json:
         data = json.loads(args.from_json.read_text())
         cfg = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()})

@@ -28,6 +28,9 @@ def _merge_covariance(old: dict | None, names: list[str], matrix: np.ndarray) ->
 
 
 def cmd_intrinsics(args: argparse.Namespace) -> int:
+    import sys
+    from collections import Counter
+
     from .intrinsics import IntrinsicsConfig
     from .pipeline import calibrate_folder, calibration_block
     from .report import write_intrinsics_report
@@ -69,10 +72,15 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
         cv = result.cross_validation
         print(f"cross-validation diff (two halves of the views): median {cv['median_px']:.3f} px, "
               f"p95 {cv['p95_px']:.3f} px")
+    methods = Counter(result.detection_methods.values())
+    print(f"target found in {len(result.detection_methods)} of {len(result.detection_methods) + len(missing)} "
+          f"images ({', '.join(f'{m} {n}' for m, n in sorted(methods.items()))})")
     for name, reason in sorted(missing.items()):
         print(f"no target: {name}: {reason}")
     for name, reason in sorted(result.views_rejected.items()):
         print(f"rejected: {name}: {reason}")
+    for w in result.warnings:
+        print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {out} and the report {page}")
     return 0
 

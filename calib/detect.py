@@ -4,9 +4,13 @@ Every detector returns a ``Detection``: point ids (as defined in ``calib.targets
 pixel positions in OpenCV's convention (centre of the top-left pixel at (0, 0)), or a
 ``NotFound`` carrying the reason. Nothing is dropped silently.
 
-- checkerboard: ``cv2.findChessboardCorners`` + ``cv2.cornerSubPix`` (not the SB detector by
-  default: it is biased under blur). The 180-degree ambiguity is resolved from the colour of the
-  outer square at corner 0 where the board allows it (cols + rows odd).
+- checkerboard: ``cv2.findChessboardCorners`` + ``cv2.cornerSubPix`` first (on the half-size
+  image first when the image is large, then full size, then with quad filtering); only when
+  all of those fail, the sector-based ``cv2.findChessboardCornersSB`` (normal, then exhaustive),
+  whose corners are refined by the same ``cornerSubPix`` (its own are biased under blur). The
+  detection records which method found it; a miss lists every method tried and what is visibly
+  wrong with the image (contrast, exposure, blur). The 180-degree ambiguity is resolved from the
+  colour of the outer square at corner 0 where the board allows it (cols + rows odd).
 - charuco: ``cv2.aruco.CharucoDetector`` (partial views, legacy pattern as the target says).
 - aprilgrid: the ``aprilgrid`` package (Kalibr's detector in Python; it reports Kalibr's corner
   order). OpenCV's aruco was measured on Kalibr-layout renders and rejected: the crossing squares
@@ -18,7 +22,7 @@ from __future__ import annotations
 
 import functools
 from dataclasses import dataclass
-from typing import Union
+from typing import Literal, Union
 
 import cv2
 import numpy as np
@@ -38,6 +42,8 @@ class Detection:
         width, height: image size in pixels.
         orientation_known: False when a symmetric checkerboard leaves a 180-degree ambiguity
             (harmless for intrinsics, not for hand-eye).
+        method: which detector found it (checkerboards: ``CheckerboardMethod``; ``charuco``,
+            ``aprilgrid``).
     """
 
     ids: np.ndarray
@@ -45,6 +51,7 @@ class Detection:
     width: int
     height: int
     orientation_known: bool = True
+    method: str = ""
 
     def __len__(self) -> int:
         return len(self.ids)
@@ -74,33 +81,98 @@ def detect(target: Target, image: np.ndarray, *, border_px: float = 4.0) -> Dete
     return detect_aprilgrid(target, gray, border_px=border_px)
 
 
-def _corner_spacing_px(uv: np.ndarray) -> float:
-    """Median distance from each corner to its nearest neighbour, in pixels."""
-    if len(uv) < 2:
-        return 9.0
-    d = np.linalg.norm(uv[:, None] - uv[None], axis=-1)
-    d[d == 0] = np.inf
-    return float(np.median(d.min(axis=1)))
-
-
-def _subpix_window(uv: np.ndarray) -> int:
-    """Half window for cornerSubPix: about a third of the corner spacing, 2..11 px."""
-    return int(np.clip(round(_corner_spacing_px(uv) / 3.0), 2, 11))
-
-
 _SUBPIX = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 100, 1e-4)
 
 
+CheckerboardMethod = Literal["classic", "classic-filter-quads", "classic-half", "sb", "sb-half", "sb-exhaustive"]
+# findChessboardCorners is fast and, refined by cornerSubPix, unbiased; the sector-based detector
+# (findChessboardCornersSB) finds boards the classic one misses (no white border, e.g. a board on
+# a dark sheet; strong perspective), but its own corners are biased under blur, so its corners
+# are refined by cornerSubPix as well. The classic one goes first; SB runs only when it fails.
+_CLASSIC = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
+_ATTEMPTS: tuple[tuple[str, str, int, bool], ...] = (
+    # (method, detector, flags, on the half-size image)
+    ("classic-half", "classic", _CLASSIC, True),
+    ("classic", "classic", _CLASSIC, False),
+    ("classic-filter-quads", "classic", _CLASSIC | cv2.CALIB_CB_FILTER_QUADS, False),
+    ("sb-half", "sb", cv2.CALIB_CB_NORMALIZE_IMAGE, True),
+    ("sb", "sb", cv2.CALIB_CB_NORMALIZE_IMAGE, False),
+    ("sb-exhaustive", "sb", cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE, False),
+)
+HALF_SIZE_FROM_PX = 1280        # images whose longer side exceeds this are tried at half size first
+
+
+def _find_checkerboard(target: Checkerboard, gray: np.ndarray) -> tuple[np.ndarray | None, str, list[str]]:
+    """The first attempt of ``_ATTEMPTS`` that finds the board: (M, 2) full-size pixels (before
+    cornerSubPix), the method, and every method tried."""
+    size = (target.cols, target.rows)
+    big = max(gray.shape) > HALF_SIZE_FROM_PX
+    half = cv2.resize(gray, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if big else None
+    tried = []
+    for method, kind, flags, on_half in _ATTEMPTS:
+        if on_half and not big:
+            continue
+        img = half if on_half else gray
+        tried.append(method)
+        if kind == "classic":
+            found, corners = cv2.findChessboardCorners(img, size, flags=flags)
+        else:
+            found, corners = cv2.findChessboardCornersSB(img, size, flags=flags)
+        if found and corners is not None and len(corners) == target.n_points:
+            uv = corners.reshape(-1, 2).astype(np.float64)
+            if on_half:      # pixel centres: u_full = 2 (u_half + 0.5) - 0.5
+                uv = 2.0 * uv + 0.5
+            return uv, method, tried
+    return None, "", tried
+
+
+def _not_found_reason(target: Checkerboard, gray: np.ndarray, tried: list[str]) -> str:
+    """Why no checkerboard was found: the methods tried and what is visibly wrong with the image."""
+    hints = []
+    lo, hi = np.percentile(gray, [1, 99])
+    if hi - lo < 40:
+        hints.append(f"low contrast (1-99 % grey levels {lo:.0f}-{hi:.0f})")
+    dark, bright = float(np.mean(gray <= 5)), float(np.mean(gray >= 250))
+    if bright > 0.25:
+        hints.append(f"{100 * bright:.0f} % of the pixels saturated")
+    if dark > 0.5:
+        hints.append(f"{100 * dark:.0f} % of the pixels black")
+    sharp = float(cv2.Laplacian(gray, cv2.CV_64F).var())
+    if sharp < 20:
+        hints.append(f"blurred (variance of the Laplacian {sharp:.1f})")
+    hint = "; image " + ", ".join(hints) if hints else "; check targetCols/targetRows (inner corners) and that " \
+        "the whole board is in the image"
+    return f"no {target.cols}x{target.rows} checkerboard found (tried {', '.join(tried)}){hint}"
+
+
+def _grid_spacing_px(uv: np.ndarray, cols: int, rows: int) -> float:
+    """Median distance between neighbouring corners of a (rows x cols) grid, in pixels."""
+    grid = uv.reshape(rows, cols, 2)
+    d = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=-1).ravel(),
+                        np.linalg.norm(np.diff(grid, axis=0), axis=-1).ravel()])
+    return float(np.median(d))
+
+
+def _local_level(gray: np.ndarray, p: np.ndarray) -> float | None:
+    """Grey level at ``p`` after a Gaussian blur of sigma 1 px (computed on a small patch)."""
+    x, y = int(round(p[0])), int(round(p[1]))
+    h, w = gray.shape
+    if not (0 <= x < w and 0 <= y < h):
+        return None
+    r = 4
+    x0, x1, y0, y1 = max(x - r, 0), min(x + r + 1, w), max(y - r, 0), min(y + r + 1, h)
+    patch = cv2.GaussianBlur(gray[y0:y1, x0:x1], (0, 0), 1.0)
+    return float(patch[y - y0, x - x0])
+
+
 def detect_checkerboard(target: Checkerboard, gray: np.ndarray) -> DetectResult:
-    flags = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
-    found, corners = cv2.findChessboardCorners(gray, (target.cols, target.rows), flags=flags)
-    if not found:
-        return NotFound(f"no {target.cols}x{target.rows} checkerboard found")
-    uv = corners.reshape(-1, 2).astype(np.float64)
-    w = _subpix_window(uv)
+    uv, method, tried = _find_checkerboard(target, gray)
+    if uv is None:
+        return NotFound(_not_found_reason(target, gray, tried))
+    C = target.cols
+    w = int(np.clip(round(_grid_spacing_px(uv, C, target.rows) / 3.0), 2, 11))
     uv = cv2.cornerSubPix(gray, uv.astype(np.float32).reshape(-1, 1, 2), (w, w), (-1, -1), _SUBPIX)
     uv = uv.reshape(-1, 2).astype(np.float64)
-    C = target.cols
     # OpenCV may return the grid mirrored (rows in reverse): the board frame has x right, y down
     # as seen from the camera, so (x axis) x (y axis) must be positive in image coordinates
     grid = uv.reshape(target.rows, C, 2)
@@ -110,19 +182,11 @@ def detect_checkerboard(target: Checkerboard, gray: np.ndarray) -> DetectResult:
     # corner 0's outer square is black on our boards; OpenCV may start from the opposite corner
     outer = uv[0] + 0.5 * (uv[0] - uv[1]) + 0.5 * (uv[0] - uv[C])
     beside = uv[0] + 0.5 * (uv[0] - uv[1]) + 0.5 * (uv[C] - uv[0])   # square (-1, 0): opposite colour
-    blurred = cv2.GaussianBlur(gray, (0, 0), 1.0)
-
-    def level(p):
-        x, y = int(round(p[0])), int(round(p[1]))
-        if 0 <= x < gray.shape[1] and 0 <= y < gray.shape[0]:
-            return float(blurred[y, x])
-        return None
-
-    lo, li = level(outer), level(beside)
+    lo, li = _local_level(gray, outer), _local_level(gray, beside)
     if not target.symmetric and lo is not None and li is not None and lo > li:
         uv = uv[::-1].copy()
     return Detection(np.arange(target.n_points), uv, gray.shape[1], gray.shape[0],
-                     orientation_known=not target.symmetric)
+                     orientation_known=not target.symmetric, method=method)
 
 
 def detect_charuco(target: Charuco, gray: np.ndarray) -> DetectResult:
@@ -156,7 +220,8 @@ def detect_charuco(target: Charuco, gray: np.ndarray) -> DetectResult:
         refined[sel] = cv2.cornerSubPix(gray, uv[sel].astype(np.float32).reshape(-1, 1, 2), (int(w), int(w)),
                                         (-1, -1), _SUBPIX).reshape(-1, 2)
     uv = refined
-    return Detection(ids.reshape(-1).astype(int), uv.reshape(-1, 2).astype(np.float64), gray.shape[1], gray.shape[0])
+    return Detection(ids.reshape(-1).astype(int), uv.reshape(-1, 2).astype(np.float64), gray.shape[1], gray.shape[0],
+                     method="charuco")
 
 
 def detect_aprilgrid(target: AprilGrid, gray: np.ndarray, *, border_px: float = 4.0) -> DetectResult:
@@ -176,7 +241,7 @@ def detect_aprilgrid(target: AprilGrid, gray: np.ndarray, *, border_px: float = 
     if inside.sum() < MIN_POINTS:
         return NotFound(f"only {int(inside.sum())} AprilGrid corners away from the image border, need {MIN_POINTS}")
     order = np.argsort(pids[inside], kind="stable")
-    return Detection(pids[inside][order], uv[inside][order], w, h)
+    return Detection(pids[inside][order], uv[inside][order], w, h, method="aprilgrid")
 
 
 @functools.lru_cache(maxsize=1)

@@ -67,6 +67,14 @@ class IntrinsicsConfig:
         selection_tolerance: relative held-out rms within which the simpler model is preferred even
             when the difference exceeds its standard error.
         uncertainty_grid: (columns, rows) of the uncertainty and diff maps.
+        diagnostics: compute the uncertainty map, the cross-validation diff (two extra fits) and
+            the warnings built on them.
+        warn_uncertainty_px: an image region without corners whose 1-sigma projection
+            uncertainty exceeds this is named in a warning ...
+        warn_cv_diff_px: ... and so is one whose cross-validation diff exceeds this; the whole
+            calibration is called poorly constrained when the medians over the image exceed them.
+        uncovered_fraction: a map cell counts as "without corners" when its nearest observed
+            corner is farther than this fraction of the image diagonal.
     """
 
     model: CameraModelName = "opencv"
@@ -78,7 +86,10 @@ class IntrinsicsConfig:
     cv_folds: int = 4
     selection_tolerance: float = 0.005
     uncertainty_grid: tuple[int, int] = (32, 24)
-    diagnostics: bool = True     # uncertainty map and cross-validation diff (two extra fits)
+    diagnostics: bool = True
+    warn_uncertainty_px: float = 1.0
+    warn_cv_diff_px: float = 2.0
+    uncovered_fraction: float = 0.05
 
 
 @dataclass(frozen=True, eq=False)
@@ -111,6 +122,9 @@ class IntrinsicsResult:
     selection: list[dict] = field(default_factory=list)
     uncertainty_px: np.ndarray | None = None
     cross_validation: dict | None = None
+    poorly_constrained: list[dict] = field(default_factory=list)
+    detection_methods: dict[str, str] = field(default_factory=dict)    # image -> detector (calibrate_folder)
+    warnings: list[str] = field(default_factory=list)
 
     @property
     def std(self) -> dict[str, float]:
@@ -544,6 +558,14 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
     if len(views) >= 2 * MIN_VIEWS:
         result.cross_validation = cross_validation_diff(views, width, height, config.model, terms,
                                                         grid=config.uncertainty_grid, init=(cam, poses))
+    cv_map = None if result.cross_validation is None else result.cross_validation["map_px"]
+    result.poorly_constrained = poorly_constrained_regions(
+        [v.uv for v in views], width, height, uncertainty_px=result.uncertainty_px, cv_diff_px=cv_map,
+        warn_uncertainty_px=config.warn_uncertainty_px, warn_cv_diff_px=config.warn_cv_diff_px,
+        uncovered_fraction=config.uncovered_fraction)
+    result.warnings = constraint_warnings(result.poorly_constrained, uncertainty_px=result.uncertainty_px,
+                                          cv_diff_px=cv_map, warn_uncertainty_px=config.warn_uncertainty_px,
+                                          warn_cv_diff_px=config.warn_cv_diff_px)
     return result
 
 
@@ -573,6 +595,83 @@ def coverage_counts(uvs: Sequence[np.ndarray], width: int, height: int, cells: t
         j = np.clip((uv[:, 0] + 0.5) / width * cw, 0, cw - 1).astype(int)
         np.add.at(counts, (i, j), 1)
     return counts
+
+
+REGION_NAMES = (("top-left corner", "top edge", "top-right corner"),
+                ("left edge", "centre", "right edge"),
+                ("bottom-left corner", "bottom edge", "bottom-right corner"))
+
+
+def poorly_constrained_regions(uvs: Sequence[np.ndarray], width: int, height: int, *,
+                               uncertainty_px: np.ndarray | None, cv_diff_px: np.ndarray | None,
+                               warn_uncertainty_px: float, warn_cv_diff_px: float,
+                               uncovered_fraction: float = 0.05) -> list[dict]:
+    """Image regions (a 3 x 3 split: corners, edges, centre) where no corner was seen and the
+    model is poorly determined.
+
+    A map cell is "without corners" when its nearest observed corner is farther than
+    ``uncovered_fraction`` of the image diagonal; a region is reported when, over its cells
+    without corners, the projection uncertainty exceeds ``warn_uncertainty_px`` or the
+    cross-validation diff exceeds ``warn_cv_diff_px``.
+
+    Args:
+        uvs: observed corners per view, each (M, 2) px.
+        width, height: image size.
+        uncertainty_px, cv_diff_px: (gh, gw) maps over ``grid_pixels`` (either may be None).
+
+    Returns:
+        one dict per region, worst first: ``region``, ``uncertainty_px`` and ``cv_diff_px`` (the
+        largest value over its cells without corners, None without that map).
+    """
+    maps = [m for m in (uncertainty_px, cv_diff_px) if m is not None]
+    if not maps or not uvs:
+        return []
+    gh, gw = maps[0].shape
+    q = grid_pixels(width, height, (gw, gh)).reshape(-1, 2)
+    from scipy.spatial import cKDTree
+    dist, _ = cKDTree(np.concatenate([np.asarray(u, dtype=np.float64).reshape(-1, 2) for u in uvs])).query(q)
+    bare = dist > uncovered_fraction * np.hypot(width, height)
+    row = np.clip((q[:, 1] + 0.5) * 3 // height, 0, 2).astype(int)
+    col = np.clip((q[:, 0] + 0.5) * 3 // width, 0, 2).astype(int)
+    out = []
+    for i in range(3):
+        for j in range(3):
+            cells = bare & (row == i) & (col == j)
+            if not cells.any():
+                continue
+            worst = {}
+            for key, m in (("uncertainty_px", uncertainty_px), ("cv_diff_px", cv_diff_px)):
+                vals = None if m is None else m.reshape(-1)[cells]
+                worst[key] = None if vals is None or not np.isfinite(vals).any() else float(np.nanmax(vals))
+            u, c = worst["uncertainty_px"], worst["cv_diff_px"]
+            if (u is not None and u > warn_uncertainty_px) or (c is not None and c > warn_cv_diff_px):
+                out.append({"region": REGION_NAMES[i][j], **worst})
+    return sorted(out, key=lambda r: -max(r["uncertainty_px"] or 0.0, r["cv_diff_px"] or 0.0))
+
+
+def constraint_warnings(regions: list[dict], *, uncertainty_px: np.ndarray | None, cv_diff_px: np.ndarray | None,
+                        warn_uncertainty_px: float, warn_cv_diff_px: float) -> list[str]:
+    """Plain-language warnings from ``poorly_constrained_regions`` and the maps' medians."""
+    out = []
+    med_u = float(np.nanmedian(uncertainty_px)) if uncertainty_px is not None else 0.0
+    med_c = float(np.nanmedian(cv_diff_px)) if cv_diff_px is not None else 0.0
+    if med_u > warn_uncertainty_px or med_c > warn_cv_diff_px:
+        out.append(f"the model is poorly constrained over most of the image (median projection uncertainty "
+                   f"{med_u:.2f} px, median cross-validation diff {med_c:.2f} px): add views with the board tilted "
+                   "(30-45 degrees) and closer, so that it fills more of the image")
+    if regions:
+        def value(r):
+            parts = []
+            if r["uncertainty_px"] is not None:
+                parts.append(f"uncertainty up to {r['uncertainty_px']:.1f} px")
+            if r["cv_diff_px"] is not None:
+                parts.append(f"cross-validation diff up to {r['cv_diff_px']:.1f} px")
+            return f"{r['region']} ({', '.join(parts)})"
+        names = [r["region"] for r in regions]
+        where = names[0] if len(names) == 1 else ", ".join(names[:-1]) + " and " + names[-1]
+        out.append("poorly constrained where no corners were seen: " + "; ".join(value(r) for r in regions)
+                   + f": add views with the board in the {where}")
+    return out
 
 
 def projection_uncertainty(camera: Camera, terms: tuple[str, ...], covariance: np.ndarray, *,

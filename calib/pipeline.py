@@ -93,6 +93,7 @@ def calibrate_folder(target: Target, images: str | Path, *, config: IntrinsicsCo
         result = calibrate_intrinsics(views, width=size[0], height=size[1], config=config)
     except ValueError as exc:
         raise InputError(f"{exc} (target found in {len(found)} of {len(paths)} images)", source=images) from None
+    result.detection_methods = {name: d.method for name, d in found.items()}
     return result, missing
 
 
@@ -115,7 +116,10 @@ def calibration_block(result: IntrinsicsResult, *, target: Target, images: str |
         "views_rejected": result.views_rejected,
         "corners_rejected": result.corners_rejected,
         "images_without_target": images_not_found,
+        "detection_methods": dict(sorted(result.detection_methods.items())),
         "coverage_fraction": result.coverage_fraction,
+        "poorly_constrained_regions": result.poorly_constrained,
+        "warnings": list(result.warnings),
     }
     if result.cross_validation is not None:
         block["cross_validation_diff_px"] = {k: v for k, v in result.cross_validation.items() if k != "map_px"}
