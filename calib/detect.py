@@ -71,11 +71,15 @@ def _gray(image: np.ndarray) -> np.ndarray:
     return image
 
 
-def detect(target: Target, image: np.ndarray, *, border_px: float = 4.0) -> DetectResult:
-    """Detect ``target`` in an image (grey or BGR uint8)."""
+def detect(target: Target, image: np.ndarray, *, border_px: float = 4.0, prefer: str | None = None) -> DetectResult:
+    """Detect ``target`` in an image (grey or BGR uint8).
+
+    ``prefer``: a checkerboard method (``Detection.method`` of an earlier image of the same
+    session) tried first; the others follow in their usual order.
+    """
     gray = _gray(np.ascontiguousarray(image))
     if isinstance(target, Checkerboard):
-        return detect_checkerboard(target, gray)
+        return detect_checkerboard(target, gray, prefer=prefer)
     if isinstance(target, Charuco):
         return detect_charuco(target, gray)
     return detect_aprilgrid(target, gray, border_px=border_px)
@@ -88,7 +92,9 @@ CheckerboardMethod = Literal["classic", "classic-filter-quads", "classic-half", 
 # findChessboardCorners is fast and, refined by cornerSubPix, unbiased; the sector-based detector
 # (findChessboardCornersSB) finds boards the classic one misses (no white border, e.g. a board on
 # a dark sheet; strong perspective), but its own corners are biased under blur, so its corners
-# are refined by cornerSubPix as well. The classic one goes first; SB runs only when it fails.
+# are refined by cornerSubPix as well. The classic one goes first; SB runs only when it fails
+# (or first, when it found the previous image of the session: a failing classic search costs
+# several times a successful SB one).
 _CLASSIC = cv2.CALIB_CB_ADAPTIVE_THRESH | cv2.CALIB_CB_NORMALIZE_IMAGE
 _ATTEMPTS: tuple[tuple[str, str, int, bool], ...] = (
     # (method, detector, flags, on the half-size image)
@@ -102,16 +108,20 @@ _ATTEMPTS: tuple[tuple[str, str, int, bool], ...] = (
 HALF_SIZE_FROM_PX = 1280        # images whose longer side exceeds this are tried at half size first
 
 
-def _find_checkerboard(target: Checkerboard, gray: np.ndarray) -> tuple[np.ndarray | None, str, list[str]]:
-    """The first attempt of ``_ATTEMPTS`` that finds the board: (M, 2) full-size pixels (before
-    cornerSubPix), the method, and every method tried."""
+def _find_checkerboard(target: Checkerboard, gray: np.ndarray, prefer: str | None = None
+                       ) -> tuple[np.ndarray | None, str, list[str]]:
+    """The first attempt of ``_ATTEMPTS`` (``prefer`` first) that finds the board: (M, 2)
+    full-size pixels (before cornerSubPix), the method, and every method tried."""
     size = (target.cols, target.rows)
     big = max(gray.shape) > HALF_SIZE_FROM_PX
-    half = cv2.resize(gray, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if big else None
+    half = None
     tried = []
-    for method, kind, flags, on_half in _ATTEMPTS:
+    attempts = sorted(_ATTEMPTS, key=lambda a: a[0] != prefer)      # stable: the rest keep their order
+    for method, kind, flags, on_half in attempts:
         if on_half and not big:
             continue
+        if on_half and half is None:
+            half = cv2.resize(gray, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
         img = half if on_half else gray
         tried.append(method)
         if kind == "classic":
@@ -165,8 +175,9 @@ def _local_level(gray: np.ndarray, p: np.ndarray) -> float | None:
     return float(patch[y - y0, x - x0])
 
 
-def detect_checkerboard(target: Checkerboard, gray: np.ndarray) -> DetectResult:
-    uv, method, tried = _find_checkerboard(target, gray)
+def detect_checkerboard(target: Checkerboard, gray: np.ndarray, *, prefer: str | None = None) -> DetectResult:
+    """Checkerboard corners (see the module docstring); ``prefer`` is tried first (``detect``)."""
+    uv, method, tried = _find_checkerboard(target, gray, prefer)
     if uv is None:
         return NotFound(_not_found_reason(target, gray, tried))
     C = target.cols

@@ -52,6 +52,7 @@ def detect_images(target: Target, paths: Iterable[Path], *, progress: bool = Tru
     found: dict[str, Detection] = {}
     missing: dict[str, str] = {}
     size = None
+    prefer = None
     iterator = paths
     if progress:
         from tqdm import tqdm
@@ -63,11 +64,12 @@ def detect_images(target: Target, paths: Iterable[Path], *, progress: bool = Tru
         elif (img.shape[1], img.shape[0]) != size:
             raise InputError(f"image is {img.shape[1]}x{img.shape[0]}, the first image was {size[0]}x{size[1]}",
                              source=path)
-        out = detect(target, img)
+        out = detect(target, img, prefer=prefer)
         if isinstance(out, NotFound):
             missing[path.name] = out.reason
         else:
             found[path.name] = out
+            prefer = out.method      # the method that worked goes first on the next image
     return found, missing, size
 
 

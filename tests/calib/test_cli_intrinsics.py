@@ -54,8 +54,10 @@ def test_calibrates_into_a_rig_and_keeps_the_pose(shots, target_file, tmp_path, 
     assert np.array_equal(cam.T_world_cam, load_rig("examples/franka_rig.yaml").cameras["fixed"].T_world_cam)
     block = cam.calibration["intrinsics"]
     for key in ("rms_px", "per_view_rms_px", "std", "views_used", "views_rejected", "coverage_fraction",
-                "cross_validation_diff_px", "images_without_target"):
+                "cross_validation_diff_px", "images_without_target", "detection_methods", "warnings",
+                "poorly_constrained_regions"):
         assert key in block
+    assert set(block["detection_methods"].values()) == {"aprilgrid"} and len(block["detection_methods"]) == 10
     assert cam.calibration["covariance"]["names"][:4] == ["fx", "fy", "cx", "cy"]
     report = tmp_path / "rig_fixed_intrinsics_report"
     assert (report / "index.html").is_file() and (report / "uncertainty.png").is_file()

@@ -64,3 +64,28 @@ def test_nothing_found_gives_a_reason():
     for target in TARGETS.values():
         out = detect(target, blank)
         assert isinstance(out, NotFound) and out.reason
+
+
+def test_checkerboard_on_a_dark_sheet_falls_back_to_sb():
+    """No white border around the squares (the outer black squares merge with a dark sheet): the
+    classic detector fails, the sector-based one finds the board, and after cornerSubPix its
+    corners are as accurate as the classic detector's on a bordered board."""
+    target = TARGETS["checkerboard"]
+    dark = RenderSettings(supersample=2, blur_sigma_px=0.8, noise_sigma=3.0, margin=0.0, background=0.08)
+    rng = np.random.default_rng(3)
+    for pose in POSES[:3]:
+        T = look_at_board(target, **pose)
+        det = detect(target, render_target(target, TRUE_OPENCV, T, settings=dark, rng=rng))
+        assert isinstance(det, Detection), det
+        assert det.method.startswith("sb")
+        err = np.linalg.norm(det.uv - project_points(target, TRUE_OPENCV, T)[det.ids], axis=1)
+        assert np.median(err) < 0.2 and err.max() < 0.7, (pose, np.median(err), err.max())
+
+
+def test_checkerboard_miss_names_every_method_tried():
+    target = TARGETS["checkerboard"]
+    out = detect(target, np.full((480, 640), 128, np.uint8))
+    assert isinstance(out, NotFound)
+    for method in ("classic", "classic-filter-quads", "sb", "sb-exhaustive"):
+        assert method in out.reason
+    assert "low contrast" in out.reason

@@ -41,6 +41,7 @@ def test_opencv_model_on_rendered_ground_truth(sessions, kind):
     # the whole image projects like the true camera (rotation between frames fitted, as mrcal does)
     assert np.nanpercentile(projection_difference(res.camera, TRUE_OPENCV), 95) < 0.6
     assert res.cross_validation["p95_px"] > 0 and np.isfinite(res.uncertainty_px).all()
+    assert res.warnings == [] and res.poorly_constrained == []       # boards all over the image: no false alarm
 
 
 @pytest.mark.parametrize("model, dist", [("pinhole", []), ("fisheye", [0.08, -0.02, 0.005, -0.001])])
@@ -119,9 +120,36 @@ def test_central_boards_do_not_get_k3():
         if central and len(views) < 12:
             views.append(View(str(k), np.arange(len(uv)), target.object_points(), uv + rng.normal(0, 0.1, uv.shape)))
     assert len(views) >= 8
-    res = calibrate_intrinsics(views, width=640, height=480, config=IntrinsicsConfig(diagnostics=False))
+    res = calibrate_intrinsics(views, width=640, height=480)
     assert "k3" not in res.distortion_terms
     assert [row["distortion"] for row in res.selection][-1] == ["k1", "k2", "p1", "p2", "k3"]
+    assert sum(row["chosen"] for row in res.selection) == 1
+    # nothing was seen near the image corners, and the warning says where to put the board
+    regions = {r["region"] for r in res.poorly_constrained}
+    assert {"top-left corner", "top-right corner", "bottom-left corner", "bottom-right corner"} <= regions
+    assert "centre" not in regions
+    assert any("add views with the board in the" in w and "top-left corner" in w for w in res.warnings)
+
+
+def test_selection_prefers_fewer_terms_within_the_noise():
+    """Eight views, true camera without k3 or tangential terms: the richer sets fit the held-out
+    views no better than k1 k2 within one standard error, so k1 k2 is chosen (the old rule, a
+    fixed 0.5 % tolerance, took whichever set happened to score best)."""
+    target = TARGETS["checkerboard"]
+    truth = Camera(640, 480, "opencv", [[600.0, 0, 320.5], [0, 602.0, 239.5], [0, 0, 1]], [-0.1, 0.05, 0, 0, 0])
+    rng = np.random.default_rng(10)
+    views = []
+    for k, T in enumerate(sample_board_poses(target, truth, 8, rng)):
+        uv = project_points(target, truth, T)
+        ok = np.all(np.isfinite(uv), axis=1)
+        views.append(View(str(k), np.nonzero(ok)[0], target.object_points()[ok],
+                          uv[ok] + rng.normal(0, 0.5, (ok.sum(), 2))))
+    res = calibrate_intrinsics(views, width=640, height=480, config=IntrinsicsConfig(diagnostics=False))
+    simple, tangential, full = res.selection
+    # k1 k2 p1 p2 scores best, by more than the old 0.5 % tolerance, but within one standard error
+    assert tangential["excess_px"] == 0 and simple["heldout_rms_px"] > 1.005 * tangential["heldout_rms_px"]
+    assert simple["excess_px"] <= simple["excess_se_px"]
+    assert res.distortion_terms == ("k1", "k2") and simple["chosen"], res.selection
 
 
 def test_too_few_views():
