@@ -156,11 +156,17 @@ def _not_found_reason(target: Checkerboard, gray: np.ndarray, tried: list[str]) 
 
 
 def _grid_spacing_px(uv: np.ndarray, cols: int, rows: int) -> float:
-    """Median distance between neighbouring corners of a (rows x cols) grid, in pixels."""
+    """Median over corners of the distance to the nearest neighbour, in pixels (a corner's
+    nearest neighbour on a board grid is one of its four grid neighbours)."""
     grid = uv.reshape(rows, cols, 2)
-    d = np.concatenate([np.linalg.norm(np.diff(grid, axis=1), axis=-1).ravel(),
-                        np.linalg.norm(np.diff(grid, axis=0), axis=-1).ravel()])
-    return float(np.median(d))
+    near = np.full((rows, cols), np.inf)
+    dx = np.linalg.norm(np.diff(grid, axis=1), axis=-1)        # (rows, cols - 1)
+    dy = np.linalg.norm(np.diff(grid, axis=0), axis=-1)        # (rows - 1, cols)
+    near[:, :-1] = np.minimum(near[:, :-1], dx)
+    near[:, 1:] = np.minimum(near[:, 1:], dx)
+    near[:-1] = np.minimum(near[:-1], dy)
+    near[1:] = np.minimum(near[1:], dy)
+    return float(np.median(near))
 
 
 def _local_level(gray: np.ndarray, p: np.ndarray) -> float | None:
@@ -196,8 +202,16 @@ def detect_checkerboard(target: Checkerboard, gray: np.ndarray, *, prefer: str |
     lo, li = _local_level(gray, outer), _local_level(gray, beside)
     if not target.symmetric and lo is not None and li is not None and lo > li:
         uv = uv[::-1].copy()
-    return Detection(np.arange(target.n_points), uv, gray.shape[1], gray.shape[0],
-                     orientation_known=not target.symmetric, method=method)
+    # the sector-based detector also finds boards that run up to the image border; a corner whose
+    # cornerSubPix window (half-width w, plus the gradient's pixel and a step of slack) does not fit
+    # inside the image is biased (3-5x the error of the others on renders), so it is dropped
+    ids = np.arange(target.n_points)
+    h, wd = gray.shape
+    keep = (uv[:, 0] >= w + 2) & (uv[:, 1] >= w + 2) & (uv[:, 0] <= wd - 1 - w - 2) & (uv[:, 1] <= h - 1 - w - 2)
+    if keep.sum() < MIN_POINTS:
+        return NotFound(f"the {target.cols}x{target.rows} checkerboard found ({method}) runs off the image: only "
+                        f"{int(keep.sum())} corners away from the border, need {MIN_POINTS}")
+    return Detection(ids[keep], uv[keep], wd, h, orientation_known=not target.symmetric, method=method)
 
 
 def detect_charuco(target: Charuco, gray: np.ndarray) -> DetectResult:
