@@ -2,6 +2,14 @@
 
 Run:  python bench/bench_intrinsics.py [--quick] [--out-json results.json] [--no-mrcal]
       python bench/bench_intrinsics.py --from-json results.json   # reprint a saved run's report
+      python bench/bench_intrinsics.py --real [--realdata DIR] [--sets opencv_left,...]   # real photos
+
+``--real``: the three real sets of ``shared/realdata`` (README there). Per set, plain OpenCV
+(``imread`` + ``findChessboardCorners`` + ``cornerSubPix`` 11x11, or ``CharucoDetector``, +
+``calibrateCamera`` with 5 terms or k3 fixed) against ours (``calibrate_folder``: reading,
+detection, refinement, rejection, selection, diagnostics), timed in the same process
+(interleaved repeats, median), and the 4-fold held-out PnP rms of each (on each pipeline's own
+corners, and every fit on our corners). About 1 minute.
 
 Prints machine info and Markdown tables on stdout (progress on stderr). This is a benchmark,
 not a test: it asserts nothing and only reports numbers and verdicts against the targets of the
@@ -602,18 +610,21 @@ def run_real_set(root: Path, name: str, repeats: int) -> dict:
         t0 = time.perf_counter()
         res, missing = calibrate_folder(target, folder / "images", progress=False)
         times["ours"].append(time.perf_counter() - t0)
-    # the whole command in-process (report figures and rig file included), once
+    # the whole command in-process (report figures and rig file included): twice, the second run
+    # timed (the first imports every command group's modules, torch included)
     from rigtools.cli import main as cli_main
     with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        with open(os.devnull, "w") as devnull:
-            old, sys.stdout = sys.stdout, devnull
-            try:
-                cli_main(["calib", "intrinsics", "--target", str(folder / "target.yaml"), "--images",
-                          str(folder / "images"), "--camera", "c", "--out", str(Path(tmp) / "rig.yaml"), "--quiet"])
-            finally:
-                sys.stdout = old
-        t_cmd = time.perf_counter() - t0
+        for _ in range(2):
+            t0 = time.perf_counter()
+            with open(os.devnull, "w") as devnull:
+                old, sys.stdout = sys.stdout, devnull
+                try:
+                    cli_main(["calib", "intrinsics", "--target", str(folder / "target.yaml"), "--images",
+                              str(folder / "images"), "--camera", "c", "--out", str(Path(tmp) / "rig.yaml"),
+                              "--quiet"])
+                finally:
+                    sys.stdout = old
+            t_cmd = time.perf_counter() - t0
     from calib.pipeline import detect_images
     found, _, _ = detect_images(target, paths, progress=False)
     ours_views = {k: (target.object_points()[d.ids].astype(np.float64), d.uv) for k, d in found.items()}
@@ -650,7 +661,7 @@ def print_real_report(rows: list[dict], info: dict, command: str) -> None:
           "(reading, detection with fallbacks, refinement, outlier rejection, distortion selection by "
           "cross-validation, uncertainty map and cross-validation diff). Times: median of "
           f"{REAL_REPEATS} interleaved runs in this process; `command` = the whole `anyview calib intrinsics` "
-          "in-process, report figures and rig file included (once, after the others). Held-out: 4-fold over "
+          "in-process, report figures and rig file included (the second of two runs: the first imports every command group). Held-out: 4-fold over "
           "views (image i in fold i mod 4), each held-out view's pose refitted with the intrinsics fixed, rms over "
           "all held-out corners; 'own corners' = each pipeline on its own detections, 'our corners' = every fit on "
           "our detections (the fits alone compared).\n")
