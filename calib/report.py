@@ -15,8 +15,9 @@
   computed the figure is a placeholder saying so (the file set is always the same five files, so
   no stale figure from an earlier run survives in the folder).
 - ``index.html``: the summary (camera, model, K and distortion with standard deviations, rms,
-  views, rejections with reasons, images without a target, coverage, model selection, the
-  cross-validation summary) and the four figures with a caption each. Relative links and inline
+  warnings, views with the detector that found each, rejections with reasons, images without a
+  target, coverage, model selection with each set's excess over the best and its standard
+  error, the cross-validation summary) and the four figures with a caption each. Relative links and inline
   CSS only; every user-controlled string is escaped.
 
 Every file is rendered to a temporary name in ``out_dir`` and renamed into place
@@ -360,7 +361,9 @@ def _html(result: IntrinsicsResult, *, camera_name: str, images_not_found: dict[
     for row in result.selection:
         d = list(row.get("distortion", []))
         chosen = d == terms
-        sel_rows.append([", ".join(d) if d else "none", _fmt_px(row.get("heldout_rms_px")),
+        excess = (f"+{row['excess_px']:.4f} +- {row['excess_se_px']:.4f} px"
+                  if row.get("excess_px") is not None and row.get("excess_se_px") is not None else "-")
+        sel_rows.append([", ".join(d) if d else "none", _fmt_px(row.get("heldout_rms_px")), excess,
                          "chosen" if chosen else ""])
         sel_cls.append("chosen" if chosen else "")
     sel_empty = ("no model selection was run (distortion terms given by the configuration, or too few views "
@@ -369,8 +372,10 @@ def _html(result: IntrinsicsResult, *, camera_name: str, images_not_found: dict[
     corner_rows = [[n, str(int(c)), str(len(np.asarray(result.observed_uv[n]).reshape(-1, 2)))
                     if n in result.observed_uv else "-"] for n, c in sorted(result.corners_rejected.items())]
 
+    methods = getattr(result, "detection_methods", {}) or {}
     view_rows = [[n, _fmt_px(result.per_view_rms_px[n]),
-                  str(len(np.asarray(result.observed_uv[n]).reshape(-1, 2))) if n in result.observed_uv else "-"]
+                  str(len(np.asarray(result.observed_uv[n]).reshape(-1, 2))) if n in result.observed_uv else "-",
+                  methods.get(n, "-")]
                  for n in sorted(result.per_view_rms_px)]
 
     if cv is not None:
@@ -440,8 +445,11 @@ marginal over the board poses.</p>
 {_e(kmat)}
 dist = {_e(dist)}</pre>
 
+<h2>Warnings</h2>
+{_table(["warning"], [[w] for w in getattr(result, "warnings", [])], empty="none")}
+
 <h2>Views used</h2>
-{_table(["image", "rms", "corners"], view_rows, num_cols=(1, 2), empty="none")}
+{_table(["image", "rms", "corners", "detected by"], view_rows, num_cols=(1, 2), empty="none")}
 
 <h2>Rejected views</h2>
 {_table(["image", "reason"], [[n, r] for n, r in sorted(result.views_rejected.items())], empty="none")}
@@ -453,7 +461,10 @@ dist = {_e(dist)}</pre>
 {_table(["image", "corners rejected", "corners kept"], corner_rows, num_cols=(1, 2), empty="none")}
 
 <h2>Distortion-model selection</h2>
-{_table(["distortion terms", "held-out rms", ""], sel_rows, num_cols=(1,), row_classes=sel_cls, empty=sel_empty)}
+<p>The simplest set whose held-out rms exceeds the best one's by no more than one standard error
+(paired over the held-out views) is chosen.</p>
+{_table(["distortion terms", "held-out rms", "above the best (+- standard error)", ""], sel_rows, num_cols=(1, 2),
+        row_classes=sel_cls, empty=sel_empty)}
 
 <h2>Cross-validation</h2>
 {cv_text}
