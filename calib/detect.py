@@ -105,6 +105,7 @@ _ATTEMPTS: tuple[tuple[str, str, int, bool], ...] = (
     ("sb", "sb", cv2.CALIB_CB_NORMALIZE_IMAGE, False),
     ("sb-exhaustive", "sb", cv2.CALIB_CB_NORMALIZE_IMAGE | cv2.CALIB_CB_EXHAUSTIVE, False),
 )
+SB_MAX_SHIFT_PX = 1.5          # see detect_checkerboard
 HALF_SIZE_FROM_PX = 1280        # images whose longer side exceeds this are tried at half size first
 
 
@@ -188,20 +189,30 @@ def detect_checkerboard(target: Checkerboard, gray: np.ndarray, *, prefer: str |
         return NotFound(_not_found_reason(target, gray, tried))
     C = target.cols
     w = int(np.clip(round(_grid_spacing_px(uv, C, target.rows) / 3.0), 2, 11))
+    found_uv = uv
     uv = cv2.cornerSubPix(gray, uv.astype(np.float32).reshape(-1, 1, 2), (w, w), (-1, -1), _SUBPIX)
     uv = uv.reshape(-1, 2).astype(np.float64)
+    # SB's own corners are sub-pixel already: a corner that cornerSubPix moves further than
+    # SB_MAX_SHIFT_PX converged on something else (heavy blur, a neighbouring edge) and is dropped
+    # (as Kalibr drops refined corners that move too far); the classic detector's quad corners
+    # are coarser, so they are not judged this way
+    trusted = np.ones(len(uv), bool)
+    if method.startswith("sb"):
+        trusted = np.linalg.norm(uv - found_uv, axis=1) <= SB_MAX_SHIFT_PX
     # OpenCV may return the grid mirrored (rows in reverse): the board frame has x right, y down
     # as seen from the camera, so (x axis) x (y axis) must be positive in image coordinates
     grid = uv.reshape(target.rows, C, 2)
     ax, ay = grid[0, -1] - grid[0, 0], grid[-1, 0] - grid[0, 0]
     if ax[0] * ay[1] - ax[1] * ay[0] < 0:
         uv = grid[::-1].reshape(-1, 2).copy()
+        trusted = trusted.reshape(target.rows, C)[::-1].reshape(-1).copy()
     # corner 0's outer square is black on our boards; OpenCV may start from the opposite corner
     outer = uv[0] + 0.5 * (uv[0] - uv[1]) + 0.5 * (uv[0] - uv[C])
     beside = uv[0] + 0.5 * (uv[0] - uv[1]) + 0.5 * (uv[C] - uv[0])   # square (-1, 0): opposite colour
     lo, li = _local_level(gray, outer), _local_level(gray, beside)
     if not target.symmetric and lo is not None and li is not None and lo > li:
         uv = uv[::-1].copy()
+        trusted = trusted[::-1].copy()
     # the sector-based detector also finds boards that run up to the image border; a corner whose
     # cornerSubPix window (half-width w, plus the gradient's pixel and a step of slack) does not fit
     # inside the image is biased (3-5x the error of the others on renders), so it is dropped
@@ -211,6 +222,11 @@ def detect_checkerboard(target: Checkerboard, gray: np.ndarray, *, prefer: str |
     if keep.sum() < MIN_POINTS:
         return NotFound(f"the {target.cols}x{target.rows} checkerboard found ({method}) runs off the image: only "
                         f"{int(keep.sum())} corners away from the border, need {MIN_POINTS}")
+    keep &= trusted
+    if keep.sum() < MIN_POINTS:
+        return NotFound(f"the {target.cols}x{target.rows} checkerboard found ({method}) cannot be refined: "
+                        f"cornerSubPix moves {int((~trusted).sum())} of its corners by more than "
+                        f"{SB_MAX_SHIFT_PX:g} px (blurred?)")
     return Detection(ids[keep], uv[keep], wd, h, orientation_known=not target.symmetric, method=method)
 
 

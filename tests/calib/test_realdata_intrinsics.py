@@ -79,7 +79,8 @@ def test_sb_fallback_on_a_real_board_without_its_white_border(left):
     gray[mask == 0] = 20
     det = detect(target, gray)
     assert isinstance(det, Detection) and det.method == "sb", det
-    assert np.abs(det.uv - found[name].uv).max() < 0.15
+    # a corner beside the painted edge may be dropped (cornerSubPix moves it > 1.5 px from SB's)
+    assert len(det) >= 50 and np.abs(det.uv - found[name].uv[det.ids]).max() < 0.15
 
 
 def test_doosan_charuco_detection():
