@@ -52,6 +52,7 @@ def detect_images(target: Target, paths: Iterable[Path], *, progress: bool = Tru
     found: dict[str, Detection] = {}
     missing: dict[str, str] = {}
     size = None
+    prefer = None
     iterator = paths
     if progress:
         from tqdm import tqdm
@@ -63,11 +64,12 @@ def detect_images(target: Target, paths: Iterable[Path], *, progress: bool = Tru
         elif (img.shape[1], img.shape[0]) != size:
             raise InputError(f"image is {img.shape[1]}x{img.shape[0]}, the first image was {size[0]}x{size[1]}",
                              source=path)
-        out = detect(target, img)
+        out = detect(target, img, prefer=prefer)
         if isinstance(out, NotFound):
             missing[path.name] = out.reason
         else:
             found[path.name] = out
+            prefer = out.method      # the method that worked goes first on the next image
     return found, missing, size
 
 
@@ -93,6 +95,7 @@ def calibrate_folder(target: Target, images: str | Path, *, config: IntrinsicsCo
         result = calibrate_intrinsics(views, width=size[0], height=size[1], config=config)
     except ValueError as exc:
         raise InputError(f"{exc} (target found in {len(found)} of {len(paths)} images)", source=images) from None
+    result.detection_methods = {name: d.method for name, d in found.items()}
     return result, missing
 
 
@@ -115,7 +118,10 @@ def calibration_block(result: IntrinsicsResult, *, target: Target, images: str |
         "views_rejected": result.views_rejected,
         "corners_rejected": result.corners_rejected,
         "images_without_target": images_not_found,
+        "detection_methods": dict(sorted(result.detection_methods.items())),
         "coverage_fraction": result.coverage_fraction,
+        "poorly_constrained_regions": result.poorly_constrained,
+        "warnings": list(result.warnings),
     }
     if result.cross_validation is not None:
         block["cross_validation_diff_px"] = {k: v for k, v in result.cross_validation.items() if k != "map_px"}
