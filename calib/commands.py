@@ -98,54 +98,75 @@ def register(cli) -> None:
     _register_handeye(cli)
 
 
+def _handeye_rows(args, rig, images: Path) -> tuple[list[tuple[str, int, np.ndarray]], dict[str, str], str]:
+    """(image, line, T_world_link) per usable row of --captures (through FK) or --poses; the rows
+    skipped with the reason; the file they came from."""
+    from rigtools.logs import read_joint_table, read_pose_table
+
+    skipped: dict[str, str] = {}
+    if args.captures:
+        robot = rig.robot()
+        if args.link not in robot.links:
+            raise InputError(f"link '{args.link}' is not in the robot {robot.path.name}", source=args.rig)
+        table = read_joint_table(args.captures, joint_names=robot.joint_names(args.link), time_column=None,
+                                 text_columns=("image",), limits=robot.joint_limits(args.link))
+        names, lines, keys = table.text["image"], [int(r) for r in table.rows], table.q
+        poses = robot.fk(table.q, args.link) if len(table) else np.zeros((0, 4, 4))
+        same = "same joint positions as an earlier row (an image paired twice?)"
+        source = args.captures
+    else:
+        if rig.urdf is not None:
+            robot = rig.robot()
+            if args.link not in robot.links:
+                raise InputError(f"link '{args.link}' is not in the robot {robot.path.name}", source=args.rig)
+        listing = sorted(p.name for p in images.iterdir() if p.is_file()) if args.pose_format == "tum" else None
+        table = read_pose_table(args.poses, fmt=args.pose_format, euler=args.euler, units=args.units,
+                                images=listing, max_dt_s=args.max_time_diff_s)
+        names, lines, poses = table.images, [int(r) for r in table.rows], table.T_world_link
+        keys = poses.reshape(len(poses), -1)
+        same = "same pose as an earlier row (an image paired twice?)"
+        source = args.poses
+    seen_names: dict[str, int] = {}
+    seen_keys: list[np.ndarray] = []
+    rows = []
+    for k, name in enumerate(names):
+        where = f"line {lines[k]}: {name}"
+        if name in seen_names:
+            skipped[where] = f"duplicate of line {seen_names[name]} (kept the first)"
+            continue
+        if any(np.max(np.abs(keys[k] - q)) < 1e-9 for q in seen_keys):
+            skipped[where] = same
+            continue
+        seen_names[name] = lines[k]
+        seen_keys.append(keys[k])
+        if not (images / name).is_file():
+            skipped[where] = "image file missing"
+            continue
+        rows.append((name, lines[k], poses[k]))
+    return rows, skipped, source
+
+
 def cmd_handeye(args: argparse.Namespace) -> int:
     import datetime as dt
     import sys
 
-    from rigtools.logs import read_joint_table
-
     from .detect import NotFound, detect
-    from .handeye import Capture, HandEyeConfig, HandEyeError, calibrate_handeye
+    from .handeye import Capture, HandEyeConfig, HandEyeError, calibrate_handeye, resolve_symmetric_views
     from .pipeline import read_gray
     from .report import write_handeye_report
     from .targets import load_target, target_to_dict
 
     rig = load_rig(args.rig)
-    out = check_output(args.out, args.rig, args.captures, args.target)
+    out = check_output(args.out, args.rig, args.captures or args.poses, args.target)
     rc = rig.camera(args.camera)
     target = load_target(args.target)
-    if getattr(target, "symmetric", False):
-        raise InputError(f"a {target.cols}x{target.rows} checkerboard looks the same turned by 180 degrees, so its "
-                         "pose is ambiguous for hand-eye; use an AprilGrid, a ChArUco board, or a checkerboard with "
-                         "targetCols + targetRows odd", source=args.target)
-    robot = rig.robot()
-    if args.link not in robot.links:
-        raise InputError(f"link '{args.link}' is not in the robot {robot.path.name}", source=args.rig)
     images = Path(args.images)
     if not images.is_dir():
         raise InputError("image folder not found", source=images)
-    table = read_joint_table(args.captures, joint_names=robot.joint_names(args.link), time_column=None,
-                             text_columns=("image",), limits=robot.joint_limits(args.link))
-    skipped: dict[str, str] = {}
-    seen_names, seen_q = {}, []
-    rows = []
-    for k, name in enumerate(table.text["image"]):
-        line = int(table.rows[k])
-        if name in seen_names:
-            skipped[f"line {line}: {name}"] = f"duplicate of line {seen_names[name]} (kept the first)"
-            continue
-        if any(np.max(np.abs(table.q[k] - q)) < 1e-9 for q in seen_q):
-            skipped[f"line {line}: {name}"] = "same joint positions as an earlier row (an image paired twice?)"
-            continue
-        seen_names[name] = line
-        seen_q.append(table.q[k])
-        if not (images / name).is_file():
-            skipped[f"line {line}: {name}"] = "image file missing"
-            continue
-        rows.append((k, name))
+    rows, skipped, source = _handeye_rows(args, rig, images)
     captures = []
-    for k, name in (rows if args.quiet else __import__("tqdm").tqdm(rows, desc="detecting", unit="image",
-                                                                          leave=False)):
+    for name, _, T_world_link in (rows if args.quiet else __import__("tqdm").tqdm(rows, desc="detecting",
+                                                                                  unit="image", leave=False)):
         img = read_gray(images / name)
         if (img.shape[1], img.shape[0]) != (rc.camera.width, rc.camera.height):
             raise InputError(f"image is {img.shape[1]}x{img.shape[0]} but camera '{args.camera}' is "
@@ -154,30 +175,38 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         if isinstance(det, NotFound):
             skipped[name] = f"no target: {det.reason}"
             continue
-        captures.append(Capture(name, robot.fk(table.q[k], args.link), target.object_points()[det.ids], det.uv))
+        captures.append(Capture(name, T_world_link, target.object_points()[det.ids], det.uv))
     if not captures:
         raise InputError(f"no capture has both an image and a detected target ({len(skipped)} skipped)",
-                         source=args.captures)
+                         source=source)
     intr = rc.calibration.get("intrinsics", {}) if isinstance(rc.calibration, dict) else {}
     cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics)
-    if not args.quiet:
-        print(f"solving {args.mode} from {len(captures)} captures (7 closed forms, then gtsam) ...",
-              file=sys.stderr, flush=True)
+    flipped: list[str] = []
     try:
+        if getattr(target, "symmetric", False):
+            captures, flipped = resolve_symmetric_views(rc.camera, captures,
+                                                        centre=target.object_points().mean(axis=0))
+        if not args.quiet:
+            print(f"solving {args.mode} from {len(captures)} captures (7 closed forms, then gtsam with the noise "
+                  "model estimated from the session, then leave-one-capture-out) ...", file=sys.stderr, flush=True)
         res = calibrate_handeye(rc.camera, captures, mode=args.mode, config=cfg,
-                                intrinsics_rms_px=intr.get("rms_px"))
+                                intrinsics_rms_px=intr.get("rms_px"), poses_from_log=bool(args.poses))
     except HandEyeError as exc:
-        raise InputError(str(exc), source=args.captures) from None
+        raise InputError(str(exc), source=source) from None
     calibration = dict(rc.calibration)
     std = res.std_deg_mm
     calibration["handeye"] = {
         "method": f"{res.method} closed form, then gtsam joint refinement",
         "mode": args.mode, "link": args.link,
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
-        "captures": str(Path(args.captures).resolve()), "target": target_to_dict(target),
+        ("captures" if args.captures else "poses"): str(Path(source).resolve()),
+        **({} if args.captures else {"pose_format": args.pose_format}),
+        "target": target_to_dict(target),
         "rms_px": res.rms_px, "per_capture_rms_px": res.per_capture_rms_px, "std": std,
+        **res.summary(),
         "closed_forms": res.closed_forms, "captures_used": res.captures_used,
         "captures_rejected": res.captures_rejected, "captures_skipped": skipped,
+        **({"symmetric_views_flipped": flipped} if getattr(target, "symmetric", False) else {}),
         "refined_intrinsics": res.intrinsics_std is not None, "warnings": res.warnings,
         "T_nuisance": {"name": "T_world_board" if args.mode == "eye-in-hand" else "T_link_board",
                        "matrix": res.T_nuisance.tolist()},
@@ -199,6 +228,11 @@ def cmd_handeye(args: argparse.Namespace) -> int:
           f"(std {std['tx_mm']:.2f}, {std['ty_mm']:.2f}, {std['tz_mm']:.2f} mm; rotation std "
           f"{max(std['rx_deg'], std['ry_deg'], std['rz_deg']):.3f} deg)")
     print(f"best closed form {res.method}; after gtsam rms {res.rms_px:.3f} px over {len(res.captures_used)} captures")
+    if res.loo is not None:
+        print(f"leave-one-capture-out prediction: rms {res.loo['rms_px']:.3f} px, {res.loo['rms_mm']:.2f} mm at the "
+              f"board (worst {res.loo['worst']}: {res.loo['per_capture'][res.loo['worst']]['px']:.2f} px)")
+    if flipped:
+        print(f"symmetric board: the robot's motion fixed the corner order; reversed in {', '.join(flipped)}")
     for name, reason in sorted({**skipped, **res.captures_rejected}.items()):
         print(f"skipped: {name}: {reason}")
     for w in res.warnings:
@@ -212,15 +246,27 @@ def _register_handeye(cli) -> None:
                     help="Hand-eye calibration of a wrist camera (eye-in-hand) or a fixed camera (eye-to-hand) "
                          "through the robot's FK: every OpenCV closed form, then a gtsam joint refinement.",
                     example="anyview calib handeye --rig rig.yaml --camera wrist --mode eye-in-hand --target "
-                            "aprilgrid.yaml --captures captures.csv --images shots/ --out rig_he.yaml")
+                            "aprilgrid.yaml --captures captures.csv --images shots/ --out rig_he.yaml  (or --poses "
+                            "poses.csv --link panda_hand_tcp)")
     p.add_argument("--rig", required=True, help="rig file with the camera's intrinsics")
     p.add_argument("--camera", required=True, help="camera name in the rig")
     p.add_argument("--mode", required=True, choices=("eye-in-hand", "eye-to-hand"),
                    help="eye-in-hand: camera on --link, board fixed; eye-to-hand: camera fixed, board on --link")
     p.add_argument("--target", required=True, help="target file")
-    p.add_argument("--captures", required=True, help="CSV: column image plus one column per joint (radians)")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--captures", help="CSV: column image plus one column per joint (radians), through FK")
+    src.add_argument("--poses", help="pose log: T_world_<link> of --link per image, laid out as --pose-format says")
+    from rigtools.logs import POSE_FORMATS
+    p.add_argument("--pose-format", choices=tuple(POSE_FORMATS), default="xyzq",
+                   help="layout of --poses: " + "; ".join(f"{k}: {v}" for k, v in POSE_FORMATS.items()))
+    p.add_argument("--euler", default="xyz", help="axis order of the angles for --pose-format xyzeuler (default xyz)")
+    p.add_argument("--units", default=None, help="LENGTH,ANGLE of --poses, e.g. mm,deg (default m, and deg for "
+                   "xyzeuler, rad for xyzrotvec)")
+    p.add_argument("--max-time-diff-s", type=float, default=0.05,
+                   help="--pose-format tum: largest time between an image and its nearest pose (default 0.05)")
     p.add_argument("--images", required=True, help="folder of the capture images")
-    p.add_argument("--link", default="panda_link8", help="the link the camera (or board) rides on")
+    p.add_argument("--link", default="panda_link8", help="the link the camera (or board) rides on (with --poses: "
+                   "the link whose pose is logged, e.g. panda_hand_tcp for libfranka's O_T_EE)")
     p.add_argument("--out", required=True, help="output rig file")
     p.add_argument("--refine-intrinsics", action="store_true", help="also refine fx, fy, cx, cy")
     p.add_argument("--report", help="report folder (default: beside --out)")

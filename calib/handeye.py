@@ -14,8 +14,19 @@ corner reprojection rms it leaves after fitting the nuisance pose (never by a tr
 have); the best one starts a gtsam Levenberg-Marquardt refinement of corner reprojection error
 over the hand-eye transform, the nuisance pose and one pose prior per capture (from FK, with the
 joint-encoder noise), optionally fx, fy, cx, cy; marginal covariances give the reported standard
-deviations. Guards: too few captures, degenerate motion, outlier captures, convention errors
-(wrong mode or link: no closed form fits), intrinsics inconsistent with the residuals.
+deviations.
+
+Noise model: the corner noise and the robot-pose prior are estimated from the session by variance
+components (each group's sigma scaled by the square root of its squared whitened residuals over its
+redundancy, iterated), with Huber weights per corner; the configured priors are floors. Each
+capture is then left out in turn (noise model fixed, warm start) to predict it from its logged
+pose: the leave-one-out error per capture (px and mm at the board) and the jackknife std.
+
+Guards: too few captures, degenerate motion, outlier captures, and convention errors (wrong mode,
+inverted poses, pairing, units) told from real noise by what separates them: the board's pose in
+its fixed frame scattering by tens of cm or degrees across captures, closed forms disagreeing and
+returning reflections; a consistent session is accepted at any noise level, with a warning that
+says how noisy. Symmetric checkerboards: ``resolve_symmetric_views``.
 """
 
 from __future__ import annotations
@@ -39,6 +50,8 @@ HAND_EYE_METHODS = {"tsai": cv2.CALIB_HAND_EYE_TSAI, "park": cv2.CALIB_HAND_EYE_
                     "daniilidis": cv2.CALIB_HAND_EYE_DANIILIDIS}
 ROBOT_WORLD_METHODS = {"shah": cv2.CALIB_ROBOT_WORLD_HAND_EYE_SHAH, "li": cv2.CALIB_ROBOT_WORLD_HAND_EYE_LI}
 MIN_CAPTURES = 5
+NOISY_SIGMA_PX = 0.5          # corner noise above this (or a robot-pose noise NOISY_PRIOR_FACTOR x the
+NOISY_PRIOR_FACTOR = 5.0      # encoder floor) earns the "consistent but noisy" warning
 
 
 class HandEyeError(ValueError):
@@ -53,17 +66,26 @@ class HandEyeConfig:
         prior_rot_rad, prior_trans_m: 1-sigma of each capture's link pose from FK (joint-encoder
             noise of ~1e-4 rad propagated to the Panda's flange: ~1.5e-4 rad, ~5e-5 m per axis).
         refine_intrinsics: also estimate fx, fy, cx, cy (distortion stays fixed).
+            With ``estimate_noise`` these are floors: the session's own robot-pose noise is estimated.
+        refine_intrinsics: also estimate fx, fy, cx, cy (distortion stays fixed).
         capture_outlier_factor: a capture whose rms exceeds this times the median is dropped.
-        max_rms_px: above this final rms the session is refused as a convention/pairing error.
         min_rotation_deg: smallest useful rotation range and second-axis tilt.
+        estimate_noise: estimate the corner noise and the robot-pose prior from the session
+            (variance components) instead of assuming them.
+        robust: Huber weights per corner (with ``estimate_noise``).
+        noise_iterations: most re-estimations of the noise model.
+        leave_one_out: refit without each capture to report its prediction error and the jackknife std.
     """
 
     prior_rot_rad: float = 1.5e-4
     prior_trans_m: float = 5e-5
     refine_intrinsics: bool = False
     capture_outlier_factor: float = 4.0
-    max_rms_px: float = 3.0
     min_rotation_deg: float = 10.0
+    estimate_noise: bool = True
+    robust: bool = True
+    noise_iterations: int = 12
+    leave_one_out: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -91,6 +113,25 @@ class HandEyeResult:
     captures_rejected: dict[str, str]
     warnings: list[str] = field(default_factory=list)
     intrinsics_std: dict[str, float] | None = None
+    noise: dict | None = None                   # the noise model used (estimated from the session)
+    loo: dict | None = None                     # leave-one-capture-out prediction: rms_px, rms_mm, per_capture
+    jackknife_std: dict[str, float] | None = None   # same keys as std_deg_mm, from the leave-one-out fits
+    consistency: dict | None = None             # closed-form spread, board scatter and their limits
+
+    def summary(self) -> dict:
+        """The noise model, leave-one-out prediction and consistency, for a rig's calibration block."""
+        out: dict = {}
+        if self.noise is not None:
+            out["noise_model"] = self.noise
+        if self.loo is not None:
+            out["leave_one_out"] = {"rms_px": self.loo["rms_px"], "rms_mm": self.loo["rms_mm"],
+                                    "per_capture_px": {k: v["px"] for k, v in self.loo["per_capture"].items()},
+                                    "per_capture_mm": {k: v["mm"] for k, v in self.loo["per_capture"].items()}}
+        if self.jackknife_std is not None:
+            out["jackknife_std"] = self.jackknife_std
+        if self.consistency is not None:
+            out["consistency"] = self.consistency
+        return out
 
     @property
     def std_deg_mm(self) -> dict[str, float]:
@@ -250,20 +291,32 @@ def _pixel_jacobian(camera: Camera, p_cam: np.ndarray) -> tuple[np.ndarray, np.n
     return uv, F @ Jd @ Jp, xd
 
 
-def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: HandEyeConfig, sigma_px: float):
+@dataclass(frozen=True)
+class NoiseModel:
+    """The noise of a session, as estimated from it (or assumed).
+
+    Attributes:
+        sigma_px: 1-sigma of a corner coordinate (px).
+        prior_rot_rad, prior_trans_m: 1-sigma per axis of each capture's link pose about the logged one.
+        corner_weights: per capture, (M,) robust (Huber) weights of its corners in [0, 1].
+    """
+
+    sigma_px: float
+    prior_rot_rad: float
+    prior_trans_m: float
+    corner_weights: tuple[np.ndarray, ...]
+
+
+def _graph(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, noise: NoiseModel):
+    """The factor graph: one reprojection factor per capture (corner rows scaled by the square root of
+    their robust weight), one pose prior per capture, optionally a weak prior on fx fy cx cy."""
     import gtsam
 
-    X, Y = gtsam.symbol("x", 0), gtsam.symbol("y", 0)
-    Kk = gtsam.symbol("k", 0)
+    X, Y, Kk = gtsam.symbol("x", 0), gtsam.symbol("y", 0), gtsam.symbol("k", 0)
     graph = gtsam.NonlinearFactorGraph()
-    values = gtsam.Values()
-    values.insert(X, gtsam.Pose3(T0))
-    values.insert(Y, gtsam.Pose3(N0))
-    prior = gtsam.noiseModel.Diagonal.Sigmas(np.r_[[cfg.prior_rot_rad] * 3, [cfg.prior_trans_m] * 3])
-    if cfg.refine_intrinsics:
-        values.insert(Kk, np.array([camera.fx, camera.fy, camera.cx, camera.cy]))
+    prior = gtsam.noiseModel.Diagonal.Sigmas(np.r_[[noise.prior_rot_rad] * 3, [noise.prior_trans_m] * 3])
 
-    def make_error(obs_uv, p_board, li):
+    def make_error(obs_uv, p_board, sw):
         def error(this, v, H):
             T = v.atPose3(X).matrix()
             N = v.atPose3(Y).matrix()
@@ -280,6 +333,7 @@ def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: Hand
                 p_l = p_n @ RL.T + tL                                  # transformFrom(L)
             p_c = (p_l - tT) @ RT                                      # transformTo(T)
             uv, Jc, xd = _pixel_jacobian(cam, p_c)
+            Jc = Jc * sw[:, None, None]
             if H is not None:
                 # right perturbations T Exp(xi), xi = (w, v) (gtsam's Pose3 convention)
                 dT = np.concatenate([_skew(p_c), -np.broadcast_to(np.eye(3), p_c.shape + (3,))], axis=-1)
@@ -299,97 +353,395 @@ def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: Hand
                 if cfg.refine_intrinsics:
                     Jk = np.zeros((len(p_c), 2, 4))
                     Jk[:, 0, 0], Jk[:, 1, 1], Jk[:, 0, 2], Jk[:, 1, 3] = xd[:, 0], xd[:, 1], 1.0, 1.0
-                    H[3] = np.asfortranarray(Jk.reshape(-1, 4))
-            return (uv - obs_uv).reshape(-1)
+                    H[3] = np.asfortranarray((Jk * sw[:, None, None]).reshape(-1, 4))
+            return ((uv - obs_uv) * sw[:, None]).reshape(-1)
         return error
 
     for i, c in enumerate(captures):
         Li = gtsam.symbol("l", i)
-        values.insert(Li, gtsam.Pose3(c.T_world_link))
         graph.add(gtsam.PriorFactorPose3(Li, gtsam.Pose3(c.T_world_link), prior))
         keys = [X, Y, Li] + ([Kk] if cfg.refine_intrinsics else [])
-        # Gaussian, not robust: a kernel on a whole capture's factor would down-weight every
-        # capture and inflate the marginals; outlier captures are removed before this stage
-        noise = gtsam.noiseModel.Isotropic.Sigma(2 * len(c.obj), sigma_px)
-        graph.add(gtsam.CustomFactor(noise, keys, make_error(c.uv, c.obj, i)))
+        # robust per corner through its weight (iteratively reweighted, as gtsam's robust models
+        # do), not a kernel on the whole capture's factor, which would down-weight whole captures
+        pix = gtsam.noiseModel.Isotropic.Sigma(2 * len(c.obj), noise.sigma_px)
+        graph.add(gtsam.CustomFactor(pix, keys, make_error(c.uv, c.obj, np.sqrt(noise.corner_weights[i]))))
     if cfg.refine_intrinsics:
         # weak prior: the intrinsics calibration, loosely
         graph.add(gtsam.PriorFactorVector(Kk, np.array([camera.fx, camera.fy, camera.cx, camera.cy]),
                                           gtsam.noiseModel.Isotropic.Sigma(4, 0.05 * camera.fx)))
+    return graph
+
+
+def _values(T, N, links, camera, cfg):
+    import gtsam
+
+    values = gtsam.Values()
+    values.insert(gtsam.symbol("x", 0), gtsam.Pose3(T))
+    values.insert(gtsam.symbol("y", 0), gtsam.Pose3(N))
+    for i, L in enumerate(links):
+        values.insert(gtsam.symbol("l", i), gtsam.Pose3(L))
+    if cfg.refine_intrinsics:
+        values.insert(gtsam.symbol("k", 0), np.array([camera.fx, camera.fy, camera.cx, camera.cy]))
+    return values
+
+
+def _optimize(graph, values):
+    import gtsam
+
     params = gtsam.LevenbergMarquardtParams()
     params.setMaxIterations(100)
     params.setRelativeErrorTol(1e-10)
     params.setAbsoluteErrorTol(1e-12)
-    result = gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
-    marg = gtsam.Marginals(graph, result)
-    T = result.atPose3(X).matrix()
-    N = result.atPose3(Y).matrix()
-    cov = marg.marginalCovariance(X)
+    return gtsam.LevenbergMarquardtOptimizer(graph, values, params).optimize()
+
+
+def _unpack(result, camera, captures, cfg):
+    import gtsam
+
+    T = result.atPose3(gtsam.symbol("x", 0)).matrix()
+    N = result.atPose3(gtsam.symbol("y", 0)).matrix()
     cam = camera
+    if cfg.refine_intrinsics:
+        k = result.atVector(gtsam.symbol("k", 0))
+        cam = camera.with_intrinsics(K=np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1.0]]))
+    links = [result.atPose3(gtsam.symbol("l", i)).matrix() for i in range(len(captures))]
+    return T, N, cam, links
+
+
+def _redundancy(graph, result, captures) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per factor-row group (pixels, prior rotation, prior translation): sum of squared whitened
+    residuals and redundancy (rows minus the trace of the hat matrix), from the whitened Jacobian."""
+    lin = graph.linearize(result)
+    A, b = lin.jacobian()
+    Q, _ = np.linalg.qr(A, mode="reduced")
+    h = np.sum(Q**2, axis=1)
+    group = np.empty(len(b), dtype=int)
+    row = 0
+    for c in captures:                              # factor order: prior (6 rows), pixels (2M rows)
+        group[row:row + 3], group[row + 3:row + 6] = 1, 2
+        row += 6
+        group[row:row + 2 * len(c.obj)] = 0
+        row += 2 * len(c.obj)
+    group[row:] = 3                                 # the intrinsics prior, if any
+    sq = np.array([np.sum(b[group == g] ** 2) for g in range(3)])
+    red = np.array([np.sum(group == g) - np.sum(h[group == g]) for g in range(3)])
+    return sq, red, b
+
+
+HUBER_K = 2.5   # corners whose residual norm exceeds this many sigma get weight k / (r / sigma)
+
+
+def _corner_weights(camera, mode, T, N, links, captures, sigma_px) -> tuple[np.ndarray, ...]:
+    out = []
+    for c, L in zip(captures, links):
+        r = np.linalg.norm(camera.project(transform_points(T_cam_board(mode, T, N, L), c.obj)) - c.uv, axis=1)
+        u = np.nan_to_num(r / sigma_px, nan=1e6)
+        out.append(np.where(u <= HUBER_K, 1.0, HUBER_K / np.maximum(u, 1e-12)))
+    return tuple(out)
+
+
+def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: HandEyeConfig, sigma_px: float, *,
+                  estimate_noise: bool = True, noise: NoiseModel | None = None,
+                  init_links: list[np.ndarray] | None = None, marginals: bool = True):
+    """Joint refinement; with ``estimate_noise`` the corner sigma and the link-pose prior are
+    re-estimated from the session (variance components: each group's sigma scaled by its reduced
+    chi-square, squared whitened residuals over redundancy) with Huber weights per corner,
+    iterated to a fixed point. The configured priors are floors (encoder noise is never less)."""
+    import gtsam
+
+    if noise is None:
+        noise = NoiseModel(sigma_px, cfg.prior_rot_rad, cfg.prior_trans_m,
+                           tuple(np.ones(len(c.obj)) for c in captures))
+    values = _values(T0, N0, init_links if init_links is not None else [c.T_world_link for c in captures],
+                     camera, cfg)
+    result, graph = values, None
+    for _ in range(cfg.noise_iterations if estimate_noise else 1):
+        graph = _graph(camera, mode, captures, cfg, noise)
+        result = _optimize(graph, result)
+        if not estimate_noise:
+            break
+        T, N, cam, links = _unpack(result, camera, captures, cfg)
+        sq, red, _ = _redundancy(graph, result, captures)
+        f = np.sqrt(sq / np.maximum(red, 1e-9))
+        new = NoiseModel(max(noise.sigma_px * f[0], MIN_SIGMA_PX),
+                         max(noise.prior_rot_rad * f[1], cfg.prior_rot_rad) if red[1] > 0.5 else noise.prior_rot_rad,
+                         max(noise.prior_trans_m * f[2], cfg.prior_trans_m) if red[2] > 0.5 else noise.prior_trans_m,
+                         noise.corner_weights)
+        new = NoiseModel(new.sigma_px, new.prior_rot_rad, new.prior_trans_m,
+                         _corner_weights(cam, mode, T, N, links, captures, new.sigma_px) if cfg.robust else
+                         noise.corner_weights)
+        change = max(abs(np.log(new.sigma_px / noise.sigma_px)), abs(np.log(new.prior_rot_rad / noise.prior_rot_rad)),
+                     abs(np.log(new.prior_trans_m / noise.prior_trans_m)))
+        noise = new
+        if change < 0.01:
+            graph = _graph(camera, mode, captures, cfg, noise)
+            result = _optimize(graph, result)
+            break
+    else:
+        if estimate_noise:
+            graph = _graph(camera, mode, captures, cfg, noise)
+            result = _optimize(graph, result)
+    T, N, cam, links = _unpack(result, camera, captures, cfg)
+    if not marginals:
+        return T, N, cam, None, None, links, noise
+    marg = gtsam.Marginals(graph, result)
+    cov = marg.marginalCovariance(gtsam.symbol("x", 0))
     kstd = None
     if cfg.refine_intrinsics:
-        k = result.atVector(Kk)
-        cam = camera.with_intrinsics(K=np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1.0]]))
-        kc = marg.marginalCovariance(Kk)
+        kc = marg.marginalCovariance(gtsam.symbol("k", 0))
         kstd = dict(zip(("fx", "fy", "cx", "cy"), np.sqrt(np.diag(kc)).tolist()))
-    links = [result.atPose3(gtsam.symbol("l", i)).matrix() for i in range(len(captures))]
-    return T, N, cam, cov, kstd, links
+    return T, N, cam, cov, kstd, links, noise
+
+
+# ---- symmetric boards ------------------------------------------------------------------------
+
+def relative_angles_deg(Rs: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations -> (n, n) angle of R_i^T R_j in degrees (the same as of R_i R_j^T)."""
+    return np.rad2deg(rotation_angle(np.einsum("nji,mjk->nmik", Rs, Rs)))
+
+
+def resolve_symmetric_views(camera: Camera, captures: list[Capture], *, centre: np.ndarray, tol_deg: float = 2.0,
+                            margin_deg: float = 10.0) -> tuple[list[Capture], list[str]]:
+    """Fix the corner order of each view of a 180-degree symmetric board from the robot's motion.
+
+    A detector returns either order for such a board: the board pose it implies is the true one or
+    the true one turned by 180 degrees about the board normal through ``centre``. Between two
+    captures, the rotation angle of the board's motion seen by the camera equals the link's, in
+    either mode and whatever the hand-eye transform; turning one view of the pair changes it. Each
+    pair whose one order matches within ``tol_deg`` while the other misses by ``margin_deg`` says
+    whether the two views have the same order; the orders follow through these pairs from the
+    first view.
+
+    Args:
+        camera: intrinsics (for the per-view board poses).
+        captures: the captures, corners in the detector's order.
+        centre: (3,) the board's centre of symmetry (board frame).
+
+    Returns:
+        The captures with the corner order fixed (the first view's order is kept: a global turn is
+        absorbed by the board pose), and the names of the views whose order was reversed.
+
+    Raises:
+        HandEyeError: some views cannot be tied to the others by an unambiguous pair, or the
+            pairs contradict each other; the message names the views.
+    """
+    n = len(captures)
+    if n < 2:
+        return list(captures), []
+    centre = np.asarray(centre, dtype=np.float64)
+    flipped_obj = [np.c_[2 * centre[:2] - c.obj[:, :2], c.obj[:, 2]] for c in captures]
+    Rc = np.stack([matrix_from_rotvec(fit_pose(camera, c.obj, c.uv)[:3]) for c in captures])
+    F = np.diag([-1.0, -1.0, 1.0])                   # 180 deg about the board normal
+    link = relative_angles_deg(np.stack([c.T_world_link[:3, :3] for c in captures]))
+    same = relative_angles_deg(Rc)
+    # pose of view j with its order reversed: R_c_j F
+    other = np.rad2deg(rotation_angle(np.einsum("nji,mjk->nmik", Rc, Rc @ F)))
+    e_same, e_other = np.abs(same - link), np.abs(other - link)
+    rel = np.full((n, n), -1)                        # 0 same order, 1 opposite, -1 undecided
+    rel[(e_same < tol_deg) & (e_other > margin_deg)] = 0
+    rel[(e_other < tol_deg) & (e_same > margin_deg)] = 1
+    np.fill_diagonal(rel, -1)
+    label = np.full(n, -1)
+    label[0] = 0
+    stack, conflicts = [0], []
+    while stack:
+        i = stack.pop()
+        for j in np.nonzero(rel[i] >= 0)[0]:
+            want = label[i] ^ rel[i, j]
+            if label[j] < 0:
+                label[j] = want
+                stack.append(j)
+            elif label[j] != want:
+                conflicts.append((captures[i].name, captures[j].name))
+    loose = [captures[k].name for k in np.nonzero(label < 0)[0]]
+    if loose:
+        raise HandEyeError(f"the board is 180-degree symmetric and the robot's motion does not fix the corner order of "
+                           f"{', '.join(loose)} (no capture pair whose rotation angle matches the link's for one order "
+                           f"only); remove them, add captures rotated by 20-60 deg from them, or use an asymmetric "
+                           "target")
+    if conflicts:
+        a, b = conflicts[0]
+        raise HandEyeError(f"the board is 180-degree symmetric and the captures disagree on its corner order "
+                           f"({len(conflicts)} contradicting pairs, e.g. {a} and {b}): a capture paired with the "
+                           "wrong pose, or poses of another link")
+    out, names = [], []
+    for k, c in enumerate(captures):
+        if label[k] == 1:
+            out.append(Capture(c.name, c.T_world_link, flipped_obj[k], c.uv))
+            names.append(c.name)
+        else:
+            out.append(c)
+    return out, names
+
+
+# ---- consistency: real noise or a convention error? -----------------------------------------
+
+CONSISTENT_FORMS = ("tsai", "park", "horaud", "daniilidis", "shah")   # Andreff and Li drift on real data
+SCATTER_LIMIT_DEG = 5.0       # board-in-world rotation scatter beyond this: not robot noise
+SCATTER_LIMIT_MM = 50.0       # ... translation scatter (plus SCATTER_LIMIT_FRACTION of the board distance)
+SCATTER_LIMIT_FRACTION = 0.05
+MIN_SIGMA_PX = 0.02
+
+
+def _chordal_mean(Rs: np.ndarray) -> np.ndarray:
+    U, _, Vt = np.linalg.svd(Rs.sum(0))
+    return U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+
+
+def board_scatter(mode: HandEyeMode, T: np.ndarray, T_world_link, T_cam_board_meas) -> tuple[float, float]:
+    """How much the board pose implied by each capture (through ``T``) scatters: rms translation (mm)
+    about the median and rms rotation angle (deg) about the chordal mean."""
+    Ts = np.stack([compose(L, T, C) if mode == "eye-in-hand" else compose(invert(L), T, C)
+                   for L, C in zip(T_world_link, T_cam_board_meas)])
+    d = Ts[:, :3, 3] - np.median(Ts[:, :3, 3], axis=0)
+    R = _chordal_mean(Ts[:, :3, :3])
+    ang = rotation_angle(np.einsum("ji,njk->nik", R, Ts[:, :3, :3]))
+    return float(1e3 * np.sqrt(np.mean(np.sum(d**2, axis=1)))), float(np.rad2deg(np.sqrt(np.mean(ang**2))))
+
+
+def closed_form_spread(forms: dict) -> tuple[float, float]:
+    """Largest distance (mm) and rotation angle (deg) of a consistent closed form from their median."""
+    Ts = [T for name, (T, _) in forms.items() if name in CONSISTENT_FORMS and T is not None
+          and np.isfinite(T).all() and abs(np.linalg.det(T[:3, :3]) - 1) < 1e-6]
+    if len(Ts) < 2:
+        return float("inf"), float("inf")
+    Ts = np.stack(Ts)
+    d = np.linalg.norm(Ts[:, :3, 3] - np.median(Ts[:, :3, 3], axis=0), axis=1)
+    R = _chordal_mean(Ts[:, :3, :3])
+    return float(1e3 * d.max()), float(np.rad2deg(rotation_angle(np.einsum("ji,njk->nik", R, Ts[:, :3, :3])).max()))
+
+
+def motion_angle_mismatch_deg(T_world_link, T_cam_board_meas) -> np.ndarray:
+    """Per capture, the median over the others of |rotation angle of the board's motion in the
+    camera - that of the link's| (deg): near zero for a consistent session whatever the mode,
+    inversion or hand-eye transform; large for a capture paired with the wrong pose."""
+    a = relative_angles_deg(np.stack([L[:3, :3] for L in T_world_link]))
+    b = relative_angles_deg(np.stack([C[:3, :3] for C in T_cam_board_meas]))
+    e = np.abs(a - b)
+    np.fill_diagonal(e, np.nan)
+    return np.nanmedian(e, axis=1)
+
+
+def diagnose(camera: Camera, mode: HandEyeMode, captures, meas) -> dict:
+    """Closed forms, the best one's rms, and what tells a convention error from noise."""
+    links = [c.T_world_link for c in captures]
+    forms = closed_forms(mode, links, meas)
+    table, best = {}, None
+    for name, (T, N) in forms.items():
+        if T is None:
+            table[name] = {"rejected": N}
+            continue
+        det = np.linalg.det(T[:3, :3])
+        if not np.isfinite(T).all() or abs(det - 1) > 1e-6:
+            table[name] = {"rejected": f"rotation has det {det:+.4f} (not a rotation)"}
+            continue
+        N = fit_nuisance(camera, mode, T, captures, N if N is not None else _nuisance_guess(mode, T, links, meas))
+        rms = _rms(reprojection(camera, mode, T, N, captures))
+        rms = rms if np.isfinite(rms) else float("inf")   # corners behind the camera
+        table[name] = {"rms_px": rms}
+        if best is None or rms < best[0]:
+            best = (rms, name, T, N)
+    dets = [v["rejected"] for v in table.values() if "det" in v.get("rejected", "")]
+    out = {"table": table, "best": best, "det_failures": len(dets)}
+    out["spread_mm"], out["spread_deg"] = closed_form_spread(forms)
+    if best is not None:
+        out["scatter_mm"], out["scatter_deg"] = board_scatter(mode, best[2], links, meas)
+    else:
+        out["scatter_mm"] = out["scatter_deg"] = float("inf")
+    dist = float(np.median([np.linalg.norm(C[:3, 3]) for C in meas]))
+    out["scatter_limit_mm"] = SCATTER_LIMIT_MM + SCATTER_LIMIT_FRACTION * 1e3 * dist
+    out["consistent"] = bool(best is not None and np.isfinite(best[0]) and out["scatter_deg"] <= SCATTER_LIMIT_DEG
+                             and out["scatter_mm"] <= out["scatter_limit_mm"])
+    return out
+
+
+def _inverted(captures):
+    return [Capture(c.name, invert(c.T_world_link), c.obj, c.uv) for c in captures]
+
+
+def _describe(d: dict, mode: str) -> str:
+    best = d["best"]
+    cf = (f"the closed forms disagree by {d['spread_mm']:.0f} mm / {d['spread_deg']:.0f} deg"
+          if np.isfinite(d["spread_mm"]) else "fewer than two closed forms gave a rotation")
+    dets = f", {d['det_failures']} returned a reflection (det -1)" if d["det_failures"] else ""
+    sc = (f"the board's pose in the {'world' if mode == 'eye-in-hand' else 'link'} frame scatters by "
+          f"{d['scatter_mm']:.0f} mm / {d['scatter_deg']:.1f} deg across captures" if np.isfinite(d["scatter_mm"])
+          else "no closed form fits")
+    rms = f"; best closed form {best[1]} leaves {best[0]:.1f} px" if best is not None and np.isfinite(best[0]) else ""
+    return f"{cf}{dets}; {sc} (robot noise gives a few mm and < 1 deg){rms}"
+
+
+# ---- leave one capture out -------------------------------------------------------------------
+
+def _leave_one_out(camera, mode, T, N, links, captures, meas, cfg, noise: NoiseModel) -> tuple[dict, dict]:
+    """Refit without each capture (noise model fixed at the session's, warm start), predict the
+    left-out capture from its logged pose: rms px over its corners and rms mm of its board corners
+    (predicted board pose against the PnP one, in the camera). Also the jackknife std of ``T``."""
+    per, thetas = {}, []
+    R = T[:3, :3]
+    for i, c in enumerate(captures):
+        keep = [k for k in range(len(captures)) if k != i]
+        sub = [captures[k] for k in keep]
+        nz = NoiseModel(noise.sigma_px, noise.prior_rot_rad, noise.prior_trans_m,
+                        tuple(noise.corner_weights[k] for k in keep))
+        Ti, Ni, cam_i, _, _, _, _ = _refine_gtsam(camera, mode, T, N, sub, cfg, noise.sigma_px, estimate_noise=False,
+                                                  noise=nz, init_links=[links[k] for k in keep], marginals=False)
+        Tcb = T_cam_board(mode, Ti, Ni, c.T_world_link)
+        r = cam_i.project(transform_points(Tcb, c.obj)) - c.uv
+        d = transform_points(Tcb, c.obj) - transform_points(meas[i], c.obj)
+        per[c.name] = {"px": _rms(r), "mm": float(1e3 * np.sqrt(np.mean(np.sum(d**2, axis=1))))}
+        thetas.append(np.r_[np.rad2deg(rotvec_from_matrix(R.T @ Ti[:3, :3])), 1e3 * (Ti[:3, 3] - T[:3, 3])])
+    th = np.array(thetas)
+    n = len(th)
+    jk = np.sqrt((n - 1) / n * np.sum((th - th.mean(0)) ** 2, axis=0))
+    px = np.array([v["px"] for v in per.values()])
+    mm = np.array([v["mm"] for v in per.values()])
+    worst = max(per, key=lambda k: per[k]["px"])
+    loo = {"rms_px": float(np.sqrt(np.mean(px**2))), "rms_mm": float(np.sqrt(np.mean(mm**2))),
+           "median_px": float(np.median(px)), "worst": worst, "per_capture": per}
+    return loo, dict(zip(("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm"), jk.tolist()))
 
 
 # ---- the whole procedure ---------------------------------------------------------------------
 
 def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeMode,
-                      config: HandEyeConfig = HandEyeConfig(), intrinsics_rms_px: float | None = None) -> HandEyeResult:
+                      config: HandEyeConfig = HandEyeConfig(), intrinsics_rms_px: float | None = None,
+                      poses_from_log: bool = False) -> HandEyeResult:
     """Hand-eye calibration (see the module docstring).
 
     Args:
         camera: intrinsics of the camera.
-        captures: link poses (FK) with the corners seen at each.
+        captures: link poses (FK or a pose log) with the corners seen at each.
         mode: ``eye-in-hand`` or ``eye-to-hand``.
         config: settings.
-        intrinsics_rms_px: rms of the intrinsics calibration, to flag inconsistent intrinsics.
+        intrinsics_rms_px: rms of the intrinsics calibration (kept for callers; the intrinsics
+            check is the statistical one: would fx fy cx cy move if they were free).
+        poses_from_log: the link poses come from a log (not FK): an inversion is then a likely
+            convention error and the refusal says so first.
 
     Raises:
-        HandEyeError: degenerate motion, too few captures, or no solution fits the corners
-            (a convention or pairing error); the message says what to change.
+        HandEyeError: degenerate motion, too few captures, or a session no consistent model fits
+            (a convention, pairing, units or mode error); the message says what to change.
     """
+    del intrinsics_rms_px
     if mode not in ("eye-in-hand", "eye-to-hand"):
         raise ValueError(f"mode must be eye-in-hand or eye-to-hand, got {mode!r}")
     captures = list(captures)
     rejected: dict[str, str] = {}
     check_motion([c.T_world_link for c in captures], min_rotation_deg=config.min_rotation_deg)
-    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:]) for p in (fit_pose(camera, c.obj, c.uv) for c in captures)]
-    links = [c.T_world_link for c in captures]
+    meas_of = {c.name: make_transform(matrix_from_rotvec(p[:3]), p[3:])
+               for c, p in ((c, fit_pose(camera, c.obj, c.uv)) for c in captures)}
     captures_all = list(captures)
-
-    def score_all(cands, mode):
-        table, best = {}, None
-        for name, (T, N) in cands.items():
-            if T is None:
-                table[name] = {"rejected": N}
-                continue
-            det = np.linalg.det(T[:3, :3])
-            if not np.isfinite(T).all() or abs(det - 1) > 1e-6:
-                table[name] = {"rejected": f"rotation has det {det:+.4f} (not a rotation)"}
-                continue
-            N = fit_nuisance(camera, mode, T, captures, N if N is not None else _nuisance_guess(mode, T, links, meas))
-            rms = _rms(reprojection(camera, mode, T, N, captures))
-            rms = rms if np.isfinite(rms) else float("inf")   # corners behind the camera
-            table[name] = {"rms_px": rms}
-            if best is None or rms < best[0]:
-                best = (rms, name, T, N)
-        return table, best
-
-    meas_of = {c.name: m for c, m in zip(captures, meas)}
     n0 = len(captures)
 
-    def solve(caps, mode_):
-        return score_all(closed_forms(mode_, [c.T_world_link for c in caps], [meas_of[c.name] for c in caps]), mode_)
+    def meas_for(caps):
+        return [meas_of[c.name] for c in caps]
 
     # drop the worst capture while it stands far above the rest (mis-paired rows spoil every
     # closed form), at most a third of the session
     while True:
-        table, best = solve(captures, mode)
+        d = diagnose(camera, mode, captures, meas_for(captures))
+        best = d["best"]
         if best is None or not np.isfinite(best[0]):
             break
         per = np.array([_rms(r) for r in reprojection(camera, mode, best[2], best[3], captures)])
@@ -397,56 +749,84 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         w = int(np.argmax(per))
         if per[w] > max(config.capture_outlier_factor * med, 1.0) and len(captures) > MIN_CAPTURES \
                 and len(rejected) < n0 // 3:
-            rejected[captures[w].name] = (f"rms {per[w]:.2f} px is {per[w] / med:.1f}x the median capture "
-                                          "(wrong joint row or a bad detection?)")
+            mis = motion_angle_mismatch_deg([c.T_world_link for c in captures], meas_for(captures))
+            rejected[captures[w].name] = (f"rms {per[w]:.2f} px is {per[w] / med:.1f}x the median capture, its motion "
+                                          f"angles miss the robot's by {mis[w]:.1f} deg (median capture "
+                                          f"{np.median(mis):.2f}) (wrong joint row or a bad detection?)")
             captures = captures[:w] + captures[w + 1:]
             check_motion([c.T_world_link for c in captures], min_rotation_deg=config.min_rotation_deg)
             continue
         break
-    if best is None or not np.isfinite(best[0]) or best[0] > config.max_rms_px:
+    if not d["consistent"]:
         other = "eye-to-hand" if mode == "eye-in-hand" else "eye-in-hand"
-        _, alt = solve(list(captures_all), other)
-        hint = (f"; as {other} the corners fit with {alt[0]:.2f} px: use --mode {other}"
-                if alt is not None and alt[0] <= config.max_rms_px else
-                "; check --link, that each image is paired with its own joint row, and the joint units (rad)")
-        got = "no closed form gave a rotation" if best is None else \
-            f"the best closed form ({best[1]}) leaves {best[0]:.2f} px rms reprojection error" if np.isfinite(best[0]) \
-            else "every closed form puts the target behind the camera"
-        raise HandEyeError(f"{got} for {mode}{hint}")
+        alt = diagnose(camera, other, captures_all, meas_for(captures_all))
+        got = f"{mode} does not fit this session: {_describe(d, mode)}"
+        if alt["consistent"]:
+            inv = (f"the poses look inverted: as their inverses (T_<link>_world instead of T_world_<link>) the corners "
+                   f"fit with {alt['best'][0]:.2f} px and the board scatters by only {alt['scatter_mm']:.1f} mm, which "
+                   f"is the same as {other} with these poses; invert the poses (or use --mode {other} if the camera "
+                   "really is " + ("fixed)" if other == "eye-to-hand" else "on the link)"))
+            mode_hint = (f"as {other} the corners fit with {alt['best'][0]:.2f} px (board scatter "
+                         f"{alt['scatter_mm']:.1f} mm): use --mode {other}")
+            hint = inv if poses_from_log else mode_hint
+        else:
+            hint = ("check --link, that each image is paired with its own row, the units (joints in rad, poses in m: "
+                    "--units), and that the poses are T_world_<link> (not inverted)")
+        raise HandEyeError(f"{got}; {hint}")
     rms0, method, T, N = best
+    table = d["table"]
     r0 = np.concatenate(reprojection(camera, mode, T, N, captures))
-    sigma_px = max(1.4826 * float(np.median(np.abs(r0))), 0.02)
-    Tr, Nr, cam, cov, kstd, _ = _refine_gtsam(camera, mode, T, N, captures, config, sigma_px)
+    sigma_px = max(1.4826 * float(np.median(np.abs(r0))), MIN_SIGMA_PX)
+    Tr, Nr, cam, cov, kstd, links_ref, noise = _refine_gtsam(camera, mode, T, N, captures, config, sigma_px,
+                                                             estimate_noise=config.estimate_noise)
     resid = reprojection(cam, mode, Tr, Nr, captures)
     rms = _rms(resid)
-    # a-posteriori variance factor: the pixel noise actually seen, not the one assumed
-    sigma_post = np.sqrt(np.sum(np.concatenate(resid) ** 2) / max(2 * sum(len(c.obj) for c in captures) - 12, 1))
-    cov = cov * max(sigma_post / sigma_px, 1.0) ** 2
+    if not config.estimate_noise:
+        # a-posteriori variance factor: the pixel noise actually seen, not the one assumed
+        sigma_post = np.sqrt(np.sum(np.concatenate(resid) ** 2) / max(2 * sum(len(c.obj) for c in captures) - 12, 1))
+        cov = cov * max(sigma_post / sigma_px, 1.0) ** 2
+    meas = meas_for(captures)
+    scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in captures], meas)
+    loo, jk = (None, None)
+    if config.leave_one_out and len(captures) > MIN_CAPTURES:
+        loo, jk = _leave_one_out(camera, mode, Tr, Nr, links_ref, captures, meas, config, noise)
     warnings = []
+    noisy = (noise.sigma_px > NOISY_SIGMA_PX or noise.prior_trans_m > NOISY_PRIOR_FACTOR * config.prior_trans_m
+             or noise.prior_rot_rad > NOISY_PRIOR_FACTOR * config.prior_rot_rad)
+    if noisy:
+        held = f", leave-one-capture-out prediction {loo['rms_px']:.2f} px / {loo['rms_mm']:.1f} mm" if loo else ""
+        warnings.append(f"a consistent session with real-robot noise: rms {rms:.2f} px, the board's pose scatters by "
+                        f"{scatter_mm:.1f} mm / {scatter_deg:.2f} deg across captures{held}; estimated from the session: "
+                        f"corner noise {noise.sigma_px:.2f} px, robot-pose noise {1e3 * noise.prior_trans_m:.2f} mm / "
+                        f"{np.rad2deg(noise.prior_rot_rad):.3f} deg per capture (the reported std includes it)")
     if kstd is None:
         # the consistency check: would fx, fy, cx, cy move if they were free? (a 1 % focal error
         # barely raises the residuals but moves the translation by millimetres)
         check = HandEyeConfig(**{**config.__dict__, "refine_intrinsics": True})
-        _, _, cam_free, _, kfree, _ = _refine_gtsam(camera, mode, Tr, Nr, captures, check, sigma_px)
-        scale = max(sigma_post / sigma_px, 1.0)
+        _, _, cam_free, _, kfree, _, _ = _refine_gtsam(camera, mode, Tr, Nr, captures, check, noise.sigma_px,
+                                                       estimate_noise=False, noise=noise, init_links=links_ref)
         moved = {n: getattr(cam_free, n) - getattr(camera, n) for n in ("fx", "fy", "cx", "cy")}
-        big = [n for n, d in moved.items() if abs(d) > 4 * kfree[n] * scale]
+        big = [n for n, dv in moved.items() if abs(dv) > 4 * kfree[n]]
         if big:
             warnings.append(f"these images want {', '.join(f'{n} {moved[n]:+.2f} px' for n in big)} (more than "
                             "4 sigma): the intrinsics look inconsistent with the hand-eye data; refine them "
                             "(--refine-intrinsics) or recalibrate")
-    if intrinsics_rms_px is not None and rms > 3 * max(intrinsics_rms_px, 0.05):
-        warnings.append(f"hand-eye residuals ({rms:.2f} px rms) are {rms / intrinsics_rms_px:.1f}x the intrinsics "
-                        "calibration's: the intrinsics look inconsistent with these images; refine them "
-                        "(--refine-intrinsics) or recalibrate")
-    if kstd is not None:
+    else:
         moved = {n: (getattr(cam, n) - getattr(camera, n)) for n in ("fx", "fy", "cx", "cy")}
-        big = [n for n, d in moved.items() if abs(d) > 3 * kstd[n]]
+        big = [n for n, dv in moved.items() if abs(dv) > 3 * kstd[n]]
         if big:
             warnings.append(f"refining the intrinsics moved {', '.join(f'{n} by {moved[n]:+.2f} px' for n in big)} "
                             "(more than 3 sigma): the intrinsics calibration does not match these images")
+    consistency = {"closed_form_spread_mm": d["spread_mm"], "closed_form_spread_deg": d["spread_deg"],
+                   "board_scatter_mm": scatter_mm, "board_scatter_deg": scatter_deg,
+                   "scatter_limit_mm": d["scatter_limit_mm"], "scatter_limit_deg": SCATTER_LIMIT_DEG}
+    noise_out = {"sigma_px": noise.sigma_px, "robot_pose_mm": 1e3 * noise.prior_trans_m,
+                 "robot_pose_deg": float(np.rad2deg(noise.prior_rot_rad)),
+                 "corners_downweighted": int(sum(int(np.sum(w < 1)) for w in noise.corner_weights)),
+                 "estimated": config.estimate_noise}
     return HandEyeResult(mode=mode, T=Tr, T_nuisance=Nr, camera=cam, covariance=cov, method=method,
                          closed_forms=table, rms_px=rms,
                          per_capture_rms_px={c.name: _rms(r) for c, r in zip(captures, resid)},
                          captures_used=[c.name for c in captures], captures_rejected=rejected,
-                         warnings=warnings, intrinsics_std=kstd)
+                         warnings=warnings, intrinsics_std=kstd, noise=noise_out, loo=loo, jackknife_std=jk,
+                         consistency=consistency)

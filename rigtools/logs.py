@@ -1,8 +1,10 @@
-"""Robot logs: joint-position CSVs (CONTRACT.md "Robot logs").
+"""Robot logs: joint-position CSVs and pose logs (CONTRACT.md "Robot logs").
 
 A joint log is a CSV with a header, a column ``t`` (seconds) and one column per joint named as in
 the URDF; other columns are ignored. Hand-eye capture files share the reader, with a text column
-``image`` instead of (or besides) ``t``. Every problem names the file, the row and the column.
+``image`` instead of (or besides) ``t``. Hand-eye pose files (``read_pose_table``) give
+``T_world_link`` per image in one of the layouts of ``POSE_FORMATS``. Every problem names the
+file, the row and the column.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -39,6 +42,51 @@ class JointTable:
         return len(self.q)
 
 
+def _read_csv(path: Path, *, delimiter: str = ",") -> tuple[list[str], list[tuple[int, list[str]]]]:
+    """Header and non-blank rows (1-based line number, fields) of a CSV file.
+
+    Raises:
+        InputError: missing or unreadable file, no header, no rows.
+    """
+    if not path.is_file():
+        raise InputError("file not found", source=path)
+    try:
+        with open(path, newline="") as f:
+            lines = list(csv.reader(f, delimiter=delimiter))
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise InputError(f"not a readable CSV file ({exc})", source=path) from None
+    lines = [(i, row) for i, row in enumerate(lines, start=1) if any(c.strip() for c in row)]
+    if not lines:
+        raise InputError("is empty; expected a header line and one row per sample", source=path)
+    header = [h.strip() for h in lines[0][1]]
+    if len(lines) < 2:
+        raise InputError("has a header but no rows", source=path)
+    return header, lines[1:]
+
+
+def _columns(path: Path, header: list[str], body: list[tuple[int, list[str]]], numeric: list[str],
+             text_columns: tuple[str, ...] | list[str]) -> tuple[np.ndarray, dict[str, list[str]]]:
+    """The ``numeric`` columns as an (N, len(numeric)) float64 array and the text columns as strings."""
+    col = {name: header.index(name) for name in list(numeric) + list(text_columns)}
+    values = np.empty((len(body), len(numeric)))
+    text: dict[str, list[str]] = {c: [] for c in text_columns}
+    for r, (lineno, row) in enumerate(body):
+        if len(row) != len(header):
+            raise InputError(f"line {lineno}: {len(row)} fields, the header has {len(header)}", source=path)
+        for k, name in enumerate(numeric):
+            cell = row[col[name]].strip()
+            try:
+                v = float(cell)
+            except ValueError:
+                raise InputError(f"line {lineno}, column {name}: '{cell}' is not a number", source=path) from None
+            if not np.isfinite(v):
+                raise InputError(f"line {lineno}, column {name}: value is {cell} (NaN or infinite)", source=path)
+            values[r, k] = v
+        for c in text_columns:
+            text[c].append(row[col[c]].strip())
+    return values, text
+
+
 def read_joint_table(path: str | Path, *, joint_names: list[str], time_column: str | None = "t",
                      text_columns: tuple[str, ...] = (), limits: np.ndarray | None = None) -> JointTable:
     """Read and validate a joint CSV.
@@ -56,43 +104,13 @@ def read_joint_table(path: str | Path, *, joint_names: list[str], time_column: s
             not a number or is NaN, non-increasing time, a value outside the limits, no rows.
     """
     path = Path(path)
-    if not path.is_file():
-        raise InputError("file not found", source=path)
-    try:
-        with open(path, newline="") as f:
-            lines = list(csv.reader(f))
-    except (UnicodeDecodeError, csv.Error) as exc:
-        raise InputError(f"not a readable CSV file ({exc})", source=path) from None
-    lines = [(i, row) for i, row in enumerate(lines, start=1) if any(c.strip() for c in row)]
-    if not lines:
-        raise InputError("is empty; expected a header line and one row per sample", source=path)
-    header_line, header = lines[0]
-    header = [h.strip() for h in header]
+    header, body = _read_csv(path)
     numeric = ([time_column] if time_column else []) + list(joint_names)
     missing = [c for c in numeric + list(text_columns) if c not in header]
     if missing:
         raise InputError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} "
                          f"(header has: {', '.join(header)})", source=path)
-    col = {name: header.index(name) for name in numeric + list(text_columns)}
-    body = lines[1:]
-    if not body:
-        raise InputError("has a header but no rows", source=path)
-    values = np.empty((len(body), len(numeric)))
-    text: dict[str, list[str]] = {c: [] for c in text_columns}
-    for r, (lineno, row) in enumerate(body):
-        if len(row) != len(header):
-            raise InputError(f"line {lineno}: {len(row)} fields, the header has {len(header)}", source=path)
-        for k, name in enumerate(numeric):
-            cell = row[col[name]].strip()
-            try:
-                v = float(cell)
-            except ValueError:
-                raise InputError(f"line {lineno}, column {name}: '{cell}' is not a number", source=path) from None
-            if not np.isfinite(v):
-                raise InputError(f"line {lineno}, column {name}: value is {cell} (NaN or infinite)", source=path)
-            values[r, k] = v
-        for c in text_columns:
-            text[c].append(row[col[c]].strip())
+    values, text = _columns(path, header, body, numeric, text_columns)
     rows = np.array([lineno for lineno, _ in body])
     t_s = None
     q = values
@@ -113,3 +131,200 @@ def read_joint_table(path: str | Path, *, joint_names: list[str], time_column: s
                              f"limits [{limits[k, 0]:g}, {limits[k, 1]:g}] (joint positions are in radians)",
                              source=path)
     return JointTable(tuple(joint_names), q, t_s, text, rows)
+
+
+# ---- pose logs ------------------------------------------------------------------------------
+
+PoseFormat = Literal["xyzq", "matrix4x4", "libfranka", "xyzeuler", "xyzrotvec", "tum"]
+POSE_FORMATS: dict[str, str] = {
+    "xyzq": "CSV columns image,x,y,z,qx,qy,qz,qw (quaternion x y z w, either sign; other columns ignored)",
+    "matrix4x4": "CSV: column image plus 16 numbers, the 4x4 matrix row-major (ROS tf, RoboDK, most vendors)",
+    "libfranka": "CSV: column image plus 16 numbers, the 4x4 matrix column-major (libfranka's O_T_EE)",
+    "xyzeuler": "CSV: column image plus x,y,z and three angles about the axes named by --euler, in that order "
+                "(lower case: fixed axes, e.g. xyz = R = Rz Ry Rx; upper case: moving axes, e.g. KUKA's ZYX A,B,C)",
+    "xyzrotvec": "CSV: column image plus x,y,z,rx,ry,rz with a rotation vector (a UR's getActualTCPPose)",
+    "tum": "TUM trajectory 't x y z qx qy qz qw' (space separated, # comments); images are named by their "
+           "timestamp in seconds (1305031102.175304.png) and get the pose interpolated at that time",
+}
+POSE_COLUMNS = {"matrix4x4": 16, "libfranka": 16, "xyzeuler": 6, "xyzrotvec": 6}
+ROTATION_TOL = 1e-3        # logs print 6-9 digits: a looser check than rig files, then projected
+TRANSLATION_UNITS = {"m": 1.0, "mm": 1e-3}
+ANGLE_UNITS = {"rad": 1.0, "deg": np.pi / 180}
+
+
+@dataclass(frozen=True, eq=False)
+class PoseTable:
+    """Rows of a pose log, one per image.
+
+    Attributes:
+        images: (N,) image file names.
+        T_world_link: (N, 4, 4) link poses in the robot base frame (metres), float64.
+        rows: (N,) 1-based line numbers in the file, for messages.
+    """
+
+    images: list[str]
+    T_world_link: np.ndarray
+    rows: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.images)
+
+
+def _rotation_from_matrix(M: np.ndarray, *, path: Path, line: int, fmt: str) -> np.ndarray:
+    """A 4x4 from a log, checked (bottom row, orthonormal, det +1) and projected onto SO(3)."""
+    from .se3 import project_to_so3
+
+    other = {"matrix4x4": "libfranka", "libfranka": "matrix4x4"}[fmt]
+    order = "row-major" if fmt == "matrix4x4" else "column-major"
+    if np.max(np.abs(M[3] - [0, 0, 0, 1])) > ROTATION_TOL:
+        raise InputError(f"line {line}: the bottom row read {order} is {np.round(M[3], 6).tolist()}, not [0, 0, 0, 1] "
+                         f"(is the matrix stored the other way? try --pose-format {other})", source=path)
+    R = M[:3, :3]
+    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    if err > ROTATION_TOL or np.linalg.det(R) < 0:
+        what = f"max |R^T R - I| = {err:.3g}" if err > ROTATION_TOL else "det R = -1 (a reflection)"
+        raise InputError(f"line {line}: the rotation part is not a rotation ({what})", source=path)
+    out = M.copy()
+    out[:3, :3] = project_to_so3(R)
+    return out
+
+
+def _parse_units(units: tuple[str, str] | str) -> tuple[float, float]:
+    if isinstance(units, str):
+        units = tuple(u.strip() for u in units.split(","))
+    if len(units) != 2 or units[0] not in TRANSLATION_UNITS or units[1] not in ANGLE_UNITS:
+        raise InputError(f"--units must be LENGTH,ANGLE with LENGTH in {'|'.join(TRANSLATION_UNITS)} and ANGLE in "
+                         f"{'|'.join(ANGLE_UNITS)} (e.g. mm,deg), got {','.join(units)!r}")
+    return TRANSLATION_UNITS[units[0]], ANGLE_UNITS[units[1]]
+
+
+def _check_euler(euler: str) -> str:
+    ok = len(euler) == 3 and (set(euler) <= set("xyz") or set(euler) <= set("XYZ")) and \
+        euler[0] != euler[1] and euler[1] != euler[2]
+    if not ok:
+        raise InputError(f"--euler must be three axes, all lower case (fixed axes) or all upper case (moving axes), "
+                         f"no axis twice in a row (e.g. xyz, ZYX, ZYZ), got {euler!r}")
+    return euler
+
+
+def _read_tum(path: Path, images: list[str], *, max_dt_s: float, scale_m: float) -> PoseTable:
+    from .se3 import interpolate_transforms, transform_from_tum_row
+
+    if not path.is_file():
+        raise InputError("file not found", source=path)
+    t, poses, lines = [], [], []
+    for lineno, line in enumerate(path.read_text(errors="replace").splitlines(), start=1):
+        line = line.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = line.replace(",", " ").split()
+        if len(fields) != 8:
+            raise InputError(f"line {lineno}: {len(fields)} fields, a TUM row has 8 (t x y z qx qy qz qw)", source=path)
+        try:
+            v = np.array([float(x) for x in fields])
+        except ValueError:
+            raise InputError(f"line {lineno}: not all numbers ({line[:60]!r})", source=path) from None
+        if not np.isfinite(v).all():
+            raise InputError(f"line {lineno}: NaN or infinite value", source=path)
+        _check_quaternion(v[4:8], path=path, line=lineno, column="qx..qw")
+        if t and v[0] <= t[-1]:
+            raise InputError(f"line {lineno}: time {v[0]:.6f} s does not increase (previous {t[-1]:.6f} s)",
+                             source=path)
+        t.append(v[0])
+        poses.append(transform_from_tum_row(np.r_[v[1:4] * scale_m, v[4:8]]))
+        lines.append(lineno)
+    if not t:
+        raise InputError("has no pose rows", source=path)
+    t_s = np.array(t)
+    names, T_list, rows = [], [], []
+    for name in sorted(images):
+        try:
+            ti = float(Path(name).stem)
+        except ValueError:
+            raise InputError(f"image '{name}' is not named by its timestamp in seconds (e.g. 1305031102.175304.png), "
+                             "which --pose-format tum needs to match it to a pose", source=path) from None
+        k = int(np.argmin(np.abs(t_s - ti)))
+        if abs(t_s[k] - ti) > max_dt_s:
+            raise InputError(f"image '{name}' (t = {ti:.6f} s) has no pose within {max_dt_s:g} s (nearest: line "
+                             f"{lines[k]}, t = {t_s[k]:.6f} s)", source=path)
+        names.append(name)
+        T_list.append(interpolate_transforms(np.array([ti]), t_s, np.stack(poses))[0] if len(t_s) > 1 else poses[0])
+        rows.append(lines[k])
+    return PoseTable(names, np.stack(T_list), np.array(rows))
+
+
+def _check_quaternion(q: np.ndarray, *, path: Path, line: int, column: str) -> None:
+    n = float(np.linalg.norm(q))
+    if abs(n - 1) > 1e-2:
+        raise InputError(f"line {line}, columns {column}: quaternion norm is {n:.4g}, not 1 (is the order x y z w, "
+                         "in these columns?)", source=path)
+
+
+def read_pose_table(path: str | Path, *, fmt: PoseFormat = "xyzq", euler: str = "xyz",
+                    units: tuple[str, str] | str | None = None, images: list[str] | None = None,
+                    max_dt_s: float = 0.05) -> PoseTable:
+    """Read a hand-eye pose log: ``T_world_link`` per image.
+
+    Args:
+        path: the log file.
+        fmt: its layout, one of ``POSE_FORMATS``.
+        euler: axis order of the angles for ``xyzeuler`` (scipy's convention: lower case fixed
+            axes, upper case moving axes).
+        units: (length unit of the translations: m | mm, angle unit: deg | rad) as a pair or
+            ``"mm,deg"``; angles are used by ``xyzeuler`` and ``xyzrotvec`` only. Default: metres,
+            degrees for ``xyzeuler`` and radians for ``xyzrotvec``.
+        images: image file names to match by timestamp (``tum`` only).
+        max_dt_s: largest time between an image and its nearest pose sample (``tum`` only).
+
+    Returns:
+        The table; rotations are projected onto SO(3) after a 1e-3 check.
+
+    Raises:
+        InputError: missing file or column, wrong field count, a value that is not a number, a
+            quaternion that is not unit, a matrix that is not a rigid transform (with a hint when it
+            looks transposed), an image without a pose.
+    """
+    from scipy.spatial.transform import Rotation
+
+    from .se3 import make_transform, matrix_from_qxyzw
+
+    path = Path(path)
+    if fmt not in POSE_FORMATS:
+        raise InputError(f"unknown pose format {fmt!r} (known: {', '.join(POSE_FORMATS)})")
+    scale_m, scale_rad = _parse_units(units or ("m", "rad" if fmt == "xyzrotvec" else "deg"))
+    if fmt == "tum":
+        return _read_tum(path, list(images or []), max_dt_s=max_dt_s, scale_m=scale_m)
+    header, body = _read_csv(path)
+    if "image" not in header:
+        raise InputError(f"missing column image (header has: {', '.join(header)})", source=path)
+    if fmt == "xyzq":
+        numeric = ["x", "y", "z", "qx", "qy", "qz", "qw"]
+        missing = [c for c in numeric if c not in header]
+        if missing:
+            raise InputError(f"missing column{'s' if len(missing) > 1 else ''} {', '.join(missing)} (header has: "
+                             f"{', '.join(header)}; --pose-format xyzq wants image,x,y,z,qx,qy,qz,qw)", source=path)
+    else:
+        numeric = [h for h in header if h != "image"]
+        if len(numeric) != POSE_COLUMNS[fmt]:
+            raise InputError(f"--pose-format {fmt} wants the column image plus {POSE_COLUMNS[fmt]} numbers, the header "
+                             f"has {len(numeric)} others ({', '.join(numeric)})", source=path)
+        if fmt == "xyzeuler":
+            _check_euler(euler)
+    values, text = _columns(path, header, body, numeric, ("image",))
+    rows = np.array([lineno for lineno, _ in body])
+    T = np.empty((len(values), 4, 4))
+    for r, v in enumerate(values):
+        line = int(rows[r])
+        if fmt == "xyzq":
+            _check_quaternion(v[3:7], path=path, line=line, column="qx,qy,qz,qw")
+            T[r] = make_transform(matrix_from_qxyzw(v[3:7]), v[:3] * scale_m)
+        elif fmt in ("matrix4x4", "libfranka"):
+            M = v.reshape(4, 4) if fmt == "matrix4x4" else v.reshape(4, 4).T
+            M = _rotation_from_matrix(M, path=path, line=line, fmt=fmt)
+            M[:3, 3] *= scale_m
+            T[r] = M
+        elif fmt == "xyzeuler":
+            T[r] = make_transform(Rotation.from_euler(euler, v[3:6] * scale_rad).as_matrix(), v[:3] * scale_m)
+        else:
+            T[r] = make_transform(Rotation.from_rotvec(v[3:6] * scale_rad).as_matrix(), v[:3] * scale_m)
+    return PoseTable(text["image"], T, rows)

@@ -138,16 +138,13 @@ def test_cli_eye_in_hand_then_wrist_poses(tmp_path, capsys):
     assert code == 0 and len((tmp_path / "w.tum").read_text().splitlines()) == 11
 
 
-def test_cli_refuses_symmetric_checkerboard_and_missing_columns(tmp_path, capsys):
-    (tmp_path / "cb.yaml").write_text(yaml.safe_dump(target_to_dict(Checkerboard(8, 6, 0.03, 0.03))))
+def test_cli_refuses_missing_columns(tmp_path, capsys):
     save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
     (tmp_path / "imgs").mkdir()
     (tmp_path / "c.csv").write_text("image,panda_joint1\na.png,0.1\n")
     base = ["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode", "eye-in-hand",
             "--captures", str(tmp_path / "c.csv"), "--images", str(tmp_path / "imgs"), "--out",
             str(tmp_path / "o.yaml"), "--quiet"]
-    code, _, err = run(base + ["--target", str(tmp_path / "cb.yaml")], capsys)
-    assert code == 2 and len(err) == 1 and "180 degrees" in err[0]
     (tmp_path / "ag.yaml").write_text(yaml.safe_dump(target_to_dict(GRID)))
     code, _, err = run(base + ["--target", str(tmp_path / "ag.yaml")], capsys)
     assert code == 2 and len(err) == 1 and "c.csv" in err[0] and "panda_joint2" in err[0]
