@@ -218,6 +218,10 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     else:
         cam = RigCamera(args.camera, res.camera, T_world_cam=res.T, calibration=calibration)
     new_rig = rig.with_camera(cam)
+    if args.poses and rig.urdf is None and (rig.links is not None or args.link not in rig.robot().links):
+        # a robot known only by its logged poses (no URDF): the rig records the link names
+        from dataclasses import replace
+        new_rig = replace(new_rig, links=tuple(dict.fromkeys([*(rig.links or ()), args.link])))
     report_dir = Path(args.report) if args.report else out.parent / f"{out.stem}_{args.camera}_handeye_report"
     report_dir.mkdir(parents=True, exist_ok=True)
     page = write_handeye_report(res, report_dir, camera_name=args.camera, skipped=skipped)

@@ -577,7 +577,7 @@ def resolve_symmetric_views(camera: Camera, captures: list[Capture], *, centre: 
 # ---- consistency: real noise or a convention error? -----------------------------------------
 
 CONSISTENT_FORMS = ("tsai", "park", "horaud", "daniilidis", "shah")   # Andreff and Li drift on real data
-SCATTER_LIMIT_DEG = 5.0       # board-in-world rotation scatter beyond this: not robot noise
+SCATTER_LIMIT_DEG = 2.0       # board-in-world rotation scatter beyond this: not robot noise (real: 0.05-0.6)
 SCATTER_LIMIT_MM = 50.0       # ... translation scatter (plus SCATTER_LIMIT_FRACTION of the board distance)
 SCATTER_LIMIT_FRACTION = 0.05
 MIN_SIGMA_PX = 0.02
@@ -737,8 +737,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     def meas_for(caps):
         return [meas_of[c.name] for c in caps]
 
-    # drop the worst capture while it stands far above the rest (mis-paired rows spoil every
-    # closed form), at most a third of the session
+    # drop the worst capture while it stands far above the rest and its motion disagrees with the
+    # robot's (a mis-paired row or a bad detection spoils every closed form; a convention error
+    # leaves the motion angles intact), at most a third of the session
     while True:
         d = diagnose(camera, mode, captures, meas_for(captures))
         best = d["best"]
@@ -747,9 +748,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         per = np.array([_rms(r) for r in reprojection(camera, mode, best[2], best[3], captures)])
         med = float(np.median(per))
         w = int(np.argmax(per))
+        mis = motion_angle_mismatch_deg([c.T_world_link for c in captures], meas_for(captures))
         if per[w] > max(config.capture_outlier_factor * med, 1.0) and len(captures) > MIN_CAPTURES \
-                and len(rejected) < n0 // 3:
-            mis = motion_angle_mismatch_deg([c.T_world_link for c in captures], meas_for(captures))
+                and len(rejected) < n0 // 3 and mis[w] > max(5 * float(np.median(mis)), 0.5):
             rejected[captures[w].name] = (f"rms {per[w]:.2f} px is {per[w] / med:.1f}x the median capture, its motion "
                                           f"angles miss the robot's by {mis[w]:.1f} deg (median capture "
                                           f"{np.median(mis):.2f}) (wrong joint row or a bad detection?)")

@@ -510,11 +510,17 @@ def _handeye_figure(result, path: Path) -> None:
     ax1, ax2 = fig.subplots(1, 2, width_ratios=[2, 1])
     names = sorted(result.per_capture_rms_px)
     vals = [result.per_capture_rms_px[n] for n in names]
-    ax1.bar(range(len(names)), vals, color="#4c72b0")
+    x = np.arange(len(names))
+    loo = getattr(result, "loo", None)
+    wid = 0.4 if loo else 0.8
+    ax1.bar(x - (wid / 2 if loo else 0), vals, wid, color="#4c72b0", label="fitted (rms)")
+    if loo:
+        ax1.bar(x + wid / 2, [loo["per_capture"][n]["px"] for n in names], wid, color="#dd8452",
+                label=f"left out, predicted (rms {loo['rms_px']:.2f} px)")
     ax1.axhline(result.rms_px, color="#c44e52", lw=1.2, label=f"overall rms {result.rms_px:.3f} px")
-    ax1.set_xticks(range(len(names)), [_mpl(n) for n in names], rotation=70, fontsize=7)
+    ax1.set_xticks(x, [_mpl(n) for n in names], rotation=70, fontsize=7)
     ax1.set_ylabel("rms (px)")
-    ax1.set_title("per-capture reprojection rms after the gtsam refinement")
+    ax1.set_title("per-capture reprojection rms: fitted, and predicted with the capture left out")
     ax1.legend(fontsize=8)
     forms = [(n, v["rms_px"]) for n, v in result.closed_forms.items() if "rms_px" in v]
     ax2.barh([_mpl(n) for n, _ in forms], [v for _, v in forms],
@@ -537,11 +543,35 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
     key = "T_link_cam" if result.mode == "eye-in-hand" else "T_world_cam"
     std = result.std_deg_mm
     forms = [[n, _fmt_px(v["rms_px"]) if "rms_px" in v else v.get("rejected", "")] for n, v in result.closed_forms.items()]
+    jk = getattr(result, "jackknife_std", None)
+    std_rows = [[k, f"{v:.4f}", f"{jk[k]:.4f}" if jk else "-", f"{v / jk[k]:.2f}" if jk and jk[k] > 0 else "-"]
+                for k, v in std.items()]
+    loo = getattr(result, "loo", None)
+    cap_rows = [[n, f"{result.per_capture_rms_px[n]:.3f}",
+                 f"{loo['per_capture'][n]['px']:.3f}" if loo else "-", f"{loo['per_capture'][n]['mm']:.2f}" if loo else "-"]
+                for n in sorted(result.per_capture_rms_px)]
+    noise = getattr(result, "noise", None) or {}
+    cons = getattr(result, "consistency", None) or {}
+    noise_rows = ([["corner noise (px)", f"{noise['sigma_px']:.3f}"],
+                   ["robot-pose noise per capture (mm, per axis)", f"{noise['robot_pose_mm']:.3f}"],
+                   ["robot-pose noise per capture (deg, per axis)", f"{noise['robot_pose_deg']:.4f}"],
+                   ["corners down-weighted (Huber)", str(noise["corners_downweighted"])],
+                   ["estimated from the session", "yes" if noise["estimated"] else "no (assumed)"]] if noise else [])
+    noise_rows += [[k.replace("_", " "), f"{v:.3f}"] for k, v in cons.items()]
     body = [f"<h1>Hand-eye calibration: {_e(camera_name)}</h1>",
             f"<p>{_e(result.mode)}; best closed form <b>{_e(result.method)}</b>, then gtsam; rms "
             f"{result.rms_px:.3f} px over {len(result.captures_used)} captures.</p>",
             f"<h2>{_e(key)}</h2><pre>{_e(np.array2string(result.T, precision=6, suppress_small=True))}</pre>",
-            _table(["axis", "std"], [[k, f"{v:.4f}"] for k, v in std.items()], num_cols=(1,)),
+            "<p>Reported std (from the noise model estimated from this session) beside the jackknife std "
+            "(the spread of the estimate when each capture is left out in turn).</p>",
+            _table(["axis", "reported std", "jackknife std", "ratio"], std_rows, num_cols=(1, 2, 3)),
+            "<h2>Noise model and consistency</h2>", _table(["quantity", "value"], noise_rows, num_cols=(1,)),
+            "<h2>Captures: fitted and left-out prediction</h2>"
+            + (f"<p>Leave-one-capture-out prediction: rms {loo['rms_px']:.3f} px, {loo['rms_mm']:.2f} mm at the "
+               "board: the truth-free error to trust; a capture far above the others disagrees with the rest.</p>"
+               if loo else ""),
+            _table(["capture", "fitted rms (px)", "left out: predicted rms (px)", "left out: at the board (mm)"],
+                   cap_rows, num_cols=(1, 2, 3)),
             "<h2>Warnings</h2>" + (_table(["warning"], [[w] for w in result.warnings]) if result.warnings
                                    else '<p class="none">none</p>'),
             "<h2>Closed forms</h2>", _table(["method", "rms (px) or why rejected"], forms,

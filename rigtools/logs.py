@@ -248,7 +248,9 @@ def _read_tum(path: Path, images: list[str], *, max_dt_s: float, scale_m: float)
             raise InputError(f"image '{name}' (t = {ti:.6f} s) has no pose within {max_dt_s:g} s (nearest: line "
                              f"{lines[k]}, t = {t_s[k]:.6f} s)", source=path)
         names.append(name)
-        T_list.append(interpolate_transforms(np.array([ti]), t_s, np.stack(poses))[0] if len(t_s) > 1 else poses[0])
+        # interpolated at the image time (clamped to the track: the nearest sample is within max_dt_s)
+        tq = np.clip(np.array([ti]), t_s[0], t_s[-1])
+        T_list.append(interpolate_transforms(tq, t_s, np.stack(poses))[0] if len(t_s) > 1 else poses[0])
         rows.append(lines[k])
     return PoseTable(names, np.stack(T_list), np.array(rows))
 

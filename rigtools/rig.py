@@ -93,11 +93,14 @@ class Rig:
         urdf: ``builtin:NAME`` or an absolute URDF path; None when the file names no robot (the
             builtin Franka Panda is then used for mounted cameras).
         source: the file this rig was read from, if any (for messages).
+        links: for a robot known only by the links whose poses were logged (``robot: {links:
+            [...]}``, no URDF: a hand-eye calibration from a pose log), those link names; else None.
     """
 
     cameras: dict[str, RigCamera]
     urdf: str | None = None
     source: Path | None = None
+    links: tuple[str, ...] | None = None
 
     def camera(self, name: str) -> RigCamera:
         """The named camera, or an InputError listing the rig's cameras."""
@@ -107,7 +110,15 @@ class Rig:
         return self.cameras[name]
 
     def robot(self) -> Robot:
-        """The robot of this rig (loaded once and cached)."""
+        """The robot of this rig (loaded once and cached).
+
+        Raises:
+            InputError: the rig's robot has no URDF (poses only), so no kinematics.
+        """
+        if self.urdf is None and self.links is not None:
+            raise InputError(f"the rig's robot is known only by its link names ({', '.join(self.links)}; calibrated "
+                             "from a pose log, no URDF): joint positions cannot place its cameras; give poses, or add "
+                             "robot: {urdf: PATH}", source=self.source)
         return load_robot(self.urdf or DEFAULT_ROBOT)
 
     def joint_names(self, name: str) -> list[str]:
@@ -182,10 +193,18 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
         raise InputError(f"unsupported or missing version {data.get('version')!r} (expected {RIG_VERSION})",
                          source=src, key="version")
     urdf = None
+    links = None
     robot = data.get("robot")
+    if isinstance(robot, dict) and "urdf" not in robot and "links" in robot:
+        if not isinstance(robot["links"], list) or not robot["links"] or \
+                not all(isinstance(x, str) and x for x in robot["links"]):
+            raise InputError("must be a non-empty list of link names", source=src, key="robot.links")
+        links = tuple(robot["links"])
+        robot = None
     if robot is not None:
         if not isinstance(robot, dict) or not isinstance(robot.get("urdf"), str):
-            raise InputError("robot must be a mapping with a 'urdf' string", source=src, key="robot.urdf")
+            raise InputError("robot must be a mapping with a 'urdf' string (or, for a robot known only by logged "
+                             "poses, 'links')", source=src, key="robot.urdf")
         urdf = robot["urdf"]
         if urdf.startswith(BUILTIN_PREFIX) and urdf[len(BUILTIN_PREFIX):] not in BUILTIN_URDFS:
             raise InputError(f"unknown builtin robot '{urdf}' (known: "
@@ -242,7 +261,11 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
             if "T_link_cam" not in c:
                 raise InputError("is missing (a mounted camera needs it)", source=src, camera=name, key="T_link_cam")
             mount = c["mount"]
-            if check_mounts:
+            if links is not None:
+                if mount not in links:
+                    raise InputError(f"link '{mount}' is not among the robot's links ({', '.join(links)})",
+                                     source=src, camera=name, key="mount")
+            elif check_mounts:
                 if robot_obj is None:
                     try:
                         robot_obj = load_robot(urdf or DEFAULT_ROBOT)
@@ -258,7 +281,7 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
             raise InputError("must be a mapping", source=src, camera=name, key="calibration")
         cameras[name] = RigCamera(name=name, camera=camera, T_world_cam=poses.get("T_world_cam"), mount=mount,
                                   T_link_cam=poses.get("T_link_cam"), calibration=calibration)
-    return Rig(cameras=cameras, urdf=urdf, source=src)
+    return Rig(cameras=cameras, urdf=urdf, source=src, links=links)
 
 
 def load_rig(path: str | Path) -> Rig:
@@ -308,6 +331,8 @@ def rig_to_dict(rig: Rig, *, relative_to: str | Path | None = None) -> dict:
             import os
             urdf = os.path.relpath(urdf, Path(relative_to).resolve())
         out["robot"] = {"urdf": urdf}
+    elif rig.links is not None:
+        out["robot"] = {"links": list(rig.links)}
     cams = {}
     for name, rc in rig.cameras.items():
         c: dict[str, Any] = {"width": rc.camera.width, "height": rc.camera.height, "model": rc.camera.model,

@@ -1,0 +1,239 @@
+"""Hand-eye on real sessions: leave-one-capture-out held-out error and time, ours against every
+OpenCV closed form, and ours' reported std against its jackknife std.
+
+Run:  python bench/bench_handeye_real.py [--quick] [--realdata DIR]
+
+Prints machine info and one Markdown table per session on stdout (progress on stderr). A
+benchmark, not a test: it asserts nothing.
+
+Sessions:
+
+- ``kuka_eye_in_hand`` (real: 28 images of a KUKA wrist camera, 24x17 checkerboard of 15 mm, the
+  robot's T_base_flange per image): corners from ``tests/calib/data/kuka_corners.npz`` (the
+  project's detector on all 28 images, cached) with that file's plain ``cv2.calibrateCamera``
+  intrinsics; poses from the set's ``poses.csv``.
+- ``doosan_charuco/handeye`` (real: 31 flange poses and the board pose the original author
+  measured in each capture, no images): the corners are the 24 inner ChArUco corners (7x5 squares
+  of 30 mm) projected through each measured board pose with the published intrinsics, so every
+  method sees exactly the measured board poses (no pixel noise; the inconsistency is the robot's
+  and the original pose estimates').
+- ``real-like`` (simulated Panda, 20 captures, AprilGrid, 0.3 px corner noise, each logged link
+  pose off by N(0, 2 mm) per axis and 0.3 deg rms): the truth is known, so the table adds the error.
+
+Held-out error: for each capture k, every method is fitted on the other captures (a closed form,
+then the nuisance board pose fitted to their corners, as ``calibrate_handeye`` scores closed forms;
+ours: ``calibrate_handeye`` from scratch on the other captures, noise model re-estimated, without
+its own leave-one-out) and predicts capture k's corners from its logged pose: rms px over the
+left-out captures, and rms mm of the left-out board corners (predicted board pose against its PnP
+pose, in the camera). Time: one fit on the whole session (median of the folds' fit times for the
+closed forms). Jackknife std: the spread of the leave-one-out estimates, (n-1)/n scaled.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+
+from bench_handeye import machine_info  # noqa: E402
+
+from calib.handeye import (Capture, HandEyeConfig, HandEyeError, T_cam_board, _nuisance_guess, _rms,  # noqa: E402
+                           calibrate_handeye, closed_forms, fit_nuisance, reprojection)
+from calib.intrinsics import fit_pose  # noqa: E402
+from calib.render import project_points  # noqa: E402
+from calib.targets import AprilGrid, Charuco, Checkerboard  # noqa: E402
+from rigtools.camera import Camera  # noqa: E402
+from rigtools.logs import read_pose_table  # noqa: E402
+from rigtools.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, se3_exp, transform_points  # noqa: E402
+
+METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis", "shah", "li")
+DATA = ROOT / "tests" / "calib" / "data"
+
+
+def kuka_session(realdata: Path | None):
+    z = np.load(DATA / "kuka_corners.npz")
+    cam = Camera(1920, 1200, "opencv", z["K"], z["dist"])
+    poses = realdata / "kuka_eye_in_hand" / "poses.csv" if realdata else DATA / "kuka_poses.csv"
+    t = read_pose_table(poses)
+    P = dict(zip(t.images, t.T_world_link))
+    obj = Checkerboard(24, 17, 0.015, 0.015).object_points()
+    return cam, [Capture(str(n), P[str(n)], obj, u.astype(np.float64)) for n, u in zip(z["images"], z["uv"])], None
+
+
+def doosan_session(realdata: Path | None):
+    base = realdata / "doosan_charuco" / "handeye" if realdata else DATA
+    fl = read_pose_table(base / ("flange_poses.csv" if realdata else "doosan_flange_poses.csv"))
+    bd = read_pose_table(base / ("board_poses_T_cam_board.csv" if realdata else "doosan_board_poses_T_cam_board.csv"))
+    cam = Camera(1280, 720, "opencv", np.array([[898.290, 0, 649.372], [0, 901.070, 362.527], [0, 0, 1]]),
+                 np.array([0.011921, 0.723206, 0.00036175, -0.00038162, -2.467262]))
+    board = Charuco(7, 5, 0.030, 0.022, "DICT_4X4_50")
+    obj = board.object_points()
+    caps = []
+    for n, L, C in zip(fl.images, fl.T_world_link, bd.T_world_link):
+        uv = cam.project(transform_points(C, obj))
+        ok = np.all(np.isfinite(uv), axis=1)
+        caps.append(Capture(n, L, obj[ok], uv[ok]))
+    return cam, caps, None
+
+
+def real_like_session(seed: int = 1):
+    import bench_handeye as B
+    T, N, q, Tcbs = B.sample_configurations("eye-in-hand", 20, seed)
+    rng = np.random.default_rng(100 + seed)
+    L = B.ROBOT.fk(q, B.LINK)
+    caps = []
+    for k, Tcb in enumerate(Tcbs):
+        uv = project_points(B.GRID, B.CAMERA, Tcb)
+        ok = np.all(np.isfinite(uv), axis=1)
+        xi = np.r_[rng.normal(0, np.deg2rad(0.3) / np.sqrt(3), 3), rng.normal(0, 0.002, 3)]
+        caps.append(Capture(f"{k:02d}", L[k] @ se3_exp(xi), B.GRID.object_points()[ok],
+                            uv[ok] + rng.normal(0, 0.3, (ok.sum(), 2))))
+    return B.CAMERA, caps, T
+
+
+def _pnp(camera, c):
+    p = fit_pose(camera, c.obj, c.uv)
+    return make_transform(matrix_from_rotvec(p[:3]), p[3:])
+
+
+def _closed_fits(camera, mode, caps, meas):
+    """method -> (T, N) fitted on caps (None when the form fails or returns a reflection), seconds."""
+    links = [c.T_world_link for c in caps]
+    t0 = time.perf_counter()
+    forms = closed_forms(mode, links, meas)
+    t_forms = (time.perf_counter() - t0) / len(forms)
+    out = {}
+    for name, (T, N) in forms.items():
+        t1 = time.perf_counter()
+        if T is None or not np.isfinite(T).all() or abs(np.linalg.det(T[:3, :3]) - 1) > 1e-6:
+            out[name] = (None, None, t_forms)
+            continue
+        N = fit_nuisance(camera, mode, T, caps, N if N is not None else _nuisance_guess(mode, T, links, meas))
+        out[name] = (T, N, t_forms + time.perf_counter() - t1)
+    return out
+
+
+def _predict(camera, mode, T, N, c, meas_c):
+    Tcb = T_cam_board(mode, T, N, c.T_world_link)
+    r = camera.project(transform_points(Tcb, c.obj)) - c.uv
+    d = transform_points(Tcb, c.obj) - transform_points(meas_c, c.obj)
+    return float(np.mean(np.sum(r**2, axis=1))), float(np.mean(np.sum(d**2, axis=1)) * 1e6)
+
+
+def _theta(T_ref, T):
+    return np.r_[np.rad2deg(rotvec_from_matrix(T_ref[:3, :3].T @ T[:3, :3])), 1e3 * (T[:3, 3] - T_ref[:3, 3])]
+
+
+def _norms(s):
+    return np.linalg.norm(s[:3]), np.linalg.norm(s[3:])
+
+
+def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False):
+    meas = [_pnp(camera, c) for c in caps]
+    n = len(caps)
+    folds = range(0, n, 3) if quick else range(n)
+    sq = {m: [] for m in METHODS + ("ours",)}
+    est = {m: [] for m in METHODS + ("ours",)}
+    secs = {m: [] for m in METHODS}
+    cfg = HandEyeConfig(leave_one_out=False)
+    for k in folds:
+        keep = [i for i in range(n) if i != k]
+        sub, msub = [caps[i] for i in keep], [meas[i] for i in keep]
+        for m, (T, N, s) in _closed_fits(camera, mode, sub, msub).items():
+            secs[m].append(s)
+            if T is None:
+                continue
+            sq[m].append(_predict(camera, mode, T, N, caps[k], meas[k]))
+            est[m].append(T)
+        try:
+            r = calibrate_handeye(camera, sub, mode=mode, config=cfg)
+            sq["ours"].append(_predict(camera, mode, r.T, r.T_nuisance, caps[k], meas[k]))
+            est["ours"].append(r.T)
+        except HandEyeError as exc:
+            print(f"  fold {k}: ours refused: {exc}", file=sys.stderr)
+        print(f"  [{name}] fold {k + 1}/{n}", file=sys.stderr, flush=True)
+    t0 = time.perf_counter()
+    full = calibrate_handeye(camera, caps, mode=mode)
+    t_ours = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    calibrate_handeye(camera, caps, mode=mode, config=cfg)
+    t_ours_nolo = time.perf_counter() - t0
+    full_cf = _closed_fits(camera, mode, caps, meas)
+    lines = [f"### {name}: {n} captures ({len(list(folds))} held out{' , --quick' if quick else ''})\n",
+             "| Method | Held-out rms (px) | Held-out rms at the board (mm) | Folds solved | Time per fit (s) "
+             "| Jackknife std rot / trans (deg / mm) |" + (" Error vs truth rot / trans (deg / mm) |" if T_true is not None else ""),
+             "|---|---:|---:|---:|---:|---:|" + ("---:|" if T_true is not None else "")]
+    best_cf = None
+    for m in METHODS + ("ours",):
+        if not sq[m]:
+            lines.append(f"| {m} | - | - | 0/{len(list(folds))} | - | - |" + (" - |" if T_true is not None else ""))
+            continue
+        a = np.array(sq[m])
+        px, mm = np.sqrt(a[:, 0].mean()), np.sqrt(a[:, 1].mean())
+        ref = full.T if m == "ours" else (full_cf[m][0] if full_cf[m][0] is not None else est[m][0])
+        th = np.array([_theta(ref, T) for T in est[m]])
+        jk = np.sqrt((len(th) - 1) / len(th) * np.sum((th - th.mean(0)) ** 2, axis=0))
+        jr, jt = _norms(jk)
+        t = (f"{t_ours:.2f} ({t_ours_nolo:.2f} without its leave-one-out)" if m == "ours"
+             else f"{np.median(secs[m]):.3f}")
+        row = f"| {'**ours**' if m == 'ours' else 'OpenCV ' + m} | {px:.3f} | {mm:.2f} | {len(a)}/{len(list(folds))} | {t} | {jr:.4f} / {jt:.3f} |"
+        if T_true is not None:
+            T_fit = full.T if m == "ours" else full_cf[m][0]
+            if T_fit is None:
+                row += " - |"
+            else:
+                e = _theta(T_true, T_fit)
+                row += f" {np.linalg.norm(e[:3]):.4f} / {np.linalg.norm(e[3:]):.3f} |"
+        lines.append(row)
+        if m != "ours" and (best_cf is None or px < best_cf[1]):
+            best_cf = (m, px)
+    s = full.std_deg_mm
+    rep = np.array([s[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
+    jk = np.array([full.jackknife_std[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
+    rr, rt = _norms(rep)
+    jr, jt = _norms(jk)
+    lines.append("")
+    lines.append(f"- Ours on the whole session: rms {full.rms_px:.3f} px, own leave-one-out prediction "
+                 f"{full.loo['rms_px']:.3f} px / {full.loo['rms_mm']:.2f} mm; noise model estimated: corner "
+                 f"{full.noise['sigma_px']:.3f} px, robot pose {full.noise['robot_pose_mm']:.3f} mm / "
+                 f"{full.noise['robot_pose_deg']:.4f} deg per axis; board scatter {full.consistency['board_scatter_mm']:.2f} mm"
+                 f" / {full.consistency['board_scatter_deg']:.3f} deg; warnings: {len(full.warnings)}.")
+    lines.append(f"- Reported std vs jackknife std (norm over axes): rotation {rr:.4f} vs {jr:.4f} deg "
+                 f"(**{rr / jr:.2f}x**), translation {rt:.3f} vs {jt:.3f} mm (**{rt / jt:.2f}x**); per axis "
+                 + ", ".join(f"{k.split('_')[0]} {a / b:.2f}x" for k, a, b in zip(s, rep, jk)) + " (target 0.5-2x).")
+    if best_cf is not None and sq["ours"]:
+        a = np.array(sq["ours"])
+        lines.append(f"- Held-out rms ours / best closed form ({best_cf[0]}): {np.sqrt(a[:, 0].mean()) / best_cf[1]:.3f}x.")
+    lines.append("")
+    return lines
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="hold out every third capture only")
+    ap.add_argument("--realdata", type=Path, default=None, help="the realdata folder (default: the cached fixtures)")
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    info = machine_info()
+    t0 = time.perf_counter()
+    out = ["Machine: " + "; ".join(f"{k} {v}" for k, v in info.items() if k != "date"), ""]
+    for name, make in (("kuka_eye_in_hand (real)", kuka_session), ("doosan_charuco/handeye (real poses)", doosan_session),
+                       ("real-like simulated session (2 mm / 0.3 deg robot-pose noise)", lambda _: real_like_session())):
+        cam, caps, T_true = make(args.realdata)
+        out += bench_session(name, cam, caps, T_true, quick=args.quick)
+    out.append(f"Date: {info['date']}; total run time {time.perf_counter() - t0:.0f} s; load average at end "
+               + " ".join(f"{x:.2f}" for x in os.getloadavg()))
+    print("\n".join(out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,246 @@
+"""Hand-eye from pose logs, on real sessions, with the noise model learned from the session, and
+with 180-degree symmetric checkerboards (issue 14)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from calib.handeye import (Capture, HandEyeError, board_scatter, calibrate_handeye, closed_form_spread,
+                           closed_forms, resolve_symmetric_views)
+from calib.render import project_points
+from calib.synthetic import default_handeye_geometry, sample_handeye_configurations, synthetic_handeye_session, \
+    write_handeye_session
+from calib.targets import AprilGrid, Checkerboard, target_to_dict
+from rigtools.camera import Camera
+from rigtools.cli import main
+from rigtools.logs import read_pose_table
+from rigtools.rig import Rig, RigCamera, load_rig, save_rig
+from rigtools.robot import load_robot
+from rigtools.se3 import invert, rotvec_from_matrix, se3_exp, tum_row_from_transform
+
+from conftest import TRUE_OPENCV
+
+DATA = Path(__file__).parent / "data"
+KUKA_BOARD = Checkerboard(24, 17, 0.015, 0.015)
+ROBOT = load_robot()
+GRID = AprilGrid(6, 6, 0.04, 0.3)
+
+
+def realdata() -> Path | None:
+    for p in (Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata", Path("/work/shared/realdata")):
+        if p.is_dir():
+            return p.resolve()
+    return None
+
+
+def run(argv, capsys):
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    cap = capsys.readouterr()
+    return code, cap.out, [l for l in cap.err.strip().splitlines() if l.startswith("anyview")]
+
+
+@pytest.fixture(scope="module")
+def kuka():
+    z = np.load(DATA / "kuka_corners.npz")
+    cam = Camera(1920, 1200, "opencv", z["K"], z["dist"])
+    table = read_pose_table(DATA / "kuka_poses.csv")
+    pose = dict(zip(table.images, table.T_world_link))
+    obj = KUKA_BOARD.object_points()
+    return cam, [Capture(str(n), pose[str(n)], obj, u.astype(np.float64)) for n, u in zip(z["images"], z["uv"])]
+
+
+def norms(s: dict) -> np.ndarray:
+    return np.array([np.linalg.norm([s["rx_deg"], s["ry_deg"], s["rz_deg"]]),
+                     np.linalg.norm([s["tx_mm"], s["ty_mm"], s["tz_mm"]])])
+
+
+def test_kuka_real_session_accepted_and_honest(kuka):
+    cam, caps = kuka
+    res = calibrate_handeye(cam, caps, mode="eye-in-hand", poses_from_log=True)
+    # the README's closed forms agree on Park t = (14.4, -107.9, -81.9) mm within 1.3 mm
+    assert np.linalg.norm(res.T[:3, 3] * 1e3 - [14.4, -107.9, -81.9]) < 2.0
+    assert not res.captures_rejected and len(res.captures_used) == 28
+    # reported std within 0.5-2x the jackknife (leave-one-capture-out) std, rotation and translation
+    ratio = norms(res.std_deg_mm) / norms(res.jackknife_std)
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), (res.std_deg_mm, res.jackknife_std)
+    # leave-one-out prediction error per capture, px and mm at the board
+    assert set(res.loo["per_capture"]) == set(res.captures_used)
+    assert 1.0 < res.loo["rms_px"] < 4.0 and 0.2 < res.loo["rms_mm"] < 3.0
+    assert res.consistency["board_scatter_mm"] < 3.0 and res.consistency["closed_form_spread_mm"] < 3.0
+    block = res.summary()
+    assert {"noise_model", "leave_one_out", "jackknife_std", "consistency"} <= set(block)
+
+
+def test_kuka_inverted_poses_refused_naming_the_inversion(kuka):
+    cam, caps = kuka
+    inv = [Capture(c.name, invert(c.T_world_link), c.obj, c.uv) for c in caps[::2]]
+    with pytest.raises(HandEyeError, match="poses look inverted") as exc:
+        calibrate_handeye(cam, inv, mode="eye-in-hand", poses_from_log=True)
+    assert "disagree by" in str(exc.value) and "scatters by" in str(exc.value)
+
+
+def test_doosan_flange_and_board_poses_closed_forms_agree():
+    flange = read_pose_table(DATA / "doosan_flange_poses.csv")
+    board = read_pose_table(DATA / "doosan_board_poses_T_cam_board.csv")
+    assert flange.images == board.images and len(flange) == 31
+    forms = closed_forms("eye-in-hand", list(flange.T_world_link), list(board.T_world_link))
+    T = forms["park"][0]
+    assert 30 < np.linalg.norm(T[:3, 3]) * 1e3 < 46                         # ~38 mm from the tool
+    assert abs(np.rad2deg(rotvec_from_matrix(T[:3, :3]))[2] + 90.7) < 1.0  # about -90.7 deg about z
+    for a in ("tsai", "horaud"):
+        D = invert(forms[a][0]) @ T
+        assert np.linalg.norm(D[:3, 3]) < 1e-3 and np.rad2deg(np.linalg.norm(rotvec_from_matrix(D[:3, :3]))) < 0.15
+    mm, deg = board_scatter("eye-in-hand", T, list(flange.T_world_link), list(board.T_world_link))
+    assert mm < 3.0 and deg < 0.6                                            # README: 1.5 mm / 0.36 deg
+    spread_mm, _ = closed_form_spread(forms)
+    inv = closed_forms("eye-in-hand", [invert(L) for L in flange.T_world_link], list(board.T_world_link))
+    assert closed_form_spread(inv)[0] > 20 * spread_mm
+
+
+def test_kuka_cli_with_pose_log_on_real_images(tmp_path, capsys, kuka):
+    root = realdata()
+    if root is None:
+        pytest.skip("../shared/realdata not present")
+    src = root / "kuka_eye_in_hand"
+    cam, _ = kuka
+    names = [f"im_{k:02d}.png" for k in range(1, 29, 3)]                  # 10 images, all 9 positions
+    (tmp_path / "imgs").mkdir()
+    for n in names:
+        (tmp_path / "imgs" / n).symlink_to(src / "images" / n)
+    save_rig(Rig({"kuka": RigCamera("kuka", cam)}), tmp_path / "rig.yaml")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(KUKA_BOARD)))
+    argv = ["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "kuka", "--mode", "eye-in-hand",
+            "--target", str(tmp_path / "t.yaml"), "--images", str(tmp_path / "imgs"), "--link", "flange",
+            "--out", str(tmp_path / "he.yaml"), "--quiet"]
+    code, out, err = run(argv + ["--poses", str(src / "poses.csv")], capsys)
+    assert code == 0, err
+    assert "leave-one-capture-out prediction" in out and "image file missing" in out   # 18 rows not copied
+    rig = load_rig(tmp_path / "he.yaml")                                   # a robot known by its link only
+    rc = rig.cameras["kuka"]
+    assert rc.mount == "flange" and rig.links == ("flange",)
+    assert np.linalg.norm(rc.T_link_cam[:3, 3] * 1e3 - [14.4, -107.9, -81.9]) < 4.0
+    assert rc.calibration["handeye"]["leave_one_out"]["rms_px"] > 0
+    # the same log inverted (T_flange_base rows): refused, naming the inversion, nothing written
+    T = read_pose_table(src / "poses.csv")
+    rows = [",".join([n] + [f"{v:.9f}" for v in tum_row_from_transform(invert(L))]) for n, L in zip(T.images, T.T_world_link)]
+    (tmp_path / "inv.csv").write_text("image,x,y,z,qx,qy,qz,qw\n" + "\n".join(rows) + "\n")
+    code, _, err = run(argv[:-3] + ["--out", str(tmp_path / "inv.yaml"), "--quiet", "--poses", str(tmp_path / "inv.csv")],
+                       capsys)
+    assert code == 2 and len(err) == 1 and "inv.csv" in err[0] and "inverted" in err[0]
+    assert not (tmp_path / "inv.yaml").exists()
+
+
+def test_joints_and_equivalent_poses_give_the_same_answer(tmp_path, capsys):
+    session = synthetic_handeye_session(GRID, TRUE_OPENCV, mode="eye-in-hand", n_captures=10, seed=7)
+    images, csv = write_handeye_session(session, tmp_path / "s")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(GRID)))
+    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    # libfranka's O_T_EE is panda_hand_tcp: the pose log is FK of that link, 16 numbers column-major
+    L = ROBOT.fk(session.q_logged, "panda_hand_tcp")
+    lines = ["image," + ",".join(f"O_T_EE_{k}" for k in range(16))]
+    lines += [v.name + "," + ",".join(repr(float(x)) for x in T.T.reshape(-1)) for v, T in zip(session.views, L)]
+    (tmp_path / "o_t_ee.csv").write_text("\n".join(lines) + "\n")
+    base = ["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode", "eye-in-hand",
+            "--target", str(tmp_path / "t.yaml"), "--images", str(images), "--link", "panda_hand_tcp", "--quiet"]
+    code, _, err = run(base + ["--captures", str(csv), "--out", str(tmp_path / "j.yaml")], capsys)
+    assert code == 0, err
+    code, _, err = run(base + ["--poses", str(tmp_path / "o_t_ee.csv"), "--pose-format", "libfranka",
+                               "--out", str(tmp_path / "p.yaml")], capsys)
+    assert code == 0, err
+    a, b = load_rig(tmp_path / "j.yaml").cameras["wrist"], load_rig(tmp_path / "p.yaml").cameras["wrist"]
+    assert a.mount == b.mount == "panda_hand_tcp"
+    np.testing.assert_allclose(a.T_link_cam, b.T_link_cam, atol=1e-7)
+    np.testing.assert_allclose(a.calibration["covariance"]["matrix"], b.calibration["covariance"]["matrix"],
+                               rtol=1e-3, atol=1e-14)
+    T_tcp = ROBOT.fk(session.q_true[:1], "panda_hand_tcp")[0]
+    T_l8 = ROBOT.fk(session.q_true[:1], "panda_link8")[0]
+    true = invert(T_tcp) @ T_l8 @ session.T_true
+    assert np.linalg.norm(a.T_link_cam[:3, 3] - true[:3, 3]) < 2e-3
+
+
+def test_cli_bad_pose_log_is_one_line(tmp_path, capsys):
+    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(GRID)))
+    (tmp_path / "imgs").mkdir()
+    (tmp_path / "p.csv").write_text("image,x,y,z,qx,qy,qz,qw\na.png,0.1,0.2,0.3,0,0,0,1\nb.png,0.1,0.2,x,0,0,0,1\n")
+    base = ["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode", "eye-in-hand",
+            "--target", str(tmp_path / "t.yaml"), "--images", str(tmp_path / "imgs"), "--out",
+            str(tmp_path / "o.yaml"), "--quiet"]
+    code, _, err = run(base + ["--poses", str(tmp_path / "p.csv")], capsys)
+    assert code == 2 and len(err) == 1 and "p.csv" in err[0] and "line 3, column z" in err[0]
+    code, _, err = run(base + ["--poses", str(tmp_path / "p.csv"), "--captures", str(tmp_path / "p.csv")], capsys)
+    assert code == 2 and len(err) == 1 and "not allowed with" in err[0]
+    code, _, err = run(base + ["--poses", str(tmp_path / "p.csv"), "--link", "panda_hand"], capsys)
+    assert code == 2 and len(err) == 1 and "line 3" in err[0]
+    assert not (tmp_path / "o.yaml").exists()
+
+
+# ---- noise model ---------------------------------------------------------------------------
+
+def exact_captures(target, camera, mode, n, seed, *, link_noise=(0.0, 0.0), noise_px=0.3, min_visible=None):
+    """Exact corner projections at sampled configurations, logged link poses perturbed by
+    (rotation deg, translation m) per capture, N(0, noise_px) on the corners."""
+    T, N = default_handeye_geometry(target, mode)
+    rng = np.random.default_rng(seed)
+    q, Tcbs = sample_handeye_configurations(target, camera, mode=mode, n=n, rng=rng, T=T, T_nuisance=N,
+                                            min_visible=min_visible)
+    L = ROBOT.fk(q, "panda_link8")
+    caps = []
+    for k, Tcb in enumerate(Tcbs):
+        uv = project_points(target, camera, Tcb)
+        ok = np.all(np.isfinite(uv), axis=1)
+        xi = np.r_[rng.normal(0, np.deg2rad(link_noise[0]) / np.sqrt(3), 3), rng.normal(0, link_noise[1], 3)]
+        caps.append(Capture(f"{k:02d}", L[k] @ se3_exp(xi), target.object_points()[ok],
+                            uv[ok] + rng.normal(0, noise_px, (ok.sum(), 2))))
+    return T, caps
+
+
+def test_real_like_session_noise_model_is_learned():
+    """Robot poses off by 2 mm / 0.3 deg per capture (real-robot level): the session is accepted with
+    a warning that says how good it is, the robot-pose noise is estimated, the reported std matches
+    the jackknife and covers the truth."""
+    T, caps = exact_captures(GRID, TRUE_OPENCV, "eye-in-hand", 20, 1, link_noise=(0.3, 0.002))
+    res = calibrate_handeye(TRUE_OPENCV, caps, mode="eye-in-hand")
+    assert 1.3 < res.noise["robot_pose_mm"] < 3.0 and 0.08 < res.noise["robot_pose_deg"] < 0.3
+    assert res.rms_px > 1.0 and any("consistent session with real-robot noise" in w for w in res.warnings)
+    ratio = norms(res.std_deg_mm) / norms(res.jackknife_std)
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
+    D = invert(T) @ res.T
+    err = np.r_[np.rad2deg(rotvec_from_matrix(D[:3, :3])), (res.T[:3, 3] - T[:3, 3]) * 1e3]
+    s = res.std_deg_mm
+    assert np.all(np.abs(err) < 3.5 * np.array([s[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")]))
+
+
+# ---- symmetric checkerboards ------------------------------------------------------------------
+
+SYM = Checkerboard(7, 5, 0.04, 0.04)        # 7 + 5 even: looks the same turned by 180 degrees
+
+
+def test_symmetric_board_order_fixed_by_the_robot_motion():
+    assert SYM.symmetric
+    T, caps = exact_captures(SYM, TRUE_OPENCV, "eye-in-hand", 12, 4, noise_px=0.2, min_visible=1.0)
+    turned = {"03", "07", "08"}
+    detected = [Capture(c.name, c.T_world_link, c.obj, c.uv[::-1]) if c.name in turned else c for c in caps]
+    fixed, names = resolve_symmetric_views(TRUE_OPENCV, detected, centre=SYM.object_points().mean(axis=0))
+    assert set(names) == turned
+    res = calibrate_handeye(TRUE_OPENCV, fixed, mode="eye-in-hand")
+    assert np.linalg.norm(res.T[:3, 3] - T[:3, 3]) < 2e-3 and not res.captures_rejected
+    # without the fix the turned views spoil the session
+    with pytest.raises(HandEyeError):
+        r = calibrate_handeye(TRUE_OPENCV, detected, mode="eye-in-hand")
+        assert r.captures_rejected                                          # (or they are rejected)
+        raise HandEyeError("rejected")
+
+
+def test_symmetric_board_refused_naming_views_the_motion_cannot_resolve():
+    _, caps = exact_captures(SYM, TRUE_OPENCV, "eye-in-hand", 10, 5, noise_px=0.2, min_visible=1.0)
+    # view 04 paired with a pose from elsewhere: no capture pair pins its corner order
+    other = ROBOT.fk(np.array([0.4, -0.3, 0.2, -2.0, 0.3, 1.6, 0.1]), "panda_link8")
+    caps[4] = Capture(caps[4].name, other, caps[4].obj, caps[4].uv)
+    with pytest.raises(HandEyeError, match="does not fix the corner order of 04"):
+        resolve_symmetric_views(TRUE_OPENCV, caps, centre=SYM.object_points().mean(axis=0))

@@ -1,0 +1,95 @@
+"""Pose-log readers (CONTRACT.md "Hand-eye poses" and the vendor layouts of --pose-format)."""
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from rigtools.errors import InputError
+from rigtools.logs import read_pose_table
+from rigtools.se3 import make_transform
+
+RNG = np.random.default_rng(3)
+POSES = [make_transform(Rotation.random(random_state=k).as_matrix(), RNG.uniform(-0.8, 0.8, 3)) for k in range(4)]
+NAMES = [f"{k:04d}.png" for k in range(4)]
+
+
+def write(tmp_path, name, header, rows):
+    p = tmp_path / name
+    p.write_text("\n".join([header] + [",".join([n] + [f"{v:.12g}" for v in r]) for n, r in zip(NAMES, rows)]) + "\n")
+    return p
+
+
+def check(table, tol=1e-9):
+    assert table.images == NAMES
+    np.testing.assert_allclose(table.T_world_link, np.stack(POSES), atol=tol)
+
+
+def test_xyzq_either_quaternion_sign(tmp_path):
+    rows = []
+    for k, T in enumerate(POSES):
+        q = Rotation.from_matrix(T[:3, :3]).as_quat() * (-1 if k % 2 else 1)
+        rows.append(np.r_[T[:3, 3], q])
+    check(read_pose_table(write(tmp_path, "p.csv", "image,x,y,z,qx,qy,qz,qw", rows)))
+    rows_mm = [np.r_[r[:3] * 1e3, r[3:]] for r in rows]
+    check(read_pose_table(write(tmp_path, "mm.csv", "image,x,y,z,qx,qy,qz,qw", rows_mm), units="mm,deg"))
+
+
+def test_matrix_layouts_row_and_column_major(tmp_path):
+    head = "image," + ",".join(f"m{k}" for k in range(16))
+    check(read_pose_table(write(tmp_path, "rm.csv", head, [T.reshape(-1) for T in POSES]), fmt="matrix4x4"))
+    # libfranka's O_T_EE: 16 doubles, column-major
+    check(read_pose_table(write(tmp_path, "cm.csv", head, [T.T.reshape(-1) for T in POSES]), fmt="libfranka"))
+    with pytest.raises(InputError, match=r"rm\.csv.*line 2.*bottom row.*--pose-format matrix4x4"):
+        read_pose_table(tmp_path / "rm.csv", fmt="libfranka")
+
+
+@pytest.mark.parametrize("order", ["xyz", "ZYX", "XYZ", "zyz"])
+def test_xyz_euler_orders_and_units(tmp_path, order):
+    rows = [np.r_[T[:3, 3] * 1e3, Rotation.from_matrix(T[:3, :3]).as_euler(order, degrees=True)] for T in POSES]
+    table = read_pose_table(write(tmp_path, "e.csv", "image,x,y,z,a,b,c", rows), fmt="xyzeuler", euler=order,
+                            units="mm,deg")
+    check(table, tol=1e-8)
+
+
+def test_xyz_rotvec_defaults_to_radians(tmp_path):
+    rows = [np.r_[T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_rotvec()] for T in POSES]
+    check(read_pose_table(write(tmp_path, "ur.csv", "image,x,y,z,rx,ry,rz", rows), fmt="xyzrotvec"))
+
+
+def test_tum_matched_to_image_timestamps(tmp_path):
+    from rigtools.se3 import tum_row_from_transform
+    t = 1305031102.0 + np.arange(4) * 0.5
+    (tmp_path / "p.tum").write_text("# t x y z qx qy qz qw\n" + "\n".join(
+        " ".join(f"{v:.9f}" for v in np.r_[ti, tum_row_from_transform(T)]) for ti, T in zip(t, POSES)) + "\n")
+    images = [f"{ti + 0.004:.6f}.png" for ti in t]               # 4 ms after each pose sample
+    table = read_pose_table(tmp_path / "p.tum", fmt="tum", images=images, max_dt_s=0.01)
+    assert table.images == images and list(table.rows) == [2, 3, 4, 5]
+    assert np.abs(table.T_world_link[:, :3, 3] - np.stack(POSES)[:, :3, 3]).max() < 0.02
+    with pytest.raises(InputError, match=r"p\.tum.*no pose within 0\.001 s"):
+        read_pose_table(tmp_path / "p.tum", fmt="tum", images=images, max_dt_s=0.001)
+    with pytest.raises(InputError, match="named by its timestamp"):
+        read_pose_table(tmp_path / "p.tum", fmt="tum", images=["shot1.png"])
+
+
+@pytest.mark.parametrize("header,row,message", [
+    ("image,x,y,z,qx,qy,qz", "a.png,0,0,0,0,0,0", "missing column qw"),
+    ("image,x,y,z,qx,qy,qz,qw", "a.png,0,0,zero,0,0,0,1", "line 2, column z: 'zero' is not a number"),
+    ("image,x,y,z,qx,qy,qz,qw", "a.png,0,0,0,0,0,0,2", "line 2, columns qx,qy,qz,qw: quaternion norm is 2"),
+    ("image,x,y,z,qx,qy,qz,qw", "a.png,0,0,0,0,0", "line 2: 6 fields"),
+])
+def test_bad_rows_name_file_line_and_column(tmp_path, header, row, message):
+    p = tmp_path / "bad.csv"
+    p.write_text(f"{header}\n{row}\n")
+    with pytest.raises(InputError, match="bad.csv") as exc:
+        read_pose_table(p)
+    assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_bad_options(tmp_path):
+    p = write(tmp_path, "e.csv", "image,x,y,z,a,b,c", [np.zeros(6)] * 4)
+    with pytest.raises(InputError, match="--euler"):
+        read_pose_table(p, fmt="xyzeuler", euler="xxy")
+    with pytest.raises(InputError, match="--units"):
+        read_pose_table(p, fmt="xyzeuler", units="inch,deg")
+    with pytest.raises(InputError, match="image plus 16 numbers"):
+        read_pose_table(p, fmt="matrix4x4")
