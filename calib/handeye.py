@@ -155,8 +155,12 @@ def T_cam_board(mode: HandEyeMode, T: np.ndarray, T_nuisance: np.ndarray, T_worl
 
 def reprojection(camera: Camera, mode, T, T_nuisance, captures) -> list[np.ndarray]:
     """Residuals (projected - observed, px) per capture."""
-    return [camera.project(transform_points(T_cam_board(mode, T, T_nuisance, c.T_world_link), c.obj)) - c.uv
-            for c in captures]
+    p = [transform_points(T_cam_board(mode, T, T_nuisance, c.T_world_link), c.obj) for c in captures]
+    if not p:
+        return []
+    uv = camera.project(np.concatenate(p))          # one projection call for the whole session
+    split = np.cumsum([len(x) for x in p])[:-1]
+    return [u - c.uv for u, c in zip(np.split(uv, split), captures)]
 
 
 def _rms(r) -> float:
@@ -164,8 +168,15 @@ def _rms(r) -> float:
     return float(np.sqrt(np.mean(np.sum(r**2, axis=-1))))
 
 
-def fit_nuisance(camera, mode, T, captures, T0: np.ndarray) -> np.ndarray:
-    """The board pose (world or link) that best fits the corners for a fixed hand-eye ``T``."""
+def fit_nuisance(camera, mode, T, captures, T0: np.ndarray, *, max_points: int = 48) -> np.ndarray:
+    """The board pose (world or link) that best fits the corners for a fixed hand-eye ``T``
+    (at most ``max_points`` evenly spread corners per capture: 6 unknowns, and it only scores and
+    starts; the refinement uses every corner)."""
+    def thin(c):
+        k = max(1, int(np.ceil(len(c.obj) / max_points)))
+        return c if k == 1 else Capture(c.name, c.T_world_link, c.obj[::k], c.uv[::k])
+    captures = [thin(c) for c in captures]
+
     def fun(x):
         r = reprojection(camera, mode, T, T0 @ se3_exp(x), captures)  # (points behind the camera: NaN)
         out = np.concatenate(r).reshape(-1)
@@ -413,8 +424,11 @@ def _redundancy(graph, result, captures) -> tuple[np.ndarray, np.ndarray, np.nda
     residuals and redundancy (rows minus the trace of the hat matrix), from the whitened Jacobian."""
     lin = graph.linearize(result)
     A, b = lin.jacobian()
-    Q, _ = np.linalg.qr(A, mode="reduced")
-    h = np.sum(Q**2, axis=1)
+    # hat-matrix diagonal h = diag(A (A^T A)^-1 A^T); A is sparse (a row touches X, Y and one link pose)
+    from scipy.sparse import csr_matrix
+    As = csr_matrix(A)
+    M = np.linalg.inv((As.T @ As).toarray())
+    h = np.asarray(As.multiply(As @ M).sum(axis=1)).ravel()
     group = np.empty(len(b), dtype=int)
     row = 0
     for c in captures:                              # factor order: prior (6 rows), pixels (2M rows)

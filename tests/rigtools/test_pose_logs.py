@@ -93,3 +93,21 @@ def test_bad_options(tmp_path):
         read_pose_table(p, fmt="xyzeuler", units="inch,deg")
     with pytest.raises(InputError, match="image plus 16 numbers"):
         read_pose_table(p, fmt="matrix4x4")
+
+
+def test_rig_with_a_robot_known_only_by_logged_links(tmp_path):
+    """A hand-eye calibration from a pose log of a robot without a URDF: the rig records the link."""
+    from rigtools.camera import Camera
+    from rigtools.rig import Rig, RigCamera, load_rig, save_rig
+
+    cam = Camera(640, 480, "pinhole", [[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    rig = Rig({"wrist": RigCamera("wrist", cam, mount="flange", T_link_cam=POSES[0])}, links=("flange",))
+    save_rig(rig, tmp_path / "r.yaml")
+    back = load_rig(tmp_path / "r.yaml")
+    assert back.links == ("flange",) and back.cameras["wrist"].mount == "flange"
+    with pytest.raises(InputError, match="known only by its link names"):
+        back.T_world_cam("wrist", np.zeros(7))
+    text = (tmp_path / "r.yaml").read_text().replace("mount: flange", "mount: flang")
+    (tmp_path / "bad.yaml").write_text(text)
+    with pytest.raises(InputError, match=r"bad\.yaml.*'flang' is not among the robot's links \(flange\)"):
+        load_rig(tmp_path / "bad.yaml")
