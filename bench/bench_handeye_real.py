@@ -141,10 +141,13 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     meas = [_pnp(camera, c) for c in caps]
     n = len(caps)
     folds = range(0, n, 3) if quick else range(n)
-    sq = {m: [] for m in METHODS + ("ours",)}
-    est = {m: [] for m in METHODS + ("ours",)}
+    OURS = ("ours", "ours_eiv")
+    sq = {m: [] for m in METHODS + OURS}
+    est = {m: [] for m in METHODS + OURS}
     secs = {m: [] for m in METHODS}
-    cfg = HandEyeConfig(leave_one_out=False)
+    cfgs = {"ours": HandEyeConfig(leave_one_out=False),
+            "ours_eiv": HandEyeConfig(leave_one_out=False, estimator="errors-in-variables")}
+    cfg = cfgs["ours"]
     for k in folds:
         keep = [i for i in range(n) if i != k]
         sub, msub = [caps[i] for i in keep], [meas[i] for i in keep]
@@ -154,12 +157,13 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
                 continue
             sq[m].append(_predict(camera, mode, T, N, caps[k], meas[k]))
             est[m].append(T)
-        try:
-            r = calibrate_handeye(camera, sub, mode=mode, config=cfg)
-            sq["ours"].append(_predict(camera, mode, r.T, r.T_nuisance, caps[k], meas[k]))
-            est["ours"].append(r.T)
-        except HandEyeError as exc:
-            print(f"  fold {k}: ours refused: {exc}", file=sys.stderr)
+        for key, c in cfgs.items():
+            try:
+                r = calibrate_handeye(camera, sub, mode=mode, config=c)
+                sq[key].append(_predict(camera, mode, r.T, r.T_nuisance, caps[k], meas[k]))
+                est[key].append(r.T)
+            except HandEyeError as exc:
+                print(f"  fold {k}: {key} refused: {exc}", file=sys.stderr)
         print(f"  [{name}] fold {k + 1}/{n}", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     full = calibrate_handeye(camera, caps, mode=mode)
@@ -168,33 +172,38 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     calibrate_handeye(camera, caps, mode=mode, config=cfg)
     t_ours_nolo = time.perf_counter() - t0
     full_cf = _closed_fits(camera, mode, caps, meas)
+    t0 = time.perf_counter()
+    full_eiv = calibrate_handeye(camera, caps, mode=mode, config=HandEyeConfig(estimator="errors-in-variables"))
+    t_eiv = time.perf_counter() - t0
     lines = [f"### {name}: {n} captures ({len(list(folds))} held out{' , --quick' if quick else ''})\n",
              "| Method | Held-out rms (px) | Held-out rms at the board (mm) | Folds solved | Time per fit (s) "
              "| Jackknife std rot / trans (deg / mm) |" + (" Error vs truth rot / trans (deg / mm) |" if T_true is not None else ""),
              "|---|---:|---:|---:|---:|---:|" + ("---:|" if T_true is not None else "")]
     best_cf = None
-    for m in METHODS + ("ours",):
+    for m in METHODS + OURS:
         if not sq[m]:
             lines.append(f"| {m} | - | - | 0/{len(list(folds))} | - | - |" + (" - |" if T_true is not None else ""))
             continue
         a = np.array(sq[m])
         px, mm = np.sqrt(a[:, 0].mean()), np.sqrt(a[:, 1].mean())
-        ref = full.T if m == "ours" else (full_cf[m][0] if full_cf[m][0] is not None else est[m][0])
+        ref = full.T if m == "ours" else full_eiv.T if m == "ours_eiv" else \
+            (full_cf[m][0] if full_cf[m][0] is not None else est[m][0])
         th = np.array([_theta(ref, T) for T in est[m]])
         jk = np.sqrt((len(th) - 1) / len(th) * np.sum((th - th.mean(0)) ** 2, axis=0))
         jr, jt = _norms(jk)
         t = (f"{t_ours:.2f} ({t_ours_nolo:.2f} without its leave-one-out)" if m == "ours"
-             else f"{np.median(secs[m]):.3f}")
-        row = f"| {'**ours**' if m == 'ours' else 'OpenCV ' + m} | {px:.3f} | {mm:.2f} | {len(a)}/{len(list(folds))} | {t} | {jr:.4f} / {jt:.3f} |"
+             else f"{t_eiv:.2f}" if m == "ours_eiv" else f"{np.median(secs[m]):.3f}")
+        label = {"ours": "**ours** (default, `reprojection`)", "ours_eiv": "ours, `errors-in-variables`"}.get(m, "OpenCV " + m)
+        row = f"| {label} | {px:.3f} | {mm:.2f} | {len(a)}/{len(list(folds))} | {t} | {jr:.4f} / {jt:.3f} |"
         if T_true is not None:
-            T_fit = full.T if m == "ours" else full_cf[m][0]
+            T_fit = full.T if m == "ours" else full_eiv.T if m == "ours_eiv" else full_cf[m][0]
             if T_fit is None:
                 row += " - |"
             else:
                 e = _theta(T_true, T_fit)
                 row += f" {np.linalg.norm(e[:3]):.4f} / {np.linalg.norm(e[3:]):.3f} |"
         lines.append(row)
-        if m != "ours" and (best_cf is None or px < best_cf[1]):
+        if m not in OURS and (best_cf is None or px < best_cf[1]):
             best_cf = (m, px)
     s = full.std_deg_mm
     rep = np.array([s[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
@@ -213,6 +222,11 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     if best_cf is not None and sq["ours"]:
         a = np.array(sq["ours"])
         lines.append(f"- Held-out rms ours / best closed form ({best_cf[0]}): {np.sqrt(a[:, 0].mean()) / best_cf[1]:.3f}x.")
+    s2 = full_eiv.std_deg_mm
+    rep2 = np.array([s2[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
+    jk2 = np.array([full_eiv.jackknife_std[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
+    lines.append(f"- `errors-in-variables`: reported std vs its jackknife std: rotation {_norms(rep2)[0] / _norms(jk2)[0]:.2f}x, "
+                 f"translation {_norms(rep2)[1] / _norms(jk2)[1]:.2f}x; own leave-one-out {full_eiv.loo['rms_px']:.3f} px.")
     lines.append("")
     return lines
 

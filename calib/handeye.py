@@ -75,6 +75,10 @@ class HandEyeConfig:
         robust: Huber weights per corner (with ``estimate_noise``).
         noise_iterations: most re-estimations of the noise model.
         leave_one_out: refit without each capture to report its prediction error and the jackknife std.
+        estimator: ``reprojection``: T and the board pose minimise the corner reprojection at the
+            logged poses (what predicts new captures best on real sessions), with the covariance of
+            that estimator under the learned noise (sandwich); ``errors-in-variables``: the link
+            poses are free under the learned prior and the covariance is gtsam's marginal.
     """
 
     prior_rot_rad: float = 1.5e-4
@@ -86,6 +90,7 @@ class HandEyeConfig:
     robust: bool = True
     noise_iterations: int = 12
     leave_one_out: bool = True
+    estimator: Literal["reprojection", "errors-in-variables"] = "reprojection"
 
 
 @dataclass(frozen=True, eq=False)
@@ -507,6 +512,55 @@ def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: Hand
     return T, N, cam, cov, kstd, links, noise
 
 
+def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: HandEyeConfig,
+                         learned: NoiseModel, init_links):
+    """The ``reprojection`` estimator: corner reprojection at the logged poses (the link-pose priors
+    at their encoder floors, corner sigma and Huber weights from its own residuals), and its
+    covariance under the noise learned from the session (a sandwich: the corner rows with the
+    learned corner noise, the prior rows with the learned robot-pose noise), so the reported std
+    is that of this estimator on this session, not of the idealised model it minimises."""
+    import gtsam
+
+    T, N, links = T0, N0, init_links
+    noise = None
+    for _ in range(3):
+        r = np.concatenate(reprojection(camera, mode, T, N, captures))
+        sigma = max(1.4826 * float(np.median(np.linalg.norm(r, axis=1))) / 1.1774, MIN_SIGMA_PX)  # 2-D norm median
+        w = _corner_weights(camera, mode, T, N, [c.T_world_link for c in captures], captures, sigma) \
+            if cfg.robust else tuple(np.ones(len(c.obj)) for c in captures)
+        noise = NoiseModel(sigma, cfg.prior_rot_rad, cfg.prior_trans_m, w)
+        T, N, cam, _, _, links, _ = _refine_gtsam(camera, mode, T, N, captures, cfg, sigma, estimate_noise=False,
+                                                  noise=noise, init_links=links, marginals=False)
+    graph = _graph(camera, mode, captures, cfg, noise)
+    values = _values(T, N, links, camera, cfg)
+    if cfg.refine_intrinsics:
+        values.update(gtsam.symbol("k", 0), np.array([cam.fx, cam.fy, cam.cx, cam.cy]))
+    ordering = gtsam.Ordering()
+    keys = [gtsam.symbol("x", 0), gtsam.symbol("y", 0)] + [gtsam.symbol("l", i) for i in range(len(captures))]
+    keys += [gtsam.symbol("k", 0)] if cfg.refine_intrinsics else []
+    for k in keys:
+        ordering.push_back(k)
+    A, _ = graph.linearize(values).jacobian(ordering)
+    from scipy.sparse import csr_matrix, diags
+    scale = np.empty(A.shape[0])
+    row = 0
+    for c in captures:                              # factor order: prior (6 rows), pixels (2M rows)
+        scale[row:row + 3] = (learned.prior_rot_rad / noise.prior_rot_rad) ** 2
+        scale[row + 3:row + 6] = (learned.prior_trans_m / noise.prior_trans_m) ** 2
+        row += 6
+        scale[row:row + 2 * len(c.obj)] = (learned.sigma_px / noise.sigma_px) ** 2
+        row += 2 * len(c.obj)
+    scale[row:] = 1.0
+    As = csr_matrix(A)
+    Minv = np.linalg.inv((As.T @ As).toarray())
+    B = (As.T @ diags(scale) @ As).toarray()
+    C = Minv @ B @ Minv
+    kstd = None
+    if cfg.refine_intrinsics:
+        kstd = dict(zip(("fx", "fy", "cx", "cy"), np.sqrt(np.diag(C)[-4:]).tolist()))
+    return T, N, cam, C[:6, :6], kstd, links, noise
+
+
 # ---- symmetric boards ------------------------------------------------------------------------
 
 def relative_angles_deg(Rs: np.ndarray) -> np.ndarray:
@@ -794,9 +848,13 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     sigma_px = max(1.4826 * float(np.median(np.abs(r0))), MIN_SIGMA_PX)
     Tr, Nr, cam, cov, kstd, links_ref, noise = _refine_gtsam(camera, mode, T, N, captures, config, sigma_px,
                                                              estimate_noise=config.estimate_noise)
+    fit_noise = noise
+    if config.estimator == "reprojection":
+        Tr, Nr, cam, cov, kstd, links_ref, fit_noise = _fit_at_logged_poses(camera, mode, T, N, captures, config,
+                                                                            noise, links_ref)
     resid = reprojection(cam, mode, Tr, Nr, captures)
     rms = _rms(resid)
-    if not config.estimate_noise:
+    if not config.estimate_noise and config.estimator == "errors-in-variables":
         # a-posteriori variance factor: the pixel noise actually seen, not the one assumed
         sigma_post = np.sqrt(np.sum(np.concatenate(resid) ** 2) / max(2 * sum(len(c.obj) for c in captures) - 12, 1))
         cov = cov * max(sigma_post / sigma_px, 1.0) ** 2
@@ -804,7 +862,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in captures], meas)
     loo, jk = (None, None)
     if config.leave_one_out and len(captures) > MIN_CAPTURES:
-        loo, jk = _leave_one_out(camera, mode, Tr, Nr, links_ref, captures, meas, config, noise)
+        loo, jk = _leave_one_out(camera, mode, Tr, Nr, links_ref, captures, meas, config, fit_noise)
     warnings = []
     noisy = (noise.sigma_px > NOISY_SIGMA_PX or noise.prior_trans_m > NOISY_PRIOR_FACTOR * config.prior_trans_m
              or noise.prior_rot_rad > NOISY_PRIOR_FACTOR * config.prior_rot_rad)
@@ -818,8 +876,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         # the consistency check: would fx, fy, cx, cy move if they were free? (a 1 % focal error
         # barely raises the residuals but moves the translation by millimetres)
         check = HandEyeConfig(**{**config.__dict__, "refine_intrinsics": True})
-        _, _, cam_free, _, kfree, _, _ = _refine_gtsam(camera, mode, Tr, Nr, captures, check, noise.sigma_px,
-                                                       estimate_noise=False, noise=noise, init_links=links_ref)
+        _, _, cam_free, _, kfree, _, _ = _refine_gtsam(camera, mode, Tr, Nr, captures, check, fit_noise.sigma_px,
+                                                       estimate_noise=False, noise=fit_noise, init_links=links_ref)
         moved = {n: getattr(cam_free, n) - getattr(camera, n) for n in ("fx", "fy", "cx", "cy")}
         big = [n for n, dv in moved.items() if abs(dv) > 4 * kfree[n]]
         if big:

@@ -8,7 +8,8 @@ import pytest
 import yaml
 
 from calib.handeye import (Capture, HandEyeError, board_scatter, calibrate_handeye, closed_form_spread,
-                           closed_forms, resolve_symmetric_views)
+                           closed_forms, diagnose, resolve_symmetric_views)
+from calib.intrinsics import fit_pose
 from calib.render import project_points
 from calib.synthetic import default_handeye_geometry, sample_handeye_configurations, synthetic_handeye_session, \
     write_handeye_session
@@ -221,26 +222,57 @@ def test_real_like_session_noise_model_is_learned():
 SYM = Checkerboard(7, 5, 0.04, 0.04)        # 7 + 5 even: looks the same turned by 180 degrees
 
 
-def test_symmetric_board_order_fixed_by_the_robot_motion():
+def fit(c):
+    from rigtools.se3 import make_transform, matrix_from_rotvec
+    p = fit_pose(TRUE_OPENCV, c.obj, c.uv)
+    return make_transform(matrix_from_rotvec(p[:3]), p[3:])
+
+
+@pytest.fixture(scope="module")
+def sym_session():
+    return exact_captures(SYM, TRUE_OPENCV, "eye-in-hand", 12, 4, noise_px=0.2, min_visible=1.0)
+
+
+def test_symmetric_board_order_fixed_by_the_robot_motion(sym_session):
     assert SYM.symmetric
-    T, caps = exact_captures(SYM, TRUE_OPENCV, "eye-in-hand", 12, 4, noise_px=0.2, min_visible=1.0)
+    T, caps = sym_session
     turned = {"03", "07", "08"}
     detected = [Capture(c.name, c.T_world_link, c.obj, c.uv[::-1]) if c.name in turned else c for c in caps]
     fixed, names = resolve_symmetric_views(TRUE_OPENCV, detected, centre=SYM.object_points().mean(axis=0))
     assert set(names) == turned
     res = calibrate_handeye(TRUE_OPENCV, fixed, mode="eye-in-hand")
     assert np.linalg.norm(res.T[:3, 3] - T[:3, 3]) < 2e-3 and not res.captures_rejected
-    # without the fix the turned views spoil the session
-    with pytest.raises(HandEyeError):
-        r = calibrate_handeye(TRUE_OPENCV, detected, mode="eye-in-hand")
-        assert r.captures_rejected                                          # (or they are rejected)
-        raise HandEyeError("rejected")
+    # without the fix the turned views make the session inconsistent (the board's pose jumps by 180 deg)
+    d = diagnose(TRUE_OPENCV, "eye-in-hand", detected, [fit(c) for c in detected])
+    assert not d["consistent"] and d["scatter_deg"] > 20
 
 
-def test_symmetric_board_refused_naming_views_the_motion_cannot_resolve():
-    _, caps = exact_captures(SYM, TRUE_OPENCV, "eye-in-hand", 10, 5, noise_px=0.2, min_visible=1.0)
+def test_symmetric_board_refused_naming_views_the_motion_cannot_resolve(sym_session):
+    caps = list(sym_session[1])
     # view 04 paired with a pose from elsewhere: no capture pair pins its corner order
     other = ROBOT.fk(np.array([0.4, -0.3, 0.2, -2.0, 0.3, 1.6, 0.1]), "panda_link8")
     caps[4] = Capture(caps[4].name, other, caps[4].obj, caps[4].uv)
     with pytest.raises(HandEyeError, match="does not fix the corner order of 04"):
         resolve_symmetric_views(TRUE_OPENCV, caps, centre=SYM.object_points().mean(axis=0))
+
+
+def test_cli_eye_to_hand_symmetric_board_from_an_industrial_pose_log(tmp_path, capsys):
+    """A fixed camera over an arm carrying a 7x5 checkerboard, poses logged as x y z in mm and
+    KUKA-style Z-Y-X Euler angles in degrees: accepted, the corner order fixed by the motion."""
+    from scipy.spatial.transform import Rotation
+    session = synthetic_handeye_session(SYM, TRUE_OPENCV, mode="eye-to-hand", n_captures=10, seed=3)
+    images, _ = write_handeye_session(session, tmp_path / "s")
+    L = ROBOT.fk(session.q_logged, "panda_link8")
+    abc = Rotation.from_matrix(L[:, :3, :3]).as_euler("ZYX", degrees=True)
+    rows = [f"{v.name}," + ",".join(f"{x:.6f}" for x in np.r_[T[:3, 3] * 1e3, e]) for v, T, e in zip(session.views, L, abc)]
+    (tmp_path / "poses.csv").write_text("image,X,Y,Z,A,B,C\n" + "\n".join(rows) + "\n")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(SYM)))
+    save_rig(Rig({"fixed": RigCamera("fixed", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    code, out, err = run(["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "fixed", "--mode",
+                          "eye-to-hand", "--target", str(tmp_path / "t.yaml"), "--images", str(images),
+                          "--poses", str(tmp_path / "poses.csv"), "--pose-format", "xyzeuler", "--euler", "ZYX",
+                          "--units", "mm,deg", "--out", str(tmp_path / "he.yaml"), "--quiet"], capsys)
+    assert code == 0, err
+    rc = load_rig(tmp_path / "he.yaml").cameras["fixed"]
+    assert np.linalg.norm(rc.T_world_cam[:3, 3] - session.T_true[:3, 3]) < 5e-3
+    assert "symmetric_views_flipped" in rc.calibration["handeye"]
