@@ -22,7 +22,7 @@ Sessions:
 
 Held-out error: for each capture k, every method is fitted on the other captures (a closed form,
 then the nuisance board pose fitted to their corners, as ``calibrate_handeye`` scores closed forms;
-ours: ``calibrate_handeye`` from scratch on the other captures, noise model re-estimated, without
+ours: ``calibrate_handeye`` (default ``errors-in-variables``, and ``reprojection``) from scratch on the other captures, noise model re-estimated, without
 its own leave-one-out) and predicts capture k's corners from its logged pose: rms px over the
 left-out captures, and rms mm of the left-out board corners (predicted board pose against its PnP
 pose, in the camera). Time: one fit on the whole session (median of the folds' fit times for the
@@ -141,12 +141,12 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     meas = [_pnp(camera, c) for c in caps]
     n = len(caps)
     folds = range(0, n, 3) if quick else range(n)
-    OURS = ("ours", "ours_eiv")
+    OURS = ("ours", "ours_rep")
     sq = {m: [] for m in METHODS + OURS}
     est = {m: [] for m in METHODS + OURS}
     secs = {m: [] for m in METHODS}
     cfgs = {"ours": HandEyeConfig(leave_one_out=False),
-            "ours_eiv": HandEyeConfig(leave_one_out=False, estimator="errors-in-variables")}
+            "ours_rep": HandEyeConfig(leave_one_out=False, estimator="reprojection")}
     cfg = cfgs["ours"]
     for k in folds:
         keep = [i for i in range(n) if i != k]
@@ -173,8 +173,8 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     t_ours_nolo = time.perf_counter() - t0
     full_cf = _closed_fits(camera, mode, caps, meas)
     t0 = time.perf_counter()
-    full_eiv = calibrate_handeye(camera, caps, mode=mode, config=HandEyeConfig(estimator="errors-in-variables"))
-    t_eiv = time.perf_counter() - t0
+    full_rep = calibrate_handeye(camera, caps, mode=mode, config=HandEyeConfig(estimator="reprojection"))
+    t_rep = time.perf_counter() - t0
     lines = [f"### {name}: {n} captures ({len(list(folds))} held out{' , --quick' if quick else ''})\n",
              "| Method | Held-out rms (px) | Held-out rms at the board (mm) | Folds solved | Time per fit (s) "
              "| Jackknife std rot / trans (deg / mm) |" + (" Error vs truth rot / trans (deg / mm) |" if T_true is not None else ""),
@@ -186,17 +186,17 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
             continue
         a = np.array(sq[m])
         px, mm = np.sqrt(a[:, 0].mean()), np.sqrt(a[:, 1].mean())
-        ref = full.T if m == "ours" else full_eiv.T if m == "ours_eiv" else \
+        ref = full.T if m == "ours" else full_rep.T if m == "ours_rep" else \
             (full_cf[m][0] if full_cf[m][0] is not None else est[m][0])
         th = np.array([_theta(ref, T) for T in est[m]])
         jk = np.sqrt((len(th) - 1) / len(th) * np.sum((th - th.mean(0)) ** 2, axis=0))
         jr, jt = _norms(jk)
         t = (f"{t_ours:.2f} ({t_ours_nolo:.2f} without its leave-one-out)" if m == "ours"
-             else f"{t_eiv:.2f}" if m == "ours_eiv" else f"{np.median(secs[m]):.3f}")
-        label = {"ours": "**ours** (default, `reprojection`)", "ours_eiv": "ours, `errors-in-variables`"}.get(m, "OpenCV " + m)
+             else f"{t_rep:.2f}" if m == "ours_rep" else f"{np.median(secs[m]):.3f}")
+        label = {"ours": "**ours** (default, `errors-in-variables`)", "ours_rep": "ours, `reprojection`"}.get(m, "OpenCV " + m)
         row = f"| {label} | {px:.3f} | {mm:.2f} | {len(a)}/{len(list(folds))} | {t} | {jr:.4f} / {jt:.3f} |"
         if T_true is not None:
-            T_fit = full.T if m == "ours" else full_eiv.T if m == "ours_eiv" else full_cf[m][0]
+            T_fit = full.T if m == "ours" else full_rep.T if m == "ours_rep" else full_cf[m][0]
             if T_fit is None:
                 row += " - |"
             else:
@@ -222,11 +222,11 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     if best_cf is not None and sq["ours"]:
         a = np.array(sq["ours"])
         lines.append(f"- Held-out rms ours / best closed form ({best_cf[0]}): {np.sqrt(a[:, 0].mean()) / best_cf[1]:.3f}x.")
-    s2 = full_eiv.std_deg_mm
+    s2 = full_rep.std_deg_mm
     rep2 = np.array([s2[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
-    jk2 = np.array([full_eiv.jackknife_std[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
-    lines.append(f"- `errors-in-variables`: reported std vs its jackknife std: rotation {_norms(rep2)[0] / _norms(jk2)[0]:.2f}x, "
-                 f"translation {_norms(rep2)[1] / _norms(jk2)[1]:.2f}x; own leave-one-out {full_eiv.loo['rms_px']:.3f} px.")
+    jk2 = np.array([full_rep.jackknife_std[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
+    lines.append(f"- `reprojection`: reported std vs its jackknife std: rotation {_norms(rep2)[0] / _norms(jk2)[0]:.2f}x, "
+                 f"translation {_norms(rep2)[1] / _norms(jk2)[1]:.2f}x; own leave-one-out {full_rep.loo['rms_px']:.3f} px.")
     lines.append("")
     return lines
 

@@ -180,7 +180,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         raise InputError(f"no capture has both an image and a detected target ({len(skipped)} skipped)",
                          source=source)
     intr = rc.calibration.get("intrinsics", {}) if isinstance(rc.calibration, dict) else {}
-    cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics)
+    cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics, estimator=args.estimator)
     flipped: list[str] = []
     try:
         if getattr(target, "symmetric", False):
@@ -196,7 +196,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     calibration = dict(rc.calibration)
     std = res.std_deg_mm
     calibration["handeye"] = {
-        "method": f"{res.method} closed form, then gtsam joint refinement",
+        "method": f"{res.method} closed form, then gtsam joint refinement ({args.estimator})",
         "mode": args.mode, "link": args.link,
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         ("captures" if args.captures else "poses"): str(Path(source).resolve()),
@@ -273,5 +273,8 @@ def _register_handeye(cli) -> None:
                    "the link whose pose is logged, e.g. panda_hand_tcp for libfranka's O_T_EE)")
     p.add_argument("--out", required=True, help="output rig file")
     p.add_argument("--refine-intrinsics", action="store_true", help="also refine fx, fy, cx, cy")
+    p.add_argument("--estimator", choices=("errors-in-variables", "reprojection"), default="errors-in-variables",
+                   help="errors-in-variables (default): link poses free under the robot-pose noise learned from the "
+                        "session; reprojection: corner reprojection at the logged poses, its std from the learned noise")
     p.add_argument("--report", help="report folder (default: beside --out)")
     p.add_argument("--quiet", action="store_true", help="no progress output")

@@ -75,10 +75,13 @@ class HandEyeConfig:
         robust: Huber weights per corner (with ``estimate_noise``).
         noise_iterations: most re-estimations of the noise model.
         leave_one_out: refit without each capture to report its prediction error and the jackknife std.
-        estimator: ``reprojection``: T and the board pose minimise the corner reprojection at the
-            logged poses (what predicts new captures best on real sessions), with the covariance of
-            that estimator under the learned noise (sandwich); ``errors-in-variables``: the link
-            poses are free under the learned prior and the covariance is gtsam's marginal.
+        estimator: ``errors-in-variables`` (default): the link poses are free under the learned
+            prior and the covariance is gtsam's marginal (the most accurate against the truth on
+            simulated sessions with real-robot pose noise, honest std on every real set);
+            ``reprojection``: T and the board pose minimise the corner reprojection at the logged
+            poses, with the covariance of that estimator under the learned noise (a sandwich): a
+            lower held-out pixel error on the real KUKA session, but 3x the error against the truth
+            on simulated sessions with 2 mm / 0.3 deg pose noise (bench/RESULTS.md).
     """
 
     prior_rot_rad: float = 1.5e-4
@@ -90,7 +93,7 @@ class HandEyeConfig:
     robust: bool = True
     noise_iterations: int = 12
     leave_one_out: bool = True
-    estimator: Literal["reprojection", "errors-in-variables"] = "reprojection"
+    estimator: Literal["errors-in-variables", "reprojection"] = "errors-in-variables"
 
 
 @dataclass(frozen=True, eq=False)
