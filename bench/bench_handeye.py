@@ -297,8 +297,9 @@ def focal_tables(rows_by_mode: dict) -> list[str]:
                    f"{_stats([x['r_deg'] for x in f])[0]:.4f} | {np.median([x['rms_px'] for x in o]):.3f} | "
                    f"{np.median([x['rms_px'] for x in f]):.3f} |")
     out.append("")
-    out.append(f"Warning rule of `calibrate_handeye` without refinement: final rms > 3 x `intrinsics_rms_px` "
-               f"= {3 * INTRINSICS_RMS_PX:.2f} px here.")
+    out.append("Warning rule of `calibrate_handeye` without refinement: fx, fy, cx or cy would move by more "
+               "than 4 sigma if they were free (the old rule, final rms > 3 x `intrinsics_rms_px`, compared "
+               "residuals that include robot encoder noise with ones that do not, and was removed).")
     out.append("")
     return out
 
