@@ -528,7 +528,8 @@ def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cf
     noise = None
     for _ in range(3):
         r = np.concatenate(reprojection(camera, mode, T, N, captures))
-        sigma = max(1.4826 * float(np.median(np.linalg.norm(r, axis=1))) / 1.1774, MIN_SIGMA_PX)  # 2-D norm median
+        # per-coordinate sigma from the median corner residual norm (for a 2-D Gaussian: 1.1774 sigma)
+        sigma = max(float(np.median(np.linalg.norm(r, axis=1))) / 1.1774, MIN_SIGMA_PX)
         w = _corner_weights(camera, mode, T, N, [c.T_world_link for c in captures], captures, sigma) \
             if cfg.robust else tuple(np.ones(len(c.obj)) for c in captures)
         noise = NoiseModel(sigma, cfg.prior_rot_rad, cfg.prior_trans_m, w)

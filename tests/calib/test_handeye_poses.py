@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 import yaml
 
-from calib.handeye import (Capture, HandEyeError, board_scatter, calibrate_handeye, closed_form_spread,
+from calib.handeye import (Capture, HandEyeConfig, HandEyeError, board_scatter, calibrate_handeye, closed_form_spread,
                            closed_forms, diagnose, resolve_symmetric_views)
 from calib.intrinsics import fit_pose
 from calib.render import project_points
@@ -215,6 +215,10 @@ def test_real_like_session_noise_model_is_learned():
     err = np.r_[np.rad2deg(rotvec_from_matrix(D[:3, :3])), (res.T[:3, 3] - T[:3, 3]) * 1e3]
     s = res.std_deg_mm
     assert np.all(np.abs(err) < 3.5 * np.array([s[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")]))
+    # the other estimator: fitted at the logged poses, its sandwich std still matches its own spread
+    rep = calibrate_handeye(TRUE_OPENCV, caps, mode="eye-in-hand", config=HandEyeConfig(estimator="reprojection"))
+    ratio = norms(rep.std_deg_mm) / norms(rep.jackknife_std)
+    assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
 
 
 # ---- symmetric checkerboards ------------------------------------------------------------------
