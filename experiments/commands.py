@@ -104,6 +104,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("--covariance-scale needs --rig RIG.yaml with calibration covariances")
     if args.seeds <= 0:
         raise InputError(f"--seeds must be positive, got {args.seeds}")
+    if not args.budget_threshold > 0:
+        raise InputError(f"--budget-threshold must be a positive MAE cost, got {args.budget_threshold}")
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("exists and is not a folder", source=out)
@@ -112,8 +114,12 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not store.split(args.split):
         raise InputError(f"has no episodes in split '{args.split}'", source=store.root)
     result = run_sweep(model, store, spec, SweepSpec(magnitudes=mags, seeds=args.seeds), rig=rig)
-    write_sweep(out, result)
-    print(f"wrote {len(result['rows'])} evaluations to {out / 'sweep.csv'} and {out / 'sweep.png'}")
+    budget = write_sweep(out, result, threshold=args.budget_threshold)
+    print(f"wrote {len(result['rows'])} evaluations to {out / 'sweep.csv'} and {out / 'sweep.png'}; error budget "
+          f"(MAE cost < {args.budget_threshold:g}) in {out / 'budget.json'}:")
+    for kind, b in budget.items():
+        where = f", {b['sigmas_inside']:.1f}x the rig's sigma" if b["sigmas_inside"] else ""
+        print(f"  {kind}: {'>= ' if not b['reached'] else ''}{b['budget']:g} [{b['low']:g}, {b['high']:g}]{where}")
     return 0
 
 
@@ -202,7 +208,7 @@ def register(cli) -> None:
     p.add_argument("--out", required=True, help="METRICS.json (tables .md/.csv and curves .png beside it)")
 
     p = cli.command("sweep", handler=cmd_sweep, help="Calibration-error sweep: perturb the cameras, recompute rays, "
-                    "evaluate; sweep.csv and sweep.png.",
+                    "evaluate; sweep.csv, sweep.png and the error budget (budget.json).",
                     example="anyview sweep --checkpoint runs/p1/best --data data/pick_battery --out sweeps/p1 "
                             "--rot-deg 0,0.5,1,2 --trans-mm 0,2,5,10")
     _eval_flags(p)
@@ -213,6 +219,8 @@ def register(cli) -> None:
     p.add_argument("--covariance-scale", default=None, help="scales of the rig's calibration covariance")
     p.add_argument("--rig", default=None, help="rig file: covariances to sample, sigmas marked on the plot")
     p.add_argument("--seeds", type=int, default=3, help="random directions per magnitude")
+    p.add_argument("--budget-threshold", type=float, default=0.01,
+                   help="MAE cost over magnitude 0 that the error budget allows (budget.json)")
     p.add_argument("--out", required=True, help="sweep folder")
 
     p = cli.command("demo", handler=cmd_demo,

@@ -49,8 +49,8 @@ class DemoSize:
     steps_r1: int = 300
     steps_p1: int = 300
     sweep_seeds: int = 2
-    sweep_rot_deg: str = "0,1,2,4"
-    sweep_trans_mm: str = "0,5,10,20"
+    sweep_rot_deg: str = "0,2,10,30"
+    sweep_trans_mm: str = "0,20,100,300"
     sweep_cov: str = "0,1,3"
 
 
@@ -258,7 +258,8 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
               str(out / "sweep"), "--rot-deg", size.sweep_rot_deg, "--trans-mm", size.sweep_trans_mm,
               "--covariance-scale", size.sweep_cov, "--rig", str(rig), "--seeds", str(size.sweep_seeds)])
         sweep = json.loads((out / "sweep" / "sweep.json").read_text())
-        report["stages"]["sweep"].update({"rows": sweep["rows"], "sigma": sweep["sigma"]})
+        report["stages"]["sweep"].update({"rows": sweep["rows"], "sigma": sweep["sigma"],
+                                          "budget": json.loads((out / "sweep" / "budget.json").read_text())})
 
     with _Stage(report, "report", "8/8 report"):
         report["total_seconds"] = round(time.time() - t_start, 1)

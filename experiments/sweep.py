@@ -9,6 +9,11 @@ camera and seed and applied to all episodes (a calibration error belongs to the 
 camera's own frame: ``T_world_cam' = T_world_cam @ Delta`` (for a mounted camera that is exactly
 a perturbed ``T_link_cam``; for a fixed one the same distribution as rig perturb's).
 Magnitude 0 reproduces the plain evaluation exactly.
+
+The error budget (``error_budget``): per kind, the largest swept magnitude whose mean MAE cost
+over magnitude 0 (mean over seeds) stays below a threshold at that magnitude and every smaller
+one, with a bootstrap interval over seeds, and how many times the rig's own calibration sigma fits
+inside it.
 """
 
 from __future__ import annotations
@@ -32,8 +37,12 @@ from rigtools.rig import Rig, RigCamera
 from rigtools.se3 import invert
 
 KINDS = ("rot_deg", "trans_mm", "focal_pct", "principal_px", "covariance")
-DEFAULT_MAGNITUDES = {"rot_deg": (0.0, 0.5, 1.0, 2.0, 4.0), "trans_mm": (0.0, 2.0, 5.0, 10.0, 20.0),
-                      "focal_pct": (0.0, 0.5, 1.0, 2.0, 5.0), "principal_px": (0.0, 2.0, 5.0, 10.0, 20.0)}
+# from calibration-sized errors up to ones that break a model (tens of deg, hundreds of mm, tens of %)
+DEFAULT_MAGNITUDES = {"rot_deg": (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 45.0),
+                      "trans_mm": (0.0, 10.0, 20.0, 50.0, 100.0, 200.0, 500.0),
+                      "focal_pct": (0.0, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0),
+                      "principal_px": (0.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0)}
+DEFAULT_BUDGET_THRESHOLD = 0.01
 
 CameraFn = Callable[[str, Camera, np.ndarray], tuple[Camera, np.ndarray]]
 
@@ -155,6 +164,66 @@ def run_sweep(model, store: DatasetStore, eval_spec, spec: SweepSpec, *, rig: Ri
             "sigma": calibration_sigmas(rig)}
 
 
+def _budget_from_costs(mags: np.ndarray, cost: np.ndarray, threshold: float) -> float:
+    """Largest of ``mags`` (ascending) up to which every ``cost`` stays below ``threshold``."""
+    over = np.flatnonzero(~(cost < threshold))
+    return float(mags[-1] if over.size == 0 else (mags[over[0] - 1] if over[0] > 0 else 0.0))
+
+
+def error_budget(result: dict, *, threshold: float = DEFAULT_BUDGET_THRESHOLD, n_boot: int = 2000,
+                 seed: int = 0, level: float = 0.95) -> dict[str, dict]:
+    """The calibration-error budget of a sweep, per kind.
+
+    The cost of (kind, magnitude, seed) is its MAE minus the MAE at magnitude 0 (the baseline
+    evaluation). The budget is the largest swept magnitude ``m`` such that the mean cost over seeds
+    is below ``threshold`` at ``m`` and at every smaller swept magnitude (0 when the smallest error
+    already costs too much). Its interval comes from resampling the seeds with replacement (the
+    same seeds for every magnitude, ``n_boot`` times) and recomputing the budget.
+
+    Args:
+        result: ``run_sweep``'s result (``rows``, ``baseline``, optional ``sigma``).
+        threshold: MAE cost that an error may reach (exclusive).
+        n_boot: bootstrap resamples of the seeds.
+        seed: bootstrap seed.
+        level: interval coverage.
+
+    Returns:
+        ``{kind: {"budget", "low", "high", "threshold", "reached", "magnitudes", "mean_cost",
+        "sigma", "sigmas_inside"}}``: ``reached`` is False when no swept magnitude crossed the
+        threshold (the budget is then only a lower bound); ``sigma`` is the rig's own calibration
+        sigma in the kind's unit (None without one) and ``sigmas_inside`` = budget / sigma.
+    """
+    if not threshold > 0:
+        raise ValueError(f"the budget threshold must be positive, got {threshold}")
+    base = float(result["baseline"]["mae"])
+    sigmas = result.get("sigma") or {}
+    rng = np.random.default_rng(seed)
+    out: dict[str, dict] = {}
+    for kind in dict.fromkeys(r["kind"] for r in result["rows"]):
+        rows = [r for r in result["rows"] if r["kind"] == kind]
+        mags = np.array(sorted({float(r["magnitude"]) for r in rows} | {0.0}))
+        seeds = sorted({r["seed"] for r in rows})
+        cost = np.zeros((len(mags), len(seeds)))        # magnitude 0 costs nothing by definition
+        for r in rows:
+            cost[int(np.searchsorted(mags, float(r["magnitude"]))), seeds.index(r["seed"])] = float(r["mae"]) - base
+        mean = cost.mean(axis=1)
+        budget = _budget_from_costs(mags, mean, threshold)
+        picks = rng.integers(len(seeds), size=(n_boot, len(seeds)))
+        boot = [_budget_from_costs(mags, cost[:, p].mean(axis=1), threshold) for p in picks]
+        lo, hi = np.quantile(boot, [(1 - level) / 2, (1 + level) / 2])
+        sigma = sigmas.get(kind)
+        out[kind] = {"budget": budget, "low": float(lo), "high": float(hi), "threshold": float(threshold),
+                     "reached": bool(np.any(~(mean < threshold))), "magnitudes": mags.tolist(),
+                     "mean_cost": mean.tolist(), "sigma": None if sigma is None else float(sigma),
+                     "sigmas_inside": None if not sigma else budget / float(sigma)}
+    return out
+
+
+def budget_json(budget: dict[str, dict]) -> dict[str, float]:
+    """``budget.json`` (CONTRACT.md): ``{kind: largest magnitude within the threshold}``."""
+    return {k: v["budget"] for k, v in budget.items()}
+
+
 def sweep_csv(rows: list[dict]) -> str:
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=["kind", "magnitude", "seed", "mae", "tau_a"], lineterminator="\n")
@@ -168,8 +237,13 @@ UNITS = {"rot_deg": "rotation (deg)", "trans_mm": "translation (mm)", "focal_pct
          "principal_px": "principal point (px)", "covariance": "covariance scale (sigmas)"}
 
 
-def plot_sweep(result: dict, path: str | Path) -> None:
-    """MAE and tau_a against magnitude per kind (mean and min-max over seeds), the rig's sigma dashed."""
+def plot_sweep(result: dict, path: str | Path, *, budget: dict[str, dict] | None = None) -> None:
+    """MAE and tau_a against magnitude per kind (mean and min-max over seeds).
+
+    The rig's calibration sigma is dashed red; with ``budget`` (``error_budget``) the MAE panel also
+    shows the threshold line, the budget (solid green, its seed interval shaded) and a title saying
+    how far inside the budget the rig's sigma is.
+    """
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -177,10 +251,11 @@ def plot_sweep(result: dict, path: str | Path) -> None:
     from rigtools.io import atomic_path
 
     kinds = list(dict.fromkeys(r["kind"] for r in result["rows"]))
-    fig, axes = plt.subplots(2, len(kinds), figsize=(3.4 * len(kinds), 5.2), squeeze=False)
+    fig, axes = plt.subplots(2, len(kinds), figsize=(3.6 * len(kinds), 5.6), squeeze=False)
     for j, kind in enumerate(kinds):
         rs = [r for r in result["rows"] if r["kind"] == kind]
         mags = sorted({r["magnitude"] for r in rs})
+        b = (budget or {}).get(kind)
         for i, metric in enumerate(("mae", "tau_a")):
             vals = [[r[metric] for r in rs if r["magnitude"] == m] for m in mags]
             mean = [np.mean(v) for v in vals]
@@ -190,7 +265,18 @@ def plot_sweep(result: dict, path: str | Path) -> None:
             sigma = result.get("sigma", {}).get(kind)
             if sigma is not None:
                 ax.axvline(sigma, color="C3", ls="--", lw=1, label="rig's calibration sigma")
-                ax.legend(fontsize=7)
+            if b is not None and metric == "mae":
+                ax.axhline(result["baseline"]["mae"] + b["threshold"], color="0.5", ls=":", lw=1,
+                           label=f"MAE at 0 + {b['threshold']:g}")
+                ax.axvspan(b["low"], b["high"], color="C2", alpha=0.12)
+                ax.axvline(b["budget"], color="C2", lw=1.5,
+                           label=("budget" if b["reached"] else "budget (not reached: lower bound)"))
+                where = ("no rig sigma" if not b["sigmas_inside"] else
+                         f"rig sigma {b['sigma']:.3g}: {b['sigmas_inside']:.1f}x inside")
+                ax.set_title(f"budget {'>= ' if not b['reached'] else ''}{b['budget']:g} "
+                             f"[{b['low']:g}, {b['high']:g}]\n{where}", fontsize=8)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=6)
             ax.ticklabel_format(axis="y", useOffset=False, style="plain")
             ax.set_xlabel(UNITS.get(kind, kind))
             ax.set_ylabel("MAE" if metric == "mae" else "tau_a")
@@ -201,12 +287,25 @@ def plot_sweep(result: dict, path: str | Path) -> None:
     plt.close(fig)
 
 
-def write_sweep(out: str | Path, result: dict) -> None:
+def write_sweep(out: str | Path, result: dict, *, threshold: float = DEFAULT_BUDGET_THRESHOLD) -> dict[str, dict]:
+    """Write sweep.csv, sweep.json (with ``budget``), budget.json, budget_interval.json and sweep.png.
+
+    ``budget.json`` is CONTRACT.md's ``{kind: budget}``; ``budget_interval.json`` holds
+    ``error_budget``'s full record per kind (interval over seeds, threshold, rig sigma).
+
+    Returns:
+        the budget record (``error_budget``).
+    """
     from rigtools.io import write_text_atomic
+
+    from .evaluate import json_safe
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    budget = error_budget(result, threshold=threshold)
     write_text_atomic(out / "sweep.csv", sweep_csv(result["rows"]))
-    from .evaluate import json_safe
-    write_text_atomic(out / "sweep.json", json.dumps(json_safe(result), indent=1))
-    plot_sweep(result, out / "sweep.png")
+    write_text_atomic(out / "sweep.json", json.dumps(json_safe({**result, "budget": budget}), indent=1))
+    write_text_atomic(out / "budget.json", json.dumps(budget_json(budget), indent=1))
+    write_text_atomic(out / "budget_interval.json", json.dumps(json_safe(budget), indent=1))
+    plot_sweep(result, out / "sweep.png", budget=budget)
+    return budget

@@ -17,7 +17,7 @@ from rigtools.cli import main
 from rigtools.se3 import invert, rotation_angle
 
 from experiments.evaluate import EvalSpec, evaluate
-from experiments.sweep import PerturbedStore, SweepSpec, perturbation_fn, run_sweep
+from experiments.sweep import PerturbedStore, SweepSpec, budget_json, error_budget, perturbation_fn, run_sweep
 
 
 @pytest.fixture(scope="module")
@@ -87,6 +87,11 @@ def test_sweep_cli_writes_csv_and_plot(geo_model, synth_data, tmp_path, capsys):
     assert list(rows[0]) == ["kind", "magnitude", "seed", "mae", "tau_a"]
     assert len(rows) == 2 * 2 * 2
     assert (out / "sweep.png").stat().st_size > 1000
+    budget = json.loads((out / "budget.json").read_text())
+    detail = json.loads((out / "budget_interval.json").read_text())
+    assert set(budget) == {"rot_deg", "trans_mm"} and all(isinstance(v, float) for v in budget.values())
+    assert all(detail[k]["budget"] == budget[k] and detail[k]["low"] <= budget[k] <= detail[k]["high"] for k in budget)
+    assert json.loads((out / "sweep.json").read_text())["budget"] == detail
 
     def no_nan(name):
         raise AssertionError(f"{name} in sweep.json: JSON has no NaN")
@@ -98,3 +103,40 @@ def test_sweep_cli_writes_csv_and_plot(geo_model, synth_data, tmp_path, capsys):
     assert len(err) == 1 and "--rig" in err[0]
     assert main(["sweep", "--checkpoint", str(ckpt), "--data", str(synth_data), "--out", str(out),
                  "--rot-deg", "a,b"]) == 2
+    capsys.readouterr()
+    assert main(["sweep", "--checkpoint", str(ckpt), "--data", str(synth_data), "--out", str(out),
+                 "--rot-deg", "0,1", "--budget-threshold", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--budget-threshold" in err[0]
+
+
+def _result(costs: dict[str, dict[float, list[float]]], base: float = 0.1, sigma: dict | None = None) -> dict:
+    rows = [{"kind": k, "magnitude": m, "seed": s, "mae": base + c, "tau_a": 0.5}
+            for k, by_mag in costs.items() for m, cs in by_mag.items() for s, c in enumerate(cs)]
+    return {"rows": rows, "baseline": {"mae": base}, "sigma": sigma or {}}
+
+
+def test_error_budget_is_the_last_magnitude_below_the_threshold():
+    res = _result({"rot_deg": {0.0: [0, 0], 1.0: [0.002, 0.004], 5.0: [0.006, 0.012], 10.0: [0.03, 0.05]},
+                   "trans_mm": {0.0: [0, 0], 10.0: [0.0, 0.001], 100.0: [0.005, 0.004]},
+                   "focal_pct": {0.0: [0, 0], 1.0: [0.02, 0.03], 5.0: [0.0, 0.0]}},
+                  sigma={"rot_deg": 0.5})
+    b = error_budget(res, threshold=0.01)
+    assert budget_json(b) == {"rot_deg": 5.0, "trans_mm": 100.0, "focal_pct": 0.0}
+    # mean cost at 5 deg is 0.009: inside; at 10 deg 0.04: out. Later recoveries do not count
+    assert b["rot_deg"]["reached"] and not b["trans_mm"]["reached"] and b["focal_pct"]["reached"]
+    assert b["rot_deg"]["mean_cost"] == pytest.approx([0.0, 0.003, 0.009, 0.04])
+    assert b["rot_deg"]["sigmas_inside"] == pytest.approx(10.0) and b["trans_mm"]["sigmas_inside"] is None
+    # seed resampling: seed 1 alone costs 0.012 at 5 deg (budget 1), seed 0 alone 0.006 (budget 5)
+    assert (b["rot_deg"]["low"], b["rot_deg"]["high"]) == (1.0, 5.0)
+    assert (b["trans_mm"]["low"], b["trans_mm"]["high"]) == (100.0, 100.0)
+    assert budget_json(error_budget(res, threshold=0.005))["rot_deg"] == 1.0
+    assert budget_json(error_budget(res, threshold=0.05))["rot_deg"] == 10.0
+    with pytest.raises(ValueError):
+        error_budget(res, threshold=0.0)
+
+
+def test_error_budget_threshold_is_exclusive():
+    res = _result({"rot_deg": {0.0: [0.0], 2.0: [0.0625], 4.0: [0.125]}}, base=0.25)   # exact in binary
+    assert budget_json(error_budget(res, threshold=0.0625)) == {"rot_deg": 0.0}
+    assert budget_json(error_budget(res, threshold=0.0626)) == {"rot_deg": 2.0}
