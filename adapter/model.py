@@ -22,6 +22,7 @@ from .sequence import AttentionMode, additive_mask, attention_allowed, batch_lay
 
 Geometry = Literal["none", "patch", "qk", "patch+qk"]
 N_BINS = 10
+QK_GAIN_LR_SCALE = 10.0    # learning rate of the Q/K gains alpha over the geometry rate (parameter_groups)
 LORA_TARGETS = r".*language_model\.layers\.\d+\.(self_attn\.(q|k|v|o)_proj|mlp\.(gate|up|down)_proj)"
 
 
@@ -194,13 +195,27 @@ class AnyviewMeter(nn.Module):
         frozen = sum(p.numel() for p in self.parameters() if not p.requires_grad)
         return {"lora": lora, "head": head, "geometry": geo, "trainable": trainable, "frozen": frozen}
 
-    def parameter_groups(self, *, lr_lora_head: float = 2e-5, lr_geometry: float = 3e-4) -> list[dict]:
-        """AdamW groups: LoRA and head at one rate, geometry at another (the paper's settings)."""
-        geo = [p for m in (self.ray_encoder, self.qk) if m is not None for p in m.parameters()]
+    def parameter_groups(self, *, lr_lora_head: float = 2e-5, lr_geometry: float = 3e-4,
+                         qk_gain_lr_scale: float = QK_GAIN_LR_SCALE) -> list[dict]:
+        """AdamW groups: LoRA and head at one rate, geometry at another (the paper's settings), and
+        the Q/K adapters' gains ``alpha`` at ``qk_gain_lr_scale`` times the geometry rate, without
+        weight decay.
+
+        ``alpha`` starts at 0 and gates everything else in its adapter (its projections get no
+        gradient while it is 0), and Adam moves a scalar by about its learning rate per step: at
+        the geometry rate it stays near 0 for hundreds of steps and the Q/K path never reaches the
+        prediction (the positive controls in bench/RESULTS.md).
+        """
+        gains = [a.alpha for a in self.qk.values()] if self.qk is not None else []
+        gain_ids = {id(p) for p in gains}
+        geo = [p for m in (self.ray_encoder, self.qk) if m is not None for p in m.parameters() if id(p) not in gain_ids]
         base = [p for n, p in self.backbone.named_parameters() if p.requires_grad] + list(self.head.parameters())
         groups = [{"params": base, "lr": lr_lora_head, "name": "lora+head"}]
         if geo:
             groups.append({"params": geo, "lr": lr_geometry, "name": "geometry"})
+        if gains:
+            groups.append({"params": gains, "lr": lr_geometry * qk_gain_lr_scale, "weight_decay": 0.0,
+                           "name": "qk-gain"})
         return groups
 
     # -- inputs -------------------------------------------------------------------------------

@@ -38,6 +38,7 @@ def test_report_shows_every_stage(demo):
     zero = [r for r in stages["sweep"]["rows"] if r["magnitude"] == 0]
     assert all(r["mae"] == methods["P1 (2 views)"]["mae"] for r in zero)   # magnitude 0 == plain evaluation
     assert {"rot_deg", "trans_mm"} <= set(stages["sweep"]["sigma"])
+    assert set(stages["sweep"]["budget"]) == kinds and all(v >= 0 for v in stages["sweep"]["budget"].values())
 
 
 def test_report_html_figures_exist(demo):

@@ -1,0 +1,48 @@
+"""Positive controls: the label is a function of the camera alone (the image is the same in every
+sample), so the ray paths must learn it and an RGB model cannot (experiments.controls)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from adapter.model import QK_GAIN_LR_SCALE, AdapterConfig, AnyviewMeter
+from experiments.controls import ControlSpec, control_samples, train_control
+
+STEPS = 100
+
+
+def test_centre_control_differs_only_in_the_moments():
+    rays, y = control_samples("centre", np.random.default_rng(0), 4, 64)
+    assert rays.shape == (4, 1, 1, 4, 6) and y.shape == (4, 1)
+    torch.testing.assert_close(rays[..., :3], rays[:1, ..., :3].expand_as(rays[..., :3]))   # same directions
+    assert (rays[1:, ..., 3:] - rays[:1, ..., 3:]).abs().amax() > 0.05                      # moments differ
+    assert float(y.min()) >= 0.05 and float(y.max()) <= 0.95
+
+
+def test_rgb_cannot_learn_the_camera_control():
+    r = train_control(ControlSpec(task="centre", geometry="none", steps=30))   # a constant input: no steps help
+    assert r["mae"] > 0.9 * r["mae_mean"] and r["pred_std"] < 0.01
+
+
+@pytest.mark.parametrize("geometry", ["patch", "qk"])
+def test_each_ray_path_learns_the_camera_centre(geometry):
+    r = train_control(ControlSpec(task="centre", geometry=geometry, steps=STEPS, lr_geometry=5e-3))
+    assert r["mae"] < 0.5 * r["mae_mean"], r
+
+
+def test_both_paths_learn_the_height_under_a_focal_nuisance():
+    r = train_control(ControlSpec(task="height", geometry="patch+qk", steps=STEPS, lr_geometry=5e-3))
+    assert r["mae"] < 0.5 * r["mae_mean"], r
+
+
+def test_qk_gains_have_their_own_rate_without_decay():
+    model = AnyviewMeter(AdapterConfig(geometry="patch+qk", image_size=64))
+    groups = {g["name"]: g for g in model.parameter_groups(lr_lora_head=1e-4, lr_geometry=2e-3)}
+    assert groups["qk-gain"]["lr"] == pytest.approx(2e-3 * QK_GAIN_LR_SCALE) and groups["qk-gain"]["weight_decay"] == 0
+    assert {id(p) for p in groups["qk-gain"]["params"]} == {id(a.alpha) for a in model.qk.values()}
+    every = [id(p) for g in groups.values() for p in g["params"]]
+    assert len(every) == len(set(every)) == sum(1 for p in model.parameters() if p.requires_grad)
+    rgb = AnyviewMeter(AdapterConfig(geometry="none", image_size=64))
+    assert [g["name"] for g in rgb.parameter_groups()] == ["lora+head"]
