@@ -14,8 +14,9 @@ STEPS = 100
 
 
 def test_centre_control_differs_only_in_the_moments():
-    rays, y = control_samples("centre", np.random.default_rng(0), 4, 64)
-    assert rays.shape == (4, 1, 1, 4, 6) and y.shape == (4, 1)
+    frames, rays, y = control_samples("centre", np.random.default_rng(0), 4, 64)
+    assert frames.shape == (4, 1, 1, 3, 64, 64) and rays.shape == (4, 1, 1, 4, 6) and y.shape == (4, 1)
+    assert bool((frames == frames[:1]).all())                                                 # one image
     torch.testing.assert_close(rays[..., :3], rays[:1, ..., :3].expand_as(rays[..., :3]))   # same directions
     assert (rays[1:, ..., 3:] - rays[:1, ..., 3:]).abs().amax() > 0.05                      # moments differ
     assert float(y.min()) >= 0.05 and float(y.max()) <= 0.95
