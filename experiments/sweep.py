@@ -272,7 +272,7 @@ def plot_sweep(result: dict, path: str | Path, *, budget: dict[str, dict] | None
                 ax.axvline(b["budget"], color="C2", lw=1.5,
                            label=("budget" if b["reached"] else "budget (not reached: lower bound)"))
                 where = ("no rig sigma" if not b["sigmas_inside"] else
-                         f"rig sigma {b['sigma']:.3g}: {b['sigmas_inside']:.1f}x inside")
+                         f"= {b['sigmas_inside']:.1f}x the rig's sigma ({b['sigma']:.3g})")
                 ax.set_title(f"budget {'>= ' if not b['reached'] else ''}{b['budget']:g} "
                              f"[{b['low']:g}, {b['high']:g}]\n{where}", fontsize=8)
             if ax.get_legend_handles_labels()[0]:
