@@ -1,7 +1,7 @@
 import pytest
 import torch
 
-from adapter.model import AdapterConfig, AnyviewMeter, bin_centres, patchify
+from adapter.model import QK_GAIN_LR_SCALE, AdapterConfig, AnyviewMeter, bin_centres, patchify
 
 T, V = 3, 2
 PROMPT = [[1, 2, 3, 4, 5, 6]]
@@ -84,7 +84,7 @@ def test_only_lora_head_and_geometry_train(models):
     counts = m.parameter_counts()
     assert counts["trainable"] == counts["lora"] + counts["head"] + counts["geometry"]
     groups = m.parameter_groups()
-    assert [g["lr"] for g in groups] == [2e-5, 3e-4]
+    assert [(g["name"], g["lr"]) for g in groups] == [("lora+head", 2e-5), ("geometry", 3e-4), ("qk-gain", 3e-4 * QK_GAIN_LR_SCALE)]
 
 
 def test_4b_parameter_counts_match_the_paper():
