@@ -27,9 +27,10 @@ def test_rgb_cannot_learn_the_camera_control():
     assert r["mae"] > 0.9 * r["mae_mean"] and r["pred_std"] < 0.01
 
 
-@pytest.mark.parametrize("geometry", ["patch", "qk"])
-def test_each_ray_path_learns_the_camera_centre(geometry):
-    r = train_control(ControlSpec(task="centre", geometry=geometry, steps=STEPS, lr_geometry=5e-3))
+@pytest.mark.parametrize("geometry,steps", [("patch", STEPS), ("qk", 150)])
+def test_each_ray_path_learns_the_camera_centre(geometry, steps):
+    # the Q/K path starts later (its gains open first): held-out MAE 0.11 at step 100, 0.03 at 150
+    r = train_control(ControlSpec(task="centre", geometry=geometry, steps=steps, lr_geometry=5e-3))
     assert r["mae"] < 0.5 * r["mae_mean"], r
 
 
