@@ -62,7 +62,7 @@ class ControlSpec:
     seed: int = 0
 
 
-def control_image(size: int, u: float | None = None) -> np.ndarray:
+def control_image(size: int, *, u: float | None = None) -> np.ndarray:
     """The image of a sample: (3, size, size) float32 in [0, 1].
 
     Four horizontal bands and a red left half, the same for every camera task (``u`` None); for
@@ -77,7 +77,7 @@ def control_image(size: int, u: float | None = None) -> np.ndarray:
     return img
 
 
-def control_camera(task: ControlTask, u: float, nuisance: float, size: int):
+def control_camera(task: ControlTask, *, u: float, nuisance: float, size: int):
     """The camera of a sample with label parameter ``u`` in [0, 1] (and a nuisance in [0, 1]).
 
     Returns:
@@ -98,7 +98,7 @@ def control_camera(task: ControlTask, u: float, nuisance: float, size: int):
     raise ValueError(f"unknown control task {task!r}")
 
 
-def control_samples(task: ControlTask, rng: np.random.Generator, n: int, size: int, *,
+def control_samples(task: ControlTask, *, rng: np.random.Generator, n: int, size: int,
                     perturb=None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """``n`` samples.
 
@@ -115,12 +115,12 @@ def control_samples(task: ControlTask, rng: np.random.Generator, n: int, size: i
     u, nuisance = rng.uniform(size=n), rng.uniform(size=n)
     rays = []
     for a, b in zip(u, nuisance):
-        cam, T = control_camera(task, float(a), float(b), size)
+        cam, T = control_camera(task, u=float(a), nuisance=float(b), size=size)
         if perturb is not None:
             cam, T = perturb("control", cam, T[None])
             T = T[0]
         rays.append(camera_token_rays(cam, T, image_size=(size, size)))
-    imgs = [control_image(size, float(a) if task == "image" else None) for a in u]
+    imgs = [control_image(size, u=float(a) if task == "image" else None) for a in u]
     frames = torch.from_numpy(np.stack(imgs))[:, None, None]
     return frames, torch.stack(rays)[:, None, None], torch.from_numpy(0.05 + 0.9 * u).float()[:, None]
 
@@ -155,7 +155,8 @@ def train_control(spec: ControlSpec, *, log_every: int = 0,
     prompt = [1, 2, 3]
 
     def held_out(perturb=None) -> tuple[torch.Tensor, torch.Tensor]:
-        frames, rays, y = control_samples(spec.task, np.random.default_rng(12345), spec.n_test, S, perturb=perturb)
+        frames, rays, y = control_samples(spec.task, rng=np.random.default_rng(12345), n=spec.n_test, size=S,
+                                          perturb=perturb)
         model.eval()
         with torch.no_grad():
             p = model(frames, [prompt] * spec.n_test, rays)["progress"]
@@ -166,7 +167,7 @@ def train_control(spec: ControlSpec, *, log_every: int = 0,
     model.train()
     trainable = [p for p in model.parameters() if p.requires_grad]
     for step in range(spec.steps):
-        frames, rays, y = control_samples(spec.task, rng, B, S)
+        frames, rays, y = control_samples(spec.task, rng=rng, n=B, size=S)
         out = model(frames, [prompt] * B, rays)
         loss = ((out["progress"] - y) ** 2).mean()
         opt.zero_grad(set_to_none=True)

@@ -14,7 +14,7 @@ STEPS = 100
 
 
 def test_centre_control_differs_only_in_the_moments():
-    frames, rays, y = control_samples("centre", np.random.default_rng(0), 4, 64)
+    frames, rays, y = control_samples("centre", rng=np.random.default_rng(0), n=4, size=64)
     assert frames.shape == (4, 1, 1, 3, 64, 64) and rays.shape == (4, 1, 1, 4, 6) and y.shape == (4, 1)
     assert bool((frames == frames[:1]).all())                                                 # one image
     torch.testing.assert_close(rays[..., :3], rays[:1, ..., :3].expand_as(rays[..., :3]))   # same directions
@@ -48,3 +48,16 @@ def test_qk_gains_have_their_own_rate_without_decay():
     assert len(every) == len(set(every)) == sum(1 for p in model.parameters() if p.requires_grad)
     rgb = AnyviewMeter(AdapterConfig(geometry="none", image_size=64))
     assert [g["name"] for g in rgb.parameter_groups()] == ["lora+head"]
+
+
+def test_a_calibration_error_changes_the_rays_only():
+    from experiments.sweep import perturbation_fn
+
+    clean = control_samples("image", rng=np.random.default_rng(1), n=3, size=64)
+    moved = control_samples("image", rng=np.random.default_rng(1), n=3, size=64,
+                            perturb=perturbation_fn("trans_mm", 200.0, 0))
+    assert bool((clean[0] == moved[0]).all()) and bool((clean[2] == moved[2]).all())
+    assert (clean[0][0] - clean[0][1]).abs().amax() > 0.5                   # the bar moves with the label
+    torch.testing.assert_close(moved[1][..., :3], clean[1][..., :3])        # a translation keeps directions
+    dm = (moved[1][..., 3:] - clean[1][..., 3:]).norm(dim=-1)
+    assert float(dm.max()) <= 0.2 + 1e-6 and float(dm.max()) > 0.05          # |dm| = |delta x d| <= 200 mm
