@@ -158,7 +158,11 @@ def run_sweep(model, store: DatasetStore, eval_spec, spec: SweepSpec, *, rig: Ri
         if mag == 0:
             m = baseline
         else:
-            m = evaluate(model, PerturbedStore(store, perturbation_fn(kind, mag, seed, rig=rig)), eval_spec)
+            try:
+                m = evaluate(model, PerturbedStore(store, perturbation_fn(kind, mag, seed, rig=rig)), eval_spec)
+            except ValueError as exc:   # e.g. a lens model that cannot be inverted after a large error
+                raise InputError(f"the sweep's {kind} {mag:g} (seed {seed}) gives unusable cameras: {exc}; "
+                                 "sweep smaller magnitudes", source=store.root) from None
         rows.append({"kind": kind, "magnitude": float(mag), "seed": seed, "mae": m["mae"], "tau_a": m["tau_a"]})
     return {"rows": rows, "baseline": {k: baseline[k] for k in ("mae", "tau_a", "sigma_view", "clips", "groups")},
             "sigma": calibration_sigmas(rig)}
