@@ -203,8 +203,8 @@ class AnyviewMeter(nn.Module):
 
         ``alpha`` starts at 0 and gates everything else in its adapter (its projections get no
         gradient while it is 0), and Adam moves a scalar by about its learning rate per step: at
-        the geometry rate it stays near 0 for hundreds of steps and the Q/K path never reaches the
-        prediction (the positive controls in bench/RESULTS.md).
+        the geometry rate it stays near 0 for hundreds of steps, and in a short run the Q/K path
+        reaches the prediction late or not at all (the positive controls in bench/RESULTS.md).
         """
         gains = [a.alpha for a in self.qk.values()] if self.qk is not None else []
         gain_ids = {id(p) for p in gains}
