@@ -98,8 +98,7 @@ def cmd_inspect(args) -> int:
 
 
 def register(cli) -> None:
-    from .predict import register as register_predict
-    register_predict(cli)
+    _register_predict(cli)
     p = cli.command("init", group="model", group_help=GROUP_HELP, handler=cmd_init,
                     help="Build an adapter model (backbone + LoRA + head + geometry) and save it as a checkpoint.",
                     example="anyview model init --backbone tiny --geometry patch+qk --attention block+self-readout "
@@ -120,3 +119,47 @@ def register(cli) -> None:
                          "loaded.",
                     example="anyview model inspect --checkpoint /models/robometer-4b")
     p.add_argument("--checkpoint", required=True, help="adapter checkpoint or backbone folder")
+
+
+# `predict` lives here, not in adapter.predict, so that building the CLI never imports torch.
+def cmd_predict(args) -> int:
+    import json
+
+    from rigtools.episode import read_episode
+    from rigtools.io import check_output, write_text_atomic
+    from rigtools.rig import load_rig
+
+    from .checkpoint import load_checkpoint
+    from .predict import predict_episode
+
+    out = check_output(args.out, args.episode)
+    episode = read_episode(args.episode)
+    rig = load_rig(args.rig) if args.rig else None
+    model = load_checkpoint(args.checkpoint)
+    views = [v.strip() for v in args.views.split(",")] if args.views else None
+    pred = predict_episode(model, episode, views=views, rig=rig, sequence=args.sequence, resize=args.resize,
+                           tokenizer=args.tokenizer)
+    write_text_atomic(out, json.dumps(pred))
+    s = pred["settings"]
+    print(f"wrote progress for {episode.T} steps of {', '.join(pred['views'])} to {out} ({s['backbone']} backbone: "
+          f"bin centres {s['bin_centres']}, {s['sequence']} sequence, {s['resize']} resize to "
+          f"{s['input_hw'][0]}x{s['input_hw'][1]})")
+    return 0
+
+
+def _register_predict(cli) -> None:
+    p = cli.command("predict", handler=cmd_predict,
+                    help="Predict per-frame progress of an episode (causal: progress[t] uses frames 0..t only).",
+                    example="anyview predict --checkpoint runs/p1/best --episode data/ep_0001 --out pred.json")
+    p.add_argument("--checkpoint", required=True, help="adapter checkpoint folder")
+    p.add_argument("--episode", required=True, help="episode folder (episode.json + frames)")
+    p.add_argument("--views", help="comma-separated views (default: all, in the episode's order)")
+    p.add_argument("--rig", help="rig file whose cameras override the episode's (by view name)")
+    p.add_argument("--tokenizer", help="local folder of the base model's tokenizer (Robometer checkpoints ship none)")
+    p.add_argument("--sequence", choices=("robometer", "short"),
+                   help="robometer: Robometer's chat prompt with 'Picture k: ' labels (needs a tokenizer); short: the "
+                        "byte prompt of the tiny models (default: the backbone's; see anyview model inspect)")
+    p.add_argument("--resize", choices=("smart", "square"),
+                   help="smart: Qwen's aspect-keeping resize to multiples of 32; square: stretch to the checkpoint's "
+                        "image_size (default: the backbone's)")
+    p.add_argument("--out", required=True, help="output JSON")

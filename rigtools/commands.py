@@ -10,7 +10,6 @@ from .errors import InputError
 from .io import check_output, format_tum, save_npy_atomic, write_text_atomic
 from .logs import read_joint_table
 from .perturb import Perturbation, perturb_rig
-from .rays import TOKEN_STRIDE_PX, camera_token_rays
 from .rig import Rig, load_rig, save_rig
 
 GROUP_HELP = "Rig geometry: camera poses, rays, calibration noise."
@@ -42,6 +41,8 @@ def cmd_wrist_poses(args: argparse.Namespace) -> int:
 def cmd_rays(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig)
     out = check_output(args.out, args.rig, args.joints)
+    from .rays import TOKEN_STRIDE_PX, camera_token_rays  # torch: imported only by the command that needs it
+
     if args.image_size <= 0 or args.image_size % TOKEN_STRIDE_PX:
         raise InputError(f"--image-size must be a positive multiple of {TOKEN_STRIDE_PX}, got {args.image_size}")
     cam = rig.camera(args.camera)
