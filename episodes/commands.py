@@ -72,7 +72,23 @@ def cmd_sim(args: argparse.Namespace) -> int:
     by = {k: sum(e["kind"] == k for e in eps) for k in ("success", "recovery", "failure")}
     print(f"wrote {len(eps)} episodes ({by['success']} success, {by['recovery']} recovery, {by['failure']} failure; "
           f"views {', '.join(rig.cameras)}) to {out}")
+    print(split_summary(settings))
     return 0
+
+
+def split_summary(settings) -> str:
+    """One line: executions per split, and the splits the fractions left empty that were given one."""
+    from .clips import SPLITS
+    from .sim import planned_executions
+
+    items = planned_executions(settings)
+    counts = {s: sum(it["split"] == s for it in items) for s in SPLITS}
+    line = "splits: " + ", ".join(f"{counts[s]} {s}" for s in SPLITS) + " executions"
+    filled = sorted({it["split"] for it in items if it["filled"]})
+    if filled:
+        line += (f" ({', '.join(filled)}: none at these fractions, so one execution was moved there; every split "
+                 "has at least one)")
+    return line
 
 
 def cmd_cameras(args: argparse.Namespace) -> int:

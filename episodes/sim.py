@@ -555,7 +555,8 @@ def episode_views(settings: SimSettings, index: int, cameras: list[SimCamera], g
 def planned_executions(settings: SimSettings) -> list[dict]:
     """The dataset's executions: index, kind and split, fixed by the settings alone.
 
-    Kinds are counted exactly from ``mix`` and shuffled; splits are stratified by kind.
+    Kinds are counted exactly from ``mix`` and shuffled; splits are stratified by kind, then
+    ``every_split_filled`` (``filled`` marks an execution moved into a split left empty).
     """
     from .clips import assign_counts, stratified_splits
 
@@ -563,11 +564,44 @@ def planned_executions(settings: SimSettings) -> list[dict]:
     counts = assign_counts(settings.episodes, settings.mix)
     kinds = [k for k, c in zip(("success", "recovery", "failure"), counts) for _ in range(c)]
     kinds = [kinds[i] for i in rng.permutation(len(kinds))]
-    splits = stratified_splits(kinds, fractions=settings.split, rng=rng)
+    plain = stratified_splits(kinds, fractions=settings.split, rng=rng)
+    splits = every_split_filled(kinds, plain, fractions=settings.split)
     short = settings.task.split("-")[0].lower()
-    return [{"index": i, "name": f"{short}-{i:05d}", "kind": k, "split": s,
+    return [{"index": i, "name": f"{short}-{i:05d}", "kind": k, "split": s, "filled": s != p,
              "execution": f"{settings.task}:{settings.seed}:{i}"}
-            for i, (k, s) in enumerate(zip(kinds, splits))]
+            for i, (k, s, p) in enumerate(zip(kinds, splits, plain))]
+
+
+def every_split_filled(kinds: list[str], splits: list[str], *, fractions: tuple[float, float, float]) -> list[str]:
+    """Give every split with a positive fraction at least one execution, when there are enough.
+
+    A few executions split by fractions leave a small split empty (6 executions at 70/10/20 have
+    no validation execution, and training then has nothing to select its best step by). Each empty
+    split takes one execution from the largest split, a labeled kind (success, then recovery)
+    where there is one, so it can be scored. Splits that are not empty are left as they are.
+
+    Args:
+        kinds: (n,) kind per execution; splits: (n,) split per execution (from stratified_splits).
+
+    Returns:
+        (n,) splits; the executions moved are those whose split differs from the input.
+    """
+    from .clips import SPLITS
+
+    out = list(splits)
+    wanted = [s for s, f in zip(SPLITS, fractions) if f > 0]
+    if len(out) < len(wanted):
+        return out
+    for split in wanted:
+        if split in out:
+            continue
+        sizes = {s: out.count(s) for s in SPLITS}
+        donor = max((s for s in SPLITS if sizes[s] > 1), key=lambda s: sizes[s])
+        pool = [i for i, s in enumerate(out) if s == donor]
+        by_kind = {k: [i for i in pool if kinds[i] == k] for k in ("success", "recovery", "failure")}
+        pick = next(v for v in by_kind.values() if v)
+        out[pick[-1]] = split
+    return out
 
 
 _WORKER: dict = {}
@@ -580,6 +614,15 @@ def _worker_init(task: str, cameras: list[SimCamera], show_goal: bool, threads: 
     spec = task_spec(task)
     _WORKER.update(spec=spec, cameras=cameras, plan_env=make_env(spec, cameras=None, show_goal=show_goal),
                    render_env=make_env(spec, cameras=cameras, show_goal=show_goal))
+
+
+def _pool_worker_init(task: str, cameras: list[SimCamera], show_goal: bool) -> None:
+    """A render worker: Ctrl-C reaches the whole process group, but the parent alone handles it
+    (it stops the pool); a worker would print a traceback of its own."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    _worker_init(task, cameras, show_goal)
 
 
 def _make_one(job: tuple[dict, SimSettings, str, dict, dict]) -> str:
@@ -655,7 +698,8 @@ def generate(settings: SimSettings, *, rig: Rig, rig_text: str, out: str | Path,
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_worker_init, initargs=(settings.task, cameras, settings.show_goal)) as pool:
+            with ctx.Pool(workers, initializer=_pool_worker_init,
+                          initargs=(settings.task, cameras, settings.show_goal)) as pool:
                 for _ in pool.imap_unordered(_make_one, jobs):
                     bar.update()
     bar.close()

@@ -35,8 +35,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     result = train(cfg, data=args.data, out=args.out, backbone=_backbone(args.backbone), resume=args.resume,
                    val_data=args.val_data, cache_dir=args.cache_dir)
     best = result["best"]
+    if "note" in result:
+        print(f"note: {result['note']}")
+    mae = best.get("val_mae")
     print(f"trained {args.preset} to step {result['step']}; best at step {best.get('step')} "
-          f"(val MAE {best.get('val_mae', float('nan')):.4f}) in {Path(args.out) / 'best'}")
+          f"(val MAE {float('nan') if mae is None else mae:.4f}) in {Path(args.out) / 'best'}")
     return 0
 
 

@@ -24,7 +24,9 @@ import html
 import io
 import json
 import math
+import os
 import shutil
+import subprocess
 import sys
 import time
 from dataclasses import dataclass
@@ -40,7 +42,11 @@ MARKER = ".anyview-demo"
 
 @dataclass(frozen=True)
 class DemoSize:
-    """How much work each stage does."""
+    """How much work each stage does.
+
+    Attributes:
+        workers: processes rendering the episodes (the demo's machine class has 2 cores).
+    """
 
     intrinsics_images: int = 14
     handeye_captures: int = 14
@@ -52,6 +58,7 @@ class DemoSize:
     sweep_rot_deg: str = "0,1,2,4"
     sweep_trans_mm: str = "0,5,10,20"
     sweep_cov: str = "0,1,3"
+    workers: int = 2
 
 
 FULL = DemoSize()
@@ -79,6 +86,35 @@ def true_cameras():
     return grid, {"wrist": (wrist, T_link_cam), "fixed": (fixed, T_world_cam)}
 
 
+def render_camera(rc, size: int):
+    """A rig camera as the episodes render it: stretched to ``size x size`` (CONTRACT.md resize).
+
+    ``fx' = sx*fx``, ``cx' = sx*(cx + 0.5) - 0.5`` (same for y), distortion and pose unchanged, so
+    the camera's rays at the model's input size are those of the calibrated camera. The
+    ``calibration.covariance`` entries for fx, fy, cx, cy are rescaled the same way (a sweep that
+    samples it perturbs the rendered camera by the calibration's own uncertainty).
+
+    Args:
+        rc: a ``RigCamera``; size: the model's input size S.
+
+    Returns:
+        The ``RigCamera`` at S x S.
+    """
+    from dataclasses import replace
+
+    cam = rc.camera
+    sx, sy = size / cam.width, size / cam.height
+    calibration = dict(rc.calibration or {})
+    cov = calibration.get("covariance")
+    if isinstance(cov, dict) and "names" in cov and "matrix" in cov:
+        factor = {"fx": sx, "cx": sx, "fy": sy, "cy": sy}
+        J = np.diag([factor.get(str(n), 1.0) for n in cov["names"]])
+        M = J @ np.asarray(cov["matrix"], dtype=np.float64) @ J
+        calibration["covariance"] = dict(cov, matrix=M.tolist())
+    calibration["rendered_from"] = {"width": cam.width, "height": cam.height}
+    return replace(rc, camera=cam.resized(size, size), calibration=calibration)
+
+
 class _Stage:
     def __init__(self, report: dict, name: str, title: str):
         self.report, self.name, self.title = report, name, title
@@ -87,14 +123,25 @@ class _Stage:
         print(f"\n== {self.title}", flush=True)
         self.report.setdefault("stages", {}).setdefault(self.name, {})
         self.t0 = time.time()
+        self.c0 = _cpu_seconds()
         return self
 
     def __exit__(self, *exc):
         dt = time.time() - self.t0
-        self.report.setdefault("stages", {}).setdefault(self.name, {})["seconds"] = round(dt, 1)
+        entry = self.report.setdefault("stages", {}).setdefault(self.name, {})
+        entry["seconds"] = round(dt, 1)
+        entry["cpu_seconds"] = round(_cpu_seconds() - self.c0, 1)
         if exc[0] is None:
             print(f"   done in {dt:.0f} s", flush=True)
         return False
+
+
+def _cpu_seconds() -> float:
+    """User + system CPU seconds of this process and of its finished children (render workers)."""
+    import resource
+
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
 def _run(argv: list[str]) -> None:
@@ -108,6 +155,63 @@ def _run(argv: list[str]) -> None:
     if code != 0:
         last = (err.getvalue().strip().splitlines() or ["(no message)"])[-1]
         raise RuntimeError(f"anyview {argv[0]} {argv[1] if len(argv) > 1 else ''} failed: {last}")
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not Linux
+        return os.cpu_count() or 1
+
+
+def _run_parallel(jobs: list[tuple[str, list[str]]], *, logs: Path, slots: int) -> None:
+    """Run ``anyview`` commands as ``slots`` processes at a time, each on ``cores // slots`` threads.
+
+    The tiny model's matrices are too small for two threads to beat two processes. Each command's
+    output goes to ``logs/NAME.log`` (its last line is printed when it ends). An interrupt (Ctrl-C
+    reaches the children too; SIGTERM is forwarded) stops every child before it propagates.
+
+    Args:
+        jobs: (name, argv) pairs, started in this order (put the longest first).
+    """
+    import rigtools
+
+    logs.mkdir(parents=True, exist_ok=True)
+    env = dict(os.environ)
+    env["OMP_NUM_THREADS"] = str(max(1, _cores() // slots))
+    root = str(Path(rigtools.__file__).resolve().parents[1])   # the children import this same code
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    queue, running = list(jobs), {}
+    try:
+        while queue or running:
+            while queue and len(running) < slots:
+                name, argv = queue.pop(0)
+                print("   $ anyview " + " ".join(argv) + f"   (log: {logs.name}/{name}.log)", flush=True)
+                f = open(logs / f"{name}.log", "w")
+                running[name] = (subprocess.Popen([sys.executable, "-m", "rigtools.cli", *argv], stdout=f,
+                                                  stderr=subprocess.STDOUT, env=env), f)
+            time.sleep(0.2)
+            for name, (proc, f) in list(running.items()):
+                if proc.poll() is None:
+                    continue
+                f.close()
+                del running[name]
+                lines = [ln.split("\r")[-1] for ln in (logs / f"{name}.log").read_text().splitlines()]
+                last = next((ln for ln in reversed(lines) if ln.strip()), "(no output)")
+                if proc.returncode != 0:
+                    raise RuntimeError(f"anyview {dict(jobs)[name][0]} ({name}) failed: {last}")
+                print(f"   {name}: {last}", flush=True)
+    finally:
+        for proc, f in running.values():
+            if proc.poll() is None:
+                proc.terminate()
+        for proc, f in running.values():
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            f.close()
 
 
 class _Tee(io.TextIOBase):
@@ -130,8 +234,12 @@ def _prepare_out(out: Path) -> None:
             raise InputError("exists and is not a folder", source=out)
         if any(out.iterdir()) and not (out / MARKER).is_file():
             raise InputError("is a non-empty folder that is not a demo folder; use a new --out", source=out)
-        shutil.rmtree(out)  # a previous demo's folder: start afresh
-    out.mkdir(parents=True)
+        # a previous (possibly interrupted) demo's folder: start afresh, the marker removed last so
+        # that a demo interrupted here still finds its own folder next time
+        for child in out.iterdir():
+            if child.name != MARKER:
+                shutil.rmtree(child) if child.is_dir() and not child.is_symlink() else child.unlink()
+    out.mkdir(parents=True, exist_ok=True)
     (out / MARKER).write_text("made by anyview demo; the next demo run replaces this folder\n")
 
 
@@ -145,7 +253,7 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
     from calib.synthetic import synthetic_handeye_session, synthetic_intrinsics_session, write_handeye_session, \
         write_session
     from calib.targets import target_to_dict
-    from rigtools.rig import Rig, RigCamera, load_rig, save_rig
+    from rigtools.rig import Rig, dump_rig, load_rig
     from rigtools.se3 import invert
 
     out = Path(out).resolve()
@@ -209,13 +317,16 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
         report["stages"]["wrist_poses"]["poses"] = len((out / "wrist.tum").read_text().splitlines())
 
     with _Stage(report, "data", "4/8 PickCube episodes rendered by ManiSkill from the calibrated rig"):
+        # Rendered at the model's input size with exactly rescaled intrinsics: the same rays as the
+        # 640x480 cameras resized (CONTRACT.md), a fifth of the pixels to render and decode.
         cal = load_rig(rig)
+        sim = Rig(cameras={n: render_camera(c, IMAGE_SIZE) for n, c in cal.cameras.items()}, urdf=cal.urdf)
         groups = {"groups": {"fixed": ["fixed"], "wrist": ["wrist"]}}
         sim_rig = out / "sim_rig.yaml"
-        sim_rig.write_text(rig.read_text() + yaml.safe_dump(groups))
+        sim_rig.write_text(dump_rig(sim, relative_to=out) + yaml.safe_dump(groups))
         _run(["data", "sim", "--task", "PickCube-v1", "--cameras", str(sim_rig), "--episodes", str(size.episodes),
-              "--frames", str(size.frames), "--split", "train=0.5,val=0.2,test=0.3", "--seed", "1", "--out",
-              str(out / "data")])
+              "--frames", str(size.frames), "--split", "train=0.5,val=0.2,test=0.3", "--seed", "1",
+              "--workers", str(size.workers), "--out", str(out / "data")])
         manifest = json.loads((out / "data" / "dataset.json").read_text())
         report["stages"]["data"]["episodes"] = {s: sum(e["split"] == s for e in manifest["episodes"])
                                                 for s in ("train", "val", "test")}
@@ -231,14 +342,21 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
                                    "lr_lora_head": 5e-4, "lr_geometry": 2e-3,
                                    "eval_every": max(size.steps_r1 // 3, 2), "save_every": 50, "pair_with": None,
                                    "select_exclude_groups": []}))
-    with _Stage(report, "train", "5/8 LoRA adaptation of the shipped base model: R1 (RGB) and P1 (rays, joint)"):
-        for preset, steps in (("r0", 0), ("r1", size.steps_r1), ("p1", size.steps_p1)):
-            _run(["train", "--data", str(out / "data"), "--preset", preset, "--backbone", "tiny-base", "--steps",
-                  str(steps), "--config", str(cfg), "--out", str(out / "runs" / preset)])
+    # P1 without rays: the same steps, clips (the sampler's seed) and attention as P1 (the preset
+    # rays-none, Table IV), so the comparison isolates what the rays add.
+    arms = (("r0", "r0", 0), ("r1", "r1", size.steps_r1), ("p1", "p1", size.steps_p1),
+            ("p1_norays", "rays-none", size.steps_p1))
+    with _Stage(report, "train", "5/8 LoRA adaptation of the shipped base model: R1 (RGB), P1 (rays, joint) "
+                                 "and P1 without rays"):
+        jobs = [(run, ["train", "--data", str(out / "data"), "--preset", preset, "--backbone", "tiny-base", "--steps",
+                       str(steps), "--config", str(cfg), "--out", str(out / "runs" / run)])
+                for run, preset, steps in sorted(arms, key=lambda a: -a[2] * (2 if a[1] != "r1" else 1))]
+        _run_parallel(jobs, logs=out / "logs", slots=min(size.workers, _cores()))
 
     methods = {"R0 (1 view)": ("r0", ["--views", "1"]), "R1 (1 view)": ("r1", ["--views", "1"]),
-               "R1 (2 views, avg.)": ("r1", ["--views", "2", "--fusion", "late"]), "P1 (2 views)": ("p1", [])}
-    with _Stage(report, "eval", "6/8 evaluation: R0, R1, R1 late fusion, P1 (test split)"):
+               "R1 (2 views, avg.)": ("r1", ["--views", "2", "--fusion", "late"]), "P1 (2 views)": ("p1", []),
+               "P1 without rays (2 views)": ("p1_norays", [])}
+    with _Stage(report, "eval", "6/8 evaluation: R0, R1, R1 late fusion, P1, P1 without rays (test split)"):
         results = {}
         for label, (run, extra) in methods.items():
             path = out / "eval" / f"{label.split()[0].lower()}_{'late' if 'avg' in label else run}.json"
@@ -246,17 +364,18 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
             _run(["eval", "--checkpoint", str(out / "runs" / run / "best"), "--data", str(out / "data"),
                   "--name", label, "--out", str(path)] + extra)
             results[label] = path
-        _run(["compare", "--a", str(results["P1 (2 views)"]), "--b", str(results["R1 (2 views, avg.)"]), "--out",
-              str(out / "eval" / "p1_vs_r1_late.json")])
+        for key, b in (("p1_vs_r1_late", "R1 (2 views, avg.)"), ("p1_vs_p1_norays", "P1 without rays (2 views)")):
+            _run(["compare", "--a", str(results["P1 (2 views)"]), "--b", str(results[b]), "--out",
+                  str(out / "eval" / f"{key}.json")])
+            report["stages"]["eval"][key] = json.loads((out / "eval" / f"{key}.json").read_text())
         metrics = {k: json.loads(p.read_text()) for k, p in results.items()}
         report["stages"]["eval"]["methods"] = {k: {x: m[x] for x in ("mae", "tau_a", "sigma_view", "clips", "groups")}
                                               for k, m in metrics.items()}
-        report["stages"]["eval"]["p1_vs_r1_late"] = json.loads((out / "eval" / "p1_vs_r1_late.json").read_text())
 
     with _Stage(report, "sweep", "7/8 calibration-error sweep of P1"):
         _run(["sweep", "--checkpoint", str(out / "runs" / "p1" / "best"), "--data", str(out / "data"), "--out",
               str(out / "sweep"), "--rot-deg", size.sweep_rot_deg, "--trans-mm", size.sweep_trans_mm,
-              "--covariance-scale", size.sweep_cov, "--rig", str(rig), "--seeds", str(size.sweep_seeds)])
+              "--covariance-scale", size.sweep_cov, "--rig", str(sim_rig), "--seeds", str(size.sweep_seeds)])
         sweep = json.loads((out / "sweep" / "sweep.json").read_text())
         report["stages"]["sweep"].update({"rows": sweep["rows"], "sigma": sweep["sigma"]})
 
@@ -300,6 +419,7 @@ def write_report(out: Path, report: dict, metrics: dict) -> None:
                        f"<td><a href='{e(links.get(name + ' hand-eye', ''))}'>residuals</a></td></tr>")
     table = results_table(list(metrics.items()), fmt="md")
     cmp = st["eval"]["p1_vs_r1_late"]["overall"]
+    nr = st["eval"]["p1_vs_p1_norays"]["overall"]
     figures = "".join(f"<figure><img src='eval/{p.name}' width='720'><figcaption>{e(p.stem)}</figcaption></figure>"
                       for p in sorted((out / "eval").glob("*.png")))
     calib_figs = ""
@@ -328,6 +448,9 @@ Total {report['total_seconds']:.0f} s.</p>
 <p>P1 minus R1 late fusion, paired trajectory bootstrap 95 %: MAE {cmp['mae']['diff']:+.4f}
 [{cmp['mae']['low']:+.4f}, {cmp['mae']['high']:+.4f}], tau_a {cmp['tau_a']['diff']:+.4f}
 [{cmp['tau_a']['low']:+.4f}, {cmp['tau_a']['high']:+.4f}] over {cmp['mae']['n_episodes']} test episodes.
+<p>P1 minus P1 without rays (same steps, clips and attention): MAE {nr['mae']['diff']:+.4f}
+[{nr['mae']['low']:+.4f}, {nr['mae']['high']:+.4f}], tau_a {nr['tau_a']['diff']:+.4f}
+[{nr['tau_a']['low']:+.4f}, {nr['tau_a']['high']:+.4f}].
 At this size (a few minutes of CPU) these numbers show the pipeline working, not the paper's effect sizes.</p>
 {figures}
 <h2>7. Calibration-error sweep (P1)</h2>

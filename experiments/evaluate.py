@@ -107,6 +107,9 @@ def evaluate(model, store: DatasetStore, spec: EvalSpec, *, progress: bool = Fal
     unknown = [t for t in spec.clip_types if t not in CLIP_TYPES]
     if unknown:
         raise ValueError(f"unknown clip type(s) {', '.join(unknown)} (known: {', '.join(CLIP_TYPES)})")
+    from . import vision_cache
+
+    vision_cache.attach(model)  # the frozen tower's output per image: computed once, reused by every evaluation
     model.eval()
     prompts: dict[str, list[int]] = {}
     per_clip = []

@@ -222,7 +222,11 @@ def optimisation_step(model, optimizer, accelerator, batch: Batch | list[Batch],
 
 def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str = "tiny", resume: bool = False,
           val_data: str | Path | None = None, progress: bool = True, cache_dir: str | Path | None = None) -> dict:
-    """Train (or resume) a run; returns ``{"step", "best"}``.
+    """Train (or resume) a run; returns ``{"step", "best"}`` (plus ``note`` when there was no validation).
+
+    Without labeled validation episodes (split val) the run trains without validation and
+    ``best/`` is the last step. The frozen vision tower's output is computed once per image
+    (``experiments.vision_cache``): training, validation and later evaluations reuse it.
 
     Raises:
         InputError: unusable data, an existing run without ``--resume``, a run made with other settings.
@@ -237,6 +241,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     from episodes.loader import DatasetStore
     from rigtools.episode import read_episode
 
+    from . import vision_cache
     from .evaluate import EvalSpec, evaluate
 
     run = Path(out)
@@ -255,8 +260,9 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
         raise InputError("is a non-empty folder that is not a run; use a new --out", source=run)
     store = DatasetStore(data, image_size=cfg.image_size, cache_dir=cache_dir)
     val_store = store if val_data is None else DatasetStore(val_data, image_size=cfg.image_size, cache_dir=cache_dir)
-    if not val_store.split("val"):
-        raise InputError("has no validation episodes (split val)", source=val_store.root)
+    # Without validation episodes (a first small dataset) training still runs: best/ is then the
+    # last step, and the result says so.
+    has_val = any(e.labeled for e in val_store.split("val"))
 
     mp = cfg.mixed_precision
     if mp == "auto":
@@ -265,6 +271,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     main = accelerator.is_main_process
     torch.manual_seed(cfg.seed)
     model = AnyviewMeter(adapter_config(cfg, backbone))
+    vision_cache.attach(model)
     if cfg.gradient_checkpointing:
         model.backbone.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
     optimizer = torch.optim.AdamW(model.parameter_groups(lr_lora_head=cfg.lr_lora_head, lr_geometry=cfg.lr_geometry),
@@ -288,6 +295,8 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
                     max_clips=cfg.val_clips)
 
     def validate() -> dict:
+        if not has_val:
+            return {"mae": float("nan"), "tau_a": float("nan")}
         m = evaluate(raw, val_store, spec)
         raw.train()
         return m
@@ -308,7 +317,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     if cfg.steps == 0 or (step == 0 and not best):
         if main and not (run / "best").exists():  # the untrained model is the first "best" (R0 for 0 steps)
             m = validate()
-            best = {"step": 0, "val_mae": m["mae"], "val_tau_a": m["tau_a"]}
+            best = {"step": 0, "val_mae": m["mae"] if has_val else None, "val_tau_a": m["tau_a"] if has_val else None}
             save_checkpoint(raw, run / "best", extra={"train": cfg.to_dict(), "best": best})
             if log:
                 log.writerow({"step": 0, "loss": "", "grad_norm": "", "val_mae": m["mae"], "val_tau_a": m["tau_a"],
@@ -340,8 +349,9 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
                 if writer:
                     writer.add_scalar("val/mae", m["mae"], step)
                     writer.add_scalar("val/tau_a", m["tau_a"], step)
-                if not best or m["mae"] < best["val_mae"]:
-                    best = {"step": step, "val_mae": m["mae"], "val_tau_a": m["tau_a"]}
+                if not best or not has_val or m["mae"] < best["val_mae"]:
+                    best = {"step": step, "val_mae": m["mae"] if has_val else None,
+                            "val_tau_a": m["tau_a"] if has_val else None}
                     save_checkpoint(raw, run / "best", extra={"train": cfg.to_dict(), "best": best})
         if log:
             log.writerow(row)
@@ -357,4 +367,8 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
         log_f.close()
     if writer:
         writer.close()
-    return {"step": step, "best": best}
+    out = {"step": step, "best": best}
+    if not has_val:
+        out["note"] = (f"{val_store.root} has no labeled validation episodes (split val): trained without "
+                       f"validation, best/ is the last step")
+    return out

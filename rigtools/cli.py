@@ -56,8 +56,27 @@ class _Terminated(BaseException):
     """SIGTERM as an exception, so ``with`` blocks (worker pools, staged folders) clean up."""
 
 
+_DEPTH = 0  # nesting of main() (the demo runs commands through it): only the outermost one reports
+
+
 def _raise_terminated(signum, frame):
+    # one termination is enough: a second SIGTERM (e.g. to the whole process group) while the
+    # first one's clean-up runs would interrupt the clean-up itself
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
     raise _Terminated()
+
+
+def _unraisable(hook_args):
+    """An interrupt raised inside a destructor or a C callback is printed and dropped by Python
+    (a traceback, and the command runs on): deliver it to the main thread once more instead."""
+    exc = hook_args.exc_value
+    if isinstance(exc, (_Terminated, KeyboardInterrupt)):
+        signum = signal.SIGTERM if isinstance(exc, _Terminated) else signal.SIGINT
+        if signum == signal.SIGTERM:
+            signal.signal(signal.SIGTERM, _raise_terminated)
+        threading.Timer(0.05, signal.pthread_kill, (threading.main_thread().ident, signum)).start()
+        return
+    sys.__unraisablehook__(hook_args)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -68,17 +87,20 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    global _DEPTH
     parser = build_parser()
     args = parser.parse_args(argv)
     handler = getattr(args, "_handler", None)
     if handler is None:
         (getattr(args, "_group_parser", None) or parser).print_help()
         return 2
-    if threading.current_thread() is threading.main_thread():
+    outer = _DEPTH == 0
+    previous = hook = None
+    if outer and threading.current_thread() is threading.main_thread():
         # The default SIGTERM kills this process alone and would orphan worker processes.
         previous = signal.signal(signal.SIGTERM, _raise_terminated)
-    else:
-        previous = None
+        hook, sys.unraisablehook = sys.unraisablehook, _unraisable
+    _DEPTH += 1
     try:
         return int(handler(args) or 0)
     except InputError as exc:
@@ -88,14 +110,21 @@ def main(argv: list[str] | None = None) -> int:
         print(f"anyview: error: {exc.filename}: {exc.strerror}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
+        if not outer:
+            raise  # a command run by another (the demo): the outermost one reports it
         print("anyview: interrupted", file=sys.stderr)
         return 130
     except _Terminated:
+        if not outer:
+            raise
         print("anyview: terminated", file=sys.stderr)
         return 143
     finally:
+        _DEPTH -= 1
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if hook is not None:
+            sys.unraisablehook = hook
 
 
 if __name__ == "__main__":

@@ -227,3 +227,23 @@ def test_sigterm_stops_the_worker_pool(sim_rig, tmp_path):
         os.kill(p, signal.SIGKILL)
     assert not left, f"worker processes left running: {left}"
     assert not (out / "dataset.json").exists() or json.loads((out / "dataset.json").read_text())["episodes"] == []
+
+
+def test_a_first_small_dataset_has_every_split():
+    """6 executions at the default 70/10/20 leave validation empty by fractions alone: one is moved there."""
+    from episodes.commands import split_summary
+    from episodes.sim import SimSettings, planned_executions
+
+    small = SimSettings(task="PickCube-v1", episodes=6, split=(0.7, 0.1, 0.2))
+    items = planned_executions(small)
+    splits = [it["split"] for it in items]
+    assert {s: splits.count(s) for s in ("train", "val", "test")} == {"train": 4, "val": 1, "test": 1}
+    val = [it for it in items if it["split"] == "val"]
+    assert val[0]["kind"] == "success" and val[0]["filled"]      # labeled, so validation can score it
+    assert "val: none at these fractions" in split_summary(small)
+    # enough executions for every split: nothing moves (the demo's 30 keep their 15 / 6 / 9)
+    demo = SimSettings(task="PickCube-v1", episodes=30, seed=1, split=(0.5, 0.2, 0.3))
+    assert not any(it["filled"] for it in planned_executions(demo))
+    assert split_summary(demo) == "splits: 15 train, 6 val, 9 test executions"
+    # too few executions for three splits: left as the fractions give them
+    assert [it["split"] for it in planned_executions(SimSettings(task="PickCube-v1", episodes=2))].count("val") == 0

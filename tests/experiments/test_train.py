@@ -180,3 +180,16 @@ def test_several_clips_per_step_average_their_gradients(synth_data):
     for n in after[0][1]:
         torch.testing.assert_close(after[1][1][n], after[0][1][n], rtol=0, atol=1e-6, msg=n)
     assert load_config("r1").clips_per_step == 1                     # the paper's one clip per step
+
+
+def test_without_validation_episodes_training_keeps_the_last_step(tmp_path, small_config, capsys):
+    """A first small dataset with no validation split trains anyway; best/ is the last step, and it says so."""
+    from episodes.synthetic import synthetic_dataset
+
+    data = synthetic_dataset(tmp_path / "data", n_train=3, n_val=0, n_test=1)
+    out = tmp_path / "run"
+    assert main(_train_argv(data, out, 3, small_config)) == 0
+    printed = capsys.readouterr().out
+    assert "no labeled validation episodes" in printed and "best/ is the last step" in printed
+    meta = json.loads((out / "best" / "adapter_config.json").read_text())
+    assert meta["best"]["step"] == 3 and meta["best"]["val_mae"] is None
