@@ -5,16 +5,23 @@ A simulated Franka setup with a wrist camera (on ``panda_link8``) and a fixed ca
 1. synthetic AprilGrid captures of each camera -> ``calib intrinsics``;
 2. a synthetic hand-eye session per camera -> ``calib handeye`` (eye-in-hand, eye-to-hand);
 3. wrist poses from a joint log -> ``rig wrist-poses``;
-4. a small PickCube dataset rendered by ManiSkill from the calibrated rig -> ``data sim``;
-5. LoRA adaptation of the shipped base model (``tiny-base``) as R1 (RGB, one view) and P1
-   (rays, both views jointly) -> ``train``;
-6. R0 (the base model unadapted), R1 (one view), R1 late fusion (both views averaged) and P1 on
-   the test split -> ``eval`` and ``compare`` (paired trajectory bootstrap);
+4. a small PickCube dataset rendered by ManiSkill from the calibrated rig -> ``data sim``, at the
+   model's input size (128 x 128) with exactly rescaled intrinsics, so the rays are those of the
+   calibrated 640 x 480 cameras and nothing is rendered only to be shrunk;
+5. LoRA adaptation of the shipped base model (``tiny-base``) as R1 (RGB, one view), P1 (rays,
+   both views jointly) and P1 without rays (``rays-none``: P1's steps, clips and attention) ->
+   ``train``, the arms as parallel one-thread processes (the tiny model's matrices are too small
+   for two threads to pay);
+6. R0 (the base model unadapted), R1 (one view), R1 late fusion (both views averaged), P1 and P1
+   without rays on the test split -> ``eval`` and ``compare`` (paired trajectory bootstrap);
 7. a calibration-error sweep of P1, with the calibration's own uncertainty marked -> ``sweep``;
 8. ``OUT/report.html`` (figures) and ``OUT/report.json``.
 
 Every stage runs the user-facing command; the ground truth of the simulated setup is known, so
-the report also states the calibration errors. ``--quick`` is the reduced demo run in CI.
+the report also states the calibration errors. Training, evaluation and the sweep reuse the frozen
+vision tower's output per image (``experiments.vision_cache``). ``--quick`` is the reduced demo
+run in CI. An interrupted demo (Ctrl-C, SIGTERM) exits 130 / 143 with one line; the next run into
+the same folder starts afresh.
 """
 
 from __future__ import annotations
@@ -48,10 +55,10 @@ class DemoSize:
         workers: processes rendering the episodes (the demo's machine class has 2 cores).
     """
 
-    intrinsics_images: int = 14
+    intrinsics_images: int = 10
     handeye_captures: int = 14
     episodes: int = 30
-    frames: int = 16
+    frames: int = 8
     steps_r1: int = 300
     steps_p1: int = 300
     sweep_seeds: int = 2
@@ -214,6 +221,21 @@ def _run_parallel(jobs: list[tuple[str, list[str]]], *, logs: Path, slots: int) 
             f.close()
 
 
+@contextlib.contextmanager
+def _torch_threads(n: int):
+    """torch on ``n`` threads inside the block: one thread per process is what the tiny model
+    uses well, and two threads on a busy 2-core machine spin against each other (a training step
+    measured 13x slower than on one thread, bench/RESULTS.md)."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
+
+
 class _Tee(io.TextIOBase):
     def __init__(self, *streams):
         self.streams = streams
@@ -356,7 +378,10 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
     methods = {"R0 (1 view)": ("r0", ["--views", "1"]), "R1 (1 view)": ("r1", ["--views", "1"]),
                "R1 (2 views, avg.)": ("r1", ["--views", "2", "--fusion", "late"]), "P1 (2 views)": ("p1", []),
                "P1 without rays (2 views)": ("p1_norays", [])}
-    with _Stage(report, "eval", "6/8 evaluation: R0, R1, R1 late fusion, P1, P1 without rays (test split)"):
+    # In this process on one thread: all five models share the base's frozen vision tower, so the
+    # test images go through it once (experiments.vision_cache), and the sweep reuses them too.
+    with _Stage(report, "eval", "6/8 evaluation: R0, R1, R1 late fusion, P1, P1 without rays (test split)"), \
+            _torch_threads(1):
         results = {}
         for label, (run, extra) in methods.items():
             path = out / "eval" / f"{label.split()[0].lower()}_{'late' if 'avg' in label else run}.json"
@@ -372,7 +397,7 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
         report["stages"]["eval"]["methods"] = {k: {x: m[x] for x in ("mae", "tau_a", "sigma_view", "clips", "groups")}
                                               for k, m in metrics.items()}
 
-    with _Stage(report, "sweep", "7/8 calibration-error sweep of P1"):
+    with _Stage(report, "sweep", "7/8 calibration-error sweep of P1"), _torch_threads(1):
         _run(["sweep", "--checkpoint", str(out / "runs" / "p1" / "best"), "--data", str(out / "data"), "--out",
               str(out / "sweep"), "--rot-deg", size.sweep_rot_deg, "--trans-mm", size.sweep_trans_mm,
               "--covariance-scale", size.sweep_cov, "--rig", str(sim_rig), "--seeds", str(size.sweep_seeds)])

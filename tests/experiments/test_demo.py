@@ -31,8 +31,16 @@ def test_report_shows_every_stage(demo):
     assert stages["wrist_poses"]["poses"] == 21
     assert sum(stages["data"]["episodes"].values()) == 8 and stages["data"]["episodes"]["test"] >= 1
     methods = stages["eval"]["methods"]
-    assert list(methods) == ["R0 (1 view)", "R1 (1 view)", "R1 (2 views, avg.)", "P1 (2 views)"]
+    assert list(methods) == ["R0 (1 view)", "R1 (1 view)", "R1 (2 views, avg.)", "P1 (2 views)",
+                             "P1 without rays (2 views)"]
     assert all(math.isfinite(m["mae"]) and m["clips"] >= 1 for m in methods.values())
+    for key in ("p1_vs_r1_late", "p1_vs_p1_norays"):          # shaped as anyview compare writes them
+        mae = stages["eval"][key]["overall"]["mae"]
+        assert mae["low"] <= mae["diff"] <= mae["high"]
+    assert all(st["cpu_seconds"] >= 0 for st in stages.values())
+    # the episodes were rendered at the model's input size, from the calibrated cameras
+    ep = json.loads(next((demo / "data").glob("*/episode.json")).read_text())
+    assert {(c["width"], c["height"]) for c in ep["cameras"].values()} == {(128, 128)}
     kinds = {r["kind"] for r in stages["sweep"]["rows"]}
     assert kinds == {"rot_deg", "trans_mm", "covariance"}
     zero = [r for r in stages["sweep"]["rows"] if r["magnitude"] == 0]
@@ -57,3 +65,26 @@ def test_demo_refuses_a_folder_it_did_not_make(tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a demo folder" in err[0]
     assert (tmp_path / "mine.txt").read_text() == "user data"
+
+
+def test_render_camera_keeps_the_rays():
+    """The 128 x 128 rendered camera has the rays of the 640 x 480 calibrated one at the model's input."""
+    import numpy as np
+
+    from experiments.demo import render_camera, true_cameras
+    from rigtools.rays import camera_token_rays
+    from rigtools.rig import RigCamera
+
+    _, truth = true_cameras()
+    cam, T = truth["fixed"]
+    cov = {"names": ["rx", "fx", "fy", "cx", "cy"], "matrix": np.diag([1e-6, 0.25, 0.36, 0.16, 0.09]).tolist()}
+    rc = RigCamera(name="fixed", camera=cam, T_world_cam=T, calibration={"covariance": cov, "intrinsics": {}})
+    small = render_camera(rc, 128)
+    assert (small.camera.width, small.camera.height) == (128, 128)
+    assert np.array_equal(small.camera.dist, cam.dist) and np.array_equal(small.T_world_cam, T)
+    a = camera_token_rays(cam, T, image_size=(128, 128))
+    b = camera_token_rays(small.camera, T, image_size=(128, 128))
+    assert np.abs(a - b).max() < 1e-9
+    sx, sy = 128 / 640, 128 / 480
+    M = np.array(small.calibration["covariance"]["matrix"])
+    assert np.allclose(np.diag(M), [1e-6, 0.25 * sx**2, 0.36 * sy**2, 0.16 * sx**2, 0.09 * sy**2])
