@@ -79,6 +79,17 @@ def _unraisable(hook_args):
     sys.__unraisablehook__(hook_args)
 
 
+def _close_progress_bars() -> None:
+    """Close the progress bars an interrupted command left open, so that they are not redrawn after
+    (below) the one-line message when the interpreter collects them."""
+    tqdm_module = sys.modules.get("tqdm.std")
+    for bar in list(getattr(getattr(tqdm_module, "tqdm", None), "_instances", None) or ()):
+        try:
+            bar.close()
+        except Exception:  # noqa: BLE001 - a bar that cannot redraw is closed well enough
+            pass
+
+
 def build_parser() -> argparse.ArgumentParser:
     cli = CommandLine()
     for ep in sorted(entry_points(group="anyview.commands"), key=lambda e: e.name):
@@ -112,11 +123,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         if not outer:
             raise  # a command run by another (the demo): the outermost one reports it
+        _close_progress_bars()
         print("anyview: interrupted", file=sys.stderr)
         return 130
     except _Terminated:
         if not outer:
             raise
+        _close_progress_bars()
         print("anyview: terminated", file=sys.stderr)
         return 143
     finally:

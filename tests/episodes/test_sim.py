@@ -247,3 +247,30 @@ def test_a_first_small_dataset_has_every_split():
     assert split_summary(demo) == "splits: 15 train, 6 val, 9 test executions"
     # too few executions for three splits: left as the fractions give them
     assert [it["split"] for it in planned_executions(SimSettings(task="PickCube-v1", episodes=2))].count("val") == 0
+
+
+def test_ctrl_c_stops_the_worker_pool_with_one_line(sim_rig, tmp_path):
+    """Ctrl-C reaches the whole process group: the parent reports it once, the workers print nothing."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    proc = subprocess.Popen([sys.executable, "-m", "rigtools.cli", "data", "sim", "--task", "PickCube-v1",
+                             "--cameras", str(sim_rig), "--episodes", "4", "--frames", "4", "--workers", "2",
+                             "--out", str(tmp_path / "pick")], stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    children_file = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
+    deadline = time.time() + 120
+    while time.time() < deadline and proc.poll() is None:
+        if children_file.exists() and len(children_file.read_text().split()) >= 3:
+            break
+        time.sleep(0.2)
+    time.sleep(3.0)                                    # the workers are importing or rendering
+    os.killpg(proc.pid, signal.SIGINT)                 # what a terminal's Ctrl-C does
+    _, err = proc.communicate(timeout=90)
+    assert proc.returncode == 130, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert [ln.split("\r")[-1] for ln in err.splitlines() if ln.split("\r")[-1].strip()][-1] == "anyview: interrupted"
