@@ -99,14 +99,25 @@ def attach(model, cache: VisionFeatureCache | None = None) -> bool:
     if any(p.requires_grad for p in params) or any(p.device.type != "cpu" for p in params):
         return False  # a trained tower changes; on a GPU the tower is cheap and hashing would copy pixels back
     original = bb.get_image_features
-    fingerprint = tower_fingerprint(visual)
+    tensors = list(visual.parameters()) + list(visual.buffers())
+    digests: dict[tuple, str] = {}
+
+    def fingerprint() -> str:
+        # weights loaded or changed in place after attach (a new storage, or a bumped version
+        # counter) give a new digest, so features of the old weights are never served
+        state = tuple((t.data_ptr(), t._version) for t in tensors)
+        if state not in digests:
+            digests.clear()
+            digests[state] = tower_fingerprint(visual)
+        return digests[state]
 
     def get_image_features(pixel_values: torch.Tensor, image_grid_thw: torch.Tensor, **kwargs):
         from transformers.models.qwen3_vl.modeling_qwen3_vl import BaseModelOutputWithDeepstackFeatures
 
         rows = image_grid_thw.prod(-1).tolist()
         chunks = torch.split(pixel_values, rows)
-        keys = [(fingerprint, _digest(c)) for c in chunks]
+        tower = fingerprint()
+        keys = [(tower, _digest(c)) for c in chunks]
         found = [cache.get(k) for k in keys]
         missing = [i for i, f in enumerate(found) if f is None]
         cache.hits += len(keys) - len(missing)

@@ -60,3 +60,21 @@ def test_the_cache_is_bounded():
     for i in range(5):
         cache.put(("f", bytes([i])), (torch.zeros(16), ()))
     assert len(cache) == 3 and cache.get(("f", bytes([0]))) is None and cache.get(("f", bytes([4]))) is not None
+
+
+def test_weights_changed_after_attaching_are_not_served_stale_features():
+    cache = vision_cache.VisionFeatureCache()
+    model = _model()
+    model.eval()
+    assert vision_cache.attach(model, cache)
+    frames, rays = torch.rand(1, 2, 2, 3, 64, 64), torch.randn(1, 2, 2, 4, 6)
+    prompt = encode_prompt(model, "x")
+    before = model(frames, [prompt], rays)["progress"]
+    with torch.no_grad():
+        next(model.backbone.visual.parameters()).mul_(1.5)     # in place, as load_state_dict does
+    after = model(frames, [prompt], rays)["progress"]
+    plain = _model()
+    plain.load_state_dict(model.state_dict())
+    plain.eval()
+    assert cache.misses == 8 and not torch.equal(before, after)
+    assert torch.equal(after, plain(frames, [prompt], rays)["progress"])
