@@ -9,9 +9,9 @@ under different loads) can be compared:
 - ``render``: 16 frames of one fixed 128 x 128 camera of ManiSkill's PickCube (env made once);
 - ``npload``: decoding one fixed 640 x 480 PNG 50 times with OpenCV and resizing it to 128 x 128.
 
-Each stage's wall seconds divided by the mean of the two calibration loads' wall seconds (before
-and after: the load on a shared machine changes) gives per-stage ratios that travel between
-machines. CPU seconds are this process's user + system time plus that of its finished children
+Each stage's wall seconds divided by the matmul load's wall seconds (the mean of before and after:
+the load on a shared machine changes) gives per-stage ratios that travel between machines; the
+render and PNG loads are recorded beside it for the data stage. CPU seconds are this process's user + system time plus that of its finished children
 (the data stage's render workers).
 
 It prints a Markdown block for bench/RESULTS.md and, with ``--json``, writes the numbers.
