@@ -37,7 +37,8 @@ def test_report_shows_every_stage(demo):
     for key in ("p1_vs_r1_late", "p1_vs_p1_norays"):          # shaped as anyview compare writes them
         mae = stages["eval"][key]["overall"]["mae"]
         assert mae["low"] <= mae["diff"] <= mae["high"]
-    assert all(st["cpu_seconds"] >= 0 for name, st in stages.items() if name != "report")  # report: written inside
+    # the report stage is still running when report.json is written
+    assert all(st["cpu_seconds"] >= 0 for name, st in stages.items() if name != "report")
     # the episodes were rendered at the model's input size, from the calibrated cameras
     ep = json.loads(next((demo / "data").glob("*/episode.json")).read_text())
     assert {(c["width"], c["height"]) for c in ep["cameras"].values()} == {(128, 128)}
