@@ -151,7 +151,8 @@ class Camera:
             with np.errstate(invalid="ignore"):
                 r = np.where(theta < np.pi / 2, np.tan(theta), np.nan)
             return phi_xy * r[..., None]
-        return _newton_undistort(xy_d, lambda p: _opencv_distort(p, self.dist))
+        return _newton_undistort(xy_d, lambda p: _opencv_distort(p, self.dist),
+                                 jacobian=lambda p: _opencv_distort_jacobian(p, self.dist))
 
     # -- pixels <-> camera frame ----------------------------------------------------------------
     def project(self, p_cam: np.ndarray) -> np.ndarray:
@@ -272,8 +273,38 @@ def _opencv_distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     return np.stack([xd, yd], axis=-1)
 
 
-def _newton_undistort(xy_d: np.ndarray, distort) -> np.ndarray:
-    """Solve distort(xy) = xy_d per point by Newton's method with a central-difference Jacobian."""
+def _opencv_distort_jacobian(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    """d distort / d xy of ``_opencv_distort``, analytically: (N, 2) -> (N, 2, 2), [i, j] = d out_i / d xy_j."""
+    c = np.zeros(14)
+    c[: len(dist)] = dist
+    k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4, tx, ty = c
+    x, y = xy[..., 0], xy[..., 1]
+    r2 = x * x + y * y
+    num = 1 + r2 * (k1 + r2 * (k2 + r2 * k3))
+    den = 1 + r2 * (k4 + r2 * (k5 + r2 * k6))
+    radial = num / den
+    d_radial = ((k1 + r2 * (2 * k2 + 3 * k3 * r2)) * den - num * (k4 + r2 * (2 * k5 + 3 * k6 * r2))) / (den * den)
+    sx = s1 + 2 * s2 * r2                                         # d(s1 r2 + s2 r4) / d r2
+    sy = s3 + 2 * s4 * r2
+    J = np.empty(x.shape + (2, 2))
+    J[..., 0, 0] = radial + 2 * x * x * d_radial + 2 * p1 * y + 6 * p2 * x + 2 * x * sx
+    J[..., 0, 1] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y + 2 * y * sx
+    J[..., 1, 0] = 2 * x * y * d_radial + 2 * p1 * x + 2 * p2 * y + 2 * x * sy
+    J[..., 1, 1] = radial + 2 * y * y * d_radial + 6 * p1 * y + 2 * p2 * x + 2 * y * sy
+    if tx != 0 or ty != 0:
+        # out = h[:2] / h[2] with h = M (xd, yd, 1): chain through the projective map
+        M = _tilt_matrix(tx, ty)
+        xyd = _opencv_distort(xy, c[:12])                                         # before the tilt
+        h = np.concatenate([xyd, np.ones(xyd.shape[:-1] + (1,))], axis=-1) @ M.T   # (..., 3)
+        w = h[..., 2:3, None]                                                     # (..., 1, 1)
+        P = (M[None, :2, :2] * w - h[..., :2, None] * M[None, 2:3, :2]) / (w * w)  # (..., 2, 2)
+        J = P @ J
+    return J
+
+
+def _newton_undistort(xy_d: np.ndarray, distort, jacobian=None) -> np.ndarray:
+    """Solve distort(xy) = xy_d per point by Newton's method, with ``jacobian`` (analytic) when
+    given, else a central-difference Jacobian."""
     shape = xy_d.shape
     target = xy_d.reshape(-1, 2)
     xy = target.copy()
@@ -284,8 +315,11 @@ def _newton_undistort(xy_d: np.ndarray, distort) -> np.ndarray:
     det = np.ones(len(xy))
     for _ in range(_UNDISTORT_ITERS):
         f = distort(xy) - target
-        J = np.stack([(distort(xy + ex) - distort(xy - ex)) / (2 * h),
-                      (distort(xy + ey) - distort(xy - ey)) / (2 * h)], axis=-1)  # (N, 2, 2)
+        if jacobian is not None:
+            J = jacobian(xy)                                                        # (N, 2, 2)
+        else:
+            J = np.stack([(distort(xy + ex) - distort(xy - ex)) / (2 * h),
+                          (distort(xy + ey) - distort(xy - ey)) / (2 * h)], axis=-1)  # (N, 2, 2)
         det = J[:, 0, 0] * J[:, 1, 1] - J[:, 0, 1] * J[:, 1, 0]
         with np.errstate(invalid="ignore", divide="ignore"):
             step = np.stack([(J[:, 1, 1] * f[:, 0] - J[:, 0, 1] * f[:, 1]) / det,

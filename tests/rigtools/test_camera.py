@@ -107,3 +107,16 @@ def test_camera_is_immutable():
     cam = Camera(640, 480, "opencv", K, DISTS[5])
     with pytest.raises(ValueError):
         cam.K[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("n", sorted(DISTS))
+def test_distortion_jacobian_matches_central_differences(n):
+    """The analytic Jacobian that Newton's undistortion uses, against central differences."""
+    from rigtools.camera import _opencv_distort, _opencv_distort_jacobian
+
+    dist = np.array(DISTS[n])
+    xy = np.random.default_rng(n).uniform(-0.6, 0.6, (500, 2))
+    h = 1e-6
+    J_num = np.stack([(_opencv_distort(xy + [h, 0], dist) - _opencv_distort(xy - [h, 0], dist)) / (2 * h),
+                      (_opencv_distort(xy + [0, h], dist) - _opencv_distort(xy - [0, h], dist)) / (2 * h)], axis=-1)
+    assert np.abs(_opencv_distort_jacobian(xy, dist) - J_num).max() < 1e-8
