@@ -358,10 +358,12 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
     # CPU steps on the tiny model need larger ones. Whole augmented clips (the length evaluation
     # uses, reversed / frozen / stepped back so frame position is no help) and the plain MSE
     # objective: with 5-frame draws and the paper's objective the tiny model's validation error
-    # only grew (bench/RESULTS.md, "Why the first tiny-base learned nothing").
+    # only grew (bench/RESULTS.md, "Why the first tiny-base learned nothing"). The geometry rate
+    # 5e-3 is the one at which the positive controls learn in 100-150 steps; at 2e-3 the demo's P1
+    # ended at MAE 0.126 against 0.091 at 5e-3 on the same data (bench/RESULTS.md, demo stage budget).
     cfg.write_text(yaml.safe_dump({"image_size": IMAGE_SIZE, "frames_per_step": size.frames, "augment": "real",
                                    "objective": "mse",
-                                   "lr_lora_head": 5e-4, "lr_geometry": 2e-3,
+                                   "lr_lora_head": 5e-4, "lr_geometry": 5e-3,
                                    "eval_every": max(size.steps_r1 // 3, 2), "save_every": 50, "pair_with": None,
                                    "select_exclude_groups": []}))
     # P1 without rays: the same steps, clips (the sampler's seed) and attention as P1 (the preset
