@@ -15,6 +15,7 @@ from typing import Literal
 import torch
 
 from rigtools.errors import InputError
+from rigtools.resize import ResizeMode  # noqa: F401 - one definition, shared with episodes
 
 BackboneKind = Literal["tiny", "qwen3-vl-4b"]
 # Robometer's special tokens, appended after the base vocabulary in its checkpoints
@@ -101,7 +102,6 @@ def build_backbone(kind: str, *, seed: int = 0, meta: bool = False, dtype: torch
 
 
 SequenceForm = Literal["robometer", "short"]
-ResizeMode = Literal["smart", "square"]
 
 
 @dataclass(frozen=True)

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
-import cv2
 import numpy as np
 import torch
 
 from rigtools.episode import Episode
 from rigtools.errors import InputError
 from rigtools.rays import camera_token_rays
+from rigtools.resize import (QWEN_FACTOR_PX, QWEN_MAX_PIXELS, QWEN_MIN_PIXELS, input_hw, resize_frames,  # noqa: F401
+                             resize_qwen, smart_resize)
 
 from .backbone import ResizeMode, SequenceForm
 from .model import AnyviewMeter
@@ -30,47 +30,6 @@ CHAT_USER_PREFIX = "<|im_start|>user\n"
 SHORT_PROMPT = "Task: {task}\nPredict the task progress, from 0 to 1, after each frame."
 # "Picture k: " labels are precomputed for this many images per clip (T x V).
 MAX_LABELED_FRAMES = 512
-# qwen_vl_utils for Qwen3-VL (image_patch_size 16): factor 32, 4 to 16384 tokens per image.
-QWEN_FACTOR_PX = 32
-QWEN_MIN_PIXELS = 4 * QWEN_FACTOR_PX ** 2
-QWEN_MAX_PIXELS = 16384 * QWEN_FACTOR_PX ** 2
-QWEN_MAX_RATIO = 200
-
-
-def smart_resize(height_px: int, width_px: int, *, factor: int = QWEN_FACTOR_PX, min_pixels: int = QWEN_MIN_PIXELS,
-                 max_pixels: int = QWEN_MAX_PIXELS) -> tuple[int, int]:
-    """Qwen-VL's input size (height, width) for an image: both multiples of ``factor``, the aspect
-    ratio kept as closely as rounding allows, the area within [min_pixels, max_pixels].
-
-    The semantics of ``qwen_vl_utils.smart_resize``, which Robometer's collator and LeRobot's
-    processor reach through ``fetch_image`` (the processor then runs with ``do_resize=False``):
-    each side rounded to the nearest multiple (Python's round: halves to even), then scaled down
-    (floor) or up (ceil) when the area is out of range. 320 x 240 -> 256 x 320 (h, w).
-    """
-    if max(height_px, width_px) / min(height_px, width_px) > QWEN_MAX_RATIO:
-        raise ValueError(f"aspect ratio above {QWEN_MAX_RATIO}")
-    h = max(factor, round(height_px / factor) * factor)
-    w = max(factor, round(width_px / factor) * factor)
-    if h * w > max_pixels:
-        beta = math.sqrt(height_px * width_px / max_pixels)
-        h = math.floor(height_px / beta / factor) * factor
-        w = math.floor(width_px / beta / factor) * factor
-    elif h * w < min_pixels:
-        beta = math.sqrt(min_pixels / (height_px * width_px))
-        h = math.ceil(height_px * beta / factor) * factor
-        w = math.ceil(width_px * beta / factor) * factor
-    return h, w
-
-
-def resize_qwen(images: np.ndarray, size_hw: tuple[int, int]) -> np.ndarray:
-    """(T, H, W, 3) uint8 -> (T, h, w, 3) uint8 with PIL's bicubic filter (``Image.resize``'s
-    default for RGB, which ``fetch_image`` uses)."""
-    from PIL import Image
-
-    h, w = size_hw
-    return np.stack([np.asarray(Image.fromarray(im).resize((w, h), resample=Image.BICUBIC)) for im in images])
-
-
 def robometer_prompt(tokenizer, task: str, *, n_frames: int = MAX_LABELED_FRAMES) -> PromptIds:
     """Robometer's progress prompt, token for token as its collator builds it for up to
     ``n_frames`` images: Qwen's chat template with ``add_vision_id=True`` renders
@@ -168,12 +127,8 @@ def episode_inputs(episode: Episode, views: list[str], *, image_size: int = 256,
         if (imgs.shape[2], imgs.shape[1]) != (cam.width, cam.height):
             raise InputError(f"view '{view}' frames are {imgs.shape[2]}x{imgs.shape[1]}, the camera is "
                              f"{cam.width}x{cam.height}", source=episode.path)
-        if resize == "smart":
-            hw = smart_resize(cam.height, cam.width)
-            small = resize_qwen(imgs, hw)
-        else:
-            hw = (image_size, image_size)
-            small = np.stack([cv2.resize(im, (image_size, image_size), interpolation=cv2.INTER_AREA) for im in imgs])
+        hw = input_hw(cam, resize=resize, image_size=image_size)
+        small = resize_frames(imgs, hw, resize=resize)
         sizes[view] = hw
         frames.append(torch.from_numpy(small).permute(0, 3, 1, 2).float() / 255.0)        # (T, 3, H, W)
         rays.append(camera_token_rays(cam, T_world_cam, image_size=hw))                     # (T, N, 6)

@@ -2,11 +2,12 @@
 
 A dataset folder holds ``dataset.json`` (made by ``data sim`` / ``data import-*``) and one
 episode folder per execution. ``DatasetStore`` decodes an episode's views once (PNG or mp4),
-resizes them to the model's input (plain stretch, CONTRACT.md), computes the token rays of every
+resizes them to the model's input (``rigtools.resize``: a square stretch for our models, Qwen's
+aspect-keeping ``smart`` resize for Robometer checkpoints, as ``predict``), computes the token rays of every
 frame (per frame for moving cameras) and keeps the result in a bounded in-memory cache, optionally
 backed by a cache folder of ``.npz`` files (never inside the dataset: inputs are not modified).
 
-Shapes: frames (T, V, 3, S, S) float32 in [0, 1]; rays (T, V, N, 6) float32; progress (T,)
+Shapes: frames (T, V, 3, H, W) float32 in [0, 1] (H = W = S for ``square``); rays (T, V, N, 6) float32; progress (T,)
 float32 (NaN when unlabeled); labeled: bool.
 """
 
@@ -24,6 +25,7 @@ import numpy as np
 from rigtools.episode import Episode, read_episode
 from rigtools.errors import InputError
 from rigtools.rays import camera_token_rays
+from rigtools.resize import ResizeMode, input_hw, resize_frames
 
 
 @dataclass(frozen=True)
@@ -43,7 +45,7 @@ class EpisodeData:
     """An episode's decoded model inputs (all views, all frames).
 
     Attributes:
-        frames: (T, V, S, S, 3) uint8 (resized).
+        frames: (T, V, H, W, 3) uint8 (resized).
         rays: (T, V, N, 6) float32.
         progress: (T,) float32, NaN where unlabeled.
         views: (V,) view names; groups: view -> camera group.
@@ -106,22 +108,29 @@ def read_manifest(root: str | Path) -> list[EpisodeEntry]:
     return out
 
 
-def decode_episode(episode: Episode, *, image_size: int = 256, views: Sequence[str] | None = None) -> EpisodeData:
-    """Decode, resize and compute rays for an episode's views."""
-    import cv2
-
+def decode_episode(episode: Episode, *, image_size: int = 256, resize: ResizeMode = "square",
+                   views: Sequence[str] | None = None) -> EpisodeData:
+    """Decode, resize (``rigtools.resize``, as ``predict`` does) and compute rays for an episode's
+    views; with ``smart`` the views must share one input size."""
     views = list(views or episode.views)
-    frames, rays = [], []
+    frames, rays, sizes = [], [], {}
     for v in views:
         ev = episode.cameras[v]
         imgs = episode.frames(v)
-        small = np.stack([cv2.resize(im, (image_size, image_size), interpolation=cv2.INTER_AREA) for im in imgs])
-        frames.append(small)
+        if resize == "smart" and (imgs.shape[2], imgs.shape[1]) != (ev.camera.width, ev.camera.height):
+            raise InputError(f"view '{v}' frames are {imgs.shape[2]}x{imgs.shape[1]}, the camera is "
+                             f"{ev.camera.width}x{ev.camera.height}", source=episode.path)
+        hw = sizes[v] = input_hw(ev.camera, resize=resize, image_size=image_size)
+        frames.append(resize_frames(imgs, hw, resize=resize))
         try:
-            r = camera_token_rays(ev.camera, ev.T_world_cam, image_size=(image_size, image_size))  # (T, N, 6)
+            r = camera_token_rays(ev.camera, ev.T_world_cam, image_size=hw)  # (T, N, 6)
         except ValueError as exc:
             raise InputError(str(exc), source=episode.path, camera=v) from None
         rays.append(np.asarray(r, dtype=np.float32))
+    if len(set(sizes.values())) > 1:
+        raise InputError("views resize to different model inputs (" + ", ".join(f"{v} {h}x{w}" for v, (h, w) in
+                                                                             sizes.items())
+                         + "); the smart resize needs one camera size per episode", source=episode.path)
     progress = (np.full(episode.T, np.nan, np.float32) if episode.progress is None
                 else episode.progress.astype(np.float32))
     groups = {v: str((episode.meta.get("groups") or {}).get(v, v)) for v in views}
@@ -135,17 +144,20 @@ class DatasetStore:
 
     Args:
         root: dataset folder.
-        image_size: model input size S.
+        image_size: model input size S (``square``).
+        resize: ``square`` (S x S) or ``smart`` (Qwen's aspect-keeping size, Robometer checkpoints);
+            ``backbone_defaults(backbone).resize`` is a checkpoint's.
         cache_items: episodes kept in memory.
-        cache_dir: optional folder for decoded ``.npz`` files (keyed by path, mtime and size S).
+        cache_dir: optional folder for decoded ``.npz`` files (keyed by path, mtime, resize and size S).
     """
 
-    def __init__(self, root: str | Path, *, image_size: int = 256, cache_items: int = 64,
-                 cache_dir: str | Path | None = None):
+    def __init__(self, root: str | Path, *, image_size: int = 256, resize: ResizeMode = "square",
+                 cache_items: int = 64, cache_dir: str | Path | None = None):
         self.root = Path(root)
         self.entries = read_manifest(self.root)
         self.by_name = {e.name: e for e in self.entries}
         self.image_size = image_size
+        self.resize = resize
         self.cache_items = cache_items
         self.cache_dir = None if cache_dir is None else Path(cache_dir)
         self._cache: OrderedDict[str, EpisodeData] = OrderedDict()
@@ -155,7 +167,7 @@ class DatasetStore:
 
     def _disk_key(self, entry: EpisodeEntry) -> Path:
         stamp = (entry.path / "episode.json").stat().st_mtime_ns
-        h = hashlib.sha256(f"{entry.path.resolve()}:{stamp}:{self.image_size}".encode()).hexdigest()[:24]
+        h = hashlib.sha256(f"{entry.path.resolve()}:{stamp}:{self.resize}:{self.image_size}".encode()).hexdigest()[:24]
         return self.cache_dir / f"{entry.name}-{h}.npz"
 
     def load(self, name: str) -> EpisodeData:
@@ -174,7 +186,7 @@ class DatasetStore:
                                    frames=z["frames"], rays=z["rays"], progress=z["progress"], outcome=episode.outcome,
                                    timestamps=episode.timestamps, meta=episode.meta)
         if data is None:
-            data = decode_episode(episode, image_size=self.image_size)
+            data = decode_episode(episode, image_size=self.image_size, resize=self.resize)
             if self.cache_dir is not None:
                 from rigtools.io import atomic_path
                 self.cache_dir.mkdir(parents=True, exist_ok=True)
@@ -192,7 +204,7 @@ class Clip:
     """Model inputs of one clip.
 
     Attributes:
-        frames: (T, V, 3, S, S) float32 in [0, 1]; rays: (T, V, N, 6) float32;
+        frames: (T, V, 3, H, W) float32 in [0, 1]; rays: (T, V, N, 6) float32;
         progress: (T,) float32 (NaN unlabeled); labeled: bool; name, views, groups: provenance.
     """
 
@@ -211,8 +223,8 @@ def make_clip(data: EpisodeData, *, views: Sequence[str], order: np.ndarray | No
     """A clip of ``data``'s views at displayed frames ``order`` (labels follow the displayed frame)."""
     order = np.arange(len(data.progress)) if order is None else np.asarray(order, dtype=np.int64)
     idx = data.view_index(views)
-    frames = data.frames[order][:, idx]                                      # (T, V, S, S, 3)
-    frames = np.ascontiguousarray(frames.transpose(0, 1, 4, 2, 3), dtype=np.float32) / 255.0  # (T, V, 3, S, S)
+    frames = data.frames[order][:, idx]                                      # (T, V, H, W, 3)
+    frames = np.ascontiguousarray(frames.transpose(0, 1, 4, 2, 3), dtype=np.float32) / 255.0  # (T, V, 3, H, W)
     return Clip(name=data.name, views=tuple(views), groups=tuple(data.groups[v] for v in views), frames=frames,
                 rays=np.ascontiguousarray(data.rays[order][:, idx]), progress=data.progress[order].copy(),
                 labeled=data.labeled, order=order, task=data.task)

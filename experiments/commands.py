@@ -62,12 +62,14 @@ def _eval_spec(args, checkpoint_meta: dict, split: str):
 
 
 def _load(args):
+    from adapter.backbone import backbone_defaults
     from adapter.checkpoint import load_checkpoint, read_config
     from episodes.loader import DatasetStore
 
     meta = read_config(args.checkpoint)
     model = load_checkpoint(args.checkpoint)
-    store = DatasetStore(args.data, image_size=model.config.image_size)
+    store = DatasetStore(args.data, image_size=model.config.image_size,
+                         resize=backbone_defaults(model.config.backbone).resize)   # as predict feeds the backbone
     return model, meta, store
 
 

@@ -33,6 +33,7 @@ from rigtools.camera import Camera
 from rigtools.errors import InputError
 from rigtools.perturb import Perturbation, covariance_of, perturb_camera, sample_camera_from_covariance
 from rigtools.rays import camera_token_rays
+from rigtools.resize import input_hw
 from rigtools.rig import Rig, RigCamera
 from rigtools.se3 import invert
 
@@ -101,12 +102,14 @@ class PerturbedStore:
         data = self.store.load(name)
         if name not in self._rays:
             ep = read_episode(self.store.by_name[name].path)
-            S = self.store.image_size
             rays = []
             for v in data.views:
                 ev = ep.cameras[v]
+                # the input size of the unperturbed camera (the pixels do not change), its stretch
+                # applied to the perturbed one by camera_token_rays (Camera.resized)
+                hw = input_hw(ev.camera, resize=self.store.resize, image_size=self.store.image_size)
                 cam, T = self.fn(v, ev.camera, ev.T_world_cam)
-                rays.append(np.asarray(camera_token_rays(cam, T, image_size=(S, S)), dtype=np.float32))
+                rays.append(np.asarray(camera_token_rays(cam, T, image_size=hw), dtype=np.float32))
             self._rays[name] = np.stack(rays, axis=1)                         # (T, V, N, 6)
         return replace(data, rays=self._rays[name])
 

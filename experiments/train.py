@@ -235,6 +235,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     from tqdm import tqdm
 
     from adapter.checkpoint import save_checkpoint
+    from adapter.backbone import backbone_defaults
     from adapter.loss import bin_weights
     from adapter.model import AnyviewMeter
     from adapter.predict import encode_prompt
@@ -258,8 +259,10 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
                              source=run / "config.json")
     elif run.exists() and any(run.iterdir()):
         raise InputError("is a non-empty folder that is not a run; use a new --out", source=run)
-    store = DatasetStore(data, image_size=cfg.image_size, cache_dir=cache_dir)
-    val_store = store if val_data is None else DatasetStore(val_data, image_size=cfg.image_size, cache_dir=cache_dir)
+    resize = backbone_defaults(backbone).resize   # the frames the backbone is fed everywhere (predict, eval)
+    store = DatasetStore(data, image_size=cfg.image_size, resize=resize, cache_dir=cache_dir)
+    val_store = store if val_data is None else DatasetStore(val_data, image_size=cfg.image_size, resize=resize,
+                                                            cache_dir=cache_dir)
     # Without validation episodes (a first small dataset) training still runs: best/ is then the
     # last step, and the result says so.
     has_val = any(e.labeled for e in val_store.split("val"))

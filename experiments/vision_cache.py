@@ -4,7 +4,8 @@ With LoRA on the decoder only (``adapter.model.LORA_TARGETS``) the vision tower 
 output for an image is the same in every training step, every evaluation and every sweep point
 (a calibration error changes the rays, never the pixels). ``attach(model)`` wraps the model's
 ``backbone.get_image_features`` so that each image's merged tokens and deepstack features are
-looked up by (the tower's weights, the image's pixel rows) and only images not seen before go
+looked up by (the tower's weights, the image's token grid, i.e. its input size, and its pixel
+rows) and only images not seen before go
 through the tower, in one batch. The result is exactly the uncached one (tests compare them
 bit for bit): the tower treats the images of a batch independently.
 
@@ -24,7 +25,7 @@ _ATTR = "_anyview_vision_cache"
 
 
 class VisionFeatureCache:
-    """LRU map (tower fingerprint, image pixel digest) -> (merged tokens, deepstack features).
+    """LRU map (tower fingerprint, image grid (t, h, w), pixel digest) -> (merged tokens, deepstack features).
 
     Args:
         max_bytes: bound on the stored tensors (least recently used dropped first).
@@ -32,7 +33,7 @@ class VisionFeatureCache:
 
     def __init__(self, *, max_bytes: int = 512 * 2**20):
         self.max_bytes = max_bytes
-        self._items: OrderedDict[tuple[str, bytes], tuple[torch.Tensor, tuple[torch.Tensor, ...]]] = OrderedDict()
+        self._items: OrderedDict[tuple[str, tuple, bytes], tuple[torch.Tensor, tuple[torch.Tensor, ...]]] = OrderedDict()
         self._bytes = 0
         self.hits = 0
         self.misses = 0
@@ -117,7 +118,9 @@ def attach(model, cache: VisionFeatureCache | None = None) -> bool:
         rows = image_grid_thw.prod(-1).tolist()
         chunks = torch.split(pixel_values, rows)
         tower = fingerprint()
-        keys = [(tower, _digest(c)) for c in chunks]
+        # the grid is in the key: the same pixel rows at another input size (a square 256 x 320
+        # stretch and a smart 320 x 256 one of a flat image) meet other position embeddings
+        keys = [(tower, tuple(g), _digest(c)) for g, c in zip(image_grid_thw.tolist(), chunks)]
         found = [cache.get(k) for k in keys]
         missing = [i for i, f in enumerate(found) if f is None]
         cache.hits += len(keys) - len(missing)

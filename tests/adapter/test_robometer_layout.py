@@ -384,3 +384,58 @@ def test_frames_match_the_qwen_image_processor():
     assert want["image_grid_thw"].tolist() == [[1, 16, 20]]
     assert torch.equal(got, want["pixel_values"])
     assert int(want["image_grid_thw"].prod()) // 4 == (hw[0] // 32) * (hw[1] // 32) == 80
+
+
+def test_eval_and_sweep_feed_a_robometer_checkpoint_as_predict_does(tmp_path, lerobot_folder, capsys):
+    """eval (and the sweep's recomputed rays) on a Robometer checkpoint use predict's smart resize:
+    320 x 240 views become 320 x 256 inputs, 80 tokens on the non-square grid; per-clip
+    predictions equal predict's, the sweep at magnitude 0 equals eval; square differs."""
+    from test_predict import make_episode
+
+    from adapter.checkpoint import load_checkpoint
+    from adapter.predict import predict_episode
+    from episodes.loader import DatasetStore
+    from experiments.evaluate import EvalSpec, evaluate
+    from experiments.sweep import PerturbedStore, perturbation_fn
+    from rigtools.cli import main
+    from rigtools.episode import read_episode
+
+    folder, tok_dir, _ = lerobot_folder
+    (tmp_path / "data").mkdir()
+    ep = make_episode(tmp_path / "data" / "ep0", T=3)                    # front, side: 320 x 240
+    ck = tmp_path / "ck"
+    assert main(["model", "init", "--backbone", str(folder), "--tokenizer", str(tok_dir), "--geometry", "patch+qk",
+                 "--out", str(ck)]) == 0
+    assert main(["eval", "--checkpoint", str(ck), "--data", str(tmp_path / "data"), "--split", "train",
+                 "--out", str(tmp_path / "m.json")]) == 0
+    clips = {c["views"][0]: c["pred"] for c in json.loads((tmp_path / "m.json").read_text())["per_clip"]}
+    assert set(clips) == {"front", "side"}
+    for v in ("front", "side"):
+        assert main(["predict", "--checkpoint", str(ck), "--episode", str(ep), "--views", v, "--out",
+                     str(tmp_path / f"{v}.json")]) == 0
+        pred = json.loads((tmp_path / f"{v}.json").read_text())
+        assert pred["settings"]["input_hw"] == [256, 320]
+        np.testing.assert_allclose(clips[v], pred["progress"], rtol=0, atol=1e-6)
+    capsys.readouterr()
+
+    model = load_checkpoint(ck)
+    torch.manual_seed(0)
+    with torch.no_grad():                                                # rays must move predictions
+        for p in model.ray_encoder.parameters():
+            p.add_(0.05 * torch.randn_like(p))
+    store = DatasetStore(tmp_path / "data", resize="smart", image_size=model.config.image_size)
+    data = store.load("ep0")
+    assert data.frames.shape == (3, 2, 256, 320, 3) and data.rays.shape == (3, 2, 80, 6)
+    spec = EvalSpec(split="train", pair_with=None)
+    base = evaluate(model, store, spec)
+    episode = read_episode(ep)
+    for c in base["per_clip"]:
+        want = predict_episode(model, episode, views=c["views"])["progress"]
+        np.testing.assert_allclose(c["pred"], want, rtol=0, atol=1e-6)
+    zero = PerturbedStore(store, perturbation_fn("rot_deg", 0.0, seed=0))
+    assert np.array_equal(zero.load("ep0").rays, data.rays)
+    assert [c["pred"] for c in evaluate(model, zero, spec)["per_clip"]] == [c["pred"] for c in base["per_clip"]]
+    moved = evaluate(model, PerturbedStore(store, perturbation_fn("rot_deg", 20.0, seed=0)), spec)
+    assert moved["per_clip"][0]["pred"] != base["per_clip"][0]["pred"]
+    square = evaluate(model, DatasetStore(tmp_path / "data", image_size=256), spec)   # our models' stretch
+    assert not np.allclose(square["per_clip"][0]["pred"], base["per_clip"][0]["pred"], atol=1e-6)

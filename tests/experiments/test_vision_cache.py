@@ -78,3 +78,20 @@ def test_weights_changed_after_attaching_are_not_served_stale_features():
     plain.eval()
     assert cache.misses == 8 and not torch.equal(before, after)
     assert torch.equal(after, plain(frames, [prompt], rays)["progress"])
+
+
+def test_the_input_size_is_part_of_the_key():
+    """A flat image at 64 x 96 and at 96 x 64 has the same pixel rows (6 tokens each) but other
+    position embeddings: the second is not served the first's features."""
+    plain, cached = _model(), _model()
+    cache = vision_cache.VisionFeatureCache()
+    assert vision_cache.attach(cached, cache)
+    plain.eval()
+    cached.eval()
+    prompt = encode_prompt(plain, "x")
+    rays = torch.randn(1, 1, 1, 6, 6)
+    for hw in ((64, 96), (96, 64)):
+        frames = torch.full((1, 1, 1, 3, *hw), 0.5)
+        a, b = plain(frames, [prompt], rays), cached(frames, [prompt], rays)
+        assert all(torch.equal(a[k], b[k]) for k in a), hw
+    assert cache.misses == 2 and cache.hits == 0
