@@ -11,6 +11,8 @@ runs anywhere and you can check what the calibration finds against the truth:
     OUT/wrist_handeye/captures.csv   robot moves: column image + panda_joint1..7 (radians)
     OUT/fixed_handeye/images/*.png   the board on the flange (panda_link8), seen by the fixed
     OUT/fixed_handeye/captures.csv   camera while the robot moves
+    OUT/fixed_handeye/poses.csv      the same fixed-camera session as a pose log: T_world_panda_link8
+                                     per image (image,x,y,z,qx,qy,qz,qw, as a ROS tf logger writes it)
     OUT/truth.yaml                   the simulated cameras as a rig file (to compare against)
 
 Usage: python make_captures.py OUT [--views N] [--captures N]
@@ -28,6 +30,8 @@ from calib.synthetic import (default_handeye_geometry, synthetic_handeye_session
 from calib.render import RenderSettings
 from calib.targets import AprilGrid, target_to_dict
 from rigtools.camera import Camera
+from rigtools.robot import load_robot
+from rigtools.se3 import tum_row_from_transform
 from rigtools.rig import Rig, RigCamera, save_rig
 
 
@@ -54,6 +58,14 @@ def main() -> None:
         T, _ = default_handeye_geometry(board, mode)   # T_link_cam (wrist) or T_world_cam (fixed)
         session = synthetic_handeye_session(board, cam, mode=mode, n_captures=args.captures, seed=20 + k, T=T)
         write_handeye_session(session, out / f"{name}_handeye")
+        if mode == "eye-to-hand":
+            # what a pose logger records instead of the joints: the flange pose in the base
+            # (tf panda_link0 -> panda_link8), FK of the same logged joints: one session, two logs
+            T_world_link = load_robot().fk(session.q_logged, "panda_link8")
+            rows = ["image,x,y,z,qx,qy,qz,qw"]
+            rows += [v.name + "," + ",".join(repr(float(x)) for x in tum_row_from_transform(M))
+                     for v, M in zip(session.views, T_world_link)]
+            (out / f"{name}_handeye" / "poses.csv").write_text("\n".join(rows) + "\n")
         truth[name] = (RigCamera(name, cam, mount="panda_link8", T_link_cam=T) if mode == "eye-in-hand"
                        else RigCamera(name, cam, T_world_cam=T))
         print(f"{name}: {args.views} intrinsics images, {args.captures} hand-eye captures ({mode})")

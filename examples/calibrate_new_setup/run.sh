@@ -25,6 +25,12 @@ anyview calib handeye --rig rig_2_fixed.yaml --camera wrist --mode eye-in-hand -
 anyview calib handeye --rig rig_3_wrist.yaml --camera fixed --mode eye-to-hand --target target.yaml \
     --captures fixed_handeye/captures.csv --images fixed_handeye/images --link panda_link8 --out rig.yaml --quiet
 
+# 2b. The same fixed-camera session from a pose log instead of joints: T_world_panda_link8 per
+#     image (image,x,y,z,qx,qy,qz,qw). Gives the same T_world_cam as the joints.
+anyview calib handeye --rig rig_3_wrist.yaml --camera fixed --mode eye-to-hand --target target.yaml \
+    --poses fixed_handeye/poses.csv --pose-format xyzq --images fixed_handeye/images --link panda_link8 \
+    --out rig_from_poses.yaml --quiet
+
 # 3. Look at the result: robot, camera frustums and the board in 3D (picture/rig.png).
 anyview rig show --rig rig.yaml --out picture
 

@@ -76,6 +76,15 @@ def _check_calibrate_new_setup(out: Path, stdout: str) -> None:
         assert np.degrees(rotation_angle(D[:3, :3])) < 0.3, name
         assert 1e3 * np.linalg.norm(rc.T_parent_cam[:3, 3] - tc.T_parent_cam[:3, 3]) < 3.0, name
         assert {"intrinsics", "handeye", "covariance"} <= set(rc.calibration)
+    # the fixed camera again from a pose log (T_world_panda_link8 per image) instead of the joints:
+    # the same session, so the same T_world_cam, std and leave-one-out error
+    joints, poses = rig.cameras["fixed"], load_rig(out / "rig_from_poses.yaml").cameras["fixed"]
+    np.testing.assert_allclose(poses.T_world_cam, joints.T_world_cam, atol=1e-6)
+    hj, hp = joints.calibration["handeye"], poses.calibration["handeye"]
+    assert hp["pose_format"] == "xyzq" and hp["poses"].endswith("poses.csv") and "pose_format" not in hj
+    for k, v in hj["std"].items():
+        assert abs(hp["std"][k] - v) <= 1e-3 * abs(v) + 1e-9, k
+    assert abs(hp["leave_one_out"]["rms_px"] - hj["leave_one_out"]["rms_px"]) < 1e-4
     for report in ("rig_3_wrist_wrist_handeye_report", "rig_fixed_handeye_report"):
         assert (out / report / "rig.png").stat().st_size > 20_000
         assert 'src="rig.png"' in (out / report / "index.html").read_text()
