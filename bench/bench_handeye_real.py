@@ -22,11 +22,14 @@ Sessions:
 
 Held-out error: for each capture k, every method is fitted on the other captures (a closed form,
 then the nuisance board pose fitted to their corners, as ``calibrate_handeye`` scores closed forms;
-ours: ``calibrate_handeye`` (default ``errors-in-variables``, and ``reprojection``) from scratch on the other captures, noise model re-estimated, without
-its own leave-one-out) and predicts capture k's corners from its logged pose: rms px over the
-left-out captures, and rms mm of the left-out board corners (predicted board pose against its PnP
-pose, in the camera). Time: one fit on the whole session (median of the folds' fit times for the
-closed forms). Jackknife std: the spread of the leave-one-out estimates, (n-1)/n scaled.
+ours: ``calibrate_handeye`` from scratch on the other captures, noise model re-estimated: the
+default ``auto`` with its own leave-one-out over those captures, which picks the estimator (so
+the choice is made without capture k: nested), and ``errors-in-variables`` and ``reprojection``
+alone, without a leave-one-out) and predicts capture k's corners from its logged pose: rms px
+over the left-out captures, and rms mm of the left-out board corners (predicted board pose
+against its PnP pose, in the camera). Time: one fit on the whole session (median of the folds'
+fit times for the closed forms). Jackknife std: the spread of the leave-one-out estimates,
+(n-1)/n scaled. ``--session`` runs one session (each takes 1-3 minutes with ``--quick``).
 """
 
 from __future__ import annotations
@@ -141,13 +144,15 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     meas = [_pnp(camera, c) for c in caps]
     n = len(caps)
     folds = range(0, n, 3) if quick else range(n)
-    OURS = ("ours", "ours_rep")
+    OURS = ("ours", "ours_eiv", "ours_rep")
     sq = {m: [] for m in METHODS + OURS}
     est = {m: [] for m in METHODS + OURS}
     secs = {m: [] for m in METHODS}
-    cfgs = {"ours": HandEyeConfig(leave_one_out=False),
+    cfgs = {"ours": HandEyeConfig(),
+            "ours_eiv": HandEyeConfig(leave_one_out=False, estimator="errors-in-variables"),
             "ours_rep": HandEyeConfig(leave_one_out=False, estimator="reprojection")}
-    cfg = cfgs["ours"]
+    cfg = HandEyeConfig(leave_one_out=False)
+    chosen = []
     for k in folds:
         keep = [i for i in range(n) if i != k]
         sub, msub = [caps[i] for i in keep], [meas[i] for i in keep]
@@ -162,6 +167,8 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
                 r = calibrate_handeye(camera, sub, mode=mode, config=c)
                 sq[key].append(_predict(camera, mode, r.T, r.T_nuisance, caps[k], meas[k]))
                 est[key].append(r.T)
+                if key == "ours":
+                    chosen.append(r.estimator)
             except HandEyeError as exc:
                 print(f"  fold {k}: {key} refused: {exc}", file=sys.stderr)
         print(f"  [{name}] fold {k + 1}/{n}", file=sys.stderr, flush=True)
@@ -175,6 +182,9 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     t0 = time.perf_counter()
     full_rep = calibrate_handeye(camera, caps, mode=mode, config=HandEyeConfig(estimator="reprojection"))
     t_rep = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    full_eiv = calibrate_handeye(camera, caps, mode=mode, config=HandEyeConfig(estimator="errors-in-variables"))
+    t_eiv = time.perf_counter() - t0
     lines = [f"### {name}: {n} captures ({len(list(folds))} held out{' , --quick' if quick else ''})\n",
              "| Method | Held-out rms (px) | Held-out rms at the board (mm) | Folds solved | Time per fit (s) "
              "| Jackknife std rot / trans (deg / mm) |" + (" Error vs truth rot / trans (deg / mm) |" if T_true is not None else ""),
@@ -186,17 +196,19 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
             continue
         a = np.array(sq[m])
         px, mm = np.sqrt(a[:, 0].mean()), np.sqrt(a[:, 1].mean())
-        ref = full.T if m == "ours" else full_rep.T if m == "ours_rep" else \
-            (full_cf[m][0] if full_cf[m][0] is not None else est[m][0])
+        fulls = {"ours": full, "ours_eiv": full_eiv, "ours_rep": full_rep}
+        ref = fulls[m].T if m in fulls else (full_cf[m][0] if full_cf[m][0] is not None else est[m][0])
         th = np.array([_theta(ref, T) for T in est[m]])
         jk = np.sqrt((len(th) - 1) / len(th) * np.sum((th - th.mean(0)) ** 2, axis=0))
         jr, jt = _norms(jk)
         t = (f"{t_ours:.2f} ({t_ours_nolo:.2f} without its leave-one-out)" if m == "ours"
-             else f"{t_rep:.2f}" if m == "ours_rep" else f"{np.median(secs[m]):.3f}")
-        label = {"ours": "**ours** (default, `errors-in-variables`)", "ours_rep": "ours, `reprojection`"}.get(m, "OpenCV " + m)
+             else f"{t_rep:.2f}" if m == "ours_rep" else f"{t_eiv:.2f}" if m == "ours_eiv" else f"{np.median(secs[m]):.3f}")
+        picks = ", ".join(f"{chosen.count(e)} {e}" for e in ("errors-in-variables", "reprojection") if chosen.count(e))
+        label = {"ours": f"**ours** (default `auto`; folds chose {picks})", "ours_eiv": "ours, `errors-in-variables`",
+                 "ours_rep": "ours, `reprojection`"}.get(m, "OpenCV " + m)
         row = f"| {label} | {px:.3f} | {mm:.2f} | {len(a)}/{len(list(folds))} | {t} | {jr:.4f} / {jt:.3f} |"
         if T_true is not None:
-            T_fit = full.T if m == "ours" else full_rep.T if m == "ours_rep" else full_cf[m][0]
+            T_fit = fulls[m].T if m in fulls else full_cf[m][0]
             if T_fit is None:
                 row += " - |"
             else:
@@ -211,6 +223,10 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     rr, rt = _norms(rep)
     jr, jt = _norms(jk)
     lines.append("")
+    sel = full.selection or {}
+    lines.append(f"- `auto` on the whole session chose `{full.estimator}` (own leave-one-out rms "
+                 + ", ".join(f"{k} {v:.3f} px" for k, v in sel.get("leave_one_out_rms_px", {}).items())
+                 + f"; paired z = {sel.get('z', float('nan')):.2f}, threshold {sel.get('z_min', float('nan')):g}).")
     lines.append(f"- Ours on the whole session: rms {full.rms_px:.3f} px, own leave-one-out prediction "
                  f"{full.loo['rms_px']:.3f} px / {full.loo['rms_mm']:.2f} mm; noise model estimated: corner "
                  f"{full.noise['sigma_px']:.3f} px, robot pose {full.noise['robot_pose_mm']:.3f} mm / "
@@ -222,11 +238,13 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     if best_cf is not None and sq["ours"]:
         a = np.array(sq["ours"])
         lines.append(f"- Held-out rms ours / best closed form ({best_cf[0]}): {np.sqrt(a[:, 0].mean()) / best_cf[1]:.3f}x.")
-    s2 = full_rep.std_deg_mm
-    rep2 = np.array([s2[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
-    jk2 = np.array([full_rep.jackknife_std[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
-    lines.append(f"- `reprojection`: reported std vs its jackknife std: rotation {_norms(rep2)[0] / _norms(jk2)[0]:.2f}x, "
-                 f"translation {_norms(rep2)[1] / _norms(jk2)[1]:.2f}x; own leave-one-out {full_rep.loo['rms_px']:.3f} px.")
+    for label, f in (("errors-in-variables", full_eiv), ("reprojection", full_rep)):
+        s2 = f.std_deg_mm
+        rep2 = np.array([s2[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
+        jk2 = np.array([f.jackknife_std[k] for k in ("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm")])
+        lines.append(f"- `{label}` alone: reported std vs its jackknife std: rotation "
+                     f"{_norms(rep2)[0] / _norms(jk2)[0]:.2f}x, translation {_norms(rep2)[1] / _norms(jk2)[1]:.2f}x; "
+                     f"own leave-one-out {f.loo['rms_px']:.3f} px.")
     lines.append("")
     return lines
 
@@ -235,13 +253,19 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="hold out every third capture only")
     ap.add_argument("--realdata", type=Path, default=None, help="the realdata folder (default: the cached fixtures)")
+    ap.add_argument("--session", choices=("kuka", "doosan", "real-like"), action="append",
+                    help="run only this session (repeatable; default: all three)")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     info = machine_info()
     t0 = time.perf_counter()
     out = ["Machine: " + "; ".join(f"{k} {v}" for k, v in info.items() if k != "date"), ""]
-    for name, make in (("kuka_eye_in_hand (real)", kuka_session), ("doosan_charuco/handeye (real poses)", doosan_session),
-                       ("real-like simulated session (2 mm / 0.3 deg robot-pose noise)", lambda _: real_like_session())):
+    sessions = (("kuka", "kuka_eye_in_hand (real)", kuka_session),
+                ("doosan", "doosan_charuco/handeye (real poses)", doosan_session),
+                ("real-like", "real-like simulated session (2 mm / 0.3 deg robot-pose noise)", lambda _: real_like_session()))
+    for key, name, make in sessions:
+        if args.session and key not in args.session:
+            continue
         cam, caps, T_true = make(args.realdata)
         out += bench_session(name, cam, caps, T_true, quick=args.quick)
     out.append(f"Date: {info['date']}; total run time {time.perf_counter() - t0:.0f} s; load average at end "

@@ -210,7 +210,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     calibration = dict(rc.calibration)
     std = res.std_deg_mm
     calibration["handeye"] = {
-        "method": f"{res.method} closed form, then gtsam joint refinement ({args.estimator})",
+        "method": f"{res.method} closed form, then gtsam joint refinement ({res.estimator})",
         "mode": args.mode, "link": args.link,
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         ("captures" if args.captures else "poses"): str(Path(source).resolve()),
@@ -250,6 +250,10 @@ def cmd_handeye(args: argparse.Namespace) -> int:
           f"(std {std['tx_mm']:.2f}, {std['ty_mm']:.2f}, {std['tz_mm']:.2f} mm; rotation std "
           f"{max(std['rx_deg'], std['ry_deg'], std['rz_deg']):.3f} deg)")
     print(f"best closed form {res.method}; after gtsam rms {res.rms_px:.3f} px over {len(res.captures_used)} captures")
+    if res.selection is not None:
+        print(f"estimator {res.estimator} (leave-one-capture-out rms " + ", ".join(
+            f"{k} {v:.3f} px" for k, v in res.selection["leave_one_out_rms_px"].items())
+            + f"; paired z {res.selection['z']:.2f}, reprojection needs > {res.selection['z_min']:g})")
     if res.loo is not None:
         print(f"leave-one-capture-out prediction: rms {res.loo['rms_px']:.3f} px, {res.loo['rms_mm']:.2f} mm at the "
               f"board (worst {res.loo['worst']}: {res.loo['per_capture'][res.loo['worst']]['px']:.2f} px)")
@@ -291,8 +295,10 @@ def _register_handeye(cli) -> None:
                    "the link whose pose is logged, e.g. panda_hand_tcp for libfranka's O_T_EE)")
     p.add_argument("--out", required=True, help="output rig file")
     p.add_argument("--refine-intrinsics", action="store_true", help="also refine fx, fy, cx, cy")
-    p.add_argument("--estimator", choices=("errors-in-variables", "reprojection"), default="errors-in-variables",
-                   help="errors-in-variables (default): link poses free under the robot-pose noise learned from the "
-                        "session; reprojection: corner reprojection at the logged poses, its std from the learned noise")
+    p.add_argument("--estimator", choices=("auto", "errors-in-variables", "reprojection"), default="auto",
+                   help="auto (default): reprojection where it predicts the left-out captures significantly better "
+                        "(2 standard errors), else errors-in-variables; errors-in-variables: link poses free under the "
+                        "robot-pose noise learned from the session; reprojection: corner reprojection at the logged "
+                        "poses, its std from the captures' own residuals (cluster-robust sandwich)")
     p.add_argument("--report", help="report folder (default: beside --out)")
     p.add_argument("--quiet", action="store_true", help="no progress output")

@@ -75,13 +75,21 @@ class HandEyeConfig:
         robust: Huber weights per corner (with ``estimate_noise``).
         noise_iterations: most re-estimations of the noise model.
         leave_one_out: refit without each capture to report its prediction error and the jackknife std.
-        estimator: ``errors-in-variables`` (default): the link poses are free under the learned
+        estimator: ``auto`` (default): both estimators below, each with its leave-one-capture-out
+            prediction; ``reprojection`` is chosen only when it predicts the left-out captures
+            better by more than ``select_z`` standard errors of the paired per-capture difference
+            (squared px), else ``errors-in-variables`` (without a leave-one-out: that one).
+            ``errors-in-variables``: the link poses are free under the learned
             prior and the covariance is gtsam's marginal (the most accurate against the truth on
             simulated sessions with real-robot pose noise, honest std on every real set);
             ``reprojection``: T and the board pose minimise the corner reprojection at the logged
-            poses, with the covariance of that estimator under the learned noise (a sandwich): a
-            lower held-out pixel error on the real KUKA session, but 3x the error against the truth
-            on simulated sessions with 2 mm / 0.3 deg pose noise (bench/RESULTS.md).
+            poses, with a cluster-robust sandwich covariance (captures as clusters): a
+            lower held-out pixel error on the real KUKA and Doosan sessions, but 3x the error
+            against the truth on simulated sessions with 2 mm / 0.3 deg pose noise (bench/RESULTS.md),
+            where its held-out error ties the other's (so ``auto`` keeps errors-in-variables).
+        select_z: how many standard errors better ``reprojection`` must predict for ``auto``.
+        pose_noise: ``isotropic``: one variance component for the rotation axes of the robot-pose
+            prior, one for the translation axes; ``per-axis``: one per axis (link frame).
     """
 
     prior_rot_rad: float = 1.5e-4
@@ -93,7 +101,9 @@ class HandEyeConfig:
     robust: bool = True
     noise_iterations: int = 12
     leave_one_out: bool = True
-    estimator: Literal["errors-in-variables", "reprojection"] = "errors-in-variables"
+    estimator: Literal["auto", "errors-in-variables", "reprojection"] = "auto"
+    select_z: float = 2.0
+    pose_noise: Literal["isotropic", "per-axis"] = "isotropic"
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,10 +135,14 @@ class HandEyeResult:
     loo: dict | None = None                     # leave-one-capture-out prediction: rms_px, rms_mm, per_capture
     jackknife_std: dict[str, float] | None = None   # same keys as std_deg_mm, from the leave-one-out fits
     consistency: dict | None = None             # closed-form spread, board scatter and their limits
+    estimator: str = "errors-in-variables"      # the estimator whose T and covariance these are
+    selection: dict | None = None               # estimator auto: both leave-one-out rms px, z, choice
 
     def summary(self) -> dict:
         """The noise model, leave-one-out prediction and consistency, for a rig's calibration block."""
-        out: dict = {}
+        out: dict = {"estimator": self.estimator}
+        if self.selection is not None:
+            out["estimator_selection"] = self.selection
         if self.noise is not None:
             out["noise_model"] = self.noise
         if self.loo is not None:
@@ -324,6 +338,14 @@ class NoiseModel:
     prior_rot_rad: float
     prior_trans_m: float
     corner_weights: tuple[np.ndarray, ...]
+    prior_axis: tuple[float, ...] | None = None
+
+    @property
+    def prior_sigmas(self) -> np.ndarray:
+        """(6,) 1-sigma of the link-pose prior per axis (rx ry rz in rad, tx ty tz in m, link frame)."""
+        if self.prior_axis is not None:
+            return np.asarray(self.prior_axis, dtype=float)
+        return np.r_[[self.prior_rot_rad] * 3, [self.prior_trans_m] * 3]
 
 
 def _graph(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, noise: NoiseModel):
@@ -333,7 +355,7 @@ def _graph(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, nois
 
     X, Y, Kk = gtsam.symbol("x", 0), gtsam.symbol("y", 0), gtsam.symbol("k", 0)
     graph = gtsam.NonlinearFactorGraph()
-    prior = gtsam.noiseModel.Diagonal.Sigmas(np.r_[[noise.prior_rot_rad] * 3, [noise.prior_trans_m] * 3])
+    prior = gtsam.noiseModel.Diagonal.Sigmas(noise.prior_sigmas)
 
     def make_error(obs_uv, p_board, sw):
         def error(this, v, H):
@@ -440,14 +462,22 @@ def _redundancy(graph, result, captures) -> tuple[np.ndarray, np.ndarray, np.nda
     group = np.empty(len(b), dtype=int)
     row = 0
     for c in captures:                              # factor order: prior (6 rows), pixels (2M rows)
-        group[row:row + 3], group[row + 3:row + 6] = 1, 2
+        group[row:row + 6] = np.arange(1, 7)        # one group per prior axis: rx ry rz tx ty tz
         row += 6
         group[row:row + 2 * len(c.obj)] = 0
         row += 2 * len(c.obj)
-    group[row:] = 3                                 # the intrinsics prior, if any
-    sq = np.array([np.sum(b[group == g] ** 2) for g in range(3)])
-    red = np.array([np.sum(group == g) - np.sum(h[group == g]) for g in range(3)])
+    group[row:] = 7                                 # the intrinsics prior, if any
+    sq = np.array([np.sum(b[group == g] ** 2) for g in range(7)])
+    red = np.array([np.sum(group == g) - np.sum(h[group == g]) for g in range(7)])
     return sq, red, b
+
+
+def _noise_model(sigma_px: float, axis: np.ndarray, weights) -> NoiseModel:
+    """A noise model from per-axis prior sigmas (6,); its scalar rotation / translation sigmas
+    are the rms over the three axes of each."""
+    axis = np.asarray(axis, dtype=float)
+    return NoiseModel(sigma_px, float(np.sqrt(np.mean(axis[:3] ** 2))), float(np.sqrt(np.mean(axis[3:] ** 2))),
+                      weights, tuple(axis.tolist()))
 
 
 HUBER_K = 2.5   # corners whose residual norm exceeds this many sigma get weight k / (r / sigma)
@@ -484,16 +514,20 @@ def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: Hand
             break
         T, N, cam, links = _unpack(result, camera, captures, cfg)
         sq, red, _ = _redundancy(graph, result, captures)
-        f = np.sqrt(sq / np.maximum(red, 1e-9))
-        new = NoiseModel(max(noise.sigma_px * f[0], MIN_SIGMA_PX),
-                         max(noise.prior_rot_rad * f[1], cfg.prior_rot_rad) if red[1] > 0.5 else noise.prior_rot_rad,
-                         max(noise.prior_trans_m * f[2], cfg.prior_trans_m) if red[2] > 0.5 else noise.prior_trans_m,
-                         noise.corner_weights)
-        new = NoiseModel(new.sigma_px, new.prior_rot_rad, new.prior_trans_m,
-                         _corner_weights(cam, mode, T, N, links, captures, new.sigma_px) if cfg.robust else
-                         noise.corner_weights)
-        change = max(abs(np.log(new.sigma_px / noise.sigma_px)), abs(np.log(new.prior_rot_rad / noise.prior_rot_rad)),
-                     abs(np.log(new.prior_trans_m / noise.prior_trans_m)))
+        old = noise.prior_sigmas
+        floor = np.r_[[cfg.prior_rot_rad] * 3, [cfg.prior_trans_m] * 3]
+        if cfg.pose_noise == "per-axis":            # a variance component per axis of the link pose
+            f = np.sqrt(sq[1:7] / np.maximum(red[1:7], 1e-9))
+            axis = np.where(red[1:7] > 0.5, np.maximum(old * f, floor), old)
+        else:                                       # one for rotation, one for translation
+            s2 = [np.sum(sq[1:4]), np.sum(sq[4:7])]
+            r2 = [np.sum(red[1:4]), np.sum(red[4:7])]
+            f = np.sqrt(np.array(s2) / np.maximum(r2, 1e-9))
+            axis = np.where(np.repeat(r2, 3) > 0.5, np.maximum(old * np.repeat(f, 3), floor), old)
+        sigma_new = max(noise.sigma_px * float(np.sqrt(sq[0] / max(red[0], 1e-9))), MIN_SIGMA_PX)
+        new = _noise_model(sigma_new, axis, _corner_weights(cam, mode, T, N, links, captures, sigma_new)
+                           if cfg.robust else noise.corner_weights)
+        change = max(abs(np.log(new.sigma_px / noise.sigma_px)), float(np.max(np.abs(np.log(axis / old)))))
         noise = new
         if change < 0.01:
             graph = _graph(camera, mode, captures, cfg, noise)
@@ -519,9 +553,15 @@ def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cf
                          learned: NoiseModel, init_links):
     """The ``reprojection`` estimator: corner reprojection at the logged poses (the link-pose priors
     at their encoder floors, corner sigma and Huber weights from its own residuals), and its
-    covariance under the noise learned from the session (a sandwich: the corner rows with the
-    learned corner noise, the prior rows with the learned robot-pose noise), so the reported std
-    is that of this estimator on this session, not of the idealised model it minimises."""
+    covariance from the session's own residuals, captures as clusters (the cluster-robust sandwich
+    ``M^-1 (sum_i s_i s_i^T) M^-1 n / (n - 1)``, ``s_i`` the gradient of capture i's whitened rows:
+    the infinitesimal jackknife). A model sandwich under the learned noise (corner rows with the
+    learned corner noise, prior rows with the learned iid robot-pose noise) was 5x the jackknife
+    on the Doosan session, whose pose errors are not iid per axis; the cluster form assumes only
+    that captures are independent.
+
+    ``learned`` is kept for the callers (the noise model reported is the session's)."""
+    del learned
     import gtsam
 
     T, N, links = T0, N0, init_links
@@ -544,21 +584,18 @@ def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cf
     keys += [gtsam.symbol("k", 0)] if cfg.refine_intrinsics else []
     for k in keys:
         ordering.push_back(k)
-    A, _ = graph.linearize(values).jacobian(ordering)
-    from scipy.sparse import csr_matrix, diags
-    scale = np.empty(A.shape[0])
-    row = 0
-    for c in captures:                              # factor order: prior (6 rows), pixels (2M rows)
-        scale[row:row + 3] = (learned.prior_rot_rad / noise.prior_rot_rad) ** 2
-        scale[row + 3:row + 6] = (learned.prior_trans_m / noise.prior_trans_m) ** 2
-        row += 6
-        scale[row:row + 2 * len(c.obj)] = (learned.sigma_px / noise.sigma_px) ** 2
-        row += 2 * len(c.obj)
-    scale[row:] = 1.0
+    A, b = graph.linearize(values).jacobian(ordering)
+    from scipy.sparse import csr_matrix
     As = csr_matrix(A)
     Minv = np.linalg.inv((As.T @ As).toarray())
-    B = (As.T @ diags(scale) @ As).toarray()
-    C = Minv @ B @ Minv
+    S = np.zeros((len(captures), A.shape[1]))
+    row = 0
+    for i, c in enumerate(captures):                # factor order: prior (6 rows), pixels (2M rows)
+        end = row + 6 + 2 * len(c.obj)
+        S[i] = As[row:end].T @ b[row:end]
+        row = end
+    n = len(captures)
+    C = Minv @ (S.T @ S) @ Minv * n / max(n - 1, 1)
     kstd = None
     if cfg.refine_intrinsics:
         kstd = dict(zip(("fx", "fy", "cx", "cy"), np.sqrt(np.diag(C)[-4:]).tolist()))
@@ -755,7 +792,7 @@ def _leave_one_out(camera, mode, T, N, links, captures, meas, cfg, noise: NoiseM
         keep = [k for k in range(len(captures)) if k != i]
         sub = [captures[k] for k in keep]
         nz = NoiseModel(noise.sigma_px, noise.prior_rot_rad, noise.prior_trans_m,
-                        tuple(noise.corner_weights[k] for k in keep))
+                        tuple(noise.corner_weights[k] for k in keep), noise.prior_axis)
         Ti, Ni, cam_i, _, _, _, _ = _refine_gtsam(camera, mode, T, N, sub, cfg, noise.sigma_px, estimate_noise=False,
                                                   noise=nz, init_links=[links[k] for k in keep], marginals=False)
         Tcb = T_cam_board(mode, Ti, Ni, c.T_world_link)
@@ -772,6 +809,24 @@ def _leave_one_out(camera, mode, T, N, links, captures, meas, cfg, noise: NoiseM
     loo = {"rms_px": float(np.sqrt(np.mean(px**2))), "rms_mm": float(np.sqrt(np.mean(mm**2))),
            "median_px": float(np.median(px)), "worst": worst, "per_capture": per}
     return loo, dict(zip(("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm"), jk.tolist()))
+
+
+def select_estimator(loos: dict[str, dict], *, z_min: float = 2.0) -> tuple[str, dict | None]:
+    """``auto``: ``reprojection`` when its leave-one-capture-out prediction beats
+    ``errors-in-variables`` by more than ``z_min`` standard errors of the paired per-capture
+    difference of squared rms px (a truth-free criterion: a tie keeps errors-in-variables, the
+    more accurate against the truth on simulated sessions); errors-in-variables when there is no
+    leave-one-out. Returns the choice and what it was based on (None without a leave-one-out)."""
+    if set(loos) != {"errors-in-variables", "reprojection"}:
+        return "errors-in-variables", None
+    e, r = (np.array([v["px"] ** 2 for v in loos[k]["per_capture"].values()])
+            for k in ("errors-in-variables", "reprojection"))
+    d = e - r
+    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    z = float(np.mean(d) / se) if se > 0 else 0.0
+    chosen = "reprojection" if z > z_min else "errors-in-variables"
+    return chosen, {"chosen": chosen, "leave_one_out_rms_px": {k: float(v["rms_px"]) for k, v in loos.items()},
+                    "z": z, "z_min": z_min}
 
 
 # ---- the whole procedure ---------------------------------------------------------------------
@@ -852,21 +907,29 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     sigma_px = max(1.4826 * float(np.median(np.abs(r0))), MIN_SIGMA_PX)
     Tr, Nr, cam, cov, kstd, links_ref, noise = _refine_gtsam(camera, mode, T, N, captures, config, sigma_px,
                                                              estimate_noise=config.estimate_noise)
-    fit_noise = noise
-    if config.estimator == "reprojection":
-        Tr, Nr, cam, cov, kstd, links_ref, fit_noise = _fit_at_logged_poses(camera, mode, T, N, captures, config,
-                                                                            noise, links_ref)
+    candidates = {}
+    if config.estimator != "reprojection":
+        if not config.estimate_noise:
+            # a-posteriori variance factor: the pixel noise actually seen, not the one assumed
+            r_e = np.concatenate(reprojection(cam, mode, Tr, Nr, captures))
+            sigma_post = np.sqrt(np.sum(r_e ** 2) / max(2 * sum(len(c.obj) for c in captures) - 12, 1))
+            cov = cov * max(sigma_post / sigma_px, 1.0) ** 2
+        candidates["errors-in-variables"] = (Tr, Nr, cam, cov, kstd, links_ref, noise)
+    if config.estimator != "errors-in-variables":
+        candidates["reprojection"] = _fit_at_logged_poses(camera, mode, T, N, captures, config, noise, links_ref)
+    meas = meas_for(captures)
+    loos = {}
+    if config.leave_one_out and len(captures) > MIN_CAPTURES:
+        for name, (Tc, Nc, _, _, _, links_c, noise_c) in candidates.items():
+            loos[name] = _leave_one_out(camera, mode, Tc, Nc, links_c, captures, meas, config, noise_c)
+    chosen, selection = config.estimator, None
+    if config.estimator == "auto":
+        chosen, selection = select_estimator({k: v[0] for k, v in loos.items()}, z_min=config.select_z)
+    Tr, Nr, cam, cov, kstd, links_ref, fit_noise = candidates[chosen]
+    loo, jk = loos.get(chosen, (None, None))
     resid = reprojection(cam, mode, Tr, Nr, captures)
     rms = _rms(resid)
-    if not config.estimate_noise and config.estimator == "errors-in-variables":
-        # a-posteriori variance factor: the pixel noise actually seen, not the one assumed
-        sigma_post = np.sqrt(np.sum(np.concatenate(resid) ** 2) / max(2 * sum(len(c.obj) for c in captures) - 12, 1))
-        cov = cov * max(sigma_post / sigma_px, 1.0) ** 2
-    meas = meas_for(captures)
     scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in captures], meas)
-    loo, jk = (None, None)
-    if config.leave_one_out and len(captures) > MIN_CAPTURES:
-        loo, jk = _leave_one_out(camera, mode, Tr, Nr, links_ref, captures, meas, config, fit_noise)
     warnings = []
     noisy = (noise.sigma_px > NOISY_SIGMA_PX or noise.prior_trans_m > NOISY_PRIOR_FACTOR * config.prior_trans_m
              or noise.prior_rot_rad > NOISY_PRIOR_FACTOR * config.prior_rot_rad)
@@ -906,4 +969,4 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                          per_capture_rms_px={c.name: _rms(r) for c, r in zip(captures, resid)},
                          captures_used=[c.name for c in captures], captures_rejected=rejected,
                          warnings=warnings, intrinsics_std=kstd, noise=noise_out, loo=loo, jackknife_std=jk,
-                         consistency=consistency)
+                         consistency=consistency, estimator=chosen, selection=selection)

@@ -548,6 +548,15 @@ def _matrix_table(T: np.ndarray) -> str:
     return f"<table>{rows}</table>"
 
 
+def _selection_html(selection: dict | None) -> str:
+    """One paragraph on the ``auto`` estimator's choice (empty when no choice was made)."""
+    if not selection:
+        return ""
+    loo = ", ".join(f"{_e(k)} {v:.3f} px" for k, v in selection["leave_one_out_rms_px"].items())
+    return (f"<p>Estimator chosen by the leave-one-capture-out prediction ({loo}; paired z = "
+            f"{selection['z']:.2f}, reprojection needs more than {selection['z_min']:g}).</p>")
+
+
 def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipped: dict[str, str],
                          scene=None) -> Path:
     """A one-page hand-eye report (``index.html``, ``handeye.png`` and, given ``scene``, ``rig.png``).
@@ -599,8 +608,9 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
                    ["estimated from the session", "yes" if noise["estimated"] else "no (assumed)"]] if noise else [])
     noise_rows += [[k.replace("_", " "), f"{v:.3f}"] for k, v in cons.items()]
     body = [f"<h1>Hand-eye calibration: {_e(camera_name)}</h1>",
-            f"<p>{_e(result.mode)}; best closed form <b>{_e(result.method)}</b>, then gtsam; rms "
-            f"{result.rms_px:.3f} px over {len(result.captures_used)} captures.</p>",
+            f"<p>{_e(result.mode)}; best closed form <b>{_e(result.method)}</b>, then gtsam "
+            f"(<b>{_e(result.estimator)}</b>); rms {result.rms_px:.3f} px over {len(result.captures_used)} "
+            f"captures.</p>" + _selection_html(result.selection),
             f"<h2>{_e(key)}</h2>", _matrix_table(result.T),
             "<p>Reported std (from the noise model estimated from this session) beside the jackknife std "
             "(the spread of the estimate when each capture is left out in turn).</p>",
