@@ -27,6 +27,19 @@ def _merge_covariance(old: dict | None, names: list[str], matrix: np.ndarray) ->
     return {"names": all_names, "matrix": M.tolist()}
 
 
+def _intrinsics_covariance(calibration) -> tuple[list[str], np.ndarray] | None:
+    """(names, matrix) of the intrinsics block of a rig camera's covariance, or None."""
+    cov = calibration.get("covariance") if isinstance(calibration, dict) else None
+    if not isinstance(cov, dict) or "names" not in cov or "matrix" not in cov:
+        return None
+    names = [str(n) for n in cov["names"]]
+    keep = [i for i, n in enumerate(names) if n in ("fx", "fy", "cx", "cy") or n.startswith("dist")]
+    M = np.asarray(cov["matrix"], dtype=np.float64)
+    if not keep or M.shape != (len(names), len(names)) or not np.isfinite(M).all():
+        return None
+    return [names[i] for i in keep], M[np.ix_(keep, keep)]
+
+
 def cmd_intrinsics(args: argparse.Namespace) -> int:
     import sys
     from collections import Counter
@@ -204,7 +217,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
             print(f"solving {args.mode} from {len(captures)} captures (7 closed forms, then gtsam with the noise "
                   "model estimated from the session, then leave-one-capture-out) ...", file=sys.stderr, flush=True)
         res = calibrate_handeye(rc.camera, captures, mode=args.mode, config=cfg,
-                                intrinsics_rms_px=intr.get("rms_px"), poses_from_log=bool(args.poses))
+                                intrinsics_rms_px=intr.get("rms_px"), poses_from_log=bool(args.poses),
+                                intrinsics_covariance=_intrinsics_covariance(rc.calibration))
     except HandEyeError as exc:
         raise InputError(str(exc), source=source) from None
     calibration = dict(rc.calibration)

@@ -22,6 +22,13 @@ redundancy, iterated), with Huber weights per corner; the configured priors are 
 capture is then left out in turn (noise model fixed, warm start) to predict it from its logged
 pose: the leave-one-out error per capture (px and mm at the board) and the jackknife std.
 
+Estimators (``HandEyeConfig.estimator``): ``errors-in-variables`` (the link poses free under the
+learned prior: nearest the truth when the pose noise is as modelled) and ``reprojection`` (the
+corners at the logged poses: the better predictor at noisy logged poses, cluster-robust sandwich
+std); ``auto`` (default) keeps ``reprojection`` only when its leave-one-out prediction is better by
+more than ``select_z`` paired standard errors (``select_estimator``). A rig's intrinsics
+covariance, when given, is propagated into the reported covariance (``_intrinsics_term``).
+
 Guards: too few captures, degenerate motion, outlier captures, and convention errors (wrong mode,
 inverted poses, pairing, units) told from real noise by what separates them: the board's pose in
 its fixed frame scattering by tens of cm or degrees across captures, closed forms disagreeing and
@@ -811,6 +818,45 @@ def _leave_one_out(camera, mode, T, N, links, captures, meas, cfg, noise: NoiseM
     return loo, dict(zip(("rx_deg", "ry_deg", "rz_deg", "tx_mm", "ty_mm", "tz_mm"), jk.tolist()))
 
 
+def _intrinsics_term(camera: Camera, mode: HandEyeMode, T, N, captures, cfg: HandEyeConfig, noise: NoiseModel,
+                     links, names: list[str], matrix: np.ndarray) -> tuple[np.ndarray, list[str]]:
+    """(6, 6) covariance of ``T`` (gtsam local coordinates) from the intrinsics' own uncertainty,
+    ``G S G^T`` with ``G = dT / d(intrinsics)`` by central differences of warm-started refits at
+    +-1 sigma of each parameter (noise model fixed), and the parameter names used."""
+    import gtsam
+
+    S = np.asarray(matrix, dtype=np.float64)
+    idx, cols = [], []
+    for j, n in enumerate(names):
+        if n in ("fx", "fy", "cx", "cy") or (n.startswith("dist") and n[4:].isdigit()
+                                             and int(n[4:]) < len(camera.dist)):
+            idx.append(j)
+            cols.append(n)
+    if not idx:
+        return np.zeros((6, 6)), []
+    S = S[np.ix_(idx, idx)]
+    base = gtsam.Pose3(T)
+    G = np.zeros((6, len(cols)))
+    for j, n in enumerate(cols):
+        h = float(np.sqrt(max(S[j, j], 0.0)))
+        if h == 0:
+            continue
+        xi = []
+        for sign in (1.0, -1.0):
+            K, dist = camera.K.copy(), np.array(camera.dist, dtype=np.float64)
+            if n in ("fx", "fy", "cx", "cy"):
+                r, c = {"fx": (0, 0), "fy": (1, 1), "cx": (0, 2), "cy": (1, 2)}[n]
+                K[r, c] += sign * h
+            else:
+                dist[int(n[4:])] += sign * h
+            cam = camera.with_intrinsics(K=K, dist=dist)
+            Ti = _refine_gtsam(cam, mode, T, N, captures, cfg, noise.sigma_px, estimate_noise=False, noise=noise,
+                               init_links=links, marginals=False)[0]
+            xi.append(gtsam.Pose3.Logmap(base.between(gtsam.Pose3(Ti))))
+        G[:, j] = (xi[0] - xi[1]) / (2 * h)
+    return G @ S @ G.T, cols
+
+
 def select_estimator(loos: dict[str, dict], *, z_min: float = 2.0) -> tuple[str, dict | None]:
     """``auto``: ``reprojection`` when its leave-one-capture-out prediction beats
     ``errors-in-variables`` by more than ``z_min`` standard errors of the paired per-capture
@@ -833,7 +879,8 @@ def select_estimator(loos: dict[str, dict], *, z_min: float = 2.0) -> tuple[str,
 
 def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeMode,
                       config: HandEyeConfig = HandEyeConfig(), intrinsics_rms_px: float | None = None,
-                      poses_from_log: bool = False) -> HandEyeResult:
+                      poses_from_log: bool = False,
+                      intrinsics_covariance: tuple[list[str], np.ndarray] | None = None) -> HandEyeResult:
     """Hand-eye calibration (see the module docstring).
 
     Args:
@@ -845,6 +892,10 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             check is the statistical one: would fx fy cx cy move if they were free).
         poses_from_log: the link poses come from a log (not FK): an inversion is then a likely
             convention error and the refusal says so first.
+        intrinsics_covariance: (names, (P, P) matrix) of the intrinsics calibration (names among
+            fx fy cx cy dist0 dist1 ...): its uncertainty is propagated into the reported
+            covariance (``T`` refitted at each parameter +- 1 sigma: first order), unless the
+            intrinsics are refined here. Without it the std holds the intrinsics exact.
 
     Raises:
         HandEyeError: degenerate motion, too few captures, or a session no consistent model fits
@@ -907,6 +958,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     sigma_px = max(1.4826 * float(np.median(np.abs(r0))), MIN_SIGMA_PX)
     Tr, Nr, cam, cov, kstd, links_ref, noise = _refine_gtsam(camera, mode, T, N, captures, config, sigma_px,
                                                              estimate_noise=config.estimate_noise)
+    T_eiv, N_eiv, links_eiv = Tr, Nr, links_ref       # the fit under the session's noise (for the checks)
     candidates = {}
     if config.estimator != "reprojection":
         if not config.estimate_noise:
@@ -927,6 +979,11 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         chosen, selection = select_estimator({k: v[0] for k, v in loos.items()}, z_min=config.select_z)
     Tr, Nr, cam, cov, kstd, links_ref, fit_noise = candidates[chosen]
     loo, jk = loos.get(chosen, (None, None))
+    propagated = []
+    if intrinsics_covariance is not None and kstd is None:
+        cov_k, propagated = _intrinsics_term(camera, mode, Tr, Nr, captures, config, fit_noise, links_ref,
+                                             *intrinsics_covariance)
+        cov = cov + cov_k
     resid = reprojection(cam, mode, Tr, Nr, captures)
     rms = _rms(resid)
     scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in captures], meas)
@@ -941,10 +998,12 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                         f"{np.rad2deg(noise.prior_rot_rad):.3f} deg per capture (the reported std includes it)")
     if kstd is None:
         # the consistency check: would fx, fy, cx, cy move if they were free? (a 1 % focal error
-        # barely raises the residuals but moves the translation by millimetres)
+        # barely raises the residuals but moves the translation by millimetres). Under the noise
+        # learned from the session whichever estimator reports: with the link poses held at the
+        # logged ones (reprojection's encoder floors) real robot-pose noise reads as wrong intrinsics
         check = HandEyeConfig(**{**config.__dict__, "refine_intrinsics": True})
-        _, _, cam_free, _, kfree, _, _ = _refine_gtsam(camera, mode, Tr, Nr, captures, check, fit_noise.sigma_px,
-                                                       estimate_noise=False, noise=fit_noise, init_links=links_ref)
+        _, _, cam_free, _, kfree, _, _ = _refine_gtsam(camera, mode, T_eiv, N_eiv, captures, check, noise.sigma_px,
+                                                       estimate_noise=False, noise=noise, init_links=links_eiv)
         moved = {n: getattr(cam_free, n) - getattr(camera, n) for n in ("fx", "fy", "cx", "cy")}
         big = [n for n, dv in moved.items() if abs(dv) > 4 * kfree[n]]
         if big:
@@ -963,7 +1022,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     noise_out = {"sigma_px": noise.sigma_px, "robot_pose_mm": 1e3 * noise.prior_trans_m,
                  "robot_pose_deg": float(np.rad2deg(noise.prior_rot_rad)),
                  "corners_downweighted": int(sum(int(np.sum(w < 1)) for w in noise.corner_weights)),
-                 "estimated": config.estimate_noise}
+                 "estimated": config.estimate_noise, "intrinsics_uncertainty_included": propagated}
     return HandEyeResult(mode=mode, T=Tr, T_nuisance=Nr, camera=cam, covariance=cov, method=method,
                          closed_forms=table, rms_px=rms,
                          per_capture_rms_px={c.name: _rms(r) for c, r in zip(captures, resid)},

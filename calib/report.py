@@ -612,8 +612,10 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
             f"(<b>{_e(result.estimator)}</b>); rms {result.rms_px:.3f} px over {len(result.captures_used)} "
             f"captures.</p>" + _selection_html(result.selection),
             f"<h2>{_e(key)}</h2>", _matrix_table(result.T),
-            "<p>Reported std (from the noise model estimated from this session) beside the jackknife std "
-            "(the spread of the estimate when each capture is left out in turn).</p>",
+            "<p>Reported std (from the noise model estimated from this session"
+            + (", plus the intrinsics' own uncertainty" if (result.noise or {}).get("intrinsics_uncertainty_included")
+               else "") + ") beside the jackknife std "
+            "(the spread of the estimate when each capture is left out in turn, intrinsics held fixed).</p>",
             _table(["axis", "reported std", "jackknife std", "ratio"], std_rows, num_cols=(1, 2, 3)),
             "<h2>Noise model and consistency</h2>", _table(["quantity", "value"], noise_rows, num_cols=(1,)),
             "<h2>Captures: fitted and left-out prediction</h2>"

@@ -221,6 +221,30 @@ def test_real_like_session_noise_model_is_learned():
     assert np.all((ratio > 0.5) & (ratio < 2.0)), ratio
 
 
+def test_intrinsics_uncertainty_is_propagated_into_the_reported_std():
+    """A rig's intrinsics covariance adds its first-order effect on T: the added covariance is the
+    outer product of the shift a refit with fx moved by its 1 sigma makes (fixed camera ~1 m away:
+    a 0.5 % focal error moves it by millimetres along the view)."""
+    import gtsam
+
+    _, caps = exact_captures(GRID, TRUE_OPENCV, "eye-to-hand", 12, 3, noise_px=0.2)
+    # noise model fixed (not re-learned at the moved fx), so the refit is the same estimator
+    cfg = HandEyeConfig(estimator="errors-in-variables", leave_one_out=False, estimate_noise=False, robust=False)
+    base = calibrate_handeye(TRUE_OPENCV, caps, mode="eye-to-hand", config=cfg)
+    s_fx = 0.005 * TRUE_OPENCV.fx
+    prop = calibrate_handeye(TRUE_OPENCV, caps, mode="eye-to-hand", config=cfg,
+                             intrinsics_covariance=(["fx", "k9"], np.array([[s_fx**2, 0.0], [0.0, 1.0]])))
+    np.testing.assert_allclose(prop.T, base.T, atol=1e-12)
+    assert prop.noise["intrinsics_uncertainty_included"] == ["fx"] and base.noise["intrinsics_uncertainty_included"] == []
+    K = TRUE_OPENCV.K.copy()
+    K[0, 0] += s_fx
+    moved = calibrate_handeye(TRUE_OPENCV.with_intrinsics(K=K), caps, mode="eye-to-hand", config=cfg)
+    d = gtsam.Pose3.Logmap(gtsam.Pose3(base.T).between(gtsam.Pose3(moved.T)))
+    added = np.sqrt(np.clip(np.diag(prop.covariance - base.covariance), 0, None))
+    assert np.linalg.norm(d[3:]) > 3 * np.sqrt(np.trace(base.covariance[3:, 3:]))   # the focal error dominates
+    np.testing.assert_allclose(added, np.abs(d), rtol=0.15, atol=0.05 * np.max(np.abs(d)))
+
+
 # ---- symmetric checkerboards ------------------------------------------------------------------
 
 SYM = Checkerboard(7, 5, 0.04, 0.04)        # 7 + 5 even: looks the same turned by 180 degrees

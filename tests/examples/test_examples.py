@@ -75,6 +75,11 @@ def _check_calibrate_new_setup(out: Path, stdout: str) -> None:
         D = invert(tc.T_parent_cam) @ rc.T_parent_cam
         assert np.degrees(rotation_angle(D[:3, :3])) < 0.3, name
         assert 1e3 * np.linalg.norm(rc.T_parent_cam[:3, 3] - tc.T_parent_cam[:3, 3]) < 3.0, name
+        # the reported std includes the intrinsics' uncertainty (without it: 3.5x too small here)
+        std = rc.calibration["handeye"]["std"]
+        std_mm = np.linalg.norm([std["tx_mm"], std["ty_mm"], std["tz_mm"]])
+        assert 1e3 * np.linalg.norm(rc.T_parent_cam[:3, 3] - tc.T_parent_cam[:3, 3]) < 3 * std_mm, name
+        assert rc.calibration["handeye"]["noise_model"]["intrinsics_uncertainty_included"][:4] == ["fx", "fy", "cx", "cy"]
         assert {"intrinsics", "handeye", "covariance"} <= set(rc.calibration)
     # the fixed camera again from a pose log (T_world_panda_link8 per image) instead of the joints:
     # the same session, so the same T_world_cam, std and leave-one-out error
