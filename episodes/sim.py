@@ -309,12 +309,36 @@ class Execution:
         return bool(self.records[-1]["success"][0])
 
 
+# mplib 0.1.1's screw planner loops `while True` until the twist is reached, which near a
+# singular configuration it never is: a plan that takes this long is abandoned like a failed one
+# (the caller draws the next seed). Normal plans take 0.2-3 s on 2 cores.
+PLAN_TIMEOUT_S = 120.0
+
+
+class _PlanTimeout(Exception):
+    """A planner ran past PLAN_TIMEOUT_S."""
+
+
 def _run_solve(spec: TaskSpec, rec, seed: int | None) -> None:
+    import signal
+    import threading
+
     solve = importlib.import_module(spec.solution).solve
+    guard = threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer")
+    if guard:
+        def _expired(signum, frame):
+            raise _PlanTimeout(f"planning took more than {PLAN_TIMEOUT_S:.0f} s")
+
+        previous = signal.signal(signal.SIGALRM, _expired)
+        signal.setitimer(signal.ITIMER_REAL, PLAN_TIMEOUT_S)
     try:
         solve(rec, seed=seed, debug=False, vis=False)
-    except _Abort:
+    except (_Abort, _PlanTimeout):
         pass
+    finally:
+        if guard:
+            signal.setitimer(signal.ITIMER_REAL, 0)
+            signal.signal(signal.SIGALRM, previous)
 
 
 def _drop_hook(after_steps: int, hold_steps: int = 25):

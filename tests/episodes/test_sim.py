@@ -274,3 +274,26 @@ def test_ctrl_c_stops_the_worker_pool_with_one_line(sim_rig, tmp_path):
     assert proc.returncode == 130, err
     assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
     assert [ln.split("\r")[-1] for ln in err.splitlines() if ln.split("\r")[-1].strip()][-1] == "anyview: interrupted"
+
+
+def test_a_planner_that_never_returns_is_abandoned(tmp_path, monkeypatch):
+    """mplib's screw planner can loop forever near a singularity: _run_solve gives up on it (the
+    caller then draws the next seed) instead of hanging the dataset build."""
+    import time
+    from types import SimpleNamespace
+
+    import episodes.sim as sim
+
+    (tmp_path / "endless_solution.py").write_text(
+        "def solve(rec, seed=None, debug=False, vis=False):\n"
+        "    rec.append(seed)\n"
+        "    while True:\n"
+        "        sum(range(1000))\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(sim, "PLAN_TIMEOUT_S", 0.3)
+    rec: list = []
+    t0 = time.monotonic()
+    sim._run_solve(SimpleNamespace(solution="endless_solution"), rec, 7)
+    assert rec == [7] and time.monotonic() - t0 < 5.0
+    import signal
+    assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)   # the alarm is cleared afterwards
