@@ -315,8 +315,32 @@ class Execution:
 PLAN_TIMEOUT_S = 120.0
 
 
+# A screw plan that crawled near a singularity comes back with a path of many thousands of
+# waypoints, and TOPP then fits a cubic spline through all of them with a dense solve that can run
+# for many minutes inside LAPACK, where no Python signal (the timeout above) can interrupt it.
+# Normal plans have tens to a few hundred waypoints.
+MAX_PLAN_WAYPOINTS = 3000
+
+
 class _PlanTimeout(Exception):
-    """A planner ran past PLAN_TIMEOUT_S."""
+    """A planner ran past PLAN_TIMEOUT_S, or returned a path too long to time-parameterise."""
+
+
+def _guard_topp() -> None:
+    """Wrap mplib's ``Planner.TOPP`` once so that an over-long path fails like a planning failure."""
+    from mplib.planner import Planner
+
+    if getattr(Planner.TOPP, "_anyview_guarded", False):
+        return
+    topp = Planner.TOPP
+
+    def guarded(self, path, *args, **kwargs):
+        if len(path) > MAX_PLAN_WAYPOINTS:
+            raise _PlanTimeout(f"a plan of {len(path)} waypoints (more than {MAX_PLAN_WAYPOINTS})")
+        return topp(self, path, *args, **kwargs)
+
+    guarded._anyview_guarded = True
+    Planner.TOPP = guarded
 
 
 def _run_solve(spec: TaskSpec, rec, seed: int | None) -> None:
@@ -324,6 +348,7 @@ def _run_solve(spec: TaskSpec, rec, seed: int | None) -> None:
     import threading
 
     solve = importlib.import_module(spec.solution).solve
+    _guard_topp()
     guard = threading.current_thread() is threading.main_thread() and hasattr(signal, "setitimer")
     if guard:
         def _expired(signum, frame):

@@ -297,3 +297,19 @@ def test_a_planner_that_never_returns_is_abandoned(tmp_path, monkeypatch):
     assert rec == [7] and time.monotonic() - t0 < 5.0
     import signal
     assert signal.getitimer(signal.ITIMER_REAL) == (0.0, 0.0)   # the alarm is cleared afterwards
+
+
+def test_an_over_long_plan_is_refused_before_time_parameterisation():
+    """A path of thousands of waypoints would make TOPP's dense spline solve run for minutes in
+    LAPACK (out of reach of the timeout): the guarded TOPP refuses it like a failed plan."""
+    import numpy as np
+    import pytest
+    from mplib.planner import Planner
+
+    import episodes.sim as sim
+
+    sim._guard_topp()
+    sim._guard_topp()                               # idempotent: wrapped once
+    assert getattr(Planner.TOPP, "_anyview_guarded", False)
+    with pytest.raises(sim._PlanTimeout, match="waypoints"):
+        Planner.TOPP(None, np.zeros((sim.MAX_PLAN_WAYPOINTS + 1, 7)))
