@@ -23,6 +23,7 @@ pinhole frame are black). ``world`` is the robot base (``sim_frames``).
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import json
 import os
@@ -665,6 +666,23 @@ def _worker_init(task: str, cameras: list[SimCamera], show_goal: bool, threads: 
                    render_env=make_env(spec, cameras=cameras, show_goal=show_goal))
 
 
+@contextlib.contextmanager
+def _worker_environment():
+    """The environment spawned render workers start with: one BLAS / OpenMP thread each (the
+    workers already fill the cores; in a full test run, two workers that inherited
+    OMP_NUM_THREADS=2 spun for tens of minutes inside a 3x3 LAPACK solve of mplib's TOPP), and
+    none of torch inductor's variables, which point into this process's memory."""
+    saved = dict(os.environ)
+    os.environ.update({"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"})
+    for key in [k for k in os.environ if k.startswith("_TORCHINDUCTOR")]:
+        del os.environ[key]
+    try:
+        yield
+    finally:
+        os.environ.clear()
+        os.environ.update(saved)
+
+
 def _pool_worker_init(task: str, cameras: list[SimCamera], show_goal: bool) -> None:
     """A render worker: Ctrl-C reaches the whole process group, but the parent alone handles it
     (it stops the pool); a worker would print a traceback of its own."""
@@ -747,8 +765,8 @@ def generate(settings: SimSettings, *, rig: Rig, rig_text: str, out: str | Path,
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")
-            with ctx.Pool(workers, initializer=_pool_worker_init,
-                          initargs=(settings.task, cameras, settings.show_goal)) as pool:
+            with _worker_environment(), ctx.Pool(workers, initializer=_pool_worker_init,
+                                                 initargs=(settings.task, cameras, settings.show_goal)) as pool:
                 for _ in pool.imap_unordered(_make_one, jobs):
                     bar.update()
     bar.close()
