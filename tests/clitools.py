@@ -24,3 +24,25 @@ def assert_one_line_error(rc, err, *names):
     for name in names:
         assert str(name) in lines[0], f"{name!r} not named in: {lines[0]}"
     return lines[0]
+
+
+def run_cli_anyview_lines(argv, capsys):
+    """(exit status, stdout, the stderr lines that start with 'anyview') of ``anyview ARGV``:
+    the tool's own messages without progress bars and library warnings."""
+    rc, out, err = run_cli(argv, capsys)
+    return rc, out, [line for line in err.strip().splitlines() if line.startswith("anyview")]
+
+
+def realdata_root():
+    """``$ANYVIEW_REALDATA``, else the project's ``../shared/realdata`` (from the clone or from one
+    folder further up), else None: real calibration data that tests use when it is there."""
+    import os
+    from pathlib import Path
+
+    here = Path(__file__).resolve().parents[1]
+    env = os.environ.get("ANYVIEW_REALDATA")
+    for cand in ([Path(env)] if env else []) + [here.parent / "shared" / "realdata",
+                                                here.parent.parent / "shared" / "realdata"]:
+        if cand.is_dir():
+            return cand.resolve()
+    return None

@@ -7,11 +7,11 @@ from calib.handeye import Capture, HandEyeError, calibrate_handeye, check_motion
 from calib.render import project_points
 from calib.synthetic import default_handeye_geometry, synthetic_handeye_session, write_handeye_session
 from calib.targets import AprilGrid, Checkerboard, target_to_dict
-from rigtools.cli import main
 from rigtools.rig import Rig, RigCamera, load_rig, save_rig
 from rigtools.robot import load_robot
 from rigtools.se3 import compose, invert, rotvec_from_matrix
 
+from clitools import run_cli_anyview_lines
 from conftest import TRUE_OPENCV
 
 GRID = AprilGrid(6, 6, 0.04, 0.3)
@@ -105,12 +105,7 @@ def test_refining_intrinsics_and_flagging_them():
 
 
 def run(argv, capsys):
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    cap = capsys.readouterr()
-    return code, cap.out, [l for l in cap.err.strip().splitlines() if l.startswith("anyview")]
+    return run_cli_anyview_lines(argv, capsys)
 
 
 def test_cli_eye_in_hand_then_wrist_poses(tmp_path, capsys):

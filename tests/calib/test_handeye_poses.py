@@ -15,12 +15,12 @@ from calib.synthetic import default_handeye_geometry, sample_handeye_configurati
     write_handeye_session
 from calib.targets import AprilGrid, Checkerboard, target_to_dict
 from rigtools.camera import Camera
-from rigtools.cli import main
 from rigtools.logs import read_pose_table
 from rigtools.rig import Rig, RigCamera, load_rig, save_rig
 from rigtools.robot import load_robot
 from rigtools.se3 import invert, rotvec_from_matrix, se3_exp, tum_row_from_transform
 
+from clitools import realdata_root, run_cli_anyview_lines
 from conftest import TRUE_OPENCV
 
 DATA = Path(__file__).parent / "data"
@@ -30,19 +30,11 @@ GRID = AprilGrid(6, 6, 0.04, 0.3)
 
 
 def realdata() -> Path | None:
-    for p in (Path(__file__).resolve().parents[2] / ".." / "shared" / "realdata", Path("/work/shared/realdata")):
-        if p.is_dir():
-            return p.resolve()
-    return None
+    return realdata_root()
 
 
 def run(argv, capsys):
-    try:
-        code = main(argv)
-    except SystemExit as exc:
-        code = exc.code
-    cap = capsys.readouterr()
-    return code, cap.out, [l for l in cap.err.strip().splitlines() if l.startswith("anyview")]
+    return run_cli_anyview_lines(argv, capsys)
 
 
 @pytest.fixture(scope="module")

@@ -5,7 +5,6 @@ references and plain OpenCV on the same images, with tolerances taken from the d
 each assertion), and by held-out error. Subsets keep the tests to a few seconds each.
 """
 
-import os
 from pathlib import Path
 
 import cv2
@@ -16,16 +15,12 @@ from calib.detect import Detection, NotFound, detect
 from calib.intrinsics import IntrinsicsConfig, View, calibrate_intrinsics, fit_pose, views_from_detections
 from calib.pipeline import detect_images, list_images
 from calib.targets import load_target
+from clitools import realdata_root
 
 
 def _realdata() -> Path | None:
-    here = Path(__file__).resolve().parents[2]
-    env = os.environ.get("ANYVIEW_REALDATA")
-    for cand in ([Path(env)] if env else []) + [here.parent / "shared" / "realdata",
-                                                here.parent.parent / "shared" / "realdata"]:
-        if (cand / "opencv_left" / "target.yaml").is_file():
-            return cand
-    return None
+    root = realdata_root()
+    return root if root is not None and (root / "opencv_left" / "target.yaml").is_file() else None
 
 
 REAL = _realdata()
