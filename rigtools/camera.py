@@ -255,9 +255,15 @@ def _tilt_matrix(tau_x: float, tau_y: float) -> np.ndarray:
     return proj @ R
 
 
-def _opencv_distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
+def _opencv_coefficients(dist: np.ndarray) -> np.ndarray:
+    """OpenCV's 4-14 distortion coefficients padded with zeros to all 14."""
     c = np.zeros(14)
     c[: len(dist)] = dist
+    return c
+
+
+def _opencv_distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
+    c = _opencv_coefficients(dist)
     k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4, tx, ty = c
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
@@ -275,8 +281,7 @@ def _opencv_distort(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
 
 def _opencv_distort_jacobian(xy: np.ndarray, dist: np.ndarray) -> np.ndarray:
     """d distort / d xy of ``_opencv_distort``, analytically: (N, 2) -> (N, 2, 2), [i, j] = d out_i / d xy_j."""
-    c = np.zeros(14)
-    c[: len(dist)] = dist
+    c = _opencv_coefficients(dist)
     k1, k2, p1, p2, k3, k4, k5, k6, s1, s2, s3, s4, tx, ty = c
     x, y = xy[..., 0], xy[..., 1]
     r2 = x * x + y * y
