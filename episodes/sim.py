@@ -316,10 +316,10 @@ class Execution:
 PLAN_TIMEOUT_S = 120.0
 
 
-# A screw plan that crawled near a singularity comes back with a path of many thousands of
-# waypoints, and TOPP then fits a cubic spline through all of them with a dense solve that can run
-# for many minutes inside LAPACK, where no Python signal (the timeout above) can interrupt it.
-# Normal plans have tens to a few hundred waypoints.
+# A screw plan that crawled near a singularity can come back with a path of thousands of
+# waypoints; TOPP's time-parameterisation of it runs in compiled code, where no Python signal (the
+# timeout above) interrupts it. Normal plans have tens to a few hundred waypoints. (The hang seen in
+# a full test run was not this: it was BLAS threads in spawned workers, see _worker_environment.)
 MAX_PLAN_WAYPOINTS = 3000
 
 
