@@ -198,6 +198,25 @@ class AnyviewMeter(nn.Module):
         frozen = sum(p.numel() for p in self.parameters() if not p.requires_grad)
         return {"lora": lora, "head": head, "geometry": geo, "trainable": trainable, "frozen": frozen}
 
+    def geometry_norms(self) -> dict[str, float]:
+        """How far the zero-initialised geometry has moved: both are 0 at initialisation.
+
+        Returns:
+            ``patch_out_norm``: Frobenius norm of the ray encoder's output layer (weight and bias),
+            ``qk_alpha_abs``: mean |alpha| over the Q/K adapters' layers; NaN for a path the model
+            does not have.
+        """
+        out = {"patch_out_norm": float("nan"), "qk_alpha_abs": float("nan")}
+        with torch.no_grad():
+            if self.ray_encoder is not None:
+                last = self.ray_encoder.net[-1]
+                out["patch_out_norm"] = float(torch.sqrt(last.weight.float().square().sum()
+                                                         + last.bias.float().square().sum()))
+            if self.qk is not None:
+                out["qk_alpha_abs"] = float(torch.stack([a.alpha.float().abs().squeeze() for a in self.qk.values()])
+                                            .mean())
+        return out
+
     def parameter_groups(self, *, lr_lora_head: float = 2e-5, lr_geometry: float = 3e-4,
                          qk_gain_lr_scale: float = QK_GAIN_LR_SCALE) -> list[dict]:
         """AdamW groups: LoRA and head at one rate, geometry at another (the paper's settings), and

@@ -96,9 +96,13 @@ def cmd_cameras(args: argparse.Namespace) -> int:
 
     from .batteries import battery, save_battery
 
+    from .batteries import BatteryConfig
+
     out = check_output(args.out)
+    if args.size_px < 16:
+        raise InputError(f"--size-px {args.size_px}: cameras need at least 16 x 16 pixels")
     cams, groups = battery(args.kind, task=args.task, n=args.n, wrist=args.wrist, seed=args.seed,
-                           canonical=args.canonical)
+                           canonical=args.canonical, config=BatteryConfig(size_px=args.size_px))
     save_battery(out, cams, groups)
     print(f"wrote {len(cams)} cameras ({', '.join(f'{g}: {len(v)}' for g, v in groups.items())}) to {out}")
     return 0
@@ -152,6 +156,9 @@ def register(cli) -> None:
     p.add_argument("--wrist", action="store_true", help="add a wrist camera on panda_hand")
     p.add_argument("--canonical", action="store_true", help="add the canonical camera to a training battery")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--size-px", type=int, default=256,
+                   help="square image size of every camera (render at the model's input size, e.g. 128, instead "
+                        "of rendering 256 and stretching; same rays)")
     p.add_argument("--out", required=True, help="rig file to write")
 
     p = cli.command("import-lerobot", group="data", group_help=GROUP_HELP, handler=cmd_import_lerobot,

@@ -131,40 +131,52 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 def cmd_compare(args: argparse.Namespace) -> int:
     from rigtools.io import check_output, write_text_atomic
 
-    from .metrics import paired_bootstrap
+    from .metrics import paired_bootstrap_seeds
 
-    out = check_output(args.out, args.a, args.b)
-    runs = []
-    for p in (args.a, args.b):
+    if len(args.a) != len(args.b):
+        raise InputError(f"--a has {len(args.a)} files and --b {len(args.b)}: give one METRICS.json per training "
+                         f"seed on each side, in the same seed order")
+    out = check_output(args.out, *args.a, *args.b)
+
+    def read(p: str) -> list[dict]:
         try:
-            runs.append(json.loads(Path(p).read_text()))
+            m = json.loads(Path(p).read_text())
         except (OSError, json.JSONDecodeError) as exc:
             raise InputError(f"cannot read metrics: {exc}", source=p) from None
-        if "per_clip" not in runs[-1]:
+        if not isinstance(m, dict) or "per_clip" not in m:
             raise InputError("has no per_clip predictions (write it with anyview eval)", source=p)
-    a, b = runs
-    res = {"a": str(args.a), "b": str(args.b), "overall": {}, "groups": {}}
+        return m["per_clip"]
+
+    a, b = [read(p) for p in args.a], [read(p) for p in args.b]
+    one = len(a) == 1
+    res = {"a": str(args.a[0]) if one else [str(p) for p in args.a],
+           "b": str(args.b[0]) if one else [str(p) for p in args.b], "overall": {}, "groups": {}}
+
+    def boot(ra, rb, metric):
+        r = paired_bootstrap_seeds(ra, rb, metric=metric, seed=args.seed, n_boot=args.n_boot)
+        return {k: r[k] for k in ("diff", "low", "high", "n_episodes")} if one else r
+
     try:
         for metric in ("mae", "tau_a"):
-            res["overall"][metric] = paired_bootstrap(a["per_clip"], b["per_clip"], metric=metric, seed=args.seed,
-                                                      n_boot=args.n_boot)
-            for g in sorted({c["group"] for c in a["per_clip"]}):
-                ca = [c for c in a["per_clip"] if c["group"] == g]
-                if any(c["label"] is not None for c in ca):
+            res["overall"][metric] = boot(a, b, metric)
+            for g in sorted({c["group"] for run in a for c in run}):
+                ga = [[c for c in run if c["group"] == g] for run in a]
+                if any(c["label"] is not None for run in ga for c in run):
                     try:
-                        r = paired_bootstrap(ca, b["per_clip"], metric=metric, seed=args.seed, n_boot=args.n_boot)
+                        r = boot(ga, b, metric)
                     except ValueError:
                         # no partner clips in b for this group (a one-view model's canonical clips
                         # against a joint or late-fusion run): the group is left out, not an error
                         continue
                     res["groups"].setdefault(g, {})[metric] = r
     except ValueError as exc:
-        raise InputError(f"{exc} (were both evaluated on the same data?)", source=args.b) from None
+        raise InputError(f"{exc} (were both evaluated on the same data?)", source=args.b[0]) from None
     write_text_atomic(out, json.dumps(res, indent=1))
     o = res["overall"]
+    over = f"{o['mae']['n_episodes']} episodes" + ("" if one else f" and {len(a)} seeds")
     print(f"MAE a-b {o['mae']['diff']:+.4f} [{o['mae']['low']:+.4f}, {o['mae']['high']:+.4f}], tau_a a-b "
           f"{o['tau_a']['diff']:+.4f} [{o['tau_a']['low']:+.4f}, {o['tau_a']['high']:+.4f}] (95 %, paired "
-          f"trajectory bootstrap over {o['mae']['n_episodes']} episodes) -> {out}")
+          f"{'trajectory ' if one else ''}bootstrap over {over}) -> {out}")
     return 0
 
 
@@ -236,10 +248,14 @@ def register(cli) -> None:
     p.add_argument("--quick", action="store_true", help="the reduced demo (about 3 minutes; run in CI)")
 
     p = cli.command("compare", handler=cmd_compare,
-                    help="Paired trajectory-bootstrap 95 %% intervals of MAE and tau_a between two evaluations.",
-                    example="anyview compare --a metrics/p1.json --b metrics/r1_late.json --out metrics/p1_vs_r1.json")
-    p.add_argument("--a", required=True, help="METRICS.json of method a")
-    p.add_argument("--b", required=True, help="METRICS.json of method b (same data)")
+                    help="Paired trajectory-bootstrap 95 %% intervals of MAE and tau_a between two evaluations "
+                         "(or two sets of training seeds: executions and seeds are resampled).",
+                    example="anyview compare --a metrics/p1.json --b metrics/r1_late.json --out metrics/p1_vs_r1.json\n"
+                            "  anyview compare --a p1_s0.json p1_s1.json p1_s2.json --b r1_s0.json r1_s1.json "
+                            "r1_s2.json --out p1_vs_r1.json")
+    p.add_argument("--a", required=True, nargs="+", help="METRICS.json of method a (one per training seed)")
+    p.add_argument("--b", required=True, nargs="+",
+                   help="METRICS.json of method b (same data; as many as --a, in the same seed order)")
     p.add_argument("--n-boot", type=int, default=2000)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", required=True, help="comparison JSON")

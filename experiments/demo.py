@@ -171,7 +171,7 @@ def _cores() -> int:
         return os.cpu_count() or 1
 
 
-def _run_parallel(jobs: list[tuple[str, list[str]]], *, logs: Path, slots: int) -> None:
+def run_parallel(jobs: list[tuple[str, list[str]]], *, logs: Path, slots: int) -> None:
     """Run ``anyview`` commands as ``slots`` processes at a time, each on ``cores // slots`` threads.
 
     The tiny model's matrices are too small for two threads to beat two processes. Each command's
@@ -375,7 +375,7 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
         jobs = [(run, ["train", "--data", str(out / "data"), "--preset", preset, "--backbone", "tiny-base", "--steps",
                        str(steps), "--config", str(cfg), "--out", str(out / "runs" / run)])
                 for run, preset, steps in sorted(arms, key=lambda a: -a[2] * (2 if a[1] != "r1" else 1))]
-        _run_parallel(jobs, logs=out / "logs", slots=min(size.workers, _cores()))
+        run_parallel(jobs, logs=out / "logs", slots=min(size.workers, _cores()))
 
     methods = {"R0 (1 view)": ("r0", ["--views", "1"]), "R1 (1 view)": ("r1", ["--views", "1"]),
                "R1 (2 views, avg.)": ("r1", ["--views", "2", "--fusion", "late"]), "P1 (2 views)": ("p1", []),

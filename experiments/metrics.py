@@ -7,7 +7,8 @@
 - sigma_view: for one state (episode, step) seen by several cameras, the standard deviation of
   the predictions across cameras (population, ddof 0), averaged over states.
 - Paired trajectory bootstrap: resample episodes (all their clips together) with replacement,
-  recompute both methods' metric on the same resample, percentile interval of the difference.
+  recompute both methods' metric on the same resample, percentile interval of the difference;
+  with several training seeds per method, seeds are resampled too (``paired_bootstrap_seeds``).
 """
 
 from __future__ import annotations
@@ -66,22 +67,60 @@ def paired_bootstrap(clips_a: list[dict], clips_b: list[dict], *, metric: str = 
     Returns:
         ``{"diff", "low", "high", "n_episodes"}``: the observed difference and its interval.
     """
+    r = paired_bootstrap_seeds([clips_a], [clips_b], metric=metric, n_boot=n_boot, seed=seed, level=level)
+    return {k: r[k] for k in ("diff", "low", "high", "n_episodes")}
+
+
+def paired_bootstrap_seeds(runs_a: Sequence[list[dict]], runs_b: Sequence[list[dict]], *, metric: str = "mae",
+                           n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
+    """Paired bootstrap over executions and training seeds of ``metric(a) - metric(b)``.
+
+    ``runs_a[s]`` and ``runs_b[s]`` are the per-clip predictions of the two methods trained with
+    seed s (paired by position: the same seed draws the same clips). The observed difference is
+    the mean over seeds of each seed's difference; each resample draws S seeds and E executions
+    with replacement (the same ones for a and b), so the interval carries both the spread over
+    test executions and the spread between training runs. With one seed this is the paired
+    trajectory bootstrap (``paired_bootstrap``), draw for draw.
+
+    Args:
+        runs_a, runs_b: S lists of clip dicts each (S >= 1, the same S).
+
+    Returns:
+        ``{"diff", "low", "high", "n_episodes", "n_seeds", "per_seed"}`` (per_seed: S observed
+        differences).
+    """
+    if len(runs_a) != len(runs_b) or not runs_a:
+        raise ValueError(f"needs the same number of runs (seeds) on both sides, got {len(runs_a)} and {len(runs_b)}")
     key = lambda c: (c["episode"], c["views"][0], c.get("clip_type", "normal"))  # noqa: E731
-    b_by = {key(c): c for c in clips_b if c.get("label") is not None}
-    pairs = [(c, b_by[key(c)]) for c in clips_a if c.get("label") is not None and key(c) in b_by]
-    if not pairs:
-        raise ValueError("no labeled clips in common")
     f: Callable = clip_mae if metric == "mae" else tau_a
-    episodes = sorted({c["episode"] for c, _ in pairs})
-    per_ep = {e: ([], []) for e in episodes}
-    for a, b in pairs:
-        per_ep[a["episode"]][0].append(f(a["pred"], a["label"]))
-        per_ep[a["episode"]][1].append(f(b["pred"], b["label"]))
-    sums = np.array([[np.sum(per_ep[e][0]), np.sum(per_ep[e][1]), len(per_ep[e][0])] for e in episodes])
-    observed = sums[:, 0].sum() / sums[:, 2].sum() - sums[:, 1].sum() / sums[:, 2].sum()
+    per_run = []
+    for clips_a, clips_b in zip(runs_a, runs_b):
+        b_by = {key(c): c for c in clips_b if c.get("label") is not None}
+        pairs = [(c, b_by[key(c)]) for c in clips_a if c.get("label") is not None and key(c) in b_by]
+        if not pairs:
+            raise ValueError("no labeled clips in common")
+        per_ep: dict = {}
+        for a, b in pairs:
+            acc = per_ep.setdefault(a["episode"], [0.0, 0.0, 0])
+            acc[0] += f(a["pred"], a["label"])
+            acc[1] += f(b["pred"], b["label"])
+            acc[2] += 1
+        per_run.append(per_ep)
+    episodes = sorted(set.intersection(*(set(p) for p in per_run)))
+    if not episodes:
+        raise ValueError("the runs share no labeled episodes")
+    sums = np.array([[p[e] for e in episodes] for p in per_run], dtype=np.float64)   # (S, E, 3)
+    per_seed = (sums[:, :, 0].sum(1) - sums[:, :, 1].sum(1)) / sums[:, :, 2].sum(1)   # (S,)
+    n_seeds = len(per_run)
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(episodes), size=(n_boot, len(episodes)))
-    s = sums[idx].sum(axis=1)                                                # (n_boot, 3)
-    diffs = (s[:, 0] - s[:, 1]) / s[:, 2]
+    idx = rng.integers(0, len(episodes), size=(n_boot, len(episodes)))              # (n_boot, E)
+    if n_seeds == 1:
+        s = sums[0][idx].sum(axis=1)                                                 # (n_boot, 3)
+        diffs = (s[:, 0] - s[:, 1]) / s[:, 2]
+    else:
+        sidx = rng.integers(0, n_seeds, size=(n_boot, n_seeds))                      # (n_boot, S)
+        s = sums[sidx[:, :, None], idx[:, None, :]].sum(axis=2)                      # (n_boot, S, 3)
+        diffs = ((s[..., 0] - s[..., 1]) / s[..., 2]).mean(axis=1)
     lo, hi = np.quantile(diffs, [(1 - level) / 2, 1 - (1 - level) / 2])
-    return {"diff": float(observed), "low": float(lo), "high": float(hi), "n_episodes": len(episodes)}
+    return {"diff": float(per_seed.mean()), "low": float(lo), "high": float(hi), "n_episodes": len(episodes),
+            "n_seeds": n_seeds, "per_seed": [float(x) for x in per_seed]}

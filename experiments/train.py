@@ -11,7 +11,9 @@ Run folder::
     RUN_DIR/config.json        the TrainConfig, the adapter config, data paths
     RUN_DIR/best/              best checkpoint by validation MAE (adapter checkpoint folder)
     RUN_DIR/last/              resume state: model/ (adapter), optimizer.safetensors, rng.safetensors, state.json
-    RUN_DIR/log.csv            step, loss, grad_norm, val_mae, val_tau_a, elapsed_s
+    RUN_DIR/log.csv            step, loss, grad_norm, val_mae, val_tau_a, elapsed_s, and at validation
+                               steps patch_out_norm, qk_alpha_abs (how far the zero-initialised
+                               geometry has moved; ``AnyviewMeter.geometry_norms``)
     RUN_DIR/tb/                TensorBoard events
 
 ``last/`` is replaced atomically every ``save_every`` steps (built in a temporary folder, then
@@ -37,7 +39,8 @@ from rigtools.errors import InputError
 
 from .presets import TrainConfig
 
-LOG_FIELDS = ("step", "loss", "grad_norm", "val_mae", "val_tau_a", "elapsed_s")
+LOG_CORE = ("step", "loss", "grad_norm", "val_mae", "val_tau_a", "elapsed_s")
+LOG_FIELDS = LOG_CORE + ("patch_out_norm", "qk_alpha_abs")   # logs of older runs lack the last two
 
 
 def adapter_config(cfg: TrainConfig, backbone: str):
@@ -175,11 +178,11 @@ def _truncate_log(path: Path, step: int) -> None:
     with open(path, newline="") as f:
         for r in csv.DictReader(f):
             # a row cut short by the kill has missing fields: drop it with the rest of the lost interval
-            if any(r.get(k) is None for k in LOG_FIELDS) or not r["step"].isdigit() or int(r["step"]) > step:
+            if any(r.get(k) is None for k in LOG_CORE) or not r["step"].isdigit() or int(r["step"]) > step:
                 continue
             rows.append(r)
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=LOG_FIELDS)
+        w = csv.DictWriter(f, fieldnames=LOG_FIELDS, restval="")
         w.writeheader()
         w.writerows(rows)
 
@@ -313,7 +316,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
             writer = None
     log_new = not (run / "log.csv").is_file()
     log_f = open(run / "log.csv", "a", newline="") if main else None
-    log = csv.DictWriter(log_f, fieldnames=LOG_FIELDS) if log_f else None
+    log = csv.DictWriter(log_f, fieldnames=LOG_FIELDS, restval="") if log_f else None
     if log and log_new:
         log.writeheader()
 
@@ -324,7 +327,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
             save_checkpoint(raw, run / "best", extra={"train": cfg.to_dict(), "best": best})
             if log:
                 log.writerow({"step": 0, "loss": "", "grad_norm": "", "val_mae": m["mae"], "val_tau_a": m["tau_a"],
-                              "elapsed_s": 0.0})
+                              "elapsed_s": 0.0, **raw.geometry_norms()})
                 log_f.flush()
     t0 = time.time()
     raw.train()
@@ -349,6 +352,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
             if main:
                 m = validate()
                 row["val_mae"], row["val_tau_a"] = m["mae"], m["tau_a"]
+                row.update(raw.geometry_norms())
                 if writer:
                     writer.add_scalar("val/mae", m["mae"], step)
                     writer.add_scalar("val/tau_a", m["tau_a"], step)

@@ -342,3 +342,33 @@ def test_cli_compare_without_per_clip(tmp_path, capsys):
     a.write_text(json.dumps({"mae": 0.1}))
     rc, _, err = run_cli(["compare", "--a", a, "--b", a, "--out", tmp_path / "c.json"], capsys)
     assert_one_line_error(rc, err, a, "per_clip")
+
+
+def test_cli_compare_several_seeds(tmp_path, capsys):
+    clips = hand_clips()
+    paths_a, paths_b = [], []
+    for s, shift in enumerate((0.0, 0.05, 0.1)):
+        pa, pb = tmp_path / f"a{s}.json", tmp_path / f"b{s}.json"
+        worse = [dict(c, pred=[min(1.0, p + shift) for p in c["pred"]]) for c in clips]
+        pa.write_text(json.dumps(summarize_clips(worse)))
+        pb.write_text(json.dumps(summarize_clips(clips)))
+        paths_a.append(pa)
+        paths_b.append(pb)
+    rc, stdout, _ = run_cli(["compare", "--a", *paths_a, "--b", *paths_b, "--n-boot", 300,
+                             "--out", tmp_path / "c.json"], capsys)
+    assert rc == 0 and "3 seeds" in stdout
+    res = json.loads((tmp_path / "c.json").read_text())
+    mae = res["overall"]["mae"]
+    assert mae["n_seeds"] == 3 and len(mae["per_seed"]) == 3
+    assert mae["per_seed"][0] == pytest.approx(0.0, abs=1e-12)
+    assert mae["diff"] == pytest.approx(np.mean(mae["per_seed"]), abs=1e-12)
+    assert mae["low"] <= mae["diff"] <= mae["high"]
+    assert res["a"] == [str(p) for p in paths_a]
+
+
+def test_cli_compare_unequal_seed_counts(tmp_path, capsys):
+    a = tmp_path / "a.json"
+    a.write_text(json.dumps(summarize_clips(hand_clips())))
+    rc, _, err = run_cli(["compare", "--a", a, a, "--b", a, "--out", tmp_path / "c.json"], capsys)
+    assert rc == 2 and "--a has 2 files and --b 1" in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "c.json").exists()

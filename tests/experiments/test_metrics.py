@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings, strategies as st
 
-from experiments.metrics import clip_mae, paired_bootstrap, sigma_view, summarize, tau_a
+from experiments.metrics import clip_mae, paired_bootstrap, paired_bootstrap_seeds, sigma_view, summarize, tau_a
 
 
 # ---- tau_a -----------------------------------------------------------------------------------
@@ -207,3 +207,73 @@ def test_bootstrap_without_labeled_clips_in_common():
         paired_bootstrap([clip("e1", ["cam0"], lab, None)], [clip("e1", ["cam0"], lab, lab)])
     with pytest.raises(ValueError, match="no labeled clips in common"):
         paired_bootstrap([clip("e1", ["cam0"], lab, lab)], [clip("e1", ["cam0"], lab, None)])
+
+
+# ---- bootstrap over executions and training seeds --------------------------------------------
+
+def test_seed_bootstrap_with_one_seed_is_the_trajectory_bootstrap():
+    a = some_clips()
+    rng = np.random.default_rng(7)
+    b = [dict(c, pred=list(np.clip(np.array(c["pred"]) + rng.normal(0, 0.05, len(c["pred"])), 0, 1))) for c in a]
+    for metric in ("mae", "tau_a"):
+        r1 = paired_bootstrap(a, b, metric=metric, n_boot=400, seed=2)
+        rs = paired_bootstrap_seeds([a], [b], metric=metric, n_boot=400, seed=2)
+        assert {k: rs[k] for k in r1} == r1
+        assert rs["n_seeds"] == 1 and rs["per_seed"] == [r1["diff"]]
+
+
+def test_seed_bootstrap_two_seeds_two_episodes_exact_atoms():
+    # Seed 0: every clip of a is worse by 0.2; seed 1: a is better by 0.1 (same on both episodes,
+    # so resampling episodes changes nothing). Resampling 2 seeds: (s0, s0) p 1/4 -> 0.2,
+    # mixed p 1/2 -> 0.05, (s1, s1) p 1/4 -> -0.1: the 95 % interval is [-0.1, 0.2], the observed
+    # difference the mean over seeds 0.05.
+    lab = [0.0, 1.0]
+
+    def runs(err_a, err_b):
+        a = [clip(e, ["cam0"], [err_a, 1 - err_a], lab) for e in ("e1", "e2")]
+        b = [clip(e, ["cam0"], [err_b, 1 - err_b], lab) for e in ("e1", "e2")]
+        return a, b
+    (a0, b0), (a1, b1) = runs(0.3, 0.1), runs(0.1, 0.2)
+    r = paired_bootstrap_seeds([a0, a1], [b0, b1], n_boot=20000, seed=0)
+    assert r["n_seeds"] == 2 and r["n_episodes"] == 2
+    assert r["per_seed"] == pytest.approx([0.2, -0.1], abs=1e-12)
+    assert r["diff"] == pytest.approx(0.05, abs=1e-12)
+    assert r["low"] == pytest.approx(-0.1, abs=1e-12)
+    assert r["high"] == pytest.approx(0.2, abs=1e-12)
+
+
+def test_seed_bootstrap_interval_covers_the_spread_between_seeds():
+    # Monte Carlo: each seed's true difference is -0.02 + N(0, 0.02) (training noise), executions
+    # add N(0, 0.01) per episode. Over 200 simulated studies with 3 seeds x 12 episodes, the
+    # interval over seeds and executions must cover the true mean (-0.02) more often than one that
+    # resamples executions alone from the seeds' pooled clips (which ignores training noise).
+    rng = np.random.default_rng(11)
+    lab = [0.0, 1.0]
+    cover_seeds = cover_pooled = 0
+    n = 200
+    for _ in range(n):
+        runs_a, runs_b = [], []
+        for s in range(3):
+            d_seed = -0.02 + rng.normal(0, 0.02)
+            a, b = [], []
+            for e in range(12):
+                base = 0.15 + rng.normal(0, 0.01)
+                ea, eb = base + d_seed / 2 + rng.normal(0, 0.01), base - d_seed / 2
+                a.append(clip(f"e{e}", ["cam0"], [ea, 1 - ea], lab))
+                b.append(clip(f"e{e}", ["cam0"], [eb, 1 - eb], lab))
+            runs_a.append(a)
+            runs_b.append(b)
+        r = paired_bootstrap_seeds(runs_a, runs_b, n_boot=400, seed=1)
+        cover_seeds += r["low"] <= -0.02 <= r["high"]
+        pa = [dict(c, episode=f"{k}:{c['episode']}") for k, run in enumerate(runs_a) for c in run]
+        pb = [dict(c, episode=f"{k}:{c['episode']}") for k, run in enumerate(runs_b) for c in run]
+        q = paired_bootstrap(pa, pb, n_boot=400, seed=1)
+        cover_pooled += q["low"] <= -0.02 <= q["high"]
+    assert cover_seeds / n > 0.75            # 3 seeds make a crude but honest interval
+    assert cover_seeds > cover_pooled + 0.15 * n
+
+
+def test_seed_bootstrap_needs_the_same_number_of_runs():
+    a = some_clips()
+    with pytest.raises(ValueError, match="same number of runs"):
+        paired_bootstrap_seeds([a, a], [a])

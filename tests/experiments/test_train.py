@@ -69,6 +69,10 @@ def test_run_writes_best_last_logs(synth_data, tmp_path, small_config):
     assert meta["train"]["views"] == 2 and meta["best"]["step"] in (0, 4)
     rows = list(csv.DictReader(open(out / "log.csv")))
     assert [int(r["step"]) for r in rows] == [0, 1, 2, 3, 4]
+    # the zero-initialised geometry: exactly 0 at step 0, moved by the validation step 4, blank between
+    assert float(rows[0]["patch_out_norm"]) == 0.0 and float(rows[0]["qk_alpha_abs"]) == 0.0
+    assert float(rows[4]["patch_out_norm"]) > 0 and float(rows[4]["qk_alpha_abs"]) > 0
+    assert rows[2]["patch_out_norm"] == rows[2]["qk_alpha_abs"] == ""
     assert json.loads((out / "last" / "state.json").read_text())["step"] == 4
     assert any((out / "tb").iterdir())
     # a second run into the same folder needs --resume; with --resume at the final step it is a no-op
