@@ -218,3 +218,26 @@ def test_training_battery_can_carry_the_canonical_camera():
     assert groups == {"train": ["train00", "train01", "train02"], "canonical": ["canonical"]}
     assert orbit_of(cams["canonical"].T_world_cam) == pytest.approx((0.0, 30.0, 1.05), abs=1e-9)
     assert "canonical" not in battery("train", task=TASK, n=3)[0]
+
+
+def test_cli_size_px_gives_the_same_rays_as_a_stretched_256_battery(tmp_path, capsys):
+    # A 128 px battery is the 256 px one resized (CONTRACT resize: fx' = s fx, cx' = s (cx + 0.5) - 0.5):
+    # same poses, and every 128 px pixel centre's ray equals the 256 px camera's ray at that point.
+    big, small = tmp_path / "b256.yaml", tmp_path / "b128.yaml"
+    assert run_cli(["data", "cameras", "--kind", "test", "--out", big], capsys)[0] == 0
+    assert run_cli(["data", "cameras", "--kind", "test", "--size-px", "128", "--out", small], capsys)[0] == 0
+    rb, rs = load_rig(big), load_rig(small)
+    assert list(rb.cameras) == list(rs.cameras)
+    for name, cb in rb.cameras.items():
+        cs = rs.cameras[name]
+        assert cs.camera.width == cs.camera.height == 128
+        np.testing.assert_allclose(cs.T_world_cam, cb.T_world_cam, atol=0)
+        uv = np.array([[0.0, 0.0], [63.5, 63.5], [127.0, 10.0]])
+        uv_big = (uv + 0.5) * 2 - 0.5
+        np.testing.assert_allclose(cs.camera.unproject(uv), cb.camera.unproject(uv_big), atol=1e-12)
+
+
+def test_cli_size_px_too_small_is_one_line(tmp_path, capsys):
+    rc, _, err = run_cli(["data", "cameras", "--kind", "test", "--size-px", "8", "--out", tmp_path / "b.yaml"], capsys)
+    assert_one_line_error(rc, err, "--size-px")
+    assert list(tmp_path.iterdir()) == []
