@@ -62,10 +62,17 @@ def cmd_sim(args: argparse.Namespace) -> int:
                            mix=_fractions(args.mix, ("success", "recovery", "failure"), "--mix"),
                            split=_fractions(args.split, ("train", "val", "test"), "--split"),
                            only_split=args.only_split, show_goal=not args.hide_goal,
-                           views_per_episode=args.views_per_episode)
+                           views_per_episode=args.views_per_episode,
+                           always_groups=tuple(g for g in args.always_group.split(",") if g))
     if args.views_per_episode is not None and args.views_per_episode <= 0:
         raise InputError(f"--views-per-episode must be positive, got {args.views_per_episode}")
     groups = rig_groups(args.cameras, rig.cameras)
+    if args.always_group != "canonical":
+        unknown = [g for g in settings.always_groups if g not in set(groups.values())]
+        if unknown or not settings.always_groups:
+            raise InputError(f"--always-group {args.always_group}: the rig has no camera group "
+                             f"'{unknown[0] if unknown else ''}' (groups: {', '.join(sorted(set(groups.values())))})",
+                             source=args.cameras)
     manifest = generate(settings, rig=rig, rig_text=Path(args.cameras).read_text(), out=out, workers=args.workers,
                         groups=groups)
     eps = manifest["episodes"]
@@ -140,8 +147,11 @@ def register(cli) -> None:
     p.add_argument("--split", default="train=0.7,val=0.1,test=0.2", help="split fractions (by execution)")
     p.add_argument("--only-split", default=None, help="render only this split's executions (e.g. test, for a battery)")
     p.add_argument("--views-per-episode", type=int, default=None,
-                   help="render each execution from this many rig cameras drawn at random (plus the canonical "
-                        "group); default all")
+                   help="render each execution from this many rig cameras drawn at random (plus the cameras of "
+                        "--always-group); default all")
+    p.add_argument("--always-group", default="canonical",
+                   help="camera groups rendered in every execution when --views-per-episode draws the others "
+                        "(comma-separated; e.g. wrist)")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument("--hide-goal", action="store_true", help="keep the goal marker hidden as ManiSkill does")
     p.add_argument("--out", required=True, help="dataset folder (re-run the same command to resume)")

@@ -576,7 +576,9 @@ class SimSettings:
         only_split: render only executions of this split (e.g. the test battery), or None.
         show_goal: show the goal marker a task hides from sensor cameras (PickCube).
         views_per_episode: render each execution from this many of the rig's cameras, drawn per
-            execution (cameras of the group ``canonical`` always added), or all of them (None).
+            execution (cameras of the ``always_groups`` always added), or all of them (None).
+        always_groups: camera groups in every execution when ``views_per_episode`` draws the rest
+            (the paper's canonical camera; a lab's wrist camera).
     """
 
     task: str
@@ -588,6 +590,7 @@ class SimSettings:
     only_split: str | None = None
     show_goal: bool = True
     views_per_episode: int | None = None
+    always_groups: tuple[str, ...] = ("canonical",)
 
 
 def episode_views(settings: SimSettings, index: int, cameras: list[SimCamera], groups: dict[str, str]) -> list[SimCamera]:
@@ -595,7 +598,7 @@ def episode_views(settings: SimSettings, index: int, cameras: list[SimCamera], g
     k = settings.views_per_episode
     if k is None:
         return list(cameras)
-    fixed = [c.name for c in cameras if groups.get(c.name) == "canonical"]
+    fixed = [c.name for c in cameras if groups.get(c.name) in settings.always_groups]
     pool = [c.name for c in cameras if c.name not in fixed]
     rng = np.random.default_rng([settings.seed, index, 1])
     chosen = set(fixed) | {pool[i] for i in rng.choice(len(pool), size=min(k, len(pool)), replace=False)}
@@ -709,6 +712,8 @@ def _make_one(job: tuple[dict, SimSettings, str, dict, dict]) -> str:
 
 def _settings_dict(settings: SimSettings, cameras: list[SimCamera], rig_text: str) -> dict:
     d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in settings.__dict__.items()}
+    if settings.always_groups == SimSettings.always_groups:
+        del d["always_groups"]   # the default: datasets written before the setting existed still resume
     d["cameras"] = [c.name for c in cameras]
     d["rig_sha256"] = __import__("hashlib").sha256(rig_text.encode()).hexdigest()
     return d

@@ -313,3 +313,46 @@ def test_an_over_long_plan_is_refused_before_time_parameterisation():
     assert getattr(Planner.TOPP, "_anyview_guarded", False)
     with pytest.raises(sim._PlanTimeout, match="waypoints"):
         Planner.TOPP(None, np.zeros((sim.MAX_PLAN_WAYPOINTS + 1, 7)))
+
+
+# ---- which cameras an execution is rendered from ------------------------------------------------
+
+def _named(*names):
+    from types import SimpleNamespace
+    return [SimpleNamespace(name=n) for n in names]
+
+
+def test_views_per_episode_always_adds_the_always_groups():
+    from episodes.sim import SimSettings, episode_views
+
+    cams = _named("wrist", "fixed0", "fixed1", "fixed2", "fixed3")
+    groups = {"wrist": "wrist", **{f"fixed{k}": "fixed" for k in range(4)}}
+    s = SimSettings(task="PickCube-v1", episodes=40, seed=1, views_per_episode=1, always_groups=("wrist",))
+    drawn = [[c.name for c in episode_views(s, i, cams, groups)] for i in range(40)]
+    assert all(len(v) == 2 and v[0] == "wrist" and v[1].startswith("fixed") for v in drawn)
+    assert {v[1] for v in drawn} == {f"fixed{k}" for k in range(4)}          # every placement is used
+    assert drawn == [[c.name for c in episode_views(s, i, cams, groups)] for i in range(40)]  # fixed by the seed
+    # the default keeps the canonical group: here no camera is in it, so only the drawn one
+    d = SimSettings(task="PickCube-v1", episodes=40, seed=1, views_per_episode=1)
+    assert all(len(episode_views(d, i, cams, groups)) == 1 for i in range(10))
+    assert [c.name for c in episode_views(SimSettings(task="PickCube-v1", episodes=1), 0, cams, groups)] == \
+        [c.name for c in cams]
+
+
+def test_default_always_groups_keep_old_manifests_resumable():
+    from episodes.sim import SimSettings, _settings_dict
+
+    cams = _named("front")
+    d = _settings_dict(SimSettings(task="PickCube-v1", episodes=2), cams, "rig")
+    assert "always_groups" not in d          # a dataset.json written before the setting existed matches
+    w = _settings_dict(SimSettings(task="PickCube-v1", episodes=2, always_groups=("wrist",)), cams, "rig")
+    assert w["always_groups"] == ["wrist"]
+
+
+def test_unknown_always_group_is_one_line(sim_rig, tmp_path, capsys):
+    out = tmp_path / "d"
+    rc = main(["data", "sim", "--task", "PickCube-v1", "--cameras", str(sim_rig), "--episodes", "2",
+               "--views-per-episode", "1", "--always-group", "fixed", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "no camera group 'fixed'" in err[0] and "wrist" in err[0]
+    assert not out.exists()
