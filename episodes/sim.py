@@ -319,7 +319,7 @@ PLAN_TIMEOUT_S = 120.0
 # A screw plan that crawled near a singularity can come back with a path of thousands of
 # waypoints; TOPP's time-parameterisation of it runs in compiled code, where no Python signal (the
 # timeout above) interrupts it. Normal plans have tens to a few hundred waypoints. (The hang seen in
-# a full test run was not this: it was BLAS threads in spawned workers, see _worker_environment.)
+# a full test run was not this: it was BLAS threads in spawned workers, see worker_environment.)
 MAX_PLAN_WAYPOINTS = 3000
 
 
@@ -670,7 +670,7 @@ def _worker_init(task: str, cameras: list[SimCamera], show_goal: bool, threads: 
 
 
 @contextlib.contextmanager
-def _worker_environment():
+def worker_environment():
     """The environment spawned render workers start with: one BLAS / OpenMP thread each (the
     workers already fill the cores; in a full test run, two workers that inherited
     OMP_NUM_THREADS=2 spun for tens of minutes inside a 3x3 LAPACK solve of mplib's TOPP), and
@@ -770,7 +770,7 @@ def generate(settings: SimSettings, *, rig: Rig, rig_text: str, out: str | Path,
             import multiprocessing as mp
 
             ctx = mp.get_context("spawn")
-            with _worker_environment(), ctx.Pool(workers, initializer=_pool_worker_init,
+            with worker_environment(), ctx.Pool(workers, initializer=_pool_worker_init,
                                                  initargs=(settings.task, cameras, settings.show_goal)) as pool:
                 for _ in pool.imap_unordered(_make_one, jobs):
                     bar.update()

@@ -1,11 +1,18 @@
 """``anyview demo``: the whole toolkit on data it makes itself, on a laptop-class CPU.
 
-A simulated Franka setup with a wrist camera (on ``panda_link8``) and a fixed camera:
+A simulated Franka setup with a wrist camera (on ``panda_link8``) and a fixed camera that is moved
+between recording sessions to ``fixed_placements`` positions around the workspace (``fixed0``,
+``fixed1``, ...; the same lens, its pose calibrated again at each placement). The placements are
+what gives the rays something to do: with one fixed pose per camera an RGB model matches P1, and
+with several, P1's rays tell it where the fixed camera stands (bench/RESULTS.md, "rays in the demo").
 
-1. synthetic AprilGrid captures of each camera -> ``calib intrinsics``;
-2. a synthetic hand-eye session per camera -> ``calib handeye`` (eye-in-hand, eye-to-hand);
+1. synthetic AprilGrid captures of each lens -> ``calib intrinsics``;
+2. a synthetic hand-eye session per camera placement -> ``calib handeye`` (eye-in-hand for the
+   wrist, eye-to-hand for each fixed placement); the sessions of stages 1 and 2 are made and
+   calibrated two at a time, in worker processes;
 3. wrist poses from a joint log -> ``rig wrist-poses``;
-4. a small PickCube dataset rendered by ManiSkill from the calibrated rig -> ``data sim``, at the
+4. a small PickCube dataset rendered by ManiSkill from the calibrated rig -> ``data sim``, each
+   execution seen by the wrist camera and by the fixed camera at one of its placements, at the
    model's input size (128 x 128) with exactly rescaled intrinsics, so the rays are those of the
    calibrated 640 x 480 cameras and nothing is rendered only to be shrunk;
 5. LoRA adaptation of the shipped base model (``tiny-base``) as R1 (RGB, one view), P1 (rays,
@@ -52,12 +59,15 @@ class DemoSize:
     """How much work each stage does.
 
     Attributes:
-        workers: processes rendering the episodes (the demo's machine class has 2 cores).
+        fixed_placements: positions the fixed camera is moved to between sessions (each calibrated).
+        workers: processes making and calibrating sessions, rendering episodes, training (the
+            demo's machine class has 2 cores).
     """
 
     intrinsics_images: int = 10
     handeye_captures: int = 14
-    episodes: int = 30
+    fixed_placements: int = 4
+    episodes: int = 48
     frames: int = 8
     steps_r1: int = 300
     steps_p1: int = 300
@@ -69,18 +79,42 @@ class DemoSize:
 
 
 FULL = DemoSize()
-QUICK = DemoSize(intrinsics_images=8, handeye_captures=10, episodes=8, frames=6, steps_r1=6, steps_p1=6,
+QUICK = DemoSize(intrinsics_images=8, handeye_captures=10, fixed_placements=2, episodes=8, frames=6, steps_r1=6,
+                 steps_p1=6,
                  sweep_seeds=1, sweep_rot_deg="0,2", sweep_trans_mm="0,10", sweep_cov="0,1")
 
 IMAGE_SIZE = 128
 WIDTH, HEIGHT = 640, 480
 
 
-def true_cameras():
-    """The simulated setup's truth: two 640x480 OpenCV cameras and where they are."""
+def fixed_placement(k: int, n: int) -> np.ndarray:
+    """T_world_cam of the fixed camera's placement ``k`` of ``n``: around the workspace at 1.2 m,
+    azimuths spread over 100 deg and heights 0.45-0.75 m; ``n = 1`` is the single pose of earlier
+    demos."""
+    from episodes.batteries import look_at
+
+    target, first = np.array([0.55, 0.0, 0.12]), np.array([1.25, 0.35, 0.55])
+    rel = first - target
+    radius, az0 = float(np.hypot(rel[0], rel[1])), math.atan2(rel[1], rel[0])
+    offsets_deg = [0.0] if n == 1 else np.linspace(-50.0, 50.0, n)
+    heights = (0.55, 0.75, 0.45, 0.65, 0.5, 0.7)
+    if n > len(heights):
+        raise ValueError(f"at most {len(heights)} fixed placements")
+    a = az0 + math.radians(float(offsets_deg[k]))
+    centre = np.array([target[0] + radius * math.cos(a), target[1] + radius * math.sin(a), heights[k]])
+    return look_at(centre, target)
+
+
+def true_cameras(placements: int = 1):
+    """The simulated setup's truth: two 640x480 OpenCV lenses and where they are.
+
+    Returns:
+        ``(grid, truth)``: the AprilGrid and ``{camera: (lens name, Camera, T)}`` with ``wrist``
+        (T = T_link_cam on panda_link8) and the fixed lens's placements (T = T_world_cam), named
+        ``fixed`` for one placement, else ``fixed0``, ``fixed1``, ...
+    """
     from calib.synthetic import default_handeye_geometry
     from calib.targets import AprilGrid
-    from episodes.batteries import look_at
     from rigtools.camera import Camera
 
     grid = AprilGrid(6, 6, 0.04, 0.3)
@@ -89,8 +123,65 @@ def true_cameras():
     fixed = Camera(WIDTH, HEIGHT, "opencv", [[600.0, 0, 318.4], [0, 602.0, 240.8], [0, 0, 1]],
                    [-0.05, 0.02, -0.0005, 0.0003, 0.0])
     T_link_cam, _ = default_handeye_geometry(grid, "eye-in-hand")
-    T_world_cam = look_at(np.array([1.25, 0.35, 0.55]), np.array([0.55, 0.0, 0.12]))
-    return grid, {"wrist": (wrist, T_link_cam), "fixed": (fixed, T_world_cam)}
+    truth = {"wrist": ("wrist", wrist, T_link_cam)}
+    for k in range(placements):
+        truth["fixed" if placements == 1 else f"fixed{k}"] = ("fixed", fixed, fixed_placement(k, placements))
+    return grid, truth
+
+
+def _calibration_job(job: dict) -> tuple[str, int, str]:
+    """Make one synthetic session and run its ``calib`` command, in a pool worker.
+
+    Returns:
+        (job name, exit code, the command's stdout and stderr).
+    """
+    from calib.synthetic import synthetic_handeye_session, synthetic_intrinsics_session, write_handeye_session, \
+        write_session
+    from rigtools.cli import main
+
+    if job["kind"] == "intrinsics":
+        write_session(synthetic_intrinsics_session(job["grid"], job["camera"], job["n"], seed=job["seed"]),
+                      job["folder"])
+    else:
+        session = synthetic_handeye_session(job["grid"], job["camera"], mode=job["mode"], n_captures=job["n"],
+                                            seed=job["seed"], T=job["T"])
+        write_handeye_session(session, job["folder"])
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf), contextlib.redirect_stderr(buf):
+        code = main(job["argv"])
+    return job["name"], code, buf.getvalue()
+
+
+def _pool_init() -> None:
+    """Ctrl-C reaches the whole process group; the demo alone handles it (it stops the pool)."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+
+def _run_calibrations(jobs: list[dict], *, workers: int) -> None:
+    """Run calibration jobs ``workers`` at a time (spawned processes, one BLAS thread each); print
+    each command and its output in job order; a failure stops the demo with its last line."""
+    import multiprocessing as mp
+
+    from episodes.sim import worker_environment
+
+    for job in jobs:
+        print("   $ anyview " + " ".join(job["argv"]), flush=True)
+    if workers <= 1:
+        results = map(_calibration_job, jobs)
+        _report_calibrations(results, jobs)
+        return
+    with worker_environment(), mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_pool_init) as pool:
+        _report_calibrations(pool.imap(_calibration_job, jobs), jobs)
+
+
+def _report_calibrations(results, jobs: list[dict]) -> None:
+    for (name, code, text), job in zip(results, jobs):
+        print(f"   [{name}]\n" + "".join("   " + ln + "\n" for ln in text.splitlines()), end="", flush=True)
+        if code != 0:
+            last = (text.strip().splitlines() or ["(no message)"])[-1]
+            raise RuntimeError(f"anyview {job['argv'][0]} {job['argv'][1]} ({name}) failed: {last}")
 
 
 def render_camera(rc, size: int):
@@ -272,17 +363,18 @@ def _rot_deg(R) -> float:
 
 def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
     """Run every stage into ``out``; returns the report (also written as report.json / report.html)."""
-    from calib.synthetic import synthetic_handeye_session, synthetic_intrinsics_session, write_handeye_session, \
-        write_session
+    from dataclasses import replace
+
     from calib.targets import target_to_dict
-    from rigtools.rig import Rig, dump_rig, load_rig
+    from rigtools.rig import Rig, dump_rig, load_rig, save_rig
     from rigtools.se3 import invert
 
     out = Path(out).resolve()
     _prepare_out(out)
     t_start = time.time()
     report: dict = {"version": 1, "size": size.__dict__, "out": str(out)}
-    grid, truth = true_cameras()
+    grid, truth = true_cameras(size.fixed_placements)
+    lenses = {lens: cam for lens, cam, _ in truth.values()}
     target = out / "target.yaml"
     target.write_text(yaml.safe_dump(target_to_dict(grid), sort_keys=False))
     rigs = out / "rigs"       # one rig file per calibration step (a command never overwrites its input)
@@ -290,40 +382,48 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
     rig = out / "rig.yaml"    # the calibrated rig
 
     with _Stage(report, "intrinsics", "1/8 camera intrinsics from synthetic AprilGrid captures"):
-        prev = None
-        for k, (name, (cam, _)) in enumerate(truth.items()):
-            views = synthetic_intrinsics_session(grid, cam, size.intrinsics_images, seed=10 + k)
-            write_session(views, out / "captures" / f"{name}_intrinsics")
-            step = rigs / f"{k + 1}_intrinsics_{name}.yaml"
-            argv = ["calib", "intrinsics", "--target", str(target), "--images",
-                    str(out / "captures" / f"{name}_intrinsics"), "--camera", name, "--out", str(step), "--quiet"]
-            _run(argv + (["--rig", str(prev)] if prev else []))
-            report.setdefault("links", {})[f"{name} intrinsics"] = f"rigs/{step.stem}_{name}_intrinsics_report/index.html"
-            prev = step
-        cal = load_rig(prev)
+        jobs = []
+        for k, (lens, cam) in enumerate(lenses.items()):
+            step = rigs / f"{k + 1}_intrinsics_{lens}.yaml"
+            folder = out / "captures" / f"{lens}_intrinsics"
+            jobs.append({"name": lens, "kind": "intrinsics", "grid": grid, "camera": cam, "n": size.intrinsics_images,
+                         "seed": 10 + k, "folder": str(folder), "step": step,
+                         "argv": ["calib", "intrinsics", "--target", str(target), "--images", str(folder),
+                                  "--camera", lens, "--out", str(step), "--quiet"]})
+            report.setdefault("links", {})[f"{lens} intrinsics"] = f"rigs/{step.stem}_{lens}_intrinsics_report/index.html"
+        _run_calibrations(jobs, workers=size.workers)
+        calibrated = {j["name"]: load_rig(j["step"]).cameras[j["name"]] for j in jobs}
+        # every placement of the fixed camera has the fixed lens's intrinsics (one physical camera)
+        intr = rigs / f"{len(jobs) + 1}_intrinsics.yaml"
+        save_rig(Rig(cameras={name: replace(calibrated[lens], name=name) for name, (lens, _, _) in truth.items()},
+                     urdf="builtin:franka_panda"), intr)
         report["stages"]["intrinsics"]["cameras"] = {
-            n: {"fx_error_pct": float(100 * (cal.cameras[n].camera.K[0, 0] / c.K[0, 0] - 1)),
-                "fy_error_pct": float(100 * (cal.cameras[n].camera.K[1, 1] / c.K[1, 1] - 1)),
-                "cx_error_px": float(cal.cameras[n].camera.K[0, 2] - c.K[0, 2]),
-                "cy_error_px": float(cal.cameras[n].camera.K[1, 2] - c.K[1, 2]),
-                "rms_px": cal.cameras[n].calibration.get("intrinsics", {}).get("rms_px")}
-            for n, (c, _) in truth.items()}
+            n: {"fx_error_pct": float(100 * (calibrated[n].camera.K[0, 0] / c.K[0, 0] - 1)),
+                "fy_error_pct": float(100 * (calibrated[n].camera.K[1, 1] / c.K[1, 1] - 1)),
+                "cx_error_px": float(calibrated[n].camera.K[0, 2] - c.K[0, 2]),
+                "cy_error_px": float(calibrated[n].camera.K[1, 2] - c.K[1, 2]),
+                "rms_px": calibrated[n].calibration.get("intrinsics", {}).get("rms_px")}
+            for n, c in lenses.items()}
 
     with _Stage(report, "handeye", "2/8 hand-eye calibration through the robot's kinematics"):
-        for k, (name, mode) in enumerate((("wrist", "eye-in-hand"), ("fixed", "eye-to-hand"))):
-            cam, T_true = truth[name]
-            session = synthetic_handeye_session(grid, cam, mode=mode, n_captures=size.handeye_captures, seed=20,
-                                                T=T_true)
-            images, csv = write_handeye_session(session, out / "captures" / f"{name}_handeye")
-            step = rigs / f"{k + 3}_handeye_{name}.yaml"
-            _run(["calib", "handeye", "--rig", str(prev), "--camera", name, "--mode", mode, "--target", str(target),
-                  "--captures", str(csv), "--images", str(images), "--out", str(step), "--quiet"])
+        jobs = []
+        for k, (name, (lens, cam, T_true)) in enumerate(truth.items()):
+            mode = "eye-in-hand" if lens == "wrist" else "eye-to-hand"
+            step = rigs / f"{k + 4}_handeye_{name}.yaml"
+            folder = out / "captures" / f"{name}_handeye"
+            jobs.append({"name": name, "kind": "handeye", "grid": grid, "camera": cam, "n": size.handeye_captures,
+                         "seed": 20 + k, "mode": mode, "T": T_true, "folder": str(folder), "step": step,
+                         "argv": ["calib", "handeye", "--rig", str(intr), "--camera", name, "--mode", mode,
+                                  "--target", str(target), "--captures", str(folder / "captures.csv"),
+                                  "--images", str(folder / "images"), "--out", str(step), "--quiet"]})
             report["links"][f"{name} hand-eye"] = f"rigs/{step.stem}_{name}_handeye_report/index.html"
-            prev = step
-        shutil.copyfile(prev, rig)
+        _run_calibrations(jobs, workers=size.workers)
+        # each session calibrated one camera of the same intrinsics rig: the rig takes each from its own
+        save_rig(Rig(cameras={j["name"]: load_rig(j["step"]).cameras[j["name"]] for j in jobs},
+                     urdf="builtin:franka_panda"), rig)
         cal = load_rig(rig)
         he = {}
-        for name, (_, T_true) in truth.items():
+        for name, (_, _, T_true) in truth.items():
             T = cal.cameras[name].T_parent_cam
             D = invert(T_true) @ T
             he[name] = {"rotation_error_deg": _rot_deg(D[:3, :3]),
@@ -343,11 +443,13 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
         # 640x480 cameras resized (CONTRACT.md), a fifth of the pixels to render and decode.
         cal = load_rig(rig)
         sim = Rig(cameras={n: render_camera(c, IMAGE_SIZE) for n, c in cal.cameras.items()}, urdf=cal.urdf)
-        groups = {"groups": {"fixed": ["fixed"], "wrist": ["wrist"]}}
+        groups = {"groups": {"fixed": [n for n in truth if n != "wrist"], "wrist": ["wrist"]}}
         sim_rig = out / "sim_rig.yaml"
         sim_rig.write_text(dump_rig(sim, relative_to=out) + yaml.safe_dump(groups))
+        # every execution: the wrist camera and the fixed camera at one of its placements (drawn)
         _run(["data", "sim", "--task", "PickCube-v1", "--cameras", str(sim_rig), "--episodes", str(size.episodes),
               "--frames", str(size.frames), "--split", "train=0.5,val=0.2,test=0.3", "--seed", "1",
+              "--views-per-episode", "1", "--always-group", "wrist",
               "--workers", str(size.workers), "--out", str(out / "data")])
         manifest = json.loads((out / "data" / "dataset.json").read_text())
         report["stages"]["data"]["episodes"] = {s: sum(e["split"] == s for e in manifest["episodes"])
@@ -462,7 +564,9 @@ def write_report(out: Path, report: dict, metrics: dict) -> None:
 <style>body{{font-family:sans-serif;max-width:980px;margin:2em auto}}table{{border-collapse:collapse}}
 td,th{{border:1px solid #ccc;padding:3px 8px}}pre{{background:#f6f6f6;padding:8px}}</style></head><body>
 <h1>anyview demo report</h1>
-<p>A simulated Franka Panda with a wrist camera and a fixed camera, calibrated, then a reward model adapted to it.
+<p>A simulated Franka Panda with a wrist camera and a fixed camera moved between recording sessions to
+{len(st['handeye']['cameras']) - 1} placements (each calibrated), then a reward model adapted to it: every
+execution is seen by the wrist camera and by the fixed camera at one of its placements.
 Total {report['total_seconds']:.0f} s.</p>
 <h2>1. Intrinsics (error against the simulated truth)</h2>
 <table><tr><th>camera</th><th>fx / fy</th><th>cx / cy</th><th>figures</th></tr>{''.join(rows)}</table>

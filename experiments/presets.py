@@ -40,6 +40,11 @@ class TrainConfig:
             models, whose one-clip gradients are too noisy to learn from the image).
         augment: ``none`` | ``real`` (reverse / freeze / step-back, labels follow the frames).
         lr_lora_head, lr_geometry, weight_decay, grad_clip: AdamW settings of the paper.
+        geometry_warmup_steps: the geometry groups' rates (ray encoder, Q/K adapters and their
+            gains) rise linearly from 0 over these first steps (0: from the start). With a few
+            hundred steps and a geometry rate 10x LoRA's, the zero-initialised patch encoder can
+            settle on a shortcut before LoRA has learnt to read the image (the demo's P1 stayed at
+            the plateau in some seeds, bench/RESULTS.md "rays in the demo").
         eval_every / save_every: validation and resume-checkpoint intervals (steps).
         select_exclude_groups: camera groups never used for model selection (changed FOV).
         val_clips: at most this many validation clips per evaluation (all when 0).
@@ -66,6 +71,7 @@ class TrainConfig:
     lr_geometry: float = 3e-4
     weight_decay: float = 0.01
     grad_clip: float = 1.0
+    geometry_warmup_steps: int = 0
     eval_every: int = 500
     save_every: int = 100
     select_exclude_groups: tuple[str, ...] = ("changed-fov",)

@@ -189,6 +189,15 @@ def _truncate_log(path: Path, step: int) -> None:
 
 # ---- training --------------------------------------------------------------------------------
 
+GEOMETRY_GROUPS = ("geometry", "qk-gain")   # AnyviewMeter.parameter_groups' names of the ray paths
+
+
+def geometry_lr_factor(step: int, warmup_steps: int) -> float:
+    """Scale of the geometry groups' rates at ``step`` (0-based): ``(step + 1) / warmup_steps`` up
+    to 1; 1 throughout without warm-up."""
+    return 1.0 if warmup_steps <= 0 else min(1.0, (step + 1) / warmup_steps)
+
+
 def optimisation_step(model, optimizer, accelerator, batch: Batch | list[Batch], prompt_ids: list[int] | list[list[int]],
                       bin_weight: torch.Tensor, cfg: TrainConfig) -> tuple[float, float]:
     """One AdamW step: forward (autocast), loss, backward, clip, step.
@@ -255,8 +264,12 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
         old = json.loads((run / "config.json").read_text())
         if not resume:
             raise InputError("holds a run already; add --resume to continue it or use a new --out", source=run)
+        # a setting added after the run started has its default there
+        defaults = TrainConfig().to_dict()
+        old_train = {**{k: defaults[k] for k in settings["train"] if k not in old.get("train", {})},
+                     **old.get("train", {})}
         if {k: v for k, v in old.items() if k != "train"} != {k: v for k, v in settings.items() if k != "train"} or \
-                {k: v for k, v in old["train"].items() if k != "steps"} != \
+                {k: v for k, v in old_train.items() if k != "steps"} != \
                 {k: v for k, v in settings["train"].items() if k != "steps"}:
             raise InputError("was started with other settings (only --steps may change on --resume)",
                              source=run / "config.json")
@@ -282,6 +295,8 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
         model.backbone.gradient_checkpointing_enable(gradient_checkpointing_kwargs={"use_reentrant": False})
     optimizer = torch.optim.AdamW(model.parameter_groups(lr_lora_head=cfg.lr_lora_head, lr_geometry=cfg.lr_geometry),
                                   weight_decay=cfg.weight_decay)
+    for g in optimizer.param_groups:
+        g["base_lr"] = g["lr"]
     rng = np.random.default_rng([cfg.seed, accelerator.process_index])
     run.mkdir(parents=True, exist_ok=True)
     step, best = (load_resume_state(run, model, optimizer, rng) if resume else (0, {}))
@@ -333,6 +348,10 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     raw.train()
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.preset}", unit="step", disable=not (progress and main))
     while step < cfg.steps:
+        factor = geometry_lr_factor(step, cfg.geometry_warmup_steps)
+        for g in optimizer.param_groups:
+            if g.get("name") in GEOMETRY_GROUPS:
+                g["lr"] = g["base_lr"] * factor
         batches = [sampler.sample() for _ in range(cfg.clips_per_step)]
         for b in batches:
             if b.task not in prompts:

@@ -197,3 +197,37 @@ def test_without_validation_episodes_training_keeps_the_last_step(tmp_path, smal
     assert "no labeled validation episodes" in printed and "best/ is the last step" in printed
     meta = json.loads((out / "best" / "adapter_config.json").read_text())
     assert meta["best"]["step"] == 3 and meta["best"]["val_mae"] is None
+
+
+def test_geometry_lr_factor_ramps_then_holds():
+    from experiments.train import geometry_lr_factor
+
+    assert [geometry_lr_factor(s, 4) for s in range(6)] == [0.25, 0.5, 0.75, 1.0, 1.0, 1.0]
+    assert geometry_lr_factor(0, 0) == 1.0
+
+
+def test_geometry_warmup_holds_the_ray_paths_back(synth_data, tmp_path, small_config):
+    # same seed, same clips: with a 1000-step warm-up the zero-initialised geometry moves ~1/1000 of
+    # what it moves without one over the first 4 steps (rates 1/1000 .. 4/1000), LoRA as before
+    cfg = yaml.safe_load(small_config.read_text())
+    slow = tmp_path / "slow.yaml"
+    slow.write_text(yaml.safe_dump({**cfg, "geometry_warmup_steps": 1000}))
+    norms = {}
+    for name, c in (("plain", small_config), ("slow", slow)):
+        out = tmp_path / name
+        assert main(_train_argv(synth_data, out, 4, c)) == 0
+        rows = list(csv.DictReader(open(out / "log.csv")))
+        norms[name] = (float(rows[4]["patch_out_norm"]), float(rows[4]["qk_alpha_abs"]))
+    assert norms["plain"][0] > 0 and norms["plain"][1] > 0
+    assert norms["slow"][0] < 0.02 * norms["plain"][0] and norms["slow"][1] < 0.02 * norms["plain"][1]
+
+
+def test_a_run_started_before_a_setting_existed_resumes(synth_data, tmp_path, small_config):
+    out = tmp_path / "run"
+    assert main(_train_argv(synth_data, out, 2, small_config)) == 0
+    cfg_path = out / "config.json"
+    old = json.loads(cfg_path.read_text())
+    del old["train"]["geometry_warmup_steps"]          # as written before the setting was added
+    cfg_path.write_text(json.dumps(old))
+    assert main(_train_argv(synth_data, out, 4, small_config) + ["--resume"]) == 0
+    assert json.loads((out / "last" / "state.json").read_text())["step"] == 4
