@@ -583,7 +583,10 @@ Total {report['total_seconds']:.0f} s.</p>
 <p>P1 minus P1 without rays (same steps, clips and attention): MAE {nr['mae']['diff']:+.4f}
 [{nr['mae']['low']:+.4f}, {nr['mae']['high']:+.4f}], tau_a {nr['tau_a']['diff']:+.4f}
 [{nr['tau_a']['low']:+.4f}, {nr['tau_a']['high']:+.4f}].
-At this size (a few minutes of CPU) these numbers show the pipeline working, not the paper's effect sizes.</p>
+At this size (a few minutes of CPU) these numbers show the pipeline working, not the paper's effect sizes:
+after 300 steps from the tiny base, which run of P1 leaves the early plateau first decides this comparison
+(over 12 training seeds and settings on this demo's data, P1 minus P1 without rays ranged from -0.044 to +0.12
+MAE, mean about 0; bench/RESULTS.md, "rays in the demo").</p>
 {figures}
 <h2>7. Calibration-error sweep (P1)</h2>
 <p>MAE and tau_a against the size of a calibration error; the dashed line is the rig's own calibration sigma.</p>
