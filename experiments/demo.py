@@ -585,8 +585,9 @@ Total {report['total_seconds']:.0f} s.</p>
 [{nr['tau_a']['low']:+.4f}, {nr['tau_a']['high']:+.4f}].
 At this size (a few minutes of CPU) these numbers show the pipeline working, not the paper's effect sizes:
 after 300 steps from the tiny base, which run of P1 leaves the early plateau first decides this comparison
-(over 12 training seeds and settings on this demo's data, P1 minus P1 without rays ranged from -0.044 to +0.12
-MAE, mean about 0; bench/RESULTS.md, "rays in the demo").</p>
+(over 12 training seeds and settings on this demo's data, P1 minus P1 without rays ranged from -0.044 to +0.13
+MAE, mean about 0). With 600 steps for both, P1 was ahead for all three seeds measured, -0.014 [-0.023, -0.004]
+over executions and seeds, which this demo's time budget does not allow (bench/RESULTS.md, "rays in the demo").</p>
 {figures}
 <h2>7. Calibration-error sweep (P1)</h2>
 <p>MAE and tau_a against the size of a calibration error; the dashed line is the rig's own calibration sigma.</p>
