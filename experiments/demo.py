@@ -153,10 +153,14 @@ def _calibration_job(job: dict) -> tuple[str, int, str]:
 
 
 def _pool_init() -> None:
-    """Ctrl-C reaches the whole process group; the demo alone handles it (it stops the pool)."""
+    """Ctrl-C reaches the whole process group; the demo alone handles it (it stops the pool, whose
+    SIGTERM then ends each worker)."""
     import signal
 
+    from rigtools.cli import as_worker_process
+
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    as_worker_process()
 
 
 def _run_calibrations(jobs: list[dict], *, workers: int) -> None:

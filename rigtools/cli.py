@@ -59,6 +59,15 @@ class _Terminated(BaseException):
 _DEPTH = 0  # nesting of main() (the demo runs commands through it): only the outermost one reports
 
 
+def as_worker_process() -> None:
+    """Make this process a pool worker of a command: ``main()`` here neither installs its SIGTERM
+    handler nor reports interrupts, so SIGTERM keeps its default and ends the worker when the
+    parent's pool terminates it (with the handler a worker would turn it into exit code 143 and
+    carry on, and the parent would wait for it forever)."""
+    global _DEPTH
+    _DEPTH = max(_DEPTH, 1)
+
+
 def _raise_terminated(signum, frame):
     # one termination is enough: a second SIGTERM (e.g. to the whole process group) while the
     # first one's clean-up runs would interrupt the clean-up itself
