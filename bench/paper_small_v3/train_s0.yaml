@@ -1,0 +1,11 @@
+image_size: 128
+eval_every: 100
+save_every: 100
+val_clips: 60
+lr_lora_head: 0.0005
+lr_geometry: 0.005
+clips_per_step: 1
+augment: real
+objective: mse
+frames_per_step: 16
+seed: 0
