@@ -75,18 +75,18 @@ def paired_bootstrap_seeds(runs_a: Sequence[list[dict]], runs_b: Sequence[list[d
                            n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
     """Paired bootstrap over executions and training seeds of ``metric(a) - metric(b)``.
 
-    ``runs_a[s]`` and ``runs_b[s]`` are the per-clip predictions of the two methods trained with
-    seed s (paired by position: the same seed draws the same clips). The observed difference is
-    the mean over seeds of each seed's difference; each resample draws S seeds and E executions
+    ``runs_a[r]`` and ``runs_b[r]`` are the per-clip predictions of the two methods trained with
+    seed r (paired by position: the same seed draws the same clips). The observed difference is
+    the mean over seeds of each seed's difference; each resample draws R seeds and X executions
     with replacement (the same ones for a and b), so the interval carries both the spread over
     test executions and the spread between training runs. With one seed this is the paired
     trajectory bootstrap (``paired_bootstrap``), draw for draw.
 
     Args:
-        runs_a, runs_b: S lists of clip dicts each (S >= 1, the same S).
+        runs_a, runs_b: R lists of clip dicts each (R >= 1, the same R).
 
     Returns:
-        ``{"diff", "low", "high", "n_episodes", "n_seeds", "per_seed"}`` (per_seed: S observed
+        ``{"diff", "low", "high", "n_episodes", "n_seeds", "per_seed"}`` (per_seed: R observed
         differences).
     """
     if len(runs_a) != len(runs_b) or not runs_a:
@@ -109,17 +109,17 @@ def paired_bootstrap_seeds(runs_a: Sequence[list[dict]], runs_b: Sequence[list[d
     episodes = sorted(set.intersection(*(set(p) for p in per_run)))
     if not episodes:
         raise ValueError("the runs share no labeled episodes")
-    sums = np.array([[p[e] for e in episodes] for p in per_run], dtype=np.float64)   # (S, E, 3)
-    per_seed = (sums[:, :, 0].sum(1) - sums[:, :, 1].sum(1)) / sums[:, :, 2].sum(1)   # (S,)
+    sums = np.array([[p[e] for e in episodes] for p in per_run], dtype=np.float64)   # (R, X, 3): runs, executions
+    per_seed = (sums[:, :, 0].sum(1) - sums[:, :, 1].sum(1)) / sums[:, :, 2].sum(1)   # (R,)
     n_seeds = len(per_run)
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(episodes), size=(n_boot, len(episodes)))              # (n_boot, E)
+    idx = rng.integers(0, len(episodes), size=(n_boot, len(episodes)))              # (n_boot, X)
     if n_seeds == 1:
         s = sums[0][idx].sum(axis=1)                                                 # (n_boot, 3)
         diffs = (s[:, 0] - s[:, 1]) / s[:, 2]
     else:
-        sidx = rng.integers(0, n_seeds, size=(n_boot, n_seeds))                      # (n_boot, S)
-        s = sums[sidx[:, :, None], idx[:, None, :]].sum(axis=2)                      # (n_boot, S, 3)
+        sidx = rng.integers(0, n_seeds, size=(n_boot, n_seeds))                      # (n_boot, R)
+        s = sums[sidx[:, :, None], idx[:, None, :]].sum(axis=2)                      # (n_boot, R, 3)
         diffs = ((s[..., 0] - s[..., 1]) / s[..., 2]).mean(axis=1)
     lo, hi = np.quantile(diffs, [(1 - level) / 2, 1 - (1 - level) / 2])
     return {"diff": float(per_seed.mean()), "low": float(lo), "high": float(hi), "n_episodes": len(episodes),
