@@ -24,17 +24,23 @@ ATTENTION_NAME = "anyview_qk"
 
 
 class RayEncoder(nn.Module):
-    """(…, 6) rays -> (…, D) feature offsets; zero at initialisation."""
+    """(…, 6) rays -> (…, D) feature offsets; zero at initialisation.
 
-    def __init__(self, d_model: int, hidden: int = 256):
+    ``scale`` multiplies the MLP's output (a constant, not a parameter): below 1 the offsets grow
+    more slowly relative to the visual features they are added to.
+    """
+
+    def __init__(self, d_model: int, hidden: int = 256, *, scale: float = 1.0):
         super().__init__()
+        self.scale = float(scale)
         self.net = nn.Sequential(nn.Linear(6, hidden), nn.GELU(), nn.Linear(hidden, hidden), nn.GELU(),
                                  nn.Linear(hidden, d_model))
         nn.init.zeros_(self.net[-1].weight)
         nn.init.zeros_(self.net[-1].bias)
 
     def forward(self, rays: torch.Tensor) -> torch.Tensor:
-        return self.net(rays)
+        out = self.net(rays)
+        return out if self.scale == 1.0 else self.scale * out
 
 
 def _orthonormal(rows: int, cols: int, generator: torch.Generator) -> torch.Tensor:

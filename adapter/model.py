@@ -50,6 +50,10 @@ class AdapterConfig:
             two for smaller backbones).
         bin_centres: ``paper`` or ``robometer``; None: the backbone's own (``robometer`` for a
             Robometer checkpoint, ``paper`` otherwise; ``adapter.backbone.backbone_defaults``).
+        ray_offset_scale: the patch ray encoder's output is multiplied by this before it is added
+            to the visual tokens (1: the encoder as it was; checkpoints without the setting read 1).
+            Below 1 its offsets grow more slowly relative to the visual features: at 0.1 the demo's
+            P1 no longer failed to learn in some seeds (bench/RESULTS.md, "rays in the demo").
         inner_attention: the attention kernel under the Q/K adapters: ``sdpa`` with the dense
             additive mask, ``eager``, or ``flex_attention`` with a BlockMask of the same visibility
             (GPU training; on CPU inference only, compiled).
@@ -62,6 +66,7 @@ class AdapterConfig:
     qk_layers: tuple[int, ...] | None = None
     bin_centres: Literal["paper", "robometer"] | None = None
     ray_hidden: int | None = None        # default D / 2 (1280 for the 4B: 5.02M geometry parameters)
+    ray_offset_scale: float = 1.0
     image_size: int = 256
     lora_rank: int = 32
     lora_alpha: int = 32
@@ -129,7 +134,8 @@ class AnyviewMeter(nn.Module):
             self.head = ProgressHead(self.d_model)
             if not meta:
                 self._load_pretrained_head()
-            self.ray_encoder = RayEncoder(self.d_model, config.ray_hidden or self.d_model // 2) if "patch" in config.geometry else None
+            self.ray_encoder = (RayEncoder(self.d_model, config.ray_hidden or self.d_model // 2,
+                                           scale=config.ray_offset_scale) if "patch" in config.geometry else None)
             layers = config.qk_layers
             if layers is None:
                 layers = (27, 31, 35) if n_layers == 36 else tuple(range(max(0, n_layers - 2), n_layers))

@@ -72,8 +72,8 @@ class DemoSize:
     steps_r1: int = 300
     steps_p1: int = 300
     sweep_seeds: int = 2
-    sweep_rot_deg: str = "0,2,10,30"
-    sweep_trans_mm: str = "0,20,100,300"
+    sweep_rot_deg: str = "0,2,10,30,60"
+    sweep_trans_mm: str = "0,20,100,300,1000"
     sweep_cov: str = "0,1,3"
     workers: int = 2
 
@@ -467,9 +467,12 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
     # only grew (bench/RESULTS.md, "Why the first tiny-base learned nothing"). The geometry rate
     # 5e-3 is the one at which the positive controls learn in 100-150 steps; at 2e-3 the demo's P1
     # ended at MAE 0.126 against 0.091 at 5e-3 on the same data (bench/RESULTS.md, demo stage budget).
+    # Patch-ray offsets at a tenth of the encoder's output: at full size they reach the visual
+    # features' size within ~100 steps and P1 failed to leave the early plateau in some seeds
+    # (bench/RESULTS.md, "rays in the demo").
     cfg.write_text(yaml.safe_dump({"image_size": IMAGE_SIZE, "frames_per_step": size.frames, "augment": "real",
                                    "objective": "mse",
-                                   "lr_lora_head": 5e-4, "lr_geometry": 5e-3,
+                                   "lr_lora_head": 5e-4, "lr_geometry": 5e-3, "ray_offset_scale": 0.1,
                                    "eval_every": max(size.steps_r1 // 3, 2), "save_every": 50, "pair_with": None,
                                    "select_exclude_groups": []}))
     # P1 without rays: the same steps, clips (the sampler's seed) and attention as P1 (the preset
@@ -589,9 +592,9 @@ Total {report['total_seconds']:.0f} s.</p>
 [{nr['tau_a']['low']:+.4f}, {nr['tau_a']['high']:+.4f}].
 At this size (a few minutes of CPU) these numbers show the pipeline working, not the paper's effect sizes:
 after 300 steps from the tiny base, which run of P1 leaves the early plateau first decides this comparison
-(over 12 training seeds and settings on this demo's data, P1 minus P1 without rays ranged from -0.044 to +0.13
-MAE, mean about 0). With 600 steps for both, P1 was ahead for all three seeds measured, -0.014 [-0.023, -0.004]
-over executions and seeds, which this demo's time budget does not allow (bench/RESULTS.md, "rays in the demo").</p>
+and with the patch rays' offsets at full size P1 failed to leave the early plateau in some seeds; at a tenth
+(<code>ray_offset_scale: 0.1</code>, what this demo trains with) it did not, over three seeds P1 minus P1 without
+rays was -0.015 [-0.034, +0.005] (bench/RESULTS.md, "rays in the demo").</p>
 {figures}
 <h2>7. Calibration-error sweep (P1)</h2>
 <p>MAE and tau_a against the size of a calibration error; the dashed line is the rig's own calibration sigma.</p>

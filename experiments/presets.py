@@ -40,6 +40,7 @@ class TrainConfig:
             models, whose one-clip gradients are too noisy to learn from the image).
         augment: ``none`` | ``real`` (reverse / freeze / step-back, labels follow the frames).
         lr_lora_head, lr_geometry, weight_decay, grad_clip: AdamW settings of the paper.
+        ray_offset_scale: ``AdapterConfig.ray_offset_scale`` of the model trained (1: as before).
         geometry_warmup_steps: the geometry groups' rates (ray encoder, Q/K adapters and their
             gains) rise linearly from 0 over these first steps (0: from the start). With a few
             hundred steps and a geometry rate 10x LoRA's, the zero-initialised patch encoder can
@@ -72,6 +73,7 @@ class TrainConfig:
     weight_decay: float = 0.01
     grad_clip: float = 1.0
     geometry_warmup_steps: int = 0
+    ray_offset_scale: float = 1.0
     eval_every: int = 500
     save_every: int = 100
     select_exclude_groups: tuple[str, ...] = ("changed-fov",)

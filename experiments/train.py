@@ -47,7 +47,7 @@ def adapter_config(cfg: TrainConfig, backbone: str):
     from adapter.model import AdapterConfig
 
     return AdapterConfig(backbone=backbone, geometry=cfg.geometry, attention=cfg.attention, readout=cfg.readout,
-                         image_size=cfg.image_size, seed=cfg.seed)
+                         image_size=cfg.image_size, seed=cfg.seed, ray_offset_scale=cfg.ray_offset_scale)
 
 
 @dataclass

@@ -52,3 +52,27 @@ def test_checkpoint_round_trip(tmp_path):
         assert torch.equal(m(frames, [[1, 2]], rays)["logits"], back(frames, [[1, 2]], rays)["logits"])
     with pytest.raises(InputError, match="not an adapter checkpoint"):
         load_checkpoint(tmp_path)
+
+
+def test_ray_offset_scale_scales_the_patch_offsets_and_old_checkpoints_read_1(tmp_path):
+    import json
+
+    from adapter.geometry import RayEncoder
+
+    torch.manual_seed(0)
+    full, tenth = RayEncoder(32, 16), RayEncoder(32, 16, scale=0.1)
+    tenth.load_state_dict(full.state_dict())
+    for p in full.net[-1].parameters():          # move the zero-initialised output off zero
+        p.data.normal_()
+    tenth.load_state_dict(full.state_dict())
+    rays = torch.randn(5, 6)
+    assert torch.allclose(tenth(rays), 0.1 * full(rays), atol=1e-7)
+    # saved with the model; a checkpoint written before the setting existed reads 1
+    m = AnyviewMeter(AdapterConfig(geometry="patch", ray_offset_scale=0.1))
+    save_checkpoint(m, tmp_path / "ckpt")
+    assert load_checkpoint(tmp_path / "ckpt").ray_encoder.scale == 0.1
+    cfg_path = tmp_path / "ckpt" / "adapter_config.json"
+    meta = json.loads(cfg_path.read_text())
+    (meta.get("config", meta)).pop("ray_offset_scale")
+    cfg_path.write_text(json.dumps(meta))
+    assert load_checkpoint(tmp_path / "ckpt").ray_encoder.scale == 1.0

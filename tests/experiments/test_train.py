@@ -231,3 +231,11 @@ def test_a_run_started_before_a_setting_existed_resumes(synth_data, tmp_path, sm
     cfg_path.write_text(json.dumps(old))
     assert main(_train_argv(synth_data, out, 4, small_config) + ["--resume"]) == 0
     assert json.loads((out / "last" / "state.json").read_text())["step"] == 4
+
+
+def test_ray_offset_scale_reaches_the_trained_checkpoint(synth_data, tmp_path, small_config):
+    cfg = tmp_path / "scaled.yaml"
+    cfg.write_text(yaml.safe_dump({**yaml.safe_load(small_config.read_text()), "ray_offset_scale": 0.1}))
+    out = tmp_path / "run"
+    assert main(_train_argv(synth_data, out, 2, cfg)) == 0
+    assert load_checkpoint(out / "best").ray_encoder.scale == 0.1
