@@ -39,8 +39,7 @@ class RayEncoder(nn.Module):
         nn.init.zeros_(self.net[-1].bias)
 
     def forward(self, rays: torch.Tensor) -> torch.Tensor:
-        out = self.net(rays)
-        return out if self.scale == 1.0 else self.scale * out
+        return self.scale * self.net(rays)   # x 1.0 is exact: unscaled models are unchanged
 
 
 def _orthonormal(rows: int, cols: int, generator: torch.Generator) -> torch.Tensor:

@@ -67,12 +67,12 @@ def cmd_sim(args: argparse.Namespace) -> int:
     if args.views_per_episode is not None and args.views_per_episode <= 0:
         raise InputError(f"--views-per-episode must be positive, got {args.views_per_episode}")
     groups = rig_groups(args.cameras, rig.cameras)
-    if args.always_group != "canonical":
-        unknown = [g for g in settings.always_groups if g not in set(groups.values())]
-        if unknown or not settings.always_groups:
-            raise InputError(f"--always-group {args.always_group}: the rig has no camera group "
-                             f"'{unknown[0] if unknown else ''}' (groups: {', '.join(sorted(set(groups.values())))})",
-                             source=args.cameras)
+    if settings.always_groups != SimSettings.always_groups:   # a rig need not have a canonical group
+        known = set(groups.values())
+        missing = next((g for g in settings.always_groups if g not in known), None) if settings.always_groups else ""
+        if missing is not None:
+            raise InputError(f"--always-group {args.always_group}: the rig has no camera group '{missing}' "
+                             f"(groups: {', '.join(sorted(known))})", source=args.cameras)
     manifest = generate(settings, rig=rig, rig_text=Path(args.cameras).read_text(), out=out, workers=args.workers,
                         groups=groups)
     eps = manifest["episodes"]
@@ -101,9 +101,7 @@ def split_summary(settings) -> str:
 def cmd_cameras(args: argparse.Namespace) -> int:
     from rigtools.io import check_output
 
-    from .batteries import battery, save_battery
-
-    from .batteries import BatteryConfig
+    from .batteries import BatteryConfig, battery, save_battery
 
     out = check_output(args.out)
     if args.size_px < 16:

@@ -154,13 +154,10 @@ def _calibration_job(job: dict) -> tuple[str, int, str]:
 
 def _pool_init() -> None:
     """Ctrl-C reaches the whole process group; the demo alone handles it (it stops the pool, whose
-    SIGTERM then ends each worker)."""
+    SIGTERM then ends each worker: ``rigtools.cli.main`` installs no handler in a worker)."""
     import signal
 
-    from rigtools.cli import as_worker_process
-
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    as_worker_process()
 
 
 def _run_calibrations(jobs: list[dict], *, workers: int) -> None:
@@ -590,11 +587,10 @@ Total {report['total_seconds']:.0f} s.</p>
 <p>P1 minus P1 without rays (same steps, clips and attention): MAE {nr['mae']['diff']:+.4f}
 [{nr['mae']['low']:+.4f}, {nr['mae']['high']:+.4f}], tau_a {nr['tau_a']['diff']:+.4f}
 [{nr['tau_a']['low']:+.4f}, {nr['tau_a']['high']:+.4f}].
-At this size (a few minutes of CPU) these numbers show the pipeline working, not the paper's effect sizes:
-after 300 steps from the tiny base, which run of P1 leaves the early plateau first decides this comparison
-and with the patch rays' offsets at full size P1 failed to leave the early plateau in some seeds; at a tenth
-(<code>ray_offset_scale: 0.1</code>, what this demo trains with) it did not, over three seeds P1 minus P1 without
-rays was -0.015 [-0.034, +0.005] (bench/RESULTS.md, "rays in the demo").</p>
+At this size (a few minutes of CPU) these numbers show the pipeline working, not the paper's effect sizes.
+With the patch rays' offsets at full size, P1 failed to leave the early loss plateau in some training seeds;
+at a tenth (<code>ray_offset_scale: 0.1</code>, what this demo trains with) it did not, and over three seeds
+P1 minus P1 without rays was -0.015 [-0.034, +0.005] (bench/RESULTS.md, "rays in the demo").</p>
 {figures}
 <h2>7. Calibration-error sweep (P1)</h2>
 <p>MAE and tau_a against the size of a calibration error; the dashed line is the rig's own calibration sigma.</p>

@@ -42,10 +42,9 @@ class TrainConfig:
         lr_lora_head, lr_geometry, weight_decay, grad_clip: AdamW settings of the paper.
         ray_offset_scale: ``AdapterConfig.ray_offset_scale`` of the model trained (1: as before).
         geometry_warmup_steps: the geometry groups' rates (ray encoder, Q/K adapters and their
-            gains) rise linearly from 0 over these first steps (0: from the start). With a few
-            hundred steps and a geometry rate 10x LoRA's, the zero-initialised patch encoder can
-            settle on a shortcut before LoRA has learnt to read the image (the demo's P1 stayed at
-            the plateau in some seeds, bench/RESULTS.md "rays in the demo").
+            gains) rise linearly from 0 over these first steps (0: from the start). Tried against
+            the demo's P1 staying on the early plateau in some seeds, it did not help (a smaller
+            ``ray_offset_scale`` did; bench/RESULTS.md "rays in the demo").
         eval_every / save_every: validation and resume-checkpoint intervals (steps).
         select_exclude_groups: camera groups never used for model selection (changed FOV).
         val_clips: at most this many validation clips per evaluation (all when 0).

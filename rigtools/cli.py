@@ -8,6 +8,7 @@ handler returns an exit status; bad input raises ``InputError`` and exits 2 with
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import signal
 import sys
 import threading
@@ -59,15 +60,6 @@ class _Terminated(BaseException):
 _DEPTH = 0  # nesting of main() (the demo runs commands through it): only the outermost one reports
 
 
-def as_worker_process() -> None:
-    """Make this process a pool worker of a command: ``main()`` here neither installs its SIGTERM
-    handler nor reports interrupts, so SIGTERM keeps its default and ends the worker when the
-    parent's pool terminates it (with the handler a worker would turn it into exit code 143 and
-    carry on, and the parent would wait for it forever)."""
-    global _DEPTH
-    _DEPTH = max(_DEPTH, 1)
-
-
 def _raise_terminated(signum, frame):
     # one termination is enough: a second SIGTERM (e.g. to the whole process group) while the
     # first one's clean-up runs would interrupt the clean-up itself
@@ -114,7 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     if handler is None:
         (getattr(args, "_group_parser", None) or parser).print_help()
         return 2
-    outer = _DEPTH == 0
+    # A command run inside a multiprocessing worker (the demo's calibration pool) is not outermost
+    # either: its SIGTERM must keep the default, or the pool's terminate() would turn into exit code
+    # 143 and the worker would carry on while the parent waits for it.
+    outer = _DEPTH == 0 and multiprocessing.parent_process() is None
     previous = hook = None
     if outer and threading.current_thread() is threading.main_thread():
         # The default SIGTERM kills this process alone and would orphan worker processes.
