@@ -64,12 +64,15 @@ class DemoSize:
 
     Attributes:
         fixed_placements: positions the fixed camera is moved to between sessions (each calibrated).
+        handeye_folds: ``calib handeye --whole-procedure-folds`` (the command's default is 10; 5
+            halves the demo's hand-eye stage and still tests the std against the refits).
         workers: processes making and calibrating sessions, rendering episodes, training (the
             demo's machine class has 2 cores).
     """
 
     intrinsics_images: int = 10
     handeye_captures: int = 14
+    handeye_folds: int = 5
     fixed_placements: int = 4
     episodes: int = 48
     frames: int = 8
@@ -83,7 +86,7 @@ class DemoSize:
 
 
 FULL = DemoSize()
-QUICK = DemoSize(intrinsics_images=8, handeye_captures=10, fixed_placements=2, episodes=8, frames=6, steps_r1=6,
+QUICK = DemoSize(intrinsics_images=8, handeye_captures=10, handeye_folds=3, fixed_placements=2, episodes=8, frames=6, steps_r1=6,
                  steps_p1=6,
                  sweep_seeds=1, sweep_rot_deg="0,2", sweep_trans_mm="0,10", sweep_cov="0,1")
 
@@ -405,7 +408,8 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
                          "seed": 20 + k, "mode": mode, "T": T_true, "folder": str(folder), "step": step,
                          "argv": ["calib", "handeye", "--rig", str(intr), "--camera", name, "--mode", mode,
                                   "--target", str(target), "--captures", str(folder / "captures.csv"),
-                                  "--images", str(folder / "images"), "--out", str(step), "--quiet"]})
+                                  "--images", str(folder / "images"), "--out", str(step),
+                                  "--whole-procedure-folds", str(size.handeye_folds), "--quiet"]})
             report["links"][f"{name} hand-eye"] = f"rigs/{step.stem}_{name}_handeye_report/index.html"
         _run_calibrations(jobs, workers=size.workers)
         # each session calibrated one camera of the same intrinsics rig: the rig takes each from its own
