@@ -63,7 +63,8 @@ def cmd_sim(args: argparse.Namespace) -> int:
                            split=_fractions(args.split, ("train", "val", "test"), "--split"),
                            only_split=args.only_split, show_goal=not args.hide_goal,
                            views_per_episode=args.views_per_episode,
-                           always_groups=tuple(g for g in args.always_group.split(",") if g))
+                           always_groups=tuple(g for g in args.always_group.split(",") if g),
+                           failure_labels=args.failure_labels)
     if args.views_per_episode is not None and args.views_per_episode <= 0:
         raise InputError(f"--views-per-episode must be positive, got {args.views_per_episode}")
     groups = rig_groups(args.cameras, rig.cameras)
@@ -173,6 +174,8 @@ def cmd_import_folder(args: argparse.Namespace) -> int:
 
 
 def register(cli) -> None:
+    from .labels import FAILURE_LABELS
+
     p = cli.command("sim", group="data", group_help=GROUP_HELP, handler=cmd_sim,
                     help="Simulate a task on ManiSkill's CPU backend and render it from a rig's cameras.",
                     example="anyview data sim --task PickCube-v1 --cameras rigs/train.yaml --episodes 600 "
@@ -193,6 +196,10 @@ def register(cli) -> None:
                         "(comma-separated; e.g. wrist)")
     p.add_argument("--workers", type=int, default=1, help="parallel processes")
     p.add_argument("--hide-goal", action="store_true", help="keep the goal marker hidden as ManiSkill does")
+    p.add_argument("--failure-labels", choices=FAILURE_LABELS, default="masked",
+                   help="masked: failures unlabelled (progress null, the paper's masking); stages: labelled by the "
+                        "task's stage progress (no running maximum, at most 0.95, never success), outcome failure "
+                        "and meta.failure_labels kept so they stay told apart from successes")
     p.add_argument("--out", required=True, help="dataset folder (re-run the same command to resume)")
 
     p = cli.command("cameras", group="data", group_help=GROUP_HELP, handler=cmd_cameras,

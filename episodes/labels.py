@@ -13,18 +13,23 @@ A grasp-conditioned stage counts only while the object is held, so dropping it (
 episode's disturbance) makes progress fall back to the reach stage: recovery labels are not
 monotone, on purpose. Steps where the task reports success are 1. On a clean success, labels are
 made monotone with a running maximum (the small back-and-forth of the planner's last
-millimetres is not a loss of progress). Failures are not labelled here: the caller stores null
-(the paper's failure masking).
+millimetres is not a loss of progress). Failures are not labelled by default: the caller stores
+null (the paper's failure masking). With ``failures="stages"`` a failure is labelled by the same
+stage functions, without the running maximum (what it lost, it lost), and never reaches success:
+its labels stay at most ``FAILURE_MAX`` (the task never reported success, so no step is done).
 """
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Literal
 
 import numpy as np
 
 State = dict[str, np.ndarray]
 PUSH_BEHIND_M = 0.05   # PushCube: the bundled planner's push starts this far behind the cube (-x)
+FailureLabels = Literal["masked", "stages"]
+FAILURE_LABELS: tuple[str, ...] = ("masked", "stages")
+FAILURE_MAX = 0.95     # a labelled failure's ceiling: below the success label 1 (in the last of 10 bins)
 
 
 def covered_fraction(d: np.ndarray, *, d_done: float, d_start: float | None = None) -> np.ndarray:
@@ -103,20 +108,27 @@ LABELERS: dict[str, Callable[[State], np.ndarray]] = {
 }
 
 
-def progress_labels(task: str, state: State, *, outcome: str) -> np.ndarray | None:
-    """Per-step progress in [0, 1] for a success or recovery, None for a failure.
+def progress_labels(task: str, state: State, *, outcome: str, failures: FailureLabels = "masked") -> np.ndarray | None:
+    """Per-step progress in [0, 1] for a success or recovery; for a failure None (``failures="masked"``,
+    the paper's masking) or the stage progress (``"stages"``).
 
     Args:
         task: ManiSkill env id.
         state: per-step arrays (n, ...) in the world frame; ``success`` (n,) bool is required.
         outcome: ``success`` | ``recovery`` | ``failure``.
+        failures: how a failure is labelled: ``masked`` (None) or ``stages`` (the stage functions,
+            no running maximum, at most ``FAILURE_MAX``).
 
     Returns:
         (n,) float64, or None.
     """
-    if outcome == "failure":
+    if failures not in FAILURE_LABELS:
+        raise ValueError(f"failures must be one of {', '.join(FAILURE_LABELS)}, got {failures!r}")
+    if outcome == "failure" and failures == "masked":
         return None
     p = LABELERS[task](state)
+    if outcome == "failure":
+        return np.clip(p, 0.0, FAILURE_MAX)
     success = np.asarray(state["success"], dtype=bool)
     p = np.where(success, 1.0, p)
     if outcome == "success":

@@ -39,7 +39,7 @@ from rigtools.episode import episode_to_dict
 from rigtools.errors import InputError
 from rigtools.rig import Rig
 
-from .labels import progress_labels
+from .labels import FailureLabels, progress_labels
 from .sim_frames import T_from_pq_wxyz, T_sim_cam_for_fixed, T_world_cam_from_extrinsic_cv, points_world_from_sim, \
     sapien_camera_pose
 
@@ -501,8 +501,13 @@ def render_frames(env, execution: Execution, indices: np.ndarray, cameras: list[
 
 
 def episode_record(spec: TaskSpec, execution: Execution, indices: np.ndarray, cameras: list[SimCamera],
-                   poses: dict[str, np.ndarray], *, groups: dict[str, str], meta: dict) -> dict:
-    """The episode.json mapping of a rendered execution (state and joints at the chosen frames)."""
+                   poses: dict[str, np.ndarray], *, groups: dict[str, str], meta: dict,
+                   failures: FailureLabels = "masked") -> dict:
+    """The episode.json mapping of a rendered execution (state and joints at the chosen frames).
+
+    ``failures`` is how a failure is labelled (``episodes.labels.progress_labels``); a labelled
+    failure keeps ``outcome: failure`` and records ``meta.failure_labels: stages``.
+    """
     full = {k: np.stack([r[k] for r in execution.records]) for k in execution.records[0]}
     world_state = dict(full)
     for key in ("tcp_pos", "obj_pos", "goal_pos", "carry_pos"):
@@ -511,7 +516,7 @@ def episode_record(spec: TaskSpec, execution: Execution, indices: np.ndarray, ca
     for key in ("success", "is_grasped", "is_on_target"):
         if key in world_state:
             world_state[key] = world_state[key].reshape(-1)
-    progress = progress_labels(spec.env_id, world_state, outcome=execution.kind)
+    progress = progress_labels(spec.env_id, world_state, outcome=execution.kind, failures=failures)
     outcome = execution.kind
     cams = {}
     for c in cameras:
@@ -526,6 +531,8 @@ def episode_record(spec: TaskSpec, execution: Execution, indices: np.ndarray, ca
                  "T_sim_world": execution.T_sim_world.tolist(), "groups": {c.name: groups.get(c.name, c.name)
                                                                            for c in cameras},
                  "detail": execution.detail})
+    if outcome == "failure" and progress is not None:
+        meta["failure_labels"] = failures
     return episode_to_dict(task=spec.instruction, views=[c.name for c in cameras],
                            timestamps=(indices * execution.dt_s).tolist(), cameras=cams,
                            progress=None if progress is None else progress[indices], outcome=outcome,
@@ -579,6 +586,8 @@ class SimSettings:
             execution (cameras of the ``always_groups`` always added), or all of them (None).
         always_groups: camera groups in every execution when ``views_per_episode`` draws the rest
             (the paper's canonical camera; a lab's wrist camera).
+        failure_labels: ``masked`` (failures unlabelled, the paper's masking) or ``stages`` (labelled
+            by the task's stage progress, no running maximum, never reaching success).
     """
 
     task: str
@@ -591,6 +600,7 @@ class SimSettings:
     show_goal: bool = True
     views_per_episode: int | None = None
     always_groups: tuple[str, ...] = ("canonical",)
+    failure_labels: FailureLabels = "masked"
 
 
 def episode_views(settings: SimSettings, index: int, cameras: list[SimCamera], groups: dict[str, str]) -> list[SimCamera]:
@@ -705,7 +715,8 @@ def _make_one(job: tuple[dict, SimSettings, str, dict, dict]) -> str:
     images, poses = render_frames(_WORKER["render_env"], execution, indices, cameras)
     m = dict(meta, split=item["split"], execution=item["execution"], kind=item["kind"], seed=settings.seed,
              index=item["index"])
-    record = episode_record(spec, execution, indices, cameras, poses, groups=groups, meta=m)
+    record = episode_record(spec, execution, indices, cameras, poses, groups=groups, meta=m,
+                            failures=settings.failure_labels)
     write_episode_folder(Path(out) / item["name"], record, images)
     return item["name"]
 
@@ -714,6 +725,8 @@ def _settings_dict(settings: SimSettings, cameras: list[SimCamera], rig_text: st
     d = {k: (list(v) if isinstance(v, tuple) else v) for k, v in settings.__dict__.items()}
     if settings.always_groups == SimSettings.always_groups:
         del d["always_groups"]   # the default: datasets written before the setting existed still resume
+    if settings.failure_labels == SimSettings.failure_labels:
+        del d["failure_labels"]  # likewise
     d["cameras"] = [c.name for c in cameras]
     d["rig_sha256"] = __import__("hashlib").sha256(rig_text.encode()).hexdigest()
     return d

@@ -9,7 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from episodes.labels import LABELERS, covered_fraction, peg_insertion_side, pick_cube, progress_labels, push_cube, \
+from episodes.labels import FAILURE_MAX, LABELERS, covered_fraction, peg_insertion_side, pick_cube, progress_labels, push_cube, \
     stack_cube
 
 
@@ -138,6 +138,32 @@ def drop_state():
 
 def test_failure_is_not_labelled():
     assert progress_labels("PickCube-v1", drop_state(), outcome="failure") is None
+    assert progress_labels("PickCube-v1", drop_state(), outcome="failure", failures="masked") is None
+
+
+def test_failure_stage_labels_keep_the_loss_and_never_reach_success():
+    s = drop_state()
+    s["success"] = np.zeros(7, bool)           # a failure: the task never reports success
+    p = progress_labels("PickCube-v1", s, outcome="failure", failures="stages")
+    # the recovery's stage values (no running maximum: the drop at t=4 stays a drop), except the
+    # last step: carried within 2.5 cm of the goal (stage value 1.0) is held at FAILURE_MAX
+    close(p, [0.0, 0.3, 0.4, 0.7, 0.075, 0.7, FAILURE_MAX])
+    assert FAILURE_MAX < 1.0
+    # a success or recovery is labelled as before whatever the failure rule
+    close(progress_labels("PickCube-v1", drop_state(), outcome="recovery", failures="stages"),
+          progress_labels("PickCube-v1", drop_state(), outcome="recovery"))
+
+
+def test_failure_stage_labels_ignore_a_success_flag():
+    s = pick_state()
+    s["success"] = np.array([False, False, True, False, False, False])
+    # a failure's label is the stage value: a stray success flag does not make a step 1
+    close(progress_labels("PickCube-v1", s, outcome="failure", failures="stages"), [0.0, 0.15, 0.3, 0.4, 0.7, 0.95])
+
+
+def test_unknown_failure_rule_is_an_error():
+    with pytest.raises(ValueError, match="masked, stages"):
+        progress_labels("PickCube-v1", drop_state(), outcome="failure", failures="clock")
 
 
 def test_recovery_keeps_the_dip_when_the_object_is_dropped():

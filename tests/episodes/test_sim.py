@@ -356,3 +356,50 @@ def test_unknown_always_group_is_one_line(sim_rig, tmp_path, capsys):
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "no camera group 'fixed'" in err[0] and "wrist" in err[0]
     assert not out.exists()
+
+
+def _hand_execution(kind: str):
+    """A PickCube execution of five hand-made steps in a scene frame equal to world: reach half-way,
+    reach, grasp, carry, drop (the cube back on the table); the task never reports success."""
+    from episodes.sim import Execution
+
+    obj = [[0, 0, 0.0], [0, 0, 0.0], [0, 0, 0.0], [0, 0, 0.0875], [0, 0, 0.0]]
+    tcp = [[0.1, 0, 0.0], [0.055, 0, 0.0], [0.01, 0, 0.0], [0.01, 0, 0.0875], [0.055, 0, 0.0]]
+    grasp = [False, False, True, True, False]
+    records = [{"tcp_pos": np.array(t), "obj_pos": np.array(o), "goal_pos": np.array([0, 0, 0.2]),
+                "is_grasped": np.array([g]), "success": np.array([False]), "qpos": np.zeros(9)}
+               for t, o, g in zip(tcp, obj, grasp)]
+    return Execution(env_seed=1, kind=kind, mode="dropped", records=records, sim_states=[None] * 5,
+                     joint_names=[f"panda_joint{i}" for i in range(1, 8)] + ["f1", "f2"], T_sim_world=np.eye(4),
+                     dt_s=0.05)
+
+
+def test_failure_labels_stages_are_recorded_and_told_apart(tmp_path):
+    from episodes.sim import SimCamera, episode_record, task_spec
+
+    cam = orbit_camera("front", centre=(0.6, 0, 0.05), azimuth_deg=20, elevation_deg=35, radius_m=0.9, fov_deg=45,
+                       size_px=32)
+    cams = [SimCamera("front", cam.camera, cam.T_world_cam)]
+    poses = {"front": np.stack([cam.T_world_cam] * 5)}
+    idx = np.arange(5)
+    spec = task_spec("PickCube-v1")
+    masked = episode_record(spec, _hand_execution("failure"), idx, cams, poses, groups={}, meta={})
+    assert masked["progress"] is None and "failure_labels" not in masked["meta"]       # the default: masking
+    rec = episode_record(spec, _hand_execution("failure"), idx, cams, poses, groups={}, meta={}, failures="stages")
+    # reach 0.3 over 0.1 -> 0.01 m, grasp 0.1, carry 0.6 over 0.2 -> 0.025 m; dropped: back to the reach stage
+    np.testing.assert_allclose(rec["progress"], [0.0, 0.15, 0.4, 0.4 + 0.6 * 0.0875 / 0.175, 0.15], atol=1e-12)
+    assert rec["outcome"] == "failure" and rec["meta"]["failure_labels"] == "stages"
+    (tmp_path / "episode.json").write_text(json.dumps(rec))
+    ep = read_episode(tmp_path)                    # a reader sees a labelled failure, not a success
+    assert ep.outcome == "failure" and ep.progress is not None and ep.meta["failure_labels"] == "stages"
+    ok = episode_record(spec, _hand_execution("recovery"), idx, cams, poses, groups={}, meta={}, failures="stages")
+    assert ok["outcome"] == "recovery" and "failure_labels" not in ok["meta"]
+
+
+def test_failure_labels_setting_keeps_old_manifests_resumable():
+    from episodes.sim import SimSettings, _settings_dict
+
+    cams = _named("front")
+    assert "failure_labels" not in _settings_dict(SimSettings(task="PickCube-v1", episodes=2), cams, "rig")
+    d = _settings_dict(SimSettings(task="PickCube-v1", episodes=2, failure_labels="stages"), cams, "rig")
+    assert d["failure_labels"] == "stages"

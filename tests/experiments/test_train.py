@@ -239,3 +239,27 @@ def test_ray_offset_scale_reaches_the_trained_checkpoint(synth_data, tmp_path, s
     out = tmp_path / "run"
     assert main(_train_argv(synth_data, out, 2, cfg)) == 0
     assert load_checkpoint(out / "best").ray_encoder.scale == 0.1
+
+
+def test_labelled_failures_are_trained_on(tmp_path):
+    """A failure labelled by its stages (``data sim --failure-labels stages``) is a training clip with
+    its own labels; the same failure masked (progress null) is not."""
+    from episodes.loader import DatasetStore
+    from episodes.synthetic import synthetic_dataset
+    from experiments.train import ClipSampler
+
+    root = synthetic_dataset(tmp_path / "d", n_train=2, n_val=0, n_test=0, unlabeled_train=1, size_px=32, frames=4)
+    cfg = load_config("r1", image_size=32, frames_per_step=4)
+    masked = ClipSampler(DatasetStore(root, image_size=32), cfg, np.random.default_rng(0))
+    assert [e.name for e in masked.entries] == ["ep001"]            # the masked failure ep000 is left out
+    rec = json.loads((root / "ep000" / "episode.json").read_text())
+    failure_labels = [0.0, 0.3, 0.1, 0.2]                          # rises, then loses what it had: no running max
+    rec["progress"], rec["meta"]["failure_labels"] = failure_labels, "stages"
+    (root / "ep000" / "episode.json").write_text(json.dumps(rec))
+    manifest = json.loads((root / "dataset.json").read_text())
+    manifest["episodes"][0]["labeled"] = True
+    (root / "dataset.json").write_text(json.dumps(manifest))
+    sampler = ClipSampler(DatasetStore(root, image_size=32), cfg, np.random.default_rng(0))
+    assert [e.name for e in sampler.entries] == ["ep000", "ep001"]
+    batch = next(b for b in iter(sampler.sample, None) if b.name == "ep000")
+    assert batch.labeled.all() and sorted(batch.target[0].tolist()) == pytest.approx(sorted(failure_labels))
