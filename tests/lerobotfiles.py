@@ -130,20 +130,22 @@ def tcp_pose_state(k: int) -> list[float]:
     return [*T[:3, 3], *qxyzw_from_matrix(T[:3, :3]), 0.04 - 0.001 * k]
 
 
-def make_lerobot_images(root: Path, *, state_names, state_at) -> Path:
+def make_lerobot_images(root: Path, *, state_names, state_at, names_listed: bool = True) -> Path:
     """A v3 dataset as ``LeRobotDataset.create(use_videos=False)`` + ``add_frame`` / ``save_episode``
     lay it out: per-frame ``task_index`` (episode 0 holds two tasks, listed out of frame order in
-    meta/episodes as the writer's set gives them), images in the data file, float32 state and action."""
+    meta/episodes as the writer's set gives them), images in the data file, float32 state and action.
+    ``names_listed=False`` writes the state's ``names`` as null (a feature declared by shape only)."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
     total = sum(IMG_LENGTHS)
     info = json.loads(write_info(root).joinpath("meta", "info.json").read_text())
     width = len(state_names)
+    listed = state_names if names_listed else None
     info.update(total_episodes=len(IMG_LENGTHS), total_frames=total, total_tasks=len(TASKS), video_path=None)
     info["features"].update({
-        "observation.state": {"dtype": "float32", "shape": [width], "names": state_names},
-        "action": {"dtype": "float32", "shape": [width], "names": state_names},
+        "observation.state": {"dtype": "float32", "shape": [width], "names": listed},
+        "action": {"dtype": "float32", "shape": [width], "names": listed},
         FRONT: {"dtype": "image", "shape": [H, W, 3], "names": ["height", "width", "channels"]},
         WRIST: {"dtype": "image", "shape": [H, W, 3], "names": ["height", "width", "channels"]},
         "task_index": {"dtype": "int64", "shape": [1], "names": None}})

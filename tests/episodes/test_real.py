@@ -449,3 +449,64 @@ def test_lerobot_pose_state_that_is_not_a_pose_is_refused(tmp_path, rig_path, ca
                           "--state-format", "xyzq", "--state-link", "panda_hand_tcp", "--out", tmp_path / "out"], capsys)
     assert_one_line_error(rc, err, "file-000.parquet", "episode 0, frame 3", "quaternion norm")
     assert not (tmp_path / "out").exists()
+
+
+
+# ---- a wrong or ambiguous state never imports silently (issue 24, done-when 3) ---------------------
+GENERIC = [f"q{i}" for i in range(1, 8)]
+
+
+def _import_argv(src, rig_path, out, *extra):
+    return ["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", CAMERA_MAP, *extra,
+            "--out", out]
+
+
+@pytest.mark.parametrize("case", ["generic names", "unnamed", "ambiguous", "one joint missing", "joint columns count",
+                                  "joint column out of range"])
+def test_lerobot_wrong_or_ambiguous_state_exits_2_naming_the_columns(tmp_path, rig_path, capsys, case):
+    names, extra, want = {
+        "generic names": (["gripper", *GENERIC], [], ["info.json", "gripper, q1, q2, q3, q4, q5, q6, q7", "wrist",
+                                                      "--joint-columns"]),
+        "unnamed": (["gripper", *GENERIC], [], ["info.json", "8 unnamed values", "--joint-columns"]),
+        "ambiguous": ([*JOINTS, "left/panda_joint3"], [], ["info.json", "panda_joint3, left/panda_joint3",
+                                                           "--joint-columns"]),
+        "one joint missing": ([*JOINTS[:6], "gripper"], [], ["info.json", ", ".join([*JOINTS[:6], "gripper"]),
+                                                             "panda_joint1..panda_joint7"]),
+        "joint columns count": (["gripper", *GENERIC], ["--joint-columns", "q1,q2,q3"],
+                                ["--joint-columns", "needs 7", "got 3"]),
+        "joint column out of range": (["gripper", *GENERIC], ["--joint-columns", "1,2,3,4,5,6,8"],
+                                      ["--joint-columns", "'8'", "8 unnamed values"]),
+    }[case]
+    src = make_lerobot_images(tmp_path / "ds", state_names=names, state_at=lambda g: [0.0] * len(names),
+                              names_listed=case not in ("unnamed", "joint column out of range"))
+    before = tree_hash(src)
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out", *extra), capsys)
+    assert_one_line_error(rc, err, *want)
+    assert not (tmp_path / "out").exists() and tree_hash(src) == before
+
+
+def test_lerobot_joint_columns_place_the_wrist_by_the_named_entries(tmp_path, rig_path, capsys):
+    """A state whose entries do not name the joints (gripper first, then q1..q7), read through
+    --joint-columns: the joints are those entries, the gripper is kept, the wrist is placed by FK."""
+    names = ["gripper", *GENERIC]
+    src = make_lerobot_images(tmp_path / "ds", state_names=names, state_at=lambda g: [0.04 - 0.001 * g, *joints_at(g)])
+    out = tmp_path / "out"
+    rc, _, err = run_cli(_import_argv(src, rig_path, out, "--joint-columns", ",".join(GENERIC)), capsys)
+    assert rc == 0, err
+    rig = load_rig(rig_path)
+    for e, n in enumerate(IMG_LENGTHS):
+        ep = read_episode(out / f"episode-{e:06d}")
+        first = sum(IMG_LENGTHS[:e])
+        q = np.float32([joints_at(first + k) for k in range(n)]).astype(np.float64)
+        np.testing.assert_array_equal(ep.joints["values"], q)
+        assert ep.joints["names"] == JOINTS and "--joint-columns" in ep.meta["state_from"]
+        np.testing.assert_array_equal(np.asarray(ep.state["observation.state"])[:, 0],
+                                      np.float32([0.04 - 0.001 * (first + k) for k in range(n)]).astype(np.float64))
+        np.testing.assert_allclose(ep.cameras["wrist"].T_world_cam, rig.T_world_cam("wrist", q), atol=1e-12)
+    # unnamed entries are chosen by position (0-based): the same import
+    src2 = make_lerobot_images(tmp_path / "ds2", state_names=names, state_at=lambda g: [0.04 - 0.001 * g, *joints_at(g)],
+                               names_listed=False)
+    rc, _, err = run_cli(_import_argv(src2, rig_path, tmp_path / "out2", "--joint-columns", "1,2,3,4,5,6,7"), capsys)
+    assert rc == 0, err
+    np.testing.assert_array_equal(read_episode(tmp_path / "out2" / "episode-000001").joints["values"],
+                                  read_episode(out / "episode-000001").joints["values"])
