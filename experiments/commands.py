@@ -252,9 +252,12 @@ def _score_rules(args):
     from .score import ScoreRules
 
     rules = ScoreRules(success_threshold=args.success_threshold, stall_fraction=args.stall_fraction,
-                       stall_gain=args.stall_gain, backward_drop=args.backward_drop)
+                       stall_gain=args.stall_gain, backward_drop=args.backward_drop, success_rule=args.success_rule,
+                       success_frames=args.success_frames)
     if not 0 < rules.stall_fraction <= 1:
         raise InputError(f"--stall-fraction must be in (0, 1], got {rules.stall_fraction:g}")
+    if rules.success_frames < 1:
+        raise InputError(f"--success-frames must be at least 1, got {rules.success_frames}", key="--success-frames")
     return rules
 
 
@@ -264,7 +267,7 @@ def cmd_score(args: argparse.Namespace) -> int:
     from rigtools.io import check_outside
     from rigtools.rig import load_rig
 
-    from .score import prepare_out, run_settings, score_dataset, write_outputs
+    from .score import prepare_out, run_settings, score_dataset, success_rule_text, write_outputs
 
     rules = _score_rules(args)
     views = [v.strip() for v in args.views.split(",") if v.strip()] if args.views else None
@@ -318,7 +321,8 @@ def cmd_score(args: argparse.Namespace) -> int:
     n_stall = sum(r["summary"]["stalls"] for r in results)
     n_back = sum(r["summary"]["goes_backwards"] for r in results)
     print(f"scored {len(results)} episodes ({sum(len(r['progress']) for r in results)} frames): {n_fail} likely "
-          f"failures, {n_stall} stall, {n_back} go backwards -> {', '.join(str(p) for p in paths.values())}")
+          f"failures (success score: {success_rule_text(rules)}), {n_stall} stall, {n_back} go backwards -> "
+          f"{', '.join(str(p) for p in paths.values())}")
     return 0
 
 
@@ -392,7 +396,7 @@ def register(cli) -> None:
 
     from episodes.commands import add_lerobot_flags
 
-    from .score import ScoreRules, rules_text
+    from .score import SUCCESS_RULES, ScoreRules, rules_text
     p = cli.command("score", handler=cmd_score,
                     help="Score every episode of a dataset: per-frame progress (as anyview predict), predicted "
                          "success, a ranking (CSV + JSON), flags, curves.png, index.html; for --lerobot also "
@@ -416,7 +420,12 @@ def register(cli) -> None:
                         "forward, the numbers of anyview predict")
     d = ScoreRules()
     p.add_argument("--success-threshold", type=float, default=d.success_threshold,
-                   help="predicted success when the last frame's progress reaches this")
+                   help="predicted success when the success score reaches this")
+    p.add_argument("--success-rule", choices=SUCCESS_RULES, default=d.success_rule,
+                   help="success score: last = progress at the last frame; mean / max = of the progress over the "
+                        "last --success-frames frames")
+    p.add_argument("--success-frames", type=int, default=d.success_frames,
+                   help="frames at the end that --success-rule mean|max reads")
     p.add_argument("--stall-fraction", type=float, default=d.stall_fraction,
                    help="stalls: the final fraction of the frames looked at")
     p.add_argument("--stall-gain", type=float, default=d.stall_gain,

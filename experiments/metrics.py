@@ -253,3 +253,14 @@ def auroc(positive: Sequence[float], negative: Sequence[float]) -> float:
     if pos.size == 0 or neg.size == 0:
         return float("nan")
     return float(np.mean((pos > neg) + 0.5 * (pos == neg)))
+
+
+def auroc_standard_error(auc: float, n_positive: int, n_negative: int) -> float:
+    """Standard error of an AUROC from ``n_positive`` and ``n_negative`` independent examples
+    (Hanley and McNeil 1982, exponential approximation: ``Q1 = A / (2 - A)``, ``Q2 = 2 A^2 / (1 + A)``,
+    ``SE^2 = (A (1 - A) + (n_p - 1)(Q1 - A^2) + (n_n - 1)(Q2 - A^2)) / (n_p n_n)``); NaN if either is 0."""
+    a, n_p, n_n = float(auc), int(n_positive), int(n_negative)
+    if n_p == 0 or n_n == 0 or not np.isfinite(a):
+        return float("nan")
+    q1, q2 = a / (2 - a), 2 * a * a / (1 + a)
+    return float(np.sqrt(max(a * (1 - a) + (n_p - 1) * (q1 - a * a) + (n_n - 1) * (q2 - a * a), 0.0) / (n_p * n_n)))

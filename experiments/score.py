@@ -5,8 +5,10 @@ LeRobot dataset, the per-frame progress file LeRobot's reward-aligned behaviour 
 Per-frame progress is ``anyview predict``'s (``adapter.predict.predict_episode``, the same code
 path), or with ``window`` K, frame t's from K frames spread over 0..t (cost linear in length). The rules (``ScoreRules``), on an episode's progress ``p`` (T,):
 
-- success score: ``p[-1]``, the progress at the last frame (the model has no success head);
-  predicted success when it is at least ``success_threshold``; a *likely failure* otherwise.
+- success score (``success_rule``): ``last``, ``p[-1]``, the progress at the last frame (the default;
+  the model has no success head), or ``mean`` / ``max`` of ``p`` over the last ``success_frames``
+  frames (all of them when the episode is shorter); predicted success when it is at least
+  ``success_threshold``; a *likely failure* otherwise.
 - *stalls*: over the last ``stall_fraction`` of the episode (``p[-1] - p[floor((T - 1) (1 - f))]``,
   at least one frame interval) progress gains less than ``stall_gain``
   while the episode ends below ``success_threshold`` (a finished task may plateau at 1).
@@ -30,6 +32,7 @@ import json
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 
@@ -39,6 +42,8 @@ RABC_FILE = "rabc_progress.parquet"
 RABC_COLUMNS = (("index", "int64"), ("episode_index", "int64"), ("frame_index", "int64"),
                 ("progress_sparse", "float32"))
 RABC_METADATA_KEY = b"reward_model_path"
+SuccessRule = Literal["last", "mean", "max"]
+SUCCESS_RULES: tuple[str, ...] = ("last", "mean", "max")
 RANKING_COLUMNS = ("rank", "episode", "frames", "success_score", "predicted_success", "likely_failure", "stalls",
                    "goes_backwards", "max_progress", "largest_drop", "final_gain", "outcome", "task")
 
@@ -51,12 +56,34 @@ class ScoreRules:
     stall_fraction: float = 0.25
     stall_gain: float = 0.02
     backward_drop: float = 0.1
+    success_rule: SuccessRule = "last"
+    success_frames: int = 3
+
+
+def success_rule_text(rules: ScoreRules) -> str:
+    """What the success score is, in words (``--help``, the command's output, the HTML page)."""
+    if rules.success_rule == "last":
+        return "progress at the last frame"
+    return f"{rules.success_rule} of the progress over the last {rules.success_frames} frames"
+
+
+def success_score(progress: np.ndarray, rules: ScoreRules) -> float:
+    """An episode's success score by ``rules.success_rule`` (module docstring).
+
+    Args:
+        progress: (T,) per-frame progress, T >= 1.
+    """
+    p = np.asarray(progress, dtype=np.float64)
+    if rules.success_rule == "last":
+        return float(p[-1])
+    tail = p[-min(rules.success_frames, len(p)):]
+    return float(tail.mean() if rules.success_rule == "mean" else tail.max())
 
 
 def rules_text(rules: ScoreRules) -> str:
     """The rules in one paragraph (``--help``, the HTML page)."""
     r = rules
-    return (f"success score = progress at the last frame; predicted success when >= {r.success_threshold:g}, else a "
+    return (f"success score = {success_rule_text(r)}; predicted success when >= {r.success_threshold:g}, else a "
             f"likely failure; stalls: progress gains < {r.stall_gain:g} over the last fraction "
             f"{r.stall_fraction:g} of the "
             f"frames and ends below {r.success_threshold:g}; goes backwards: progress falls more than "
@@ -77,12 +104,12 @@ def episode_summary(progress: np.ndarray, rules: ScoreRules) -> dict:
     p = np.asarray(progress, dtype=np.float64)
     if p.ndim != 1 or len(p) == 0:
         raise ValueError(f"progress must be (T,) with T >= 1, got shape {p.shape}")
-    final = float(p[-1])
-    success = final >= rules.success_threshold
+    score = success_score(p, rules)
+    success = score >= rules.success_threshold
     drop = float(np.max(np.maximum.accumulate(p) - p))
     start = max(0, min(len(p) - 2, int(np.floor((len(p) - 1) * (1 - rules.stall_fraction)))))  # >= 1 interval
     gain = float(p[-1] - p[start])
-    return {"success_score": final, "predicted_success": bool(success), "likely_failure": not success,
+    return {"success_score": score, "predicted_success": bool(success), "likely_failure": not success,
             "stalls": bool(gain < rules.stall_gain and not success), "goes_backwards": bool(drop > rules.backward_drop),
             "max_progress": float(p.max()), "largest_drop": drop, "final_gain": gain}
 
@@ -134,8 +161,11 @@ def rabc_table(results: list[dict], *, reward_model_path: str):
 def run_settings(*, checkpoint: str | Path, data: str | Path, views, rules: ScoreRules, sequence=None, resize=None,
                  extra: dict | None = None) -> dict:
     """What decides a scores folder (``score.json``): a rerun with other settings is refused."""
+    rule = asdict(rules)
+    if rules.success_rule == "last":             # the default: folders written before the rule existed resume
+        del rule["success_rule"], rule["success_frames"]
     return {"version": 1, "checkpoint": str(Path(checkpoint).resolve()), "data": str(Path(data).resolve()),
-            "views": views, "sequence": sequence, "resize": resize, "rules": asdict(rules), **(extra or {})}
+            "views": views, "sequence": sequence, "resize": resize, "rules": rule, **(extra or {})}
 
 
 def prepare_out(out: Path, settings: dict) -> None:

@@ -363,3 +363,17 @@ def test_auroc_is_the_mann_whitney_probability():
     assert auroc([0.5, 0.5], [0.5]) == 0.5                       # ties count one half: a constant predictor
     assert auroc([0.3, 0.9], [0.5, 0.1]) == 0.75                 # 3 of the 4 pairs ordered
     assert np.isnan(auroc([], [0.1]))
+
+
+def test_auroc_standard_error_hand_values():
+    from experiments.metrics import auroc_standard_error
+
+    # A = 0.5: Q1 = Q2 = 1/3, so SE^2 = (1/4 + 11/12 + 11/12) / 144 for 12 + 12 examples
+    assert auroc_standard_error(0.5, 12, 12) == pytest.approx(math.sqrt((0.25 + 22 / 12) / 144), abs=1e-15)
+    # A = 0.8, 5 + 5: Q1 = 0.8 / 1.2, Q2 = 1.28 / 1.8
+    q1, q2 = 0.8 / 1.2, 1.28 / 1.8
+    assert auroc_standard_error(0.8, 5, 5) == pytest.approx(math.sqrt((0.16 + 4 * (q1 - 0.64) + 4 * (q2 - 0.64)) / 25),
+                                                            abs=1e-15)
+    assert auroc_standard_error(1.0, 3, 4) == 0.0                      # perfect separation: no spread left
+    assert auroc_standard_error(0.5, 24, 24) < auroc_standard_error(0.5, 12, 12)
+    assert math.isnan(auroc_standard_error(0.5, 0, 3))

@@ -10,7 +10,7 @@ import pytest
 
 from clitools import assert_one_line_error, run_cli
 from episodes.synthetic import synthetic_dataset
-from experiments.score import ScoreRules, episode_summary, ranking
+from experiments.score import ScoreRules, episode_summary, ranking, success_score
 from lerobotfiles import CAMERA_MAP, FRONT, IMG_LENGTHS, JOINTS, RIG_YAML, joints_at, make_lerobot_images
 
 # LeRobot's RA-BC progress file, as rewards/robometer/compute_rabc_weights.py writes it (read by
@@ -72,7 +72,8 @@ def test_score_equals_predict_and_writes_the_tables(tmp_path, checkpoint, data, 
     scores = [r["success_score"] for r in ranked["episodes"]]
     assert scores == sorted(scores, reverse=True)
     assert ranked["rules"] == {"success_threshold": 0.5, "stall_fraction": 0.25, "stall_gain": 0.02,
-                               "backward_drop": 0.1}
+                               "backward_drop": 0.1, "success_rule": "last", "success_frames": 3}
+    assert "success score: progress at the last frame" in stdout
     assert (out / "curves.png").stat().st_size > 1000
     page = (out / "index.html").read_text()
     assert "curves.png" in page and all(n in page for n in names)
@@ -231,3 +232,87 @@ def test_score_window_scores_frame_t_from_a_clip_over_0_to_t(tmp_path, checkpoin
     rc, _, err = run_cli(["score", "--checkpoint", checkpoint, "--data", data, "--window", "1", "--out",
                           tmp_path / "s1"], capsys)
     assert_one_line_error(rc, err, "--window")
+
+
+def test_success_rules_last_mean_max_hand_values():
+    p = np.array([0.1, 0.9, 0.6, 0.3])
+    assert success_score(p, ScoreRules()) == 0.3                                        # the last frame
+    assert success_score(p, ScoreRules(success_rule="mean", success_frames=3)) == pytest.approx(0.6)
+    assert success_score(p, ScoreRules(success_rule="max", success_frames=3)) == 0.9
+    assert success_score(p, ScoreRules(success_rule="max", success_frames=2)) == 0.6
+    assert success_score(p, ScoreRules(success_rule="mean", success_frames=10)) == pytest.approx(0.475)  # all 4
+    s = episode_summary(p, ScoreRules(success_rule="max", success_frames=3))
+    assert s["success_score"] == 0.9 and s["predicted_success"]
+    assert episode_summary(p, ScoreRules())["likely_failure"]
+
+
+def test_score_success_rule_is_stated_and_used(tmp_path, checkpoint, data, capsys):
+    out = tmp_path / "scores"
+    rc, stdout, err = run_cli(["score", "--checkpoint", checkpoint, "--data", data, "--success-rule", "mean",
+                               "--success-frames", "2", "--out", out], capsys)
+    assert rc == 0, err
+    assert "success score: mean of the progress over the last 2 frames" in stdout
+    for r in json.loads((out / "ranking.json").read_text())["episodes"]:
+        p = json.loads((out / "episodes" / f"{r['episode']}.json").read_text())["progress"]
+        assert r["success_score"] == pytest.approx(np.mean(p[-2:]), abs=1e-12)
+    assert json.loads((out / "score.json").read_text())["rules"]["success_rule"] == "mean"
+    assert "mean of the progress over the last 2 frames" in (out / "index.html").read_text()
+    rc, _, err = run_cli(["score", "--checkpoint", checkpoint, "--data", data, "--success-rule", "mean",
+                          "--success-frames", "0", "--out", tmp_path / "s0"], capsys)
+    assert_one_line_error(rc, err, "--success-frames")
+
+
+def test_default_rules_keep_old_scores_folders_resumable(tmp_path):
+    from experiments.score import run_settings
+
+    d = run_settings(checkpoint=tmp_path, data=tmp_path, views=None, rules=ScoreRules())
+    assert set(d["rules"]) == {"success_threshold", "stall_fraction", "stall_gain", "backward_drop"}
+    assert run_settings(checkpoint=tmp_path, data=tmp_path, views=None,
+                        rules=ScoreRules(success_rule="max"))["rules"]["success_rule"] == "max"
+
+
+def test_score_shows_a_progress_bar(tmp_path, checkpoint, data, capsys):
+    from adapter.checkpoint import load_checkpoint
+    from experiments.score import prepare_out, run_settings, score_dataset
+
+    out = tmp_path / "scores"
+    prepare_out(out, run_settings(checkpoint=checkpoint, data=data, views=None, rules=ScoreRules()))
+    score_dataset(load_checkpoint(checkpoint), data, out, progress=True)   # the CLI passes True on a terminal
+    err = capsys.readouterr().err
+    assert "score" in err and "3/3" in err and "frames_per_s" in err
+
+
+def test_sigkill_then_rerun_scores_only_what_is_missing(tmp_path, checkpoint):
+    """Kill -9 while scoring, re-run the same command: the episodes scored before the kill are kept
+    (not rescored), no half-written file is left, every episode ends scored as an unkilled run scores it."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from rigtools.cli import main
+
+    many = synthetic_dataset(tmp_path / "many", n_train=4, n_val=0, n_test=2, frames=4, size_px=32)
+    out = tmp_path / "scores"
+    argv = ["score", "--checkpoint", str(checkpoint), "--data", str(many), "--out", str(out)]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    proc = subprocess.Popen([sys.executable, "-m", "rigtools.cli", *argv], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.time() + 240
+    done = lambda: sorted((out / "episodes").glob("*.json")) if (out / "episodes").is_dir() else []  # noqa: E731
+    while not done() and time.time() < deadline and proc.poll() is None:
+        time.sleep(0.01)
+    assert proc.poll() is None, "the run finished before it could be killed; make it longer"
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    before = {p.name: p.stat().st_mtime_ns for p in done()}
+    assert 1 <= len(before) < 6
+    assert main(argv) == 0
+    after = done()
+    assert len(after) == 6 and not [p for p in out.rglob("*") if ".tmp" in p.name]
+    assert all(p.stat().st_mtime_ns == before[p.name] for p in after if p.name in before)    # kept, not rescored
+    fresh = tmp_path / "fresh"
+    assert main(argv[:-1] + [str(fresh)]) == 0
+    for p in after:
+        assert json.loads(p.read_text())["progress"] == json.loads((fresh / "episodes" / p.name).read_text())["progress"]
