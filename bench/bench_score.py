@@ -12,7 +12,13 @@ progress) through ``anyview score``, and reports
 - beside it the clock baseline (the mean training label at each frame index, the reward-model
   issue's baseline), used as a success predictor the same way: its value at the last frame index;
 - the same for R1 trained ``--train-steps`` on the train split with the demo's CPU settings
-  (whole clips augmented as real data: reversed, frozen, stepped back; MSE; lr 5e-4);
+  (whole clips augmented as real data: reversed, frozen, stepped back; MSE; lr 5e-4): on the
+  successes only (failures masked, the paper's rule) and, with ``--failure-labels stages``, also on
+  successes + failures labelled by their stage progress (``data sim --failure-labels stages``; the
+  successes-only run trains on the same rendered executions through a manifest that marks the
+  failures unlabelled, which is what the masked dataset holds);
+- every success rule of ``anyview score`` (last frame; mean and max of the last 3 frames), each
+  AUROC with its standard error (Hanley-McNeil);
 - frames scored per second (model forward and frame decoding, without start-up), and the time of
   one episode of 8, 32 and 128 frames (``--lengths``) scored whole (one causal forward, as
   ``predict``) and with ``--window 4`` (one 4-frame clip per frame): how the cost grows with length.
@@ -45,6 +51,20 @@ def clock_baseline(train_labels: list[np.ndarray]) -> np.ndarray:
     return np.array([np.mean([p[t] for p in train_labels if len(p) > t]) for t in range(T)])
 
 
+def successes_only(data: Path, out: Path) -> Path:
+    """The same rendered executions with the failures marked unlabelled (the masked dataset's
+    manifest; training reads only labelled entries): episode folders linked, not copied."""
+    manifest = json.loads((data / "dataset.json").read_text())
+    out.mkdir(parents=True, exist_ok=True)
+    for e in manifest["episodes"]:
+        if not (out / e["name"]).exists():
+            (out / e["name"]).symlink_to((data / e["name"]).resolve())
+        if e["outcome"] == "failure":
+            e["labeled"] = False
+    (out / "dataset.json").write_text(json.dumps(manifest, indent=1))
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=20)
@@ -52,13 +72,16 @@ def main() -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--lengths", default="8,32,128", help="also time one episode of each length (frames)")
     ap.add_argument("--train-steps", type=int, default=100, help="also train R1 this long on the train split (0: no)")
+    ap.add_argument("--failure-labels", choices=("masked", "stages"), default="masked",
+                    help="stages: simulate labelled failures and also train R1 on successes + labelled failures")
+    ap.add_argument("--success-frames", type=int, default=3, help="frames the mean / max success rules read")
     ap.add_argument("--out", help="work folder (default: a temporary one)")
     args = ap.parse_args()
 
     import torch
 
     from episodes.loader import read_manifest
-    from experiments.metrics import auroc
+    from experiments.metrics import auroc, auroc_standard_error
     from rigtools.cli import main as anyview
     from rigtools.episode import read_episode
 
@@ -72,31 +95,39 @@ def main() -> int:
                         "--out", str(rig)]) == 0
     assert anyview(["data", "sim", "--task", "PickCube-v1", "--cameras", str(rig), "--episodes", str(args.episodes),
                     "--frames", str(args.frames), "--seed", str(args.seed), "--mix", "success=0.5,failure=0.5",
-                    "--split", "train=0.5,val=0,test=0.5", "--out", str(data)]) == 0
+                    "--split", "train=0.5,val=0,test=0.5", "--failure-labels", args.failure_labels,
+                    "--out", str(data)]) == 0
     sim_s = time.perf_counter() - t0
     if not ck.exists():
         assert anyview(["model", "init", "--backbone", "tiny-base", "--geometry", "none", "--attention", "causal",
                         "--out", str(ck)]) == 0
     checkpoints = {"tiny-base (zero LoRA)": ck}
-    train_s = None
+    train_s = {}
     if args.train_steps:
-        run = work / f"r1_aug_{args.train_steps}"
-        t = time.perf_counter()
         cfg = work / "train.yaml"     # the demo's CPU settings: whole augmented clips (reversed / frozen /
         cfg.write_text(json.dumps({"image_size": 128, "frames_per_step": args.frames, "augment": "real",
                                    "objective": "mse", "lr_lora_head": 5e-4}))   # stepped back), MSE, lr 5e-4
-        if not (run / "best").exists():
-            assert anyview(["train", "--data", str(data), "--preset", "r1", "--backbone", "tiny-base", "--steps",
-                            str(args.train_steps), "--config", str(cfg), "--out", str(run)]) == 0
-        train_s = time.perf_counter() - t
-        checkpoints[f"R1, {args.train_steps} steps on the train split (augment real)"] = run / "best"
+        arms = {"successes": successes_only(data, work / "data_successes_only")}
+        if args.failure_labels == "stages":
+            arms["successes + labelled failures"] = data
+        for arm, arm_data in arms.items():
+            run = work / f"r1_aug_{args.train_steps}_{arm.split()[0]}{'_failures' if '+' in arm else ''}"
+            t = time.perf_counter()
+            if not (run / "best").exists():
+                assert anyview(["train", "--data", str(arm_data), "--preset", "r1", "--backbone", "tiny-base",
+                                "--steps", str(args.train_steps), "--config", str(cfg), "--out", str(run)]) == 0
+            train_s[arm] = time.perf_counter() - t
+            checkpoints[f"R1, {args.train_steps} steps, trained on {arm}"] = run / "best"
     from adapter.checkpoint import load_checkpoint
-    from experiments.score import ScoreRules, prepare_out, run_settings, score_dataset
+    from experiments.score import ScoreRules, prepare_out, run_settings, score_dataset, success_rule_text, \
+        success_score
 
     entries = {e.name: e for e in read_manifest(data)}
-    train = [read_episode(entries[n].path).progress for n in entries if entries[n].split == "train"]
+    train = [read_episode(entries[n].path).progress for n in entries
+             if entries[n].split == "train" and entries[n].outcome == "success"]
     clock = clock_baseline([p for p in train if p is not None])
     rules = ScoreRules()
+    success_rules = [ScoreRules(success_rule=r, success_frames=args.success_frames) for r in ("last", "mean", "max")]
     rows, timing = {}, {}
     scores.mkdir(exist_ok=True)
     for label, path in checkpoints.items():
@@ -111,15 +142,18 @@ def main() -> int:
         timing[label] = (sum(len(r["progress"]) for r in results), time.perf_counter() - t)
         for subset in ("test", "all"):
             chosen = [r for r in results if subset == "all" or entries[r["episode"]].split == subset]
-            model_s = {k: [r["summary"]["success_score"] for r in chosen if r["outcome"] == k]
-                       for k in ("success", "failure")}
             clock_s = {k: [float(clock[min(len(r["progress"]), len(clock)) - 1]) for r in chosen if r["outcome"] == k]
                        for k in ("success", "failure")}
-            rows[(label, subset)] = {"n_success": len(model_s["success"]), "n_failure": len(model_s["failure"]),
-                                     "auroc_score": auroc(model_s["success"], model_s["failure"]),
-                                     "auroc_clock": auroc(clock_s["success"], clock_s["failure"]),
-                                     "mean_final_success": float(np.mean(model_s["success"])),
-                                     "mean_final_failure": float(np.mean(model_s["failure"]))}
+            for sr in success_rules:
+                model_s = {k: [success_score(np.asarray(r["progress"]), sr) for r in chosen if r["outcome"] == k]
+                           for k in ("success", "failure")}
+                n_s, n_f = len(model_s["success"]), len(model_s["failure"])
+                a, c = auroc(model_s["success"], model_s["failure"]), auroc(clock_s["success"], clock_s["failure"])
+                rows[(label, subset, success_rule_text(sr))] = {
+                    "n_success": n_s, "n_failure": n_f, "auroc_score": a, "auroc_score_se": auroc_standard_error(a, n_s, n_f),
+                    "auroc_clock": c, "auroc_clock_se": auroc_standard_error(c, n_s, n_f),
+                    "mean_score_success": float(np.mean(model_s["success"])),
+                    "mean_score_failure": float(np.mean(model_s["failure"]))}
     n_frames, score_s = timing["tiny-base (zero LoRA)"]
     lengths = {}                                   # cost against episode length: one episode of T frames
     if args.lengths:
@@ -144,17 +178,18 @@ def main() -> int:
               "train_s": train_s, "score_s": score_s, "frames_per_s": n_frames / score_s, "clock": clock.tolist(),
               "timing": {k: {"frames": f, "seconds": s_} for k, (f, s_) in timing.items()},
               "episode_length_s": lengths,
-              "auroc": [dict(model=k[0], episodes=k[1], **v) for k, v in rows.items()]}
+              "auroc": [dict(model=k[0], episodes=k[1], success_rule=k[2], **v) for k, v in rows.items()]}
     (work / "bench_score.json").write_text(json.dumps(report, indent=1))
     print(f"### {report['date']}, {report['cpu']} ({torch.get_num_threads()} thread, load {report['load_avg'][0]:.1f})")
     print(f"PickCube-v1, {len(entries)} executions x {args.frames} frames, canonical camera 128 x 128; simulation "
-          f"{sim_s:.0f} s" + (f", training {train_s:.0f} s" if train_s else ""))
-    print("\n| model | episodes | successes / failures | AUROC score (last-frame progress) | AUROC clock baseline | "
-          "mean last progress: successes / failures |")
-    print("|---|---|---|---|---|---|")
-    for (label, subset), r in rows.items():
-        print(f"| {label} | {subset} | {r['n_success']} / {r['n_failure']} | {r['auroc_score']:.3f} | "
-              f"{r['auroc_clock']:.3f} | {r['mean_final_success']:.3f} / {r['mean_final_failure']:.3f} |")
+          f"{sim_s:.0f} s" + "".join(f", training on {k} {v:.0f} s" for k, v in train_s.items()))
+    print("\n| model | episodes | success score | successes / failures | AUROC score +- SE | AUROC clock baseline "
+          "+- SE | mean success score: successes / failures |")
+    print("|---|---|---|---|---|---|---|")
+    for (label, subset, rule), r in rows.items():
+        print(f"| {label} | {subset} | {rule} | {r['n_success']} / {r['n_failure']} | {r['auroc_score']:.3f} +- "
+              f"{r['auroc_score_se']:.3f} | {r['auroc_clock']:.3f} +- {r['auroc_clock_se']:.3f} | "
+              f"{r['mean_score_success']:.3f} / {r['mean_score_failure']:.3f} |")
     for label, (f, s_) in timing.items():
         print(f"\n{label}: scored {f} frames in {s_:.1f} s, {f / s_:.1f} frames/s on CPU (1 thread)")
     if lengths:
