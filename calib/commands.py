@@ -14,10 +14,14 @@ from rigtools.rig import Rig, RigCamera, load_rig, save_rig
 GROUP_HELP = "Calibration: camera intrinsics and hand-eye."
 
 
-def _merge_covariance(old: dict | None, names: list[str], matrix: np.ndarray) -> dict:
+def _merge_covariance(old: dict | None, names: list[str], matrix: np.ndarray, *, replaces_dist: bool = False) -> dict:
     """A camera covariance with the block of ``names`` replaced by ``matrix``; the other
-    parameters (e.g. the pose after an intrinsics recalibration) are kept, independent of it."""
-    keep = [] if not old else [n for n in old.get("names", []) if n not in names]
+    parameters (e.g. the pose after an intrinsics recalibration) are kept, independent of it.
+    ``replaces_dist``: every old ``dist*`` goes too (a new distortion vector may be shorter: an
+    8-term model recalibrated with 5 terms keeps no dist5..dist7)."""
+    def kept(n: str) -> bool:
+        return n not in names and not (replaces_dist and n.startswith("dist"))
+    keep = [] if not old else [n for n in old.get("names", []) if kept(n)]
     all_names = list(names) + keep
     M = np.zeros((len(all_names), len(all_names)))
     M[: len(names), : len(names)] = matrix
@@ -78,7 +82,7 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
     calibration = dict(old.calibration) if old else {}
     calibration["intrinsics"] = block
     calibration["covariance"] = _merge_covariance(calibration.get("covariance"), result.param_names,
-                                                  result.covariance)
+                                                  result.covariance, replaces_dist=True)
     if old is not None:
         cam = RigCamera(args.camera, result.camera, T_world_cam=old.T_world_cam, mount=old.mount,
                         T_link_cam=old.T_link_cam, calibration=calibration)

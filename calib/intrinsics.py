@@ -17,7 +17,11 @@ Pipeline (``calibrate_intrinsics``):
    board poses refitted with the intrinsics fixed); the simplest set whose held-out error is
    within one standard error (paired over held-out views) of the best, or within
    ``selection_tolerance``, wins. Terms the data cannot support (k3 on boards that never reach
-   the image corners) do not predict better than the simpler set and are left out.
+   the image corners) do not predict better than the simpler set and are left out. The opencv
+   candidates run from k1 k2 to OpenCV's rational (k4 k5 k6, 8 coefficients) and thin-prism
+   (s1..s4, 12 coefficients) models, which wide lenses need; the thin-prism set is fitted only
+   where the rational one predicts best, and a fit writes the shortest of OpenCV's 5 / 8 / 12
+   vectors that holds its terms.
 5. Uncertainty: parameter covariance ``sigma^2 (J^T J)^-1`` (sigma from the residuals), marginal
    over the board poses; a projection-uncertainty map (worst-direction 1-sigma of the projection
    of a fixed camera-frame direction, from the intrinsics covariance alone; like mrcal's naive
@@ -41,16 +45,25 @@ from rigtools.se3 import make_transform, matrix_from_rotvec
 from .detect import Detection
 from .uncertainty import jackknife_cov, larger_where_beyond, leave_out_groups
 
-OPENCV_TERMS = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6")
+# OpenCV's order: radial k1 k2, tangential p1 p2, k3, the rational denominator k4 k5 k6, thin prism s1..s4
+OPENCV_TERMS = ("k1", "k2", "p1", "p2", "k3", "k4", "k5", "k6", "s1", "s2", "s3", "s4")
+OPENCV_LENGTHS = (5, 8, 12)     # the vectors a fit writes: the shortest of OpenCV's that holds its terms
 FISHEYE_TERMS = ("k1", "k2", "k3", "k4")
 CANDIDATES: dict[str, tuple[tuple[str, ...], ...]] = {
     "pinhole": ((),),
     # at least two radial terms: on boards that stay near the image centre every set fits the
-    # held-out views equally well, and k1 alone then extrapolates worst at the corners
-    "opencv": (("k1", "k2"), ("k1", "k2", "p1", "p2"), ("k1", "k2", "p1", "p2", "k3")),
+    # held-out views equally well, and k1 alone then extrapolates worst at the corners. The
+    # rational (cv2.CALIB_RATIONAL_MODEL) and thin-prism (+ cv2.CALIB_THIN_PRISM_MODEL) sets come
+    # last: they are chosen only when they predict held-out views better beyond the noise (wide lenses)
+    "opencv": (("k1", "k2"), ("k1", "k2", "p1", "p2"), ("k1", "k2", "p1", "p2", "k3"),
+               OPENCV_TERMS[:8], OPENCV_TERMS),
     "fisheye": (("k1", "k2"), ("k1", "k2", "k3"), ("k1", "k2", "k3", "k4")),
 }
 MIN_VIEWS = 3
+# convergence of fits with rational or thin-prism terms: relative cost drop per iteration. On a
+# lens these terms do not fit (any narrow lens), the cost keeps falling by ~1e-5 per step for
+# hundreds of steps along a curved valley the corners cannot resolve (held-out error decides there)
+RATIONAL_FTOL = 1e-5
 
 
 @dataclass(frozen=True)
@@ -67,6 +80,8 @@ class IntrinsicsConfig:
         cv_folds: folds of the model-selection cross-validation.
         selection_tolerance: relative held-out rms within which the simpler model is preferred even
             when the difference exceeds its standard error.
+        rich_selection_tolerance: a set beyond five terms (rational k4 k5 k6, thin prism s1..s4)
+            is a candidate only when its held-out rms is this fraction below every smaller set's.
         uncertainty_grid: (columns, rows) of the uncertainty and diff maps.
         diagnostics: compute the uncertainty map, the cross-validation diff (two extra fits) and
             the warnings built on them.
@@ -91,6 +106,7 @@ class IntrinsicsConfig:
     min_view_points: int = 8
     cv_folds: int = 4
     selection_tolerance: float = 0.005
+    rich_selection_tolerance: float = 0.03
     uncertainty_grid: tuple[int, int] = (32, 24)
     diagnostics: bool = True
     warn_uncertainty_px: float = 1.0
@@ -150,12 +166,23 @@ class IntrinsicsResult:
 # ---- parameter packing -------------------------------------------------------------------------
 
 def _dist_layout(model: str) -> tuple[str, ...]:
-    return {"pinhole": (), "opencv": ("k1", "k2", "p1", "p2", "k3"), "fisheye": FISHEYE_TERMS}[model]
+    """Every distortion term of a model in its coefficient order (opencv: OpenCV's first 12)."""
+    return {"pinhole": (), "opencv": OPENCV_TERMS, "fisheye": FISHEYE_TERMS}[model]
+
+
+def _dist_length(model: str, terms: tuple[str, ...]) -> int:
+    """Length of the coefficient vector that holds ``terms``: fisheye 4, pinhole 0, opencv the
+    shortest of OpenCV's 5 / 8 / 12 that reaches the last of them (k1 k2 p1 p2 k3 | k4 k5 k6 | s1..s4)."""
+    layout = _dist_layout(model)
+    if model != "opencv":
+        return len(layout)
+    last = max((layout.index(t) for t in terms), default=0)
+    return next(n for n in OPENCV_LENGTHS if last < n)
 
 
 def _camera_from(theta: np.ndarray, base: Camera, terms: tuple[str, ...]) -> Camera:
     layout = _dist_layout(base.model)
-    dist = np.zeros(len(layout))
+    dist = np.zeros(_dist_length(base.model, terms))
     for name, v in zip(terms, theta[4:]):
         dist[layout.index(name)] = v
     K = np.array([[theta[0], 0.0, theta[2]], [0.0, theta[1], theta[3]], [0.0, 0.0, 1.0]])
@@ -289,6 +316,8 @@ def _refine(views: Sequence[View], camera0: Camera, poses0: Sequence[np.ndarray]
     costs a projection of every corner and a small dense solve.
     """
     prob = _Problem(views, camera0, terms, fixed=fix_intrinsics)
+    if any(t in OPENCV_TERMS[5:] for t in prob.terms) and camera0.model == "opencv":
+        ftol = max(ftol, RATIONAL_FTOL)
     theta = _theta_from(camera0, prob.terms)
     poses = np.array(poses0, dtype=np.float64).reshape(len(prob.views), 6)
     ev = prob.evaluate(theta, poses)
@@ -339,7 +368,7 @@ def _init(views: Sequence[View], width: int, height: int, model: str) -> tuple[C
     terms = () if model == "pinhole" else ("k1", "k2")
     try:
         K = cv2.initCameraMatrix2D(obj, img, (width, height))
-        base = Camera(width, height, model, K, np.zeros(len(_dist_layout(model))))
+        base = Camera(width, height, model, K, np.zeros(_dist_length(model, terms)))
         poses = []
         for v in views:
             _, rvec, tvec = cv2.solvePnP(v.obj.astype(np.float64), v.uv.astype(np.float64), K, None,
@@ -350,7 +379,7 @@ def _init(views: Sequence[View], width: int, height: int, model: str) -> tuple[C
     except (ValueError, cv2.error, np.linalg.LinAlgError):
         flags = cv2.CALIB_FIX_K3 | cv2.CALIB_ZERO_TANGENT_DIST
         _, K, dist, rvecs, tvecs = cv2.calibrateCamera(obj, img, (width, height), None, None, flags=flags)
-        d = np.zeros(len(_dist_layout(model)))
+        d = np.zeros(_dist_length(model, terms))
         if model == "opencv":
             d[:2] = dist.reshape(-1)[:2]
         return (Camera(width, height, model, K, d),
@@ -364,7 +393,8 @@ def fit_pose(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Board pose (rvec, tvec) for fixed intrinsics: planar PnP (IPPE), then Levenberg-Marquardt.
 
     Pinhole and opencv cameras use OpenCV's own ``solvePnP`` + ``solvePnPRefineLM`` on the
-    pixels; fisheye cameras undistort first and refine through ``_refine``.
+    pixels (with 8 or more coefficients the PnP start is taken on the exactly undistorted
+    points); fisheye cameras undistort first and refine through ``_refine``.
 
     Args:
         camera: intrinsics.
@@ -379,7 +409,14 @@ def fit_pose(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
     flag = cv2.SOLVEPNP_IPPE if np.allclose(obj[:, 2], 0) else cv2.SOLVEPNP_ITERATIVE
     if camera.model != "fisheye":
         dist = camera.dist if len(camera.dist) else np.zeros(4)
-        _, rvec, tvec = cv2.solvePnP(obj, uv, camera.K, dist, flags=flag)
+        if len(camera.dist) > 5:
+            # OpenCV's PnP undistorts its input by a few fixed-point steps, too few for a wide lens's
+            # rational model (a start pixels off, then a wrong minimum): start from the exact inverse
+            xy = camera.undistort(camera.pixels_to_normalized(uv))
+            ok = np.all(np.isfinite(xy), axis=1)
+            _, rvec, tvec = cv2.solvePnP(obj[ok], xy[ok], np.eye(3), None, flags=flag)
+        else:
+            _, rvec, tvec = cv2.solvePnP(obj, uv, camera.K, dist, flags=flag)
         rvec, tvec = cv2.solvePnPRefineLM(obj, uv, camera.K, dist, rvec, tvec, criteria=_PNP_LM)
         return np.r_[rvec.reshape(3), tvec.reshape(3)]
     xy = camera.undistort(camera.pixels_to_normalized(uv))
@@ -411,8 +448,8 @@ def _heldout_sse(camera: Camera, view: View) -> float:
 
 
 def select_distortion(views: Sequence[View], width: int, height: int, model: str, *, folds: int = 4,
-                      tolerance: float = 0.005, init: tuple[Camera, list[np.ndarray]] | None = None
-                      ) -> tuple[tuple[str, ...], list[dict]]:
+                      tolerance: float = 0.005, rich_tolerance: float = 0.03,
+                      init: tuple[Camera, list[np.ndarray]] | None = None) -> tuple[tuple[str, ...], list[dict]]:
     """Pick the distortion terms by k-fold cross-validation over views (see module docstring).
 
     Every candidate term set is fitted on all folds but one and scored by the squared
@@ -421,6 +458,9 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
     standard error of that difference (paired over held-out views: the views' own noise cancels),
     or by no more than ``tolerance`` in rms, wins: a term the views cannot constrain predicts no
     better than the simpler set within its noise, and is left out.
+
+    A set with more than five terms (OpenCV's rational and thin-prism models) competes only when
+    its held-out rms is at least ``rich_tolerance`` below that of every smaller set.
 
     ``init`` (a camera and one pose per view, e.g. the fit on all views) starts every fold's
     refinement, which then converges in a few iterations.
@@ -439,6 +479,10 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
     fold_of = np.arange(len(views)) % folds
     sse = np.zeros((len(candidates), len(views)))      # held-out squared error per candidate and view
     for c, terms in enumerate(candidates):
+        if c and _extends_rational(terms) and int(np.argmin(sse[:c].sum(axis=1))) != c - 1:
+            # thin prism (12 terms, the costliest fits) only where the rational set predicts best
+            candidates, sse = candidates[:c], sse[:c]
+            break
         for f in range(folds):
             train = [i for i, g in enumerate(fold_of) if g != f]
             start = None if init is None else (init[0], [init[1][i] for i in train])
@@ -446,23 +490,44 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
             for i in np.nonzero(fold_of == f)[0]:
                 sse[c, i] = _heldout_sse(cam, views[i])
     n = float(sum(len(v.obj) for v in views))
-    mse = sse.sum(axis=1) / n
+    # a fold whose model sends a held-out corner nowhere (a rich polynomial folding over) cannot
+    # predict that view: its set is scored infinite and never chosen
+    sse = np.where(np.isfinite(sse), sse, np.inf)
+    mse_all = sse.sum(axis=1) / n                     # what each set scored ...
+    mse = mse_all.copy()                               # ... and what it competes with
+    # a set beyond OpenCV's five terms must predict better than every smaller set by
+    # ``rich_tolerance``: its terms trade off against cx, cy and k1..k3 on lenses they do not fit
+    # (a real 85-degree lens: 1.4 % better held-out with thin prism, cx moved by 10 px)
+    for c, terms in enumerate(candidates):
+        if len(terms) > 5 and not np.sqrt(mse[c]) <= (1 - rich_tolerance) * np.sqrt(mse[:c].min()):
+            mse[c] = np.inf
     best = int(np.argmin(mse))
+    if not np.isfinite(mse[best]):
+        raise ValueError("no distortion model predicts the held-out views (every fit folds over)")
     rms_best = float(np.sqrt(mse[best]))
     table, chosen = [], None
     for c, terms in enumerate(candidates):
         x = sse[c] - sse[best]                         # paired per-view differences
-        se_mse = float(np.sqrt(len(x) * np.var(x, ddof=1)) / n)
-        excess = float(np.sqrt(mse[c]) - rms_best)
+        with np.errstate(invalid="ignore"):            # inf - inf of a set that cannot predict
+            se_mse = float(np.sqrt(len(x) * np.var(x, ddof=1)) / n)
+        excess = float(np.sqrt(mse_all[c]) - rms_best)
         excess_se = se_mse / (2.0 * rms_best) if rms_best > 0 else 0.0   # d(rms) = d(mse) / (2 rms)
         ok = mse[c] - mse[best] <= se_mse or np.sqrt(mse[c]) <= rms_best * (1 + tolerance)
         if ok and chosen is None:
             chosen = c
-        table.append({"distortion": list(terms), "heldout_rms_px": float(np.sqrt(mse[c])), "excess_px": excess,
-                      "excess_se_px": excess_se})
+        finite = bool(np.isfinite(mse_all[c]))
+        table.append({"distortion": list(terms), "heldout_rms_px": float(np.sqrt(mse_all[c])) if finite else None,
+                      "excess_px": excess if finite else None, "excess_se_px": excess_se if finite else None,
+                      **({} if np.isfinite(mse[c]) or not finite else
+                         {"not_eligible": f"predicts less than {rich_tolerance:.0%} better than a smaller set"})})
     for c, row in enumerate(table):
         row["chosen"] = c == chosen
     return candidates[chosen], table
+
+
+def _extends_rational(terms: tuple[str, ...]) -> bool:
+    """Whether ``terms`` go beyond OpenCV's rational set (thin prism s1..s4)."""
+    return any(t in OPENCV_TERMS[8:] for t in terms)
 
 
 def _reject(views, resid, cfg: IntrinsicsConfig):
@@ -523,7 +588,10 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
             views.remove(v)
     if len(views) < MIN_VIEWS:
         raise ValueError(f"{len(views)} usable views; a {config.model} calibration needs at least {MIN_VIEWS}")
-    richest = config.distortion if config.distortion is not None else CANDIDATES[config.model][-1]
+    # outliers are judged against the richest candidate short of thin prism: on a wide lens the
+    # five-term fit misses the image edges by pixels and would condemn good corners there
+    richest = config.distortion if config.distortion is not None else next(
+        t for t in reversed(CANDIDATES[config.model]) if not _extends_rational(t))
     fit = _fit(views, width, height, config.model, richest)
     cam, poses = fit.camera, fit.poses
     # reject, refit, until stable; every pass judges ALL corners of ALL views against the current
@@ -552,7 +620,8 @@ def calibrate_intrinsics(views: Sequence[View], *, width: int, height: int,
     terms = richest
     if config.distortion is None:
         terms, selection = select_distortion(views, width, height, config.model, folds=config.cv_folds,
-                                             tolerance=config.selection_tolerance, init=(cam, poses))
+                                             tolerance=config.selection_tolerance,
+                                             rich_tolerance=config.rich_selection_tolerance, init=(cam, poses))
     fit = _refine(views, cam, poses, terms)
     cam, poses, resid = fit.camera, fit.poses, fit.resid
     n_res = 2 * sum(len(v.obj) for v in views)
@@ -774,18 +843,27 @@ def projection_difference(cam_a: Camera, cam_b: Camera, *, grid: tuple[int, int]
     is not counted.
     """
     q = grid_pixels(cam_a.width, cam_a.height, grid).reshape(-1, 2)
-    d = cam_a.unproject(q)
+    return ray_projection_difference(cam_a.unproject(q), q, cam_b, fit_rotation=fit_rotation).reshape(grid[1], grid[0])
+
+
+def ray_projection_difference(d_cam: np.ndarray, uv: np.ndarray, camera: Camera, *,
+                              fit_rotation: bool = True) -> np.ndarray:
+    """``projection_difference`` for rays of any model (e.g. another tool's lens model): the
+    pixel distance (N,) between ``uv`` (N, 2) and ``camera``'s projection of the directions
+    ``d_cam`` (N, 3) that model gives them, after the best-fitting rotation; NaN where ``d_cam`` is."""
+    d = np.asarray(d_cam, dtype=np.float64)
+    q = np.asarray(uv, dtype=np.float64)
     ok = np.all(np.isfinite(d), axis=1)
 
     def err(rv):
-        return (cam_b.project(d[ok] @ matrix_from_rotvec(rv).T) - q[ok]).reshape(-1)
+        return (camera.project(d[ok] @ matrix_from_rotvec(rv).T) - q[ok]).reshape(-1)
 
     rv = np.zeros(3)
     if fit_rotation:
         rv = least_squares(lambda x: np.nan_to_num(err(x), nan=1e3), rv, method="lm").x
     diff = np.full(len(q), np.nan)
-    diff[ok] = np.linalg.norm(cam_b.project(d[ok] @ matrix_from_rotvec(rv).T) - q[ok], axis=1)
-    return diff.reshape(grid[1], grid[0])
+    diff[ok] = np.linalg.norm(camera.project(d[ok] @ matrix_from_rotvec(rv).T) - q[ok], axis=1)
+    return diff
 
 
 def cross_validation_diff(views: Sequence[View], width: int, height: int, model: str, terms: tuple[str, ...], *,

@@ -122,7 +122,8 @@ def test_central_boards_do_not_get_k3():
     assert len(views) >= 8
     res = calibrate_intrinsics(views, width=640, height=480)
     assert "k3" not in res.distortion_terms
-    assert [row["distortion"] for row in res.selection][-1] == ["k1", "k2", "p1", "p2", "k3"]
+    # the rational set is tried too (and loses); thin prism is fitted only where the rational set predicts best
+    assert [len(row["distortion"]) for row in res.selection] == [2, 4, 5, 8]
     assert sum(row["chosen"] for row in res.selection) == 1
     # nothing was seen near the image corners, and the warning says where to put the board
     regions = {r["region"] for r in res.poorly_constrained}
@@ -145,7 +146,7 @@ def test_selection_prefers_fewer_terms_within_the_noise():
         views.append(View(str(k), np.nonzero(ok)[0], target.object_points()[ok],
                           uv[ok] + rng.normal(0, 0.5, (ok.sum(), 2))))
     res = calibrate_intrinsics(views, width=640, height=480, config=IntrinsicsConfig(diagnostics=False))
-    simple, tangential, full = res.selection
+    simple, tangential, full = res.selection[:3]
     # k1 k2 p1 p2 scores best, by more than the old 0.5 % tolerance, but within one standard error
     assert tangential["excess_px"] == 0 and simple["heldout_rms_px"] > 1.005 * tangential["heldout_rms_px"]
     assert simple["excess_px"] <= simple["excess_se_px"]
