@@ -108,8 +108,18 @@ def _pattern_unit(target: Target) -> float:
 
 
 def project_points(target: Target, camera: Camera, T_cam_board: np.ndarray) -> np.ndarray:
-    """Exact pixel positions of every target point: (M, 2), NaN where not imaged."""
-    uv = camera.project(transform_points(T_cam_board, target.object_points()))
+    """Exact pixel positions of every target point: (M, 2), NaN where not imaged.
+
+    A point is imaged when it projects inside the image and its pixel unprojects back onto its
+    own direction: beyond the radius where a wide lens's polynomial folds over, the model sends
+    points to pixels whose ray is another one, and ``render_target`` never draws them there.
+    """
+    p_cam = transform_points(T_cam_board, target.object_points())        # (M, 3)
+    uv = camera.project(p_cam)
+    with np.errstate(invalid="ignore"):
+        d_back = camera.unproject(uv)                                    # (M, 3), NaN without an inverse
+        cos = np.sum(d_back * p_cam, axis=1) / np.linalg.norm(p_cam, axis=1)
+    uv[~(cos > 1.0 - 1e-9)] = np.nan
     inside = (uv[:, 0] >= -0.5) & (uv[:, 0] <= camera.width - 0.5) & (uv[:, 1] >= -0.5) \
         & (uv[:, 1] <= camera.height - 0.5)
     uv[~inside] = np.nan

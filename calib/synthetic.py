@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import cv2
 import numpy as np
@@ -23,6 +24,20 @@ class SyntheticView:
     T_cam_board: np.ndarray    # (4, 4) ground truth
 
 
+# Wide lenses (OpenCV's rational model, 640x480) with known truth, for tests and benchmarks: the
+# rational fit (k1 k2 k3 / k4 k5 k6) of an equidistant lens of 110 degrees horizontal field of view
+# (0.002 px from the ideal lens) and of an equisolid one of 120 degrees (0.04 px) given small
+# tangential and thin-prism terms (s1 0.002, s3 -0.0015: up to 32 px at the image corners). The best
+# five-term radial fits of the two ideal lenses leave 30 px and 114 px at the edges.
+WIDE_LENSES: dict[str, Camera] = {
+    "equidistant_110deg": Camera(640, 480, "opencv", [[333.357, 0.0, 319.5], [0.0, 333.357, 239.5], [0.0, 0.0, 1.0]],
+                                 [0.80172, 0.11412, 0.0, 0.0, 0.00145, 1.13495, 0.29316, 0.01305]),
+    "equisolid_120deg": Camera(640, 480, "opencv", [[320.0, 0.0, 321.0], [0.0, 320.8, 238.2], [0.0, 0.0, 1.0]],
+                               [0.58139, 0.04503, 0.0004, -0.0003, 0.00023, 0.95515, 0.1667, 0.00369,
+                                0.002, 0.0, -0.0015, 0.0]),
+}
+
+
 def _board_size(target: Target) -> float:
     x0, x1, y0, y1 = target.extent()
     return float(max(x1 - x0, y1 - y0))
@@ -30,14 +45,20 @@ def _board_size(target: Target) -> float:
 
 def sample_board_poses(target: Target, camera: Camera, n: int, rng: np.random.Generator, *,
                        fill: tuple[float, float] = (0.35, 0.7), max_tilt_deg: float = 45.0,
-                       min_visible: float | None = None) -> list[np.ndarray]:
+                       min_visible: float | None = None, centre_box: tuple[float, float] = (0.1, 0.9),
+                       face: Literal["axis", "ray"] = "axis") -> list[np.ndarray]:
     """Board poses ``T_cam_board`` whose centres spread over the whole image.
 
     Args:
-        fill: board width as a fraction of the image width (sets the distance).
+        fill: board width as a fraction of the image width (sets the distance, through ``fx``).
         max_tilt_deg: largest tilt of the board out of the image plane.
         min_visible: fraction of the target points that must land inside the image (default: all
             for a checkerboard, which is only detected whole; 60 % for the others).
+        centre_box: board centres are drawn uniformly between these fractions of the image
+            width and height ((0, 1) reaches the image corners).
+        face: the untilted board faces along the optical axis (``axis``) or back along the ray
+            to its centre (``ray``: a wide lens sees boards near its edges tilted, not edge-on),
+            and stands at ``distance`` along that ray rather than at depth ``distance``.
     """
     if min_visible is None:
         min_visible = 1.0 if target.kind == "checkerboard" else 0.6
@@ -50,12 +71,19 @@ def sample_board_poses(target: Target, camera: Camera, n: int, rng: np.random.Ge
             break
         frac = rng.uniform(*fill)
         dist = camera.fx * _board_size(target) / (frac * camera.width)
-        uv = rng.uniform([0.1 * camera.width, 0.1 * camera.height], [0.9 * camera.width, 0.9 * camera.height])
+        lo, hi = centre_box
+        uv = rng.uniform([lo * camera.width, lo * camera.height], [hi * camera.width, hi * camera.height])
         ray = camera.unproject(uv[None])[0]
+        if not np.all(np.isfinite(ray)):
+            continue
         tilt = Rotation.from_rotvec(np.r_[rng.uniform(-1, 1, 2), 0.0] / np.sqrt(2) * np.deg2rad(max_tilt_deg))
         roll = Rotation.from_euler("z", rng.uniform(-180, 180), degrees=True)
         R = (tilt * roll).as_matrix() @ R_face
-        T = make_transform(R, ray * dist / ray[2] - R @ centre)
+        if face == "ray":      # turn the optical axis onto the ray (shortest rotation)
+            R = Rotation.align_vectors([ray], [[0.0, 0.0, 1.0]])[0].as_matrix() @ R
+            T = make_transform(R, ray * dist - R @ centre)
+        else:
+            T = make_transform(R, ray * dist / ray[2] - R @ centre)
         pts = project_points(target, camera, T)
         if np.isfinite(pts).all(axis=1).mean() >= min_visible:
             poses.append(T)
