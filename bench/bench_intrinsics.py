@@ -3,6 +3,7 @@
 Run:  python bench/bench_intrinsics.py [--quick] [--out-json results.json] [--no-mrcal]
       python bench/bench_intrinsics.py --from-json results.json   # reprint a saved run's report
       python bench/bench_intrinsics.py --real [--realdata DIR] [--sets opencv_left,...]   # real photos
+      python bench/bench_intrinsics.py --wide [--lenses a,b] [--seeds 0,1] [--views N]   # 110-120 deg lenses
 
 ``--real``: the three real sets of ``shared/realdata`` (README there). Per set, plain OpenCV
 (``imread`` + ``findChessboardCorners`` + ``cornerSubPix`` 11x11, or ``CharucoDetector``, +
@@ -10,6 +11,13 @@ Run:  python bench/bench_intrinsics.py [--quick] [--out-json results.json] [--no
 detection, refinement, rejection, selection, diagnostics), timed in the same process
 (interleaved repeats, median), and the 4-fold held-out PnP rms of each (on each pipeline's own
 corners, and every fit on our corners). About 1 minute.
+
+``--wide``: 640x480 renders through ``calib.synthetic.WIDE_LENSES`` (110 and 120 degrees across,
+OpenCV's rational model, the second with thin-prism terms) of a ChArUco board over the whole image,
+two seeds: ours against plain ``cv2.calibrateCamera`` with CALIB_RATIONAL_MODEL, with and without
+CALIB_THIN_PRISM_MODEL, and mrcal with LENSMODEL_OPENCV8 and splined stereographic models (16x12 and
+8x6 knots), all on
+our detected corners; the same whole-image metric. About 5 minutes.
 
 Prints machine info and Markdown tables on stdout (progress on stderr). This is a benchmark,
 not a test: it asserts nothing and only reports numbers and verdicts against the targets of the
@@ -81,9 +89,10 @@ from _machine import cpu_model  # noqa: E402
 from rigtools.camera import Camera  # noqa: E402
 
 from calib.detect import Detection, detect  # noqa: E402
-from calib.intrinsics import IntrinsicsConfig, calibrate_intrinsics, projection_difference, views_from_detections  # noqa: E402
+from calib.intrinsics import (IntrinsicsConfig, calibrate_intrinsics, grid_pixels, projection_difference,  # noqa: E402
+                              ray_projection_difference, views_from_detections)
 from calib.render import RenderSettings, project_points, render_target  # noqa: E402
-from calib.synthetic import sample_board_poses  # noqa: E402
+from calib.synthetic import WIDE_LENSES, sample_board_poses  # noqa: E402
 from calib.targets import AprilGrid, Charuco, Checkerboard, Target  # noqa: E402
 
 TRUE_CAMERA = Camera(640, 480, "opencv", np.array([[600.0, 0.0, 320.5], [0.0, 602.0, 239.5], [0.0, 0.0, 1.0]]),
@@ -147,13 +156,25 @@ def render_images(target_name: str, poses: list[np.ndarray], noise: str, seed: i
 
 # ---- metric ---------------------------------------------------------------------------------
 
-def evaluate(camera: Camera) -> dict:
-    d = projection_difference(camera, TRUE_CAMERA, grid=GRID, fit_rotation=True)
-    d = d[np.isfinite(d)]
-    return {"median_px": float(np.median(d)), "p95_px": float(np.percentile(d, 95)),
-            "dfx_px": abs(camera.fx - TRUE_CAMERA.fx), "dcx_px": abs(camera.cx - TRUE_CAMERA.cx),
+def evaluate(camera: Camera, truth: Camera = TRUE_CAMERA) -> dict:
+    d = projection_difference(camera, truth, grid=GRID, fit_rotation=True)
+    return {**summarise_difference(d), "dfx_px": abs(camera.fx - truth.fx), "dcx_px": abs(camera.cx - truth.cx),
             "fx": camera.fx, "fy": camera.fy, "cx": camera.cx, "cy": camera.cy,
             "dist": [float(x) for x in camera.dist]}
+
+
+def summarise_difference(d: np.ndarray) -> dict:
+    """Median and 95th percentile (px) of a whole-image projection difference map. A NaN cell (the
+    estimated model has no ray through that pixel: an over-fitted polynomial folding over) counts
+    as infinitely wrong, so a model that gives up on the image corners cannot score better there;
+    ``nan_cells`` counts them."""
+    x = np.where(np.isfinite(d), d, np.inf).reshape(-1)
+
+    def pct(q):
+        with np.errstate(invalid="ignore"):
+            v = float(np.percentile(x, q))
+        return v if not np.isnan(v) else float("inf")          # inf - inf between two bad cells
+    return {"median_px": pct(50), "p95_px": pct(95), "nan_cells": int(np.sum(~np.isfinite(d)))}
 
 
 def failed(reason: str, n_views: int, seconds: float, n_images: int) -> dict:
@@ -162,7 +183,8 @@ def failed(reason: str, n_views: int, seconds: float, n_images: int) -> dict:
 
 # ---- ours -----------------------------------------------------------------------------------
 
-def run_ours(target: Target, images: list[np.ndarray]) -> tuple[dict, dict[str, Detection], float]:
+def run_ours(target: Target, images: list[np.ndarray], *, truth: Camera = TRUE_CAMERA,
+             config: IntrinsicsConfig = IntrinsicsConfig()) -> tuple[dict, dict[str, Detection], float]:
     """Returns (result row, detections by name, detection seconds)."""
     t0 = time.perf_counter()
     dets = {}
@@ -173,14 +195,13 @@ def run_ours(target: Target, images: list[np.ndarray]) -> tuple[dict, dict[str, 
     t_det = time.perf_counter() - t0
     views = views_from_detections(dets, target.object_points())
     try:
-        res = calibrate_intrinsics(views, width=TRUE_CAMERA.width, height=TRUE_CAMERA.height,
-                                   config=IntrinsicsConfig())
+        res = calibrate_intrinsics(views, width=truth.width, height=truth.height, config=config)
     except ValueError as exc:
         return failed(str(exc), len(views), time.perf_counter() - t0, len(images)), dets, t_det
     elapsed = time.perf_counter() - t0
     row = {"ok": True, "views": len(views), "views_used": len(res.views_used), "terms": list(res.distortion_terms),
            "rms_px": res.rms_px, "s_per_image": elapsed / len(images), "s_calibration": elapsed - t_det,
-           **evaluate(res.camera)}
+           "selection": res.selection, **evaluate(res.camera, truth)}
     return row, dets, t_det
 
 
@@ -305,8 +326,11 @@ def mrcal_grid(target: Target) -> tuple[int, int, float]:
     raise ValueError("mrcal's board model is a uniform grid; Kalibr's AprilGrid is not")
 
 
-def run_mrcal(target_name: str, dets: dict[str, Detection], n_images: int, t_det: float) -> dict:
-    target = TARGETS[target_name]
+def run_mrcal(target: Target, dets: dict[str, Detection], n_images: int, t_det: float, *,
+              truth: Camera = TRUE_CAMERA, lensmodel: str = "LENSMODEL_OPENCV5",
+              focal: float = MRCAL_FOCAL_SEED) -> dict:
+    """``mrcal-calibrate-cameras`` on our detections; an OpenCV lens model is read back as a
+    Camera, any other (splined) is judged through ``mrcal.unproject`` of the same grid."""
     W, H, spacing = mrcal_grid(target)
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="bench_mrcal_") as tmp:
@@ -328,8 +352,8 @@ def run_mrcal(target_name: str, dets: dict[str, Detection], n_images: int, t_det
                 lines.append(f"{name} nan nan -" if not np.isfinite(x) else f"{name} {x:.6f} {y:.6f} 0")
         (tmp / "corners.vnl").write_text("\n".join(lines) + "\n")
         cmd = ["/usr/bin/python3", MRCAL_TOOL, "--corners-cache", str(tmp / "corners.vnl"),
-               "--lensmodel", "LENSMODEL_OPENCV5", "--focal", f"{MRCAL_FOCAL_SEED:g}",
-               "--imagersize", str(TRUE_CAMERA.width), str(TRUE_CAMERA.height),
+               "--lensmodel", lensmodel, "--focal", f"{focal:g}",
+               "--imagersize", str(truth.width), str(truth.height),
                "--object-spacing", f"{spacing:g}", "--object-width-n", str(W), "--object-height-n", str(H),
                "--outdir", str(tmp), "*.png"]
         r = subprocess.run(cmd, cwd=tmp, env=_clean_env(), capture_output=True, text=True)
@@ -339,21 +363,46 @@ def run_mrcal(target_name: str, dets: dict[str, Detection], n_images: int, t_det
             tail = (r.stderr or r.stdout).strip().splitlines()[-1:] or ["?"]
             return failed(f"mrcal rc {r.returncode}: {tail[0][:200]}", len(dets), t_det + elapsed, n_images)
         text = model.read_text()
+        n_dist = {"LENSMODEL_OPENCV5": 5, "LENSMODEL_OPENCV8": 8, "LENSMODEL_OPENCV12": 12}.get(lensmodel)
+        if n_dist is None:     # not an OpenCV model: mrcal itself unprojects the metric's grid
+            q = grid_pixels(truth.width, truth.height, GRID).reshape(-1, 2)
+            try:
+                d = mrcal_unproject(model, q)
+            except RuntimeError as exc:
+                return failed(str(exc), len(dets), t_det + elapsed, n_images)
     # the .cameramodel is a Python-literal dict with comments; its binary 'optimization_inputs' may
     # hold '#', so read only the entries needed
     lens = re.search(r"'lensmodel'\s*:\s*'([^']*)'", text)
     intr = re.search(r"'intrinsics'\s*:\s*(\[[^\]]*\])", text)
-    if lens is None or intr is None or lens.group(1) != "LENSMODEL_OPENCV5":
+    if lens is None or intr is None or lens.group(1) != lensmodel:
         return failed("cannot read lensmodel/intrinsics from camera-0.cameramodel", len(dets), t_det + elapsed, n_images)
     intr = np.asarray(ast.literal_eval(intr.group(1)), dtype=float)
-    K = np.array([[intr[0], 0.0, intr[2]], [0.0, intr[1], intr[3]], [0.0, 0.0, 1.0]])
-    cam = Camera(TRUE_CAMERA.width, TRUE_CAMERA.height, "opencv", K, intr[4:9])
+    if n_dist is None:
+        metrics = {**summarise_difference(ray_projection_difference(d, q, truth)), "dfx_px": float("nan"),
+                   "dcx_px": float("nan"), "intrinsics": len(intr)}
+    else:
+        K = np.array([[intr[0], 0.0, intr[2]], [0.0, intr[1], intr[3]], [0.0, 0.0, 1.0]])
+        metrics = evaluate(Camera(truth.width, truth.height, "opencv", K, intr[4:4 + n_dist]), truth)
     rms = None
     for line in r.stdout.splitlines():
         if line.startswith("RMS reprojection error"):
             rms = float(line.split(":")[1].split()[0])
     return {"ok": True, "views": len(dets), "rms_px": rms, "s_per_image": (t_det + elapsed) / n_images,
-            "s_solve": elapsed, **evaluate(cam)}
+            "s_solve": elapsed, **metrics}
+
+
+def mrcal_unproject(model: Path, uv: np.ndarray) -> np.ndarray:
+    """Unit directions (N, 3) through pixels ``uv`` (N, 2) of an mrcal ``.cameramodel`` (mrcal's
+    own ``unproject``, in the system Python); NaN where mrcal gives none."""
+    with tempfile.TemporaryDirectory(prefix="bench_mrcal_uv_") as tmp:
+        np.save(Path(tmp) / "uv.npy", np.ascontiguousarray(uv, dtype=np.float64))
+        code = ("import sys, numpy as np, mrcal; m = mrcal.cameramodel(sys.argv[1]); "
+                "v = mrcal.unproject(np.load(sys.argv[2]), *m.intrinsics(), normalize=True); np.save(sys.argv[3], v)")
+        r = subprocess.run(["/usr/bin/python3", "-c", code, str(model), str(Path(tmp) / "uv.npy"),
+                            str(Path(tmp) / "d.npy")], env=_clean_env(), capture_output=True, text=True)
+        if r.returncode != 0:
+            raise RuntimeError(f"mrcal.unproject rc {r.returncode}: {(r.stderr.strip().splitlines() or ['?'])[-1][:200]}")
+        return np.load(Path(tmp) / "d.npy")
 
 
 # ---- driver ---------------------------------------------------------------------------------
@@ -379,7 +428,8 @@ def run_all(cfg: Config, use_mrcal: bool) -> list[dict]:
                     t_render = time.perf_counter() - t0
                     ours, dets, t_det = run_ours(TARGETS[tname], images)
                     cv = run_opencv(tname, images)
-                    mr = run_mrcal(tname, dets, len(images), t_det) if use_mrcal and tname in MRCAL_TARGETS else None
+                    mr = (run_mrcal(TARGETS[tname], dets, len(images), t_det)
+                          if use_mrcal and tname in MRCAL_TARGETS else None)
                     row = {"target": tname, "noise": noise, "coverage": coverage, "seed": seed,
                            "n_images": len(images), "render_s": t_render, "ours": ours, "opencv": cv, "mrcal": mr}
                     rows.append(row)
@@ -527,6 +577,174 @@ def print_report(agg: list[dict], info: dict, cfg: Config, mrcal_note: str, comm
           f"{np.mean(LOAD_SAMPLES):.2f})")
 
 
+# ---- wide lenses: rational / thin-prism terms against OpenCV's best flags and mrcal ------------
+
+WIDE_TARGET = Charuco(squares_x=11, squares_y=8, square_size_m=0.04, marker_size_m=0.03, dictionary="DICT_5X5_100")
+WIDE_RENDER = RenderSettings(supersample=2, blur_sigma_px=0.7, noise_sigma=2.0)
+WIDE_N_VIEWS = 20
+WIDE_SEEDS = (0, 1)
+WIDE_FOCAL_SEED = 280.0          # mrcal's rough start, deliberately not the truth (320, 333 px)
+WIDE_OPENCV = {"opencv_rational": cv2.CALIB_RATIONAL_MODEL,
+               "opencv_rational_thin_prism": cv2.CALIB_RATIONAL_MODEL | cv2.CALIB_THIN_PRISM_MODEL}
+WIDE_MRCAL = {"mrcal_opencv8": "LENSMODEL_OPENCV8",
+              "mrcal_splined": "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=16_Ny=12_fov_x_deg=130",
+              "mrcal_splined_8x6": "LENSMODEL_SPLINED_STEREOGRAPHIC_order=3_Nx=8_Ny=6_fov_x_deg=130"}
+WIDE_METHODS = ("ours", *WIDE_OPENCV, *WIDE_MRCAL)
+
+
+def wide_poses(lens: str, seed: int, n: int) -> list[np.ndarray]:
+    """Board poses over the whole image, up to its corners, the boards facing back along their rays."""
+    rng = np.random.default_rng([seed, 200 + list(WIDE_LENSES).index(lens)])
+    return sample_board_poses(WIDE_TARGET, WIDE_LENSES[lens], n, rng, fill=(0.3, 0.6), centre_box=(0.03, 0.97),
+                              face="ray", max_tilt_deg=40)
+
+
+def run_wide(lenses: tuple[str, ...], seeds: tuple[int, ...], n_views: int, use_mrcal: bool) -> list[dict]:
+    """Per (lens, seed): render, our detection + calibration, and on OUR detected corners plain
+    ``cv2.calibrateCamera`` with each of ``WIDE_OPENCV``'s flags and mrcal with ``WIDE_MRCAL``."""
+    rows = []
+    for lens in lenses:
+        truth = WIDE_LENSES[lens]
+        for seed in seeds:
+            poses = wide_poses(lens, seed, n_views)
+            rng = np.random.default_rng([seed, 300 + list(WIDE_LENSES).index(lens)])
+            t0 = time.perf_counter()
+            images = [render_target(WIDE_TARGET, truth, T, settings=WIDE_RENDER, rng=rng) for T in poses]
+            t_render = time.perf_counter() - t0
+            ours, dets, t_det = run_ours(WIDE_TARGET, images, truth=truth, config=IntrinsicsConfig(diagnostics=False))
+            row = {"lens": lens, "seed": seed, "n_images": len(images), "render_s": t_render, "ours": ours}
+            views = {k: (WIDE_TARGET.object_points()[d.ids].astype(np.float64), d.uv) for k, d in dets.items()
+                     if len(d.ids) >= MIN_VIEW_POINTS}
+            uv = np.concatenate([v[1] for v in views.values()])
+            row["corners_reach_px"] = {"u": [float(uv[:, 0].min()), float(uv[:, 0].max())],
+                                       "v": [float(uv[:, 1].min()), float(uv[:, 1].max())]}
+            for name, flags in WIDE_OPENCV.items():
+                t1 = time.perf_counter()
+                try:
+                    cam = opencv_fit(views, (truth.width, truth.height), flags)
+                    row[name] = {"ok": True, "views": len(views), "s_solve": time.perf_counter() - t1,
+                                 **evaluate(cam, truth)}
+                except cv2.error as exc:
+                    row[name] = failed(f"calibrateCamera: {str(exc).strip().splitlines()[-1]}", len(views),
+                                       time.perf_counter() - t1, len(images))
+            for name, lensmodel in WIDE_MRCAL.items():
+                row[name] = (run_mrcal(WIDE_TARGET, dets, len(images), t_det, truth=truth, lensmodel=lensmodel,
+                                       focal=WIDE_FOCAL_SEED) if use_mrcal else None)
+            rows.append(row)
+            LOAD_SAMPLES.append(os.getloadavg()[0])
+            print(f"[{time.strftime('%H:%M:%S')}] {lens} seed {seed}: " + "; ".join(
+                f"{m} " + ("-" if row[m] is None else f"{row[m]['p95_px']:.3f}" if row[m]["ok"] else "FAILED")
+                for m in WIDE_METHODS) + f"; ours terms {','.join(ours.get('terms', []))}; load "
+                f"{os.getloadavg()[0]:.2f}", file=sys.stderr, flush=True)
+    return rows
+
+
+def print_wide_report(rows: list[dict], info: dict, mrcal_note: str, command: str, t_total: float) -> None:
+    print("## calib: wide lenses (110-120 degrees) against OpenCV's rational / thin-prism fits and mrcal "
+          "(bench/bench_intrinsics.py --wide)\n")
+    print(f"Date: {info['date']}\n")
+    print("Machine: " + "; ".join(f"{k} {v}" for k, v in info.items() if k != "date") + "\n")
+    print(f"Command: `{command}`\n")
+    print(f"True lenses: `calib.synthetic.WIDE_LENSES` (640x480): " + "; ".join(
+        f"{k} fx {c.fx:g}, dist {list(c.dist)}" for k, c in WIDE_LENSES.items() if k in {r['lens'] for r in rows})
+        + f". ChArUco 11x8 squares 40/30 mm, {rows[0]['n_images']} renders per session (supersample "
+        f"{WIDE_RENDER.supersample}, blur {WIDE_RENDER.blur_sigma_px:g}, noise {WIDE_RENDER.noise_sigma:g}), board "
+        "centres over 3-97 % of the image, boards facing their rays, tilt up to 40 deg. Ours: detection + "
+        "`calibrate_intrinsics` (distortion selected by held-out error among 2/4/5/8/12 terms; diagnostics off, "
+        "which changes only the reported uncertainty). OpenCV: `cv2.calibrateCamera` on OUR detected corners "
+        "with CALIB_RATIONAL_MODEL, and with CALIB_RATIONAL_MODEL | CALIB_THIN_PRISM_MODEL (its own start). "
+        f"mrcal: {mrcal_note}.\n")
+    print("Whole-image projection difference to the true lens (32x24 grid over the whole image, best-fit "
+          "rotation), p95 / median px; a grid pixel through which the estimated model has no ray (it folds over "
+          "there) counts as infinitely wrong. Ratio = ours p95 / that method's p95 (< 1: ours better).\n")
+    print("| lens | seed | corners reach (u, v px) | ours (terms) | " + " | ".join(WIDE_METHODS[1:])
+          + " | ours / OpenCV best | ours / mrcal best |")
+    print("|---|---|---|---|" + "---:|" * (len(WIDE_METHODS) - 1) + "---:|---:|")
+
+    def cell(r):
+        if r is None:
+            return "-"
+        if not r["ok"]:
+            return "failed"
+        return f"{r['p95_px']:.3f} / {r['median_px']:.3f}" + (f" ({r['nan_cells']} cells without a ray)"
+                                                              if r.get("nan_cells") else "")
+
+    def best(row, names):
+        vals = [row[m]["p95_px"] for m in names if row[m] is not None and row[m]["ok"]]
+        return min(vals) if vals else float("nan")
+    ratios = {"opencv": [], "mrcal": []}
+    for row in rows:
+        o = row["ours"]
+        cv_best, mr_best = best(row, WIDE_OPENCV), best(row, WIDE_MRCAL)
+        ratios["opencv"].append(o["p95_px"] / cv_best)
+        ratios["mrcal"].append(o["p95_px"] / mr_best)
+        reach = row["corners_reach_px"]
+        print(f"| {row['lens']} | {row['seed']} | {reach['u'][0]:.0f}-{reach['u'][1]:.0f}, {reach['v'][0]:.0f}-"
+              f"{reach['v'][1]:.0f} | {cell(o)} ({len(o.get('terms', []))}) | "
+              + " | ".join(cell(row[m]) for m in WIDE_METHODS[1:])
+              + f" | {_num(ratios['opencv'][-1], '.2f')} | {_num(ratios['mrcal'][-1], '.2f')} |")
+    print("\nMean p95 over sessions, and the ratio of the means:\n")
+    means = {m: float(np.mean([r[m]["p95_px"] for r in rows if r[m] is not None and r[m]["ok"]]))
+             if any(r[m] is not None and r[m]["ok"] for r in rows) else float("nan") for m in WIDE_METHODS}
+    print("| " + " | ".join(WIDE_METHODS) + " |")
+    print("|" + "---:|" * len(WIDE_METHODS))
+    print("| " + " | ".join(_num(means[m]) for m in WIDE_METHODS) + " |")
+    print("Ours p95 / each method's p95 over sessions, geometric mean (median) (< 1: ours better; sessions "
+          "won): " + ", ".join(f"{m} {_num(geo_ratio(rows, m), '.2f')} ({_num(geo_ratio(rows, m, median=True), '.2f')}; "
+                               f"{wins(rows, m)})" for m in WIDE_METHODS[1:]) + ".\n")
+    print(f"ours / OpenCV best per session (the better of its two flags, chosen knowing the truth): {', '.join(_num(x, '.2f') for x in ratios['opencv'])} (geometric mean "
+          f"{_num(float(np.exp(np.mean(np.log(ratios['opencv'])))), '.2f')}); ours / mrcal best per session: "
+          f"{', '.join(_num(x, '.2f') for x in ratios['mrcal'])} (geometric mean "
+          f"{_num(float(np.exp(np.nanmean(np.log(ratios['mrcal'])))), '.2f')}). Issue's starting point: 1.10x OpenCV, "
+          "1.9x mrcal.\n")
+    print("Model selection (ours, held-out rms px per term count): " + "; ".join(
+        f"{r['lens']} seed {r['seed']}: " + ", ".join(f"{len(x['distortion'])} {_num(x['heldout_rms_px'])}"
+                                                      + ("*" if x["chosen"] else "") for x in r["ours"]["selection"])
+        for r in rows) + " (* chosen).\n")
+    print(f"(total {t_total:.0f} s; 1-min load average sampled after each session "
+          f"{min(LOAD_SAMPLES):.2f}-{max(LOAD_SAMPLES):.2f})")
+
+
+def _session_ratios(rows: list[dict], method: str) -> list[float]:
+    return [row["ours"]["p95_px"] / row[method]["p95_px"] for row in rows
+            if row[method] is not None and row[method]["ok"] and row["ours"]["ok"]]
+
+
+def geo_ratio(rows: list[dict], method: str, *, median: bool = False) -> float:
+    """Geometric mean (or median) over sessions of ours p95 / ``method``'s p95 (sessions where both ran)."""
+    r = _session_ratios(rows, method)
+    if not r:
+        return float("nan")
+    return float(np.median(r)) if median else float(np.exp(np.mean(np.log(r))))
+
+
+def wins(rows: list[dict], method: str) -> str:
+    r = _session_ratios(rows, method)
+    return f"{sum(x < 1 for x in r)} of {len(r)}"
+
+
+def main_wide(args) -> None:
+    lenses = tuple(WIDE_LENSES) if not args.lenses else tuple(x.strip() for x in args.lenses.split(","))
+    seeds = WIDE_SEEDS if not args.seeds else tuple(int(x) for x in args.seeds.split(","))
+    t0 = time.perf_counter()
+    if args.no_mrcal:
+        use_mrcal, version = False, "skipped (--no-mrcal)"
+    else:
+        use_mrcal, version = mrcal_available()
+    note = (f"`mrcal-calibrate-cameras` {version} (Debian package, system Python), default options (outlier "
+            f"rejection, regularization, board-warp solve), --focal {WIDE_FOCAL_SEED:g} as the seed, on OUR "
+            "detected corners, " + " and ".join(f"`{v}`" for v in WIDE_MRCAL.values())
+            + " (the splined model judged through mrcal's own unproject of the same grid)") if use_mrcal else version
+    info = machine_info(version)
+    rows = run_wide(lenses, seeds, args.views or WIDE_N_VIEWS, use_mrcal)
+    command = " ".join(["python bench/bench_intrinsics.py"] + sys.argv[1:])
+    print_wide_report(rows, info, note, command, time.perf_counter() - t0)
+    if args.out_json:
+        args.out_json.write_text(json.dumps({"info": info, "command": command, "mrcal_note": note, "rows": rows,
+                                             "load_samples": LOAD_SAMPLES, "total_s": time.perf_counter() - t0},
+                                            indent=1, default=float))
+
+
 # ---- real data: held-out error and time against plain OpenCV ---------------------------------
 
 REAL_SETS = ("opencv_left", "doosan_charuco", "kuka_eye_in_hand")
@@ -562,10 +780,13 @@ def plain_opencv(target: Target, paths: list[Path], flags: int) -> tuple[float, 
 
 
 def opencv_fit(views: dict, size: tuple[int, int], flags: int) -> Camera:
+    """``cv2.calibrateCamera`` on {image: (obj, uv)}; the camera keeps the coefficients ``flags``
+    estimate (12 with CALIB_THIN_PRISM_MODEL, 8 with CALIB_RATIONAL_MODEL, else 5)."""
     obj = [o.astype(np.float32) for o, _ in views.values()]
     img = [u.astype(np.float32).reshape(-1, 1, 2) for _, u in views.values()]
     _, K, dist, _, _ = cv2.calibrateCamera(obj, img, size, None, None, flags=flags)
-    return Camera(size[0], size[1], "opencv", K, dist.reshape(-1)[:5])
+    n = 12 if flags & cv2.CALIB_THIN_PRISM_MODEL else 8 if flags & cv2.CALIB_RATIONAL_MODEL else 5
+    return Camera(size[0], size[1], "opencv", K, dist.reshape(-1)[:n])
 
 
 def ours_fit(views: dict, size: tuple[int, int]) -> Camera:
@@ -764,12 +985,24 @@ def main(argv=None) -> None:
     ap.add_argument("--realdata", type=Path, help="with --real: the folder holding opencv_left/ doosan_charuco/ ...")
     ap.add_argument("--sets", help="with --real: comma-separated subset of " + ",".join(REAL_SETS))
     ap.add_argument("--repeats", type=int, default=REAL_REPEATS, help="with --real: timing repeats")
+    ap.add_argument("--wide", action="store_true",
+                    help="wide-lens renders (calib.synthetic.WIDE_LENSES) against OpenCV's rational / thin-prism "
+                         "fits and mrcal (OPENCV8, splined)")
+    ap.add_argument("--lenses", help="with --wide: comma-separated subset of the wide lenses")
+    ap.add_argument("--views", type=int, help=f"with --wide: renders per session (default {WIDE_N_VIEWS})")
     args = ap.parse_args(argv)
+    if args.wide:
+        main_wide(args)
+        return
     if args.real:
         main_real(args)
         return
     if args.from_json:
         data = json.loads(args.from_json.read_text())
+        if data["rows"] and "lens" in data["rows"][0]:        # a --wide run
+            LOAD_SAMPLES[:] = data.get("load_samples") or [float("nan")]
+            print_wide_report(data["rows"], data["info"], data["mrcal_note"], data["command"], data.get("total_s", 0.0))
+            return
         cfg = Config(**{k: tuple(v) if isinstance(v, list) else v for k, v in data["config"].items()})
         LOAD_SAMPLES[:] = data["load_samples"]
         print_report(aggregate(data["rows"], cfg), data["info"], cfg, data["mrcal_note"], data["command"],
