@@ -19,8 +19,9 @@ Pipeline (``calibrate_intrinsics``):
    ``selection_tolerance``, wins. Terms the data cannot support (k3 on boards that never reach
    the image corners) do not predict better than the simpler set and are left out. The opencv
    candidates run from k1 k2 to OpenCV's rational (k4 k5 k6, 8 coefficients) and thin-prism
-   (s1..s4, 12 coefficients) models, which wide lenses need; the thin-prism set is fitted only
-   where the rational one predicts best, and a fit writes the shortest of OpenCV's 5 / 8 / 12
+   (s1..s4, 12 coefficients) models, which wide lenses need; they compete only when they predict
+   held-out views 3 % better than every smaller set (``rich_selection_tolerance``), the thin-prism
+   set is fitted only where the rational one does so and predicts best, and a fit writes the shortest of OpenCV's 5 / 8 / 12
    vectors that holds its terms.
 5. Uncertainty: parameter covariance ``sigma^2 (J^T J)^-1`` (sigma from the residuals), marginal
    over the board poses; a projection-uncertainty map (worst-direction 1-sigma of the projection
@@ -479,10 +480,13 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
     fold_of = np.arange(len(views)) % folds
     sse = np.zeros((len(candidates), len(views)))      # held-out squared error per candidate and view
     for c, terms in enumerate(candidates):
-        if c and _extends_rational(terms) and int(np.argmin(sse[:c].sum(axis=1))) != c - 1:
-            # thin prism (12 terms, the costliest fits) only where the rational set predicts best
-            candidates, sse = candidates[:c], sse[:c]
-            break
+        if c and _extends_rational(terms):
+            # thin prism (12 terms, the costliest fits) only where the rational set predicts best,
+            # by the margin that makes it eligible (below): it includes the rational terms
+            m = sse[:c].sum(axis=1)
+            if int(np.argmin(m)) != c - 1 or not np.sqrt(m[c - 1]) <= (1 - rich_tolerance) * np.sqrt(m[:c - 1].min()):
+                candidates, sse = candidates[:c], sse[:c]
+                break
         for f in range(folds):
             train = [i for i, g in enumerate(fold_of) if g != f]
             start = None if init is None else (init[0], [init[1][i] for i in train])
