@@ -469,7 +469,9 @@ def select_distortion(views: Sequence[View], width: int, height: int, model: str
     Returns:
         the chosen terms and one row per candidate (``distortion``, ``heldout_rms_px``,
         ``excess_px``: held-out rms above the best candidate's, ``excess_se_px``: its standard
-        error, ``chosen``).
+        error, ``chosen``; ``not_eligible`` with the reason for a set beyond five terms that did not
+        predict enough better; None values for a set whose folds could not predict every view;
+        candidates not fitted, the thin-prism set where the rational one does not qualify, have no row).
     """
     candidates = CANDIDATES[model]
     if len(candidates) == 1:
