@@ -166,7 +166,9 @@ def register(cli) -> None:
     p.add_argument("--out", required=True, help="output rig file")
     p.add_argument("--rig", help="rig file to start from (the camera's pose and other cameras are kept)")
     p.add_argument("--model", choices=("opencv", "pinhole", "fisheye"), default="opencv",
-                   help="camera model (default opencv; its distortion terms are selected from the data)")
+                   help="camera model (default opencv; its distortion terms are selected from the data, from "
+                        "k1 k2 up to OpenCV's rational k4-k6 and thin-prism s1-s4 terms for wide lenses: 5, 8 or 12 "
+                        "coefficients in the rig file)")
     _add_whole_procedure_option(p, "images")
     p.add_argument("--report", help="report folder (default: beside --out)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
