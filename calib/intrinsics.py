@@ -408,21 +408,24 @@ def fit_pose(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
     obj = np.ascontiguousarray(obj, dtype=np.float64)
     uv = np.ascontiguousarray(uv, dtype=np.float64)
     flag = cv2.SOLVEPNP_IPPE if np.allclose(obj[:, 2], 0) else cv2.SOLVEPNP_ITERATIVE
+
+    def pnp_undistorted():
+        """PnP on the exactly undistorted points (``Camera.undistort``: Newton to ~1e-13)."""
+        xy = camera.undistort(camera.pixels_to_normalized(uv))
+        ok = np.all(np.isfinite(xy), axis=1)
+        return cv2.solvePnP(obj[ok], xy[ok], np.eye(3), None, flags=flag)[1:]
+
     if camera.model != "fisheye":
         dist = camera.dist if len(camera.dist) else np.zeros(4)
         if len(camera.dist) > 5:
             # OpenCV's PnP undistorts its input by a few fixed-point steps, too few for a wide lens's
             # rational model (a start pixels off, then a wrong minimum): start from the exact inverse
-            xy = camera.undistort(camera.pixels_to_normalized(uv))
-            ok = np.all(np.isfinite(xy), axis=1)
-            _, rvec, tvec = cv2.solvePnP(obj[ok], xy[ok], np.eye(3), None, flags=flag)
+            rvec, tvec = pnp_undistorted()
         else:
             _, rvec, tvec = cv2.solvePnP(obj, uv, camera.K, dist, flags=flag)
         rvec, tvec = cv2.solvePnPRefineLM(obj, uv, camera.K, dist, rvec, tvec, criteria=_PNP_LM)
         return np.r_[rvec.reshape(3), tvec.reshape(3)]
-    xy = camera.undistort(camera.pixels_to_normalized(uv))
-    ok = np.all(np.isfinite(xy), axis=1)
-    _, rvec, tvec = cv2.solvePnP(obj[ok], xy[ok], np.eye(3), None, flags=flag)
+    rvec, tvec = pnp_undistorted()
     x0 = np.r_[rvec.reshape(3), tvec.reshape(3)]
     view = View("", np.arange(len(obj)), obj, uv)
     try:
