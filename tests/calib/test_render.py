@@ -21,8 +21,11 @@ def test_wide_lens_render_matches_exact_corners(lens, target):
     camera = WIDE_LENSES[lens]
     assert len(camera.dist) in (8, 12)
     # the whole field of view has rays (no pixel beyond the model's fold-over), wider than 90 degrees
-    edge = camera.unproject(np.array([[-0.5, camera.cy], [camera.width - 0.5, camera.cy]]))
-    assert np.all(np.isfinite(edge)) and np.degrees(np.arccos(edge[0] @ edge[1])) > 105
+    W, H = camera.width - 0.5, camera.height - 0.5
+    corners = camera.unproject(np.array([[-0.5, -0.5], [W, -0.5], [-0.5, H], [W, H]]))
+    edge = camera.unproject(np.array([[-0.5, camera.cy], [W, camera.cy]]))
+    assert np.all(np.isfinite(corners)) and np.all(np.isfinite(edge))
+    assert np.degrees(np.arccos(edge[0] @ edge[1])) > 105
     rng = np.random.default_rng(3)
     poses = sample_board_poses(target, camera, 3, rng, fill=(0.45, 0.6), centre_box=(0.15, 0.85), face="ray",
                                max_tilt_deg=30)
