@@ -28,7 +28,8 @@ class SyntheticView:
 # rational fit (k1 k2 k3 / k4 k5 k6) of an equidistant lens of 110 degrees horizontal field of view
 # (0.002 px from the ideal lens) and of an equisolid one of 120 degrees (0.04 px) given small
 # tangential and thin-prism terms (s1 0.002, s3 -0.0015: up to 32 px at the image corners). The best
-# five-term radial fits of the two ideal lenses leave 30 px and 114 px at the edges.
+# five-term radial fits of the two ideal lenses leave 30 px and 114 px at the edges. Every pixel of
+# both has a ray (the equisolid one folds over just beyond its bottom-left pixel's outer corner).
 WIDE_LENSES: dict[str, Camera] = {
     "equidistant_110deg": Camera(640, 480, "opencv", [[333.357, 0.0, 319.5], [0.0, 333.357, 239.5], [0.0, 0.0, 1.0]],
                                  [0.80172, 0.11412, 0.0, 0.0, 0.00145, 1.13495, 0.29316, 0.01305]),

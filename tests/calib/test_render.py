@@ -20,10 +20,12 @@ SETTINGS = RenderSettings(supersample=2, blur_sigma_px=0.6, noise_sigma=1.0)
 def test_wide_lens_render_matches_exact_corners(lens, target):
     camera = WIDE_LENSES[lens]
     assert len(camera.dist) in (8, 12)
-    # the whole field of view has rays (no pixel beyond the model's fold-over), wider than 90 degrees
-    W, H = camera.width - 0.5, camera.height - 0.5
-    corners = camera.unproject(np.array([[-0.5, -0.5], [W, -0.5], [-0.5, H], [W, H]]))
-    edge = camera.unproject(np.array([[-0.5, camera.cy], [W, camera.cy]]))
+    # every sample the renderer takes has a ray (none beyond the model's fold-over), the corner
+    # pixels' outermost samples included, and the field of view is wider than 90 degrees
+    o = 0.5 / SETTINGS.supersample - 0.5                       # the first sample's offset in a pixel
+    W, H = camera.width - 1 - o, camera.height - 1 - o
+    corners = camera.unproject(np.array([[o, o], [W, o], [o, H], [W, H]]))
+    edge = camera.unproject(np.array([[-0.5, camera.cy], [camera.width - 0.5, camera.cy]]))
     assert np.all(np.isfinite(corners)) and np.all(np.isfinite(edge))
     assert np.degrees(np.arccos(edge[0] @ edge[1])) > 105
     rng = np.random.default_rng(3)
