@@ -346,21 +346,26 @@ def _skew(p):
     return S
 
 
-def _pixel_jacobian(camera: Camera, p_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels of camera points and d(uv)/d(p_cam) (N, 2, 3), distortion by central differences."""
+def _pixel_jacobian(camera: Camera, p_cam: np.ndarray, *, jacobian: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Pixels of camera points (N, 2), d(uv)/d(p_cam) (N, 2, 3) (distortion by central differences,
+    the five distortions in one batched call; None without ``jacobian``: gtsam's error-only
+    evaluations) and the distorted normalised coordinates (N, 2)."""
     z = p_cam[:, 2:3]
     xy = p_cam[:, :2] / z
+    F = [camera.fx, camera.fy]
+    if not jacobian:
+        xd = camera.distort(xy)
+        return xd * F + [camera.cx, camera.cy], None, xd
     h = 1e-7
-    xd = camera.distort(xy)
-    Jd = np.stack([(camera.distort(xy + [h, 0]) - camera.distort(xy - [h, 0])) / (2 * h),
-                   (camera.distort(xy + [0, h]) - camera.distort(xy - [0, h])) / (2 * h)], axis=-1)  # (N, 2, 2)
+    xd, xp, xm, yp, ym = camera.distort(np.stack([xy, xy + [h, 0], xy - [h, 0], xy + [0, h], xy - [0, h]]))  # (5, N, 2)
+    Jd = np.stack([(xp - xm) / (2 * h), (yp - ym) / (2 * h)], axis=-1)                                       # (N, 2, 2)
     Jp = np.zeros((len(p_cam), 2, 3))
     Jp[:, 0, 0] = Jp[:, 1, 1] = 1 / z[:, 0]
     Jp[:, 0, 2] = -xy[:, 0] / z[:, 0]
     Jp[:, 1, 2] = -xy[:, 1] / z[:, 0]
-    F = np.diag([camera.fx, camera.fy])
-    uv = xd * [camera.fx, camera.fy] + [camera.cx, camera.cy]
-    return uv, F @ Jd @ Jp, xd
+    uv = xd * F + [camera.cx, camera.cy]
+    return uv, np.diag(F) @ Jd @ Jp, xd
 
 
 @dataclass(frozen=True)
@@ -412,9 +417,9 @@ def _graph(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, nois
             else:                                                      # link -> world -> cam
                 p_l = p_n @ RL.T + tL                                  # transformFrom(L)
             p_c = (p_l - tT) @ RT                                      # transformTo(T)
-            uv, Jc, xd = _pixel_jacobian(cam, p_c)
-            Jc = Jc * sw[:, None, None]
+            uv, Jc, xd = _pixel_jacobian(cam, p_c, jacobian=H is not None)
             if H is not None:
+                Jc = Jc * sw[:, None, None]
                 # right perturbations T Exp(xi), xi = (w, v) (gtsam's Pose3 convention)
                 dT = np.concatenate([_skew(p_c), -np.broadcast_to(np.eye(3), p_c.shape + (3,))], axis=-1)
                 dpl = RT.T                                             # d p_c / d p_l

@@ -194,7 +194,7 @@ def _factor(camera: Camera, view: View, *, form: str, keys: list, const_L: np.nd
         p_n = p_board @ RN.T + tN
         p_l = (p_n - tL) @ RL if form == "eye-in-hand" else p_n @ RL.T + tL
         p_c = (p_l - tT) @ RT
-        uv, Jc, xd = handeye._pixel_jacobian(cam, p_c)
+        uv, Jc, xd = handeye._pixel_jacobian(cam, p_c, jacobian=H is not None)
         if H is not None:
             eye = np.broadcast_to(np.eye(3), p_c.shape + (3,))
             dT = np.concatenate([handeye._skew(p_c), -eye], axis=-1)
