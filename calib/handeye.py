@@ -44,7 +44,7 @@ says how noisy. Symmetric checkerboards: ``resolve_symmetric_views``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import cv2
@@ -1027,9 +1027,11 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
     groups of captures, each left out in turn (one capture per group when n <= G: the leave-one-out
     jackknife; delete-a-group otherwise), and on the rest everything from scratch as on the full
     session: the closed forms and the best of them as the start, the noise model and Huber weights
-    re-estimated, both estimators, and the candidate chosen (``auto``) by ``select_candidate`` on
-    the leave-one-capture-out errors of the fold's own captures (those of the full session's
-    leave-one-out: the nested pairs-left-out refits would cost n^2 fits). The outlier screening and
+    re-estimated, and the candidate chosen (``auto``) by ``select_candidate`` on the
+    leave-one-capture-out errors of the fold's own captures (those of the full session's
+    leave-one-out: the nested pairs-left-out refits would cost n^2 fits); the choice is made before
+    fitting, so only the chosen candidate is fitted (a closed form: none; ``reprojection``: after
+    ``errors-in-variables``, whose link poses start it, as on the full session). The outlier screening and
     the PnP poses are the session's; the closed forms are scored as starts on ``FOLD_START_POINTS``
     corners per capture, and the noise model's re-estimation starts from the session's ``noise``
     (its fixed point, not its start, is the fold's own).
@@ -1057,14 +1059,21 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
         nz = None if noise is None else NoiseModel(
             noise.sigma_px, noise.prior_rot_rad, noise.prior_trans_m,
             tuple(w for k, w in enumerate(noise.corner_weights) if k not in g), noise.prior_axis)
-        cands = _fit_candidates(camera, mode, sub, config, d, marginals=False, noise0=nz)
         if config.estimator == "auto":
-            pick, _ = select_candidate(_restrict({k: v for k, v in loos.items() if k in cands},
+            # the choice needs only the fold's valid closed forms and the session's leave-one-out
+            # errors of its captures: fit only the candidate chosen (a closed form: no refit)
+            available = set(ESTIMATORS) | {CLOSED_FORM + m for m in d["fits"]}
+            pick, _ = select_candidate(_restrict({k: v for k, v in loos.items() if k in available},
                                                  [c.name for c in sub]), spreads)
         else:
             pick = config.estimator
         chosen[pick] = chosen.get(pick, 0) + 1
-        thetas.append(_theta(T_ref, cands[pick][0]))
+        if pick.startswith(CLOSED_FORM):
+            T_pick = d["fits"][pick[len(CLOSED_FORM):]][0]
+        else:       # errors-in-variables alone, or it and reprojection (which starts from its link poses)
+            T_pick = _fit_candidates(camera, mode, sub, replace(config, estimator=pick), d, marginals=False,
+                                     noise0=nz)[pick][0]
+        thetas.append(_theta(T_ref, T_pick))
     if len(thetas) < 3:
         return None
     return {"cov_deg_mm": jackknife_cov(np.array(thetas)), "folds": len(thetas), "folds_refused": refused,

@@ -31,9 +31,10 @@ def variance_ratio_bound(folds: int, n_params: int, *, level: float = LEVEL) -> 
     variance is right: under it ``(G - 1) v_jk / v_model`` is about chi-square with G - 1 degrees
     of freedom, so the bound is ``chi2.ppf(1 - (1 - level) / P, G - 1) / (G - 1)`` (Bonferroni over
     the P parameters compared)."""
-    from scipy.stats import chi2
+    from scipy.special import gammaincinv     # chi2.ppf(q, k) = 2 gammaincinv(k / 2, q), as scipy.stats
+                                               # computes it (bit-identical), without importing scipy.stats (~1-3 s)
 
-    return float(chi2.ppf(1 - (1 - level) / n_params, folds - 1) / (folds - 1))
+    return float(2 * gammaincinv((folds - 1) / 2, 1 - (1 - level) / n_params) / (folds - 1))
 
 
 def larger_where_beyond(C_model: np.ndarray, C_jk: np.ndarray, folds: int, *, level: float = LEVEL
