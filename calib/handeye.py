@@ -92,7 +92,8 @@ class HandEyeConfig:
             OpenCV closed form, each with its leave-one-capture-out prediction; the lowest error
             wins, and among the candidates tied with it (within one standard error of the paired
             per-capture difference of squared px) the one with the smallest spread at the board
-            (``select_candidate``); without a leave-one-out: ``errors-in-variables``.
+            (``select_candidate``; Andreff and Li, which drift on real data, only as the lowest);
+            without a leave-one-out: ``errors-in-variables``.
             ``errors-in-variables``: the link poses are free under the learned
             prior and the covariance is gtsam's marginal (the most accurate against the truth on
             simulated sessions with real-robot pose noise, honest std on every real set);
@@ -955,13 +956,19 @@ def spread_at_board_mm(cov_deg_mm: np.ndarray, distance_mm: float) -> float:
     return float(np.sqrt(np.trace(c[3:, 3:]) + np.trace(c[:3, :3]) * np.deg2rad(1.0) ** 2 * distance_mm**2))
 
 
+def _drifting(candidate: str) -> bool:
+    """A closed form outside ``CONSISTENT_FORMS`` (Andreff, Li: they drift on real data)."""
+    return candidate.startswith(CLOSED_FORM) and candidate[len(CLOSED_FORM):] not in CONSISTENT_FORMS
+
+
 def select_candidate(loos: dict[str, dict], spreads: dict[str, float], *, fallback: str = "errors-in-variables"
                      ) -> tuple[str, dict | None]:
     """``auto``: the candidate (the two estimators and the closed forms) with the lowest
     leave-one-capture-out error (mean squared px over the captures), unless another is tied with it
     (mean paired per-capture difference of squared px within one standard error of that
     difference), then the tied one with the smallest ``spreads`` (its spread at the board, mm:
-    the estimate that moves least when captures are left out). Truth-free; the captures compared
+    the estimate that moves least when captures are left out), a closed form outside
+    ``CONSISTENT_FORMS`` being eligible only as the lowest. Truth-free; the captures compared
     are those every candidate predicted. Returns the choice and what it was based on (``fallback``
     and None without a leave-one-out)."""
     if not loos:
@@ -974,11 +981,17 @@ def select_candidate(loos: dict[str, dict], spreads: dict[str, float], *, fallba
         d = e[k] - e[best]
         se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
         paired[k] = {"mean_diff_px2": float(np.mean(d)), "se_px2": se}
-    ties = [k for k in e if paired[k]["mean_diff_px2"] <= paired[k]["se_px2"]]
+    tied = [k for k in e if paired[k]["mean_diff_px2"] <= paired[k]["se_px2"]]
+    # a drifting closed form (Andreff's and Li's linear translation) may win on error, never on spread:
+    # stable but biased, its small spread would take the tie-break exactly where leaving a capture out
+    # pulls it into the tie (kuka_1: 1.15 SE worse on the session, chosen in 6 of 30 leave-one-out
+    # reruns, the only loss to a closed form beyond one SE; bench/RESULTS.md, issue 22)
+    ties = [k for k in tied if k == best or not _drifting(k)]
     chosen = min(ties, key=lambda k: (spreads.get(k, np.inf), k != best))
     info = {"chosen": chosen, "best_leave_one_out": best, "ties": ties,
-            "rule": "lowest leave-one-capture-out error; among candidates within one paired standard error of it, "
-                    "the smallest spread at the board",
+            "tied_not_eligible": [k for k in tied if k not in ties],
+            "rule": "lowest leave-one-capture-out error; among candidates within one paired standard error of it "
+                    "(drifting closed forms, Andreff and Li, only when lowest), the smallest spread at the board",
             "leave_one_out_rms_px": {k: float(np.sqrt(np.mean(v))) for k, v in e.items()},
             "paired_vs_best": paired, "spread_at_board_mm": {k: float(spreads[k]) for k in e if k in spreads}}
     if set(ESTIMATORS) <= set(e):       # the previous rule's statistic, kept for old readers

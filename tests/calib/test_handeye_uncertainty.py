@@ -38,6 +38,28 @@ def test_selection_takes_the_best_unless_a_tie_moves_less():
     assert select_candidate({}, {}) == ("errors-in-variables", None)
 
 
+def test_a_drifting_closed_form_wins_on_error_only():
+    """Andreff and Li (outside CONSISTENT_FORMS) may be chosen as the lowest error, never by the
+    spread tie-break: kuka_1's loss to a closed form came from Andreff entering the tie in folds."""
+    rng = np.random.default_rng(1)
+    names = [f"{k:02d}" for k in range(12)]
+    base = 2.0 + rng.normal(0, 0.3, 12)
+    jitter = 0.25 * (-1.0) ** np.arange(12)
+    tied = np.sqrt(base**2 + 0.05 + jitter)                       # within one paired SE of the best
+    horaud, andreff = CLOSED_FORM + "horaud", CLOSED_FORM + "andreff"
+    loos = {horaud: _loo(dict(zip(names, base))), andreff: _loo(dict(zip(names, tied))),
+            "reprojection": _loo(dict(zip(names, base + 3.0)))}
+    chosen, info = select_candidate(loos, {horaud: 2.0, andreff: 1.0, "reprojection": 0.1})
+    assert chosen == horaud and info["tied_not_eligible"] == [andreff] and info["ties"] == [horaud]
+    # the same tie with a consistent form: the smaller spread wins, as before
+    tsai = CLOSED_FORM + "tsai"
+    loos2 = {horaud: loos[horaud], tsai: loos[andreff]}
+    assert select_candidate(loos2, {horaud: 2.0, tsai: 1.0})[0] == tsai
+    # Andreff as the lowest error is chosen
+    loos3 = {horaud: _loo(dict(zip(names, base + 1.0))), andreff: loos[horaud]}
+    assert select_candidate(loos3, {horaud: 0.5, andreff: 1.0})[0] == andreff
+
+
 def test_spread_at_board_combines_rotation_and_translation():
     cov = np.diag([0.1**2, 0, 0, 0.3**2, 0.4**2, 0])     # 0.1 deg about x; 0.5 mm in all
     expect = np.hypot(0.5, np.deg2rad(0.1) * 800.0)
