@@ -1043,8 +1043,9 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
     re-estimated, and the candidate chosen (``auto``) by ``select_candidate`` on the
     leave-one-capture-out errors of the fold's own captures (those of the full session's
     leave-one-out: the nested pairs-left-out refits would cost n^2 fits); the choice is made before
-    fitting, so only the chosen candidate is fitted (a closed form: none; ``reprojection``: after
-    ``errors-in-variables``, whose link poses start it, as on the full session). The outlier screening and
+    fitting, so only the chosen candidate is fitted (a closed form: none; ``reprojection`` from the
+    logged link poses rather than from ``errors-in-variables``' as on the full session: the same T to
+    4e-10 deg / mm on real sessions). The outlier screening and
     the PnP poses are the session's; the closed forms are scored as starts on ``FOLD_START_POINTS``
     corners per capture, and the noise model's re-estimation starts from the session's ``noise``
     (its fixed point, not its start, is the fold's own).
@@ -1083,7 +1084,12 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
         chosen[pick] = chosen.get(pick, 0) + 1
         if pick.startswith(CLOSED_FORM):
             T_pick = d["fits"][pick[len(CLOSED_FORM):]][0]
-        else:       # errors-in-variables alone, or it and reprojection (which starts from its link poses)
+        elif pick == "reprojection":
+            # from the logged link poses, not errors-in-variables' (its priors pin them there): the
+            # same T to 4e-10 deg / mm on the KUKA and Doosan sessions, without the noise-model fit
+            T_pick = _fit_at_logged_poses(camera, mode, d["best"][2], d["best"][3], sub, config, None,
+                                          [c.T_world_link for c in sub])[0]
+        else:
             T_pick = _fit_candidates(camera, mode, sub, replace(config, estimator=pick), d, marginals=False,
                                      noise0=nz)[pick][0]
         thetas.append(_theta(T_ref, T_pick))
