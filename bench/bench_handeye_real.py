@@ -30,6 +30,15 @@ over the left-out captures, and rms mm of the left-out board corners (predicted 
 against its PnP pose, in the camera). Time: one fit on the whole session (median of the folds'
 fit times for the closed forms). Jackknife std: the spread of the leave-one-out estimates,
 (n-1)/n scaled. ``--session`` runs one session (each takes 1-3 minutes with ``--quick``).
+
+``--selection-analysis`` (issue 22, minutes per session): every capture held out, the nested choice
+approximated as the tool's own whole-procedure jackknife makes it (``select_candidate`` on the
+session's leave-one-out errors of the fold's captures; the real nested reruns agreed on 10 of 11
+kuka_1 folds): held-out ratio against the best closed form with the choice rerun per fold and
+held fixed, the folds whose choice differs (and where the left-out capture ranks for the
+whole-session choice), and the reported std against the jackknife of those folds per axis (a
+closed form refitted from scratch, an estimator from its warm leave-one-out fit). Every 4th
+capture alone gives a jackknife that moves 4-12x with the offset on kuka_1 (two captures dominate).
 """
 
 from __future__ import annotations
@@ -52,6 +61,7 @@ from bench_handeye import machine_info  # noqa: E402
 from calib.handeye import (AXES, Capture, HandEyeConfig, HandEyeError, _nuisance_guess, _predict,  # noqa: E402
                            _theta, calibrate_handeye, closed_forms, fit_nuisance, resolve_symmetric_views)
 from calib.intrinsics import fit_pose  # noqa: E402
+from calib.uncertainty import jackknife_cov  # noqa: E402
 from calib.render import project_points  # noqa: E402
 from calib.targets import AprilGrid, Charuco, Checkerboard  # noqa: E402
 from rigtools.camera import Camera  # noqa: E402
@@ -300,12 +310,83 @@ def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False
     return lines
 
 
+def selection_analysis(name, camera, caps, mode="eye-in-hand"):
+    """Markdown lines of ``--selection-analysis`` (see the module docstring)."""
+    import calib.handeye as H
+    seen = {}
+
+    def spy(loos, spreads, **kw):              # the session's own selection inputs (not the folds')
+        if len(next(iter(loos.values()))["per_capture"]) == len(caps):
+            seen["loos"], seen["spreads"] = loos, dict(spreads)
+        return select(loos, spreads, **kw)
+
+    select, H.select_candidate = H.select_candidate, spy
+    try:
+        t0 = time.process_time()
+        full = calibrate_handeye(camera, caps, mode=mode)
+        cpu = time.process_time() - t0
+    finally:
+        H.select_candidate = select
+    loos, spreads = seen["loos"], seen["spreads"]
+    names = [c.name for c in caps]
+    meas = [_pnp(camera, c) for c in caps]
+    E = {k: np.array([v["per_capture"][n]["px"] ** 2 for n in names]) for k, v in loos.items()}
+    forms = [k for k in E if k.startswith(H.CLOSED_FORM)]
+    best = min(forms, key=lambda k: E[k].mean())
+    picks, th = [], []
+    for k in range(len(caps)):
+        pick, _ = select(H._restrict(loos, names[:k] + names[k + 1:]), spreads)
+        picks.append(pick)
+        if pick.startswith(H.CLOSED_FORM):
+            sub = caps[:k] + caps[k + 1:]
+            T = closed_forms(mode, [c.T_world_link for c in sub], meas[:k] + meas[k + 1:])[pick[len(H.CLOSED_FORM):]][0]
+            th.append(_theta(full.T, T))
+        elif pick == full.estimator:
+            th.append(full.loo["thetas"][k])
+        else:
+            th.append(np.full(6, np.nan))       # an estimator other than the session's: no warm fold fit here
+
+    def versus(e):
+        d = e - E[best]
+        se = float(np.std(d, ddof=1) / np.sqrt(len(d)))
+        return f"{np.sqrt(e.mean() / E[best].mean()):.3f}x ({d.mean():+.3f} +- {se:.3f} sq. px, {d.mean() / se:+.2f} SE)"
+
+    rerun = np.array([E[p][k] for k, p in enumerate(picks)])
+    counts = ", ".join(f"{picks.count(p)} {p}" for p in sorted(set(picks)))
+    lines = [f"### {name}: selection analysis, all {len(caps)} captures held out\n",
+             f"- `auto` chose `{full.estimator}` ({cpu:.1f} s CPU for `calibrate_handeye`); best closed form on "
+             f"held-out error: {best}. Held-out ours / best: choice rerun per fold ({counts}) {versus(rerun)}; "
+             f"the session's choice held fixed {versus(E[full.estimator])}."]
+    for k, p in enumerate(picks):
+        if p != full.estimator:
+            d = E[full.estimator] - E[p]
+            rank = int(np.sum(d < d[k])) + 1
+            lines.append(f"- fold {names[k]} chose `{p}`: at the left-out capture {p} {E[p][k]:.2f} sq. px, "
+                         f"{full.estimator} {E[full.estimator][k]:.2f}; that capture ranks {rank} of {len(caps)} "
+                         f"for {full.estimator} against it (1: where {full.estimator} is best)")
+    th = np.array(th)
+    if np.isfinite(th).all():
+        jk = np.sqrt(np.diag(jackknife_cov(th)))
+        rep = np.array([full.std_deg_mm[a] for a in AXES])
+        own = np.array([full.whole_procedure["std"][a] for a in AXES]) if full.whole_procedure else np.full(6, np.nan)
+        lines.append(f"- Reported std ({full.std_source}) / jackknife of these folds: rotation "
+                     f"{_norms(rep)[0] / _norms(jk)[0]:.2f}x, translation {_norms(rep)[1] / _norms(jk)[1]:.2f}x; per axis "
+                     + ", ".join(f"{a.split('_')[0]} {x:.2f}x" for a, x in zip(AXES, rep / jk))
+                     + "; reported " + " ".join(f"{x:.4g}" for x in rep) + ", all-fold jackknife "
+                     + " ".join(f"{x:.4g}" for x in jk) + ", the tool's own 10-group one "
+                     + " ".join(f"{x:.4g}" for x in own) + " (deg, mm).")
+    lines.append("")
+    return lines
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="hold out every third capture only")
     ap.add_argument("--fold-step", type=int, default=None, help="hold out every N-th capture (overrides --quick)")
     ap.add_argument("--skip-alone", action="store_true",
                     help="no held-out folds for the two estimators alone (ours and the closed forms only)")
+    ap.add_argument("--selection-analysis", action="store_true",
+                    help="instead of the held-out folds: the selection analysis over every capture (see above)")
     ap.add_argument("--realdata", type=Path, default=None, help="the realdata folder (default: the cached fixtures)")
     ap.add_argument("--session", choices=("kuka", "doosan", "real-like", "kuka_1", "kuka_3"), action="append",
                     help="run only this session (repeatable; default: kuka, doosan, real-like; kuka_1 and kuka_3 "
@@ -326,6 +407,10 @@ def main(argv=None):
         if (args.session and key not in args.session) or (not args.session and key.startswith("kuka_")):
             continue
         cam, caps, T_true = make(args.realdata)
+        if args.selection_analysis:
+            out += selection_analysis(name, cam, caps)
+            print("\n".join(out[-8:]), file=sys.stderr, flush=True)
+            continue
         out += bench_session(name, cam, caps, T_true, quick=args.quick, fold_step=args.fold_step,
                              alone=not args.skip_alone)
         print("\n".join(out[-40:]), file=sys.stderr, flush=True)
