@@ -424,7 +424,8 @@ def _register_handeye(cli) -> None:
     p.add_argument("--estimator", choices=("auto", "errors-in-variables", "reprojection"), default="auto",
                    help="auto (default): the lowest leave-one-capture-out error among both estimators and every "
                         "OpenCV closed form, a tie (within one standard error) going to the one that moves least when "
-                        "captures are left out; errors-in-variables: link poses free under the "
+                        "captures are left out (Andreff and Li only as the lowest: they drift on real data); "
+                        "errors-in-variables: link poses free under the "
                         "robot-pose noise learned from the session; reprojection: corner reprojection at the logged "
                         "poses, its std from the captures' own residuals (cluster-robust sandwich)")
     _add_whole_procedure_option(p, "captures")

@@ -26,8 +26,9 @@ Estimators (``HandEyeConfig.estimator``): ``errors-in-variables`` (the link pose
 learned prior: nearest the truth when the pose noise is as modelled) and ``reprojection`` (the
 corners at the logged poses: the better predictor at noisy logged poses, cluster-robust sandwich
 std); ``auto`` (default) chooses among both and every OpenCV closed form by paired leave-one-out
-error, a tie going to the smallest spread (``select_candidate``), so it cannot predict worse than
-the best closed form beyond one standard error. A rig's intrinsics covariance, when given, is
+error, a tie going to the smallest spread (``select_candidate``; the drifting Andreff and Li only
+as the lowest error), so it cannot predict worse than the best closed form beyond one standard error
+on the session's own leave-one-out. A rig's intrinsics covariance, when given, is
 propagated into the reported covariance (``_intrinsics_term``).
 
 Uncertainty of the whole procedure (``whole_procedure_jackknife``): the session refitted from

@@ -159,3 +159,23 @@ def test_cli_refuses_missing_columns(tmp_path, capsys):
     code, _, err = run(base + ["--target", str(tmp_path / "ag.yaml")], capsys)
     assert code == 2 and len(err) == 1 and "c.csv" in err[0] and "panda_joint2" in err[0]
     assert not (tmp_path / "o.yaml").exists()
+
+
+def test_pixel_jacobian_matches_the_projection_and_its_analytic_derivative():
+    """The factor's pixels and d(uv)/d(p_cam): the error-only path gives the same pixels bit for bit,
+    the batched central differences agree with the lens model's analytic Jacobian."""
+    from calib.handeye import _pixel_jacobian
+    from rigtools.camera import _opencv_distort_jacobian
+
+    rng = np.random.default_rng(5)
+    p = np.c_[rng.uniform(-0.4, 0.4, (50, 2)), rng.uniform(0.5, 2.0, 50)]       # (N, 3) in front of the camera
+    uv, J, xd = _pixel_jacobian(TRUE_OPENCV, p)
+    uv0, J0, xd0 = _pixel_jacobian(TRUE_OPENCV, p, jacobian=False)
+    assert J0 is None and np.array_equal(uv, uv0) and np.array_equal(xd, xd0)
+    np.testing.assert_allclose(uv, TRUE_OPENCV.project(p), atol=1e-9)
+    xy = p[:, :2] / p[:, 2:]
+    Jp = np.zeros((50, 2, 3))
+    Jp[:, 0, 0] = Jp[:, 1, 1] = 1 / p[:, 2]
+    Jp[:, :, 2] = -xy / p[:, 2:]
+    expect = np.diag([TRUE_OPENCV.fx, TRUE_OPENCV.fy]) @ _opencv_distort_jacobian(xy, TRUE_OPENCV.dist) @ Jp
+    np.testing.assert_allclose(J, expect, rtol=1e-6, atol=1e-4)
