@@ -34,7 +34,7 @@ fit times for the closed forms). Jackknife std: the spread of the leave-one-out 
 ``--selection-analysis`` (issue 22, minutes per session): every capture held out, the nested choice
 approximated as the tool's own whole-procedure jackknife makes it (``select_candidate`` on the
 session's leave-one-out errors of the fold's captures; real nested reruns agreed on 25 of 30 kuka_1
-folds and 26 of 29 kuka_3 folds, missing switches where a high-influence capture is left out, so it is
+folds and 25 of 29 kuka_3 folds, missing switches where a high-influence capture is left out, so it is
 optimistic): held-out ratio against the best closed form with the choice rerun per fold and
 held fixed, the folds whose choice differs (and where the left-out capture ranks for the
 whole-session choice), and the reported std against the jackknife of those folds per axis (a
