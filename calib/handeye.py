@@ -26,8 +26,9 @@ Estimators (``HandEyeConfig.estimator``): ``errors-in-variables`` (the link pose
 learned prior: nearest the truth when the pose noise is as modelled) and ``reprojection`` (the
 corners at the logged poses: the better predictor at noisy logged poses, cluster-robust sandwich
 std); ``auto`` (default) chooses among both and every OpenCV closed form by paired leave-one-out
-error, a tie going to the smallest spread (``select_candidate``), so it cannot predict worse than
-the best closed form beyond one standard error. A rig's intrinsics covariance, when given, is
+error, a tie going to the smallest spread (``select_candidate``; the drifting Andreff and Li only
+as the lowest error), so it cannot predict worse than the best closed form beyond one standard error
+on the session's own leave-one-out. A rig's intrinsics covariance, when given, is
 propagated into the reported covariance (``_intrinsics_term``).
 
 Uncertainty of the whole procedure (``whole_procedure_jackknife``): the session refitted from
@@ -44,7 +45,7 @@ says how noisy. Symmetric checkerboards: ``resolve_symmetric_views``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import cv2
@@ -92,7 +93,8 @@ class HandEyeConfig:
             OpenCV closed form, each with its leave-one-capture-out prediction; the lowest error
             wins, and among the candidates tied with it (within one standard error of the paired
             per-capture difference of squared px) the one with the smallest spread at the board
-            (``select_candidate``); without a leave-one-out: ``errors-in-variables``.
+            (``select_candidate``; Andreff and Li, which drift on real data, only as the lowest);
+            without a leave-one-out: ``errors-in-variables``.
             ``errors-in-variables``: the link poses are free under the learned
             prior and the covariance is gtsam's marginal (the most accurate against the truth on
             simulated sessions with real-robot pose noise, honest std on every real set);
@@ -346,21 +348,26 @@ def _skew(p):
     return S
 
 
-def _pixel_jacobian(camera: Camera, p_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Pixels of camera points and d(uv)/d(p_cam) (N, 2, 3), distortion by central differences."""
+def _pixel_jacobian(camera: Camera, p_cam: np.ndarray, *, jacobian: bool = True
+                    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Pixels of camera points (N, 2), d(uv)/d(p_cam) (N, 2, 3) (distortion by central differences,
+    the five distortions in one batched call; None without ``jacobian``: gtsam's error-only
+    evaluations) and the distorted normalised coordinates (N, 2)."""
     z = p_cam[:, 2:3]
     xy = p_cam[:, :2] / z
+    F = [camera.fx, camera.fy]
+    if not jacobian:
+        xd = camera.distort(xy)
+        return xd * F + [camera.cx, camera.cy], None, xd
     h = 1e-7
-    xd = camera.distort(xy)
-    Jd = np.stack([(camera.distort(xy + [h, 0]) - camera.distort(xy - [h, 0])) / (2 * h),
-                   (camera.distort(xy + [0, h]) - camera.distort(xy - [0, h])) / (2 * h)], axis=-1)  # (N, 2, 2)
+    xd, xp, xm, yp, ym = camera.distort(np.stack([xy, xy + [h, 0], xy - [h, 0], xy + [0, h], xy - [0, h]]))  # (5, N, 2)
+    Jd = np.stack([(xp - xm) / (2 * h), (yp - ym) / (2 * h)], axis=-1)                                       # (N, 2, 2)
     Jp = np.zeros((len(p_cam), 2, 3))
     Jp[:, 0, 0] = Jp[:, 1, 1] = 1 / z[:, 0]
     Jp[:, 0, 2] = -xy[:, 0] / z[:, 0]
     Jp[:, 1, 2] = -xy[:, 1] / z[:, 0]
-    F = np.diag([camera.fx, camera.fy])
-    uv = xd * [camera.fx, camera.fy] + [camera.cx, camera.cy]
-    return uv, F @ Jd @ Jp, xd
+    uv = xd * F + [camera.cx, camera.cy]
+    return uv, np.diag(F) @ Jd @ Jp, xd
 
 
 @dataclass(frozen=True)
@@ -412,9 +419,9 @@ def _graph(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, nois
             else:                                                      # link -> world -> cam
                 p_l = p_n @ RL.T + tL                                  # transformFrom(L)
             p_c = (p_l - tT) @ RT                                      # transformTo(T)
-            uv, Jc, xd = _pixel_jacobian(cam, p_c)
-            Jc = Jc * sw[:, None, None]
+            uv, Jc, xd = _pixel_jacobian(cam, p_c, jacobian=H is not None)
             if H is not None:
+                Jc = Jc * sw[:, None, None]
                 # right perturbations T Exp(xi), xi = (w, v) (gtsam's Pose3 convention)
                 dT = np.concatenate([_skew(p_c), -np.broadcast_to(np.eye(3), p_c.shape + (3,))], axis=-1)
                 dpl = RT.T                                             # d p_c / d p_l
@@ -950,13 +957,19 @@ def spread_at_board_mm(cov_deg_mm: np.ndarray, distance_mm: float) -> float:
     return float(np.sqrt(np.trace(c[3:, 3:]) + np.trace(c[:3, :3]) * np.deg2rad(1.0) ** 2 * distance_mm**2))
 
 
+def _drifting(candidate: str) -> bool:
+    """A closed form outside ``CONSISTENT_FORMS`` (Andreff, Li: they drift on real data)."""
+    return candidate.startswith(CLOSED_FORM) and candidate[len(CLOSED_FORM):] not in CONSISTENT_FORMS
+
+
 def select_candidate(loos: dict[str, dict], spreads: dict[str, float], *, fallback: str = "errors-in-variables"
                      ) -> tuple[str, dict | None]:
     """``auto``: the candidate (the two estimators and the closed forms) with the lowest
     leave-one-capture-out error (mean squared px over the captures), unless another is tied with it
     (mean paired per-capture difference of squared px within one standard error of that
     difference), then the tied one with the smallest ``spreads`` (its spread at the board, mm:
-    the estimate that moves least when captures are left out). Truth-free; the captures compared
+    the estimate that moves least when captures are left out), a closed form outside
+    ``CONSISTENT_FORMS`` being eligible only as the lowest. Truth-free; the captures compared
     are those every candidate predicted. Returns the choice and what it was based on (``fallback``
     and None without a leave-one-out)."""
     if not loos:
@@ -969,11 +982,17 @@ def select_candidate(loos: dict[str, dict], spreads: dict[str, float], *, fallba
         d = e[k] - e[best]
         se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
         paired[k] = {"mean_diff_px2": float(np.mean(d)), "se_px2": se}
-    ties = [k for k in e if paired[k]["mean_diff_px2"] <= paired[k]["se_px2"]]
+    tied = [k for k in e if paired[k]["mean_diff_px2"] <= paired[k]["se_px2"]]
+    # a drifting closed form (Andreff's and Li's linear translation) may win on error, never on spread:
+    # stable but biased, its small spread would take the tie-break exactly where leaving a capture out
+    # pulls it into the tie (kuka_1: 1.15 SE worse on the session, chosen in 6 of 30 leave-one-out
+    # reruns, the only loss to a closed form beyond one SE; bench/RESULTS.md, issue 22)
+    ties = [k for k in tied if k == best or not _drifting(k)]
     chosen = min(ties, key=lambda k: (spreads.get(k, np.inf), k != best))
     info = {"chosen": chosen, "best_leave_one_out": best, "ties": ties,
-            "rule": "lowest leave-one-capture-out error; among candidates within one paired standard error of it, "
-                    "the smallest spread at the board",
+            "tied_not_eligible": [k for k in tied if k not in ties],
+            "rule": "lowest leave-one-capture-out error; among candidates within one paired standard error of it "
+                    "(drifting closed forms, Andreff and Li, only when lowest), the smallest spread at the board",
             "leave_one_out_rms_px": {k: float(np.sqrt(np.mean(v))) for k, v in e.items()},
             "paired_vs_best": paired, "spread_at_board_mm": {k: float(spreads[k]) for k in e if k in spreads}}
     if set(ESTIMATORS) <= set(e):       # the previous rule's statistic, kept for old readers
@@ -1022,9 +1041,12 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
     groups of captures, each left out in turn (one capture per group when n <= G: the leave-one-out
     jackknife; delete-a-group otherwise), and on the rest everything from scratch as on the full
     session: the closed forms and the best of them as the start, the noise model and Huber weights
-    re-estimated, both estimators, and the candidate chosen (``auto``) by ``select_candidate`` on
-    the leave-one-capture-out errors of the fold's own captures (those of the full session's
-    leave-one-out: the nested pairs-left-out refits would cost n^2 fits). The outlier screening and
+    re-estimated, and the candidate chosen (``auto``) by ``select_candidate`` on the
+    leave-one-capture-out errors of the fold's own captures (those of the full session's
+    leave-one-out: the nested pairs-left-out refits would cost n^2 fits); the choice is made before
+    fitting, so only the chosen candidate is fitted (a closed form: none; ``reprojection`` from the
+    logged link poses rather than from ``errors-in-variables``' as on the full session: the same T to
+    4e-10 deg / mm on real sessions). The outlier screening and
     the PnP poses are the session's; the closed forms are scored as starts on ``FOLD_START_POINTS``
     corners per capture, and the noise model's re-estimation starts from the session's ``noise``
     (its fixed point, not its start, is the fold's own).
@@ -1052,14 +1074,26 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
         nz = None if noise is None else NoiseModel(
             noise.sigma_px, noise.prior_rot_rad, noise.prior_trans_m,
             tuple(w for k, w in enumerate(noise.corner_weights) if k not in g), noise.prior_axis)
-        cands = _fit_candidates(camera, mode, sub, config, d, marginals=False, noise0=nz)
         if config.estimator == "auto":
-            pick, _ = select_candidate(_restrict({k: v for k, v in loos.items() if k in cands},
+            # the choice needs only the fold's valid closed forms and the session's leave-one-out
+            # errors of its captures: fit only the candidate chosen (a closed form: no refit)
+            available = set(ESTIMATORS) | {CLOSED_FORM + m for m in d["fits"]}
+            pick, _ = select_candidate(_restrict({k: v for k, v in loos.items() if k in available},
                                                  [c.name for c in sub]), spreads)
         else:
             pick = config.estimator
         chosen[pick] = chosen.get(pick, 0) + 1
-        thetas.append(_theta(T_ref, cands[pick][0]))
+        if pick.startswith(CLOSED_FORM):
+            T_pick = d["fits"][pick[len(CLOSED_FORM):]][0]
+        elif pick == "reprojection":
+            # from the logged link poses, not errors-in-variables' (its priors pin them there): the
+            # same T to 4e-10 deg / mm on the KUKA and Doosan sessions, without the noise-model fit
+            T_pick = _fit_at_logged_poses(camera, mode, d["best"][2], d["best"][3], sub, config, None,
+                                          [c.T_world_link for c in sub])[0]
+        else:
+            T_pick = _fit_candidates(camera, mode, sub, replace(config, estimator=pick), d, marginals=False,
+                                     noise0=nz)[pick][0]
+        thetas.append(_theta(T_ref, T_pick))
     if len(thetas) < 3:
         return None
     return {"cov_deg_mm": jackknife_cov(np.array(thetas)), "folds": len(thetas), "folds_refused": refused,
