@@ -132,14 +132,18 @@ def errors(T_est, T_true) -> tuple[float, float]:
     return float(dt), dr
 
 
+def axis_errors(T_est, T_true) -> np.ndarray:
+    """(6,) signed error on the axes of ``std_deg_mm``: rotation (deg, about the camera's axes),
+    translation (mm, parent frame)."""
+    D = invert(T_true) @ T_est
+    return np.r_[np.rad2deg(rotvec_from_matrix(D[:3, :3])), (T_est[:3, 3] - T_true[:3, 3]) * 1e3]
+
+
 def coverage(res, T_true) -> tuple[bool, list[float]]:
     """Whether all six error components lie within 3 reported sigma; and the six |err|/sigma."""
-    D = invert(T_true) @ res.T
-    rot = np.abs(np.rad2deg(rotvec_from_matrix(D[:3, :3])))            # about the camera's axes
-    tr = np.abs(res.T[:3, 3] - T_true[:3, 3]) * 1e3                    # parent frame
     s = res.std_deg_mm
     sig = np.array([s["rx_deg"], s["ry_deg"], s["rz_deg"], s["tx_mm"], s["ty_mm"], s["tz_mm"]])
-    z = np.r_[rot, tr] / np.maximum(sig, 1e-300)
+    z = np.abs(axis_errors(res.T, T_true)) / np.maximum(sig, 1e-300)
     return bool(np.all(z < 3)), z.tolist()
 
 

@@ -4,13 +4,14 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Literal
 
 import cv2
 import numpy as np
 from scipy.spatial.transform import Rotation
 
 from rigtools.camera import Camera
-from rigtools.se3 import make_transform
+from rigtools.se3 import compose, invert, make_transform, transform_points
 
 from .render import RenderSettings, project_points, render_target
 from .targets import Target
@@ -140,7 +141,6 @@ def sample_handeye_configurations(target: Target, camera: Camera, *, mode: str, 
         q (n, J) joint positions and the n board poses ``T_cam_board`` they give.
     """
     from rigtools.robot import load_robot
-    from rigtools.se3 import compose, invert
 
     robot = load_robot("builtin:franka_panda")
     lim = robot.joint_limits(link)
@@ -214,6 +214,148 @@ def write_handeye_session(session: HandEyeSession, folder: str | Path) -> tuple[
     csv = folder / "captures.csv"
     csv.write_text("\n".join(lines) + "\n")
     return images, csv
+
+
+# ---- hand-eye sessions with real sessions' errors (issue 22 item 3) ----------------------------
+
+@dataclass(frozen=True)
+class SessionErrors:
+    """What a real Franka eye-in-hand session carries that an exact simulation does not.
+
+    Attributes:
+        joint_offset_deg: range of each joint's angle offset (magnitude drawn uniformly in it,
+            random sign), fixed for the session: the arm's kinematic calibration error, not noise.
+        link_length_mm: rms length of a random error vector added to each joint origin's
+            translation (the real arm's link lengths against the nominal model).
+        given_distortion: the intrinsics given to the calibration: ``true``; ``none`` (the true K
+            without any distortion, as one real session had); ``k1-off`` (k1 off by ``k1_error``).
+        k1_error: the error of the given k1 with ``k1-off``.
+        board_sag_mm: the board bent into a paraboloid that sags this much at its centre (the
+            calibration is given the flat board).
+        corner_noise_px: 1-sigma per coordinate of the detected corners (0.10 px: the 0.145 px rms
+            of OpenCV's detector on the real KUKA photos, bench/RESULTS.md, over sqrt(2)).
+        encoder_noise_rad: per-capture joint-encoder noise (independent per capture).
+        captures: range of the number of captures (inclusive).
+    """
+
+    joint_offset_deg: tuple[float, float] = (0.0, 0.0)
+    link_length_mm: float = 0.0
+    given_distortion: Literal["true", "none", "k1-off"] = "true"
+    k1_error: float = 0.0
+    board_sag_mm: float = 0.0
+    corner_noise_px: float = 0.10
+    encoder_noise_rad: float = 1e-4
+    captures: tuple[int, int] = (8, 15)
+
+
+@dataclass(frozen=True, eq=False)
+class FrankaSession:
+    """A simulated eye-in-hand Franka session with real sessions' errors and its truth.
+
+    Attributes:
+        camera_true, camera_given: the lens that made the corners; the intrinsics the calibration gets.
+        captures: ``calib.handeye.Capture`` per capture: nominal FK of the logged joints, flat board
+            points, the corners as the real (perturbed) arm, lens and board made them.
+        T_link_cam: the true ``T_link_cam`` (the flange ``panda_link8``).
+        T_world_board: the true board pose.
+        q_logged: (N, 7) the joints the calibration is given.
+        q_true: (N, 7) the joints of the real arm (logged + offsets + encoder noise).
+        joint_offset_rad: (7,) the session's fixed offsets.
+    """
+
+    camera_true: Camera
+    camera_given: Camera
+    captures: list
+    T_link_cam: np.ndarray
+    T_world_board: np.ndarray
+    q_logged: np.ndarray
+    q_true: np.ndarray
+    joint_offset_rad: np.ndarray
+
+
+def fk_with_errors(robot, q: np.ndarray, link: str, *, origin_offsets_m: np.ndarray) -> np.ndarray:
+    """Forward kinematics of ``robot`` with each joint origin on the chain to ``link`` moved.
+
+    Args:
+        q: (B, n) joint positions for ``robot.joint_names(link)``.
+        origin_offsets_m: (J, 3) added to the translation of each joint origin of ``robot.chain(link)``
+            (fixed joints included), base first.
+
+    Returns:
+        T_world_link: (B, 4, 4).
+    """
+    q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+    T = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
+    k = 0
+    for j, joint in enumerate(robot.chain(link)):
+        O = joint.T_parent_child0.copy()
+        O[:3, 3] += origin_offsets_m[j]
+        T = T @ O
+        if joint.movable:
+            if joint.type == "prismatic":
+                M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
+                M[:, :3, 3] = q[:, k, None] * joint.axis
+            else:
+                M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
+                M[:, :3, :3] = Rotation.from_rotvec(q[:, k, None] * joint.axis).as_matrix()
+            T = T @ M
+            k += 1
+    return T
+
+
+def sagged_board_points(target: Target, sag_m: float) -> np.ndarray:
+    """(M, 3) the target's points on a board bent into a paraboloid: ``z = sag (1 - (r / r_max)^2)``
+    about the pattern's centre (r_max: the farthest point), so the centre sags ``sag_m`` (board z)."""
+    p = target.object_points().copy()
+    r2 = np.sum((p[:, :2] - p[:, :2].mean(axis=0)) ** 2, axis=1)
+    p[:, 2] += sag_m * (1.0 - r2 / r2.max())
+    return p
+
+
+def franka_session_with_errors(target: Target, camera: Camera, *, errors: SessionErrors, seed: int,
+                               link: str = "panda_link8", T_link_cam: np.ndarray | None = None,
+                               T_world_board: np.ndarray | None = None) -> FrankaSession:
+    """An eye-in-hand Franka session with real sessions' errors (``SessionErrors``), corners
+    projected (no render: the detector's noise is ``errors.corner_noise_px``). Configurations
+    from ``sample_handeye_configurations`` on the nominal arm (the board in view); the real arm is
+    the builtin Panda with the session's joint offsets and joint-origin errors. Deterministic for ``seed``.
+    """
+    from rigtools.robot import load_robot
+
+    from .handeye import Capture
+
+    rng = np.random.default_rng(seed)
+    robot = load_robot("builtin:franka_panda")
+    T0, N0 = default_handeye_geometry(target, "eye-in-hand")
+    T = T0 if T_link_cam is None else T_link_cam
+    N = N0 if T_world_board is None else T_world_board
+    n = int(rng.integers(errors.captures[0], errors.captures[1] + 1))
+    q_true, _ = sample_handeye_configurations(target, camera, mode="eye-in-hand", n=n, rng=rng, T=T, T_nuisance=N,
+                                              link=link)
+    names = robot.joint_names(link)
+    lo, hi = np.deg2rad(errors.joint_offset_deg)
+    offset = rng.uniform(lo, hi, len(names)) * rng.choice([-1.0, 1.0], len(names))
+    chain = robot.chain(link)
+    origins = rng.normal(0.0, 1e-3 * errors.link_length_mm / np.sqrt(3), (len(chain), 3))
+    q_logged = q_true - offset + rng.normal(0.0, errors.encoder_noise_rad, q_true.shape)
+    L_true = fk_with_errors(robot, q_true, link, origin_offsets_m=origins)
+    L_logged = robot.fk(q_logged, link)
+    p_board = sagged_board_points(target, 1e-3 * errors.board_sag_mm)
+    flat = target.object_points()
+    captures = []
+    for k in range(n):
+        p_cam = transform_points(compose(invert(T), invert(L_true[k]), N), p_board)
+        uv = camera.project(p_cam)
+        ok = np.all(np.isfinite(uv), axis=1) & (p_cam[:, 2] > 0) & np.all(uv >= -0.5, axis=1) \
+            & (uv[:, 0] <= camera.width - 0.5) & (uv[:, 1] <= camera.height - 0.5)
+        captures.append(Capture(f"{k:02d}", L_logged[k], flat[ok],
+                                uv[ok] + rng.normal(0.0, errors.corner_noise_px, (int(ok.sum()), 2))))
+    dist = np.array(camera.dist, dtype=np.float64)
+    if errors.given_distortion == "none":
+        dist = np.zeros_like(dist)
+    elif errors.given_distortion == "k1-off":
+        dist[0] += errors.k1_error
+    return FrankaSession(camera, camera.with_intrinsics(dist=dist), captures, T, N, q_logged, q_true, offset)
 
 
 # ---- whole-rig sessions (anyview calib rig) -------------------------------------------------------
