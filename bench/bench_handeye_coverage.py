@@ -1,11 +1,11 @@
 """Monte Carlo coverage of ``calibrate_handeye``'s reported std on simulated Franka sessions with
 real sessions' errors (issue 22 item 3).
 
-Run:  python bench/bench_handeye_coverage.py run --scenario all --seeds 0-59 --out DIR [--folds 10]
+Run:  python bench/bench_handeye_coverage.py run --scenario clean joints all --seeds 0-59 --out DIR [--folds 10]
       python bench/bench_handeye_coverage.py table --out DIR
 
-``run`` appends one JSON line per session to ``DIR/<scenario>.jsonl`` and skips the seeds already
-there (resumable; several processes may run different scenarios or seed ranges). ``table`` prints
+``run`` appends one JSON line per session to ``DIR/<scenario>.jsonl``, seed by seed over the scenarios
+given, and skips the (scenario, seed) pairs already there (resumable; processes may split the seeds). ``table`` prints
 the Markdown coverage table over every line found. A benchmark: it asserts nothing.
 
 Sessions (``calib.synthetic.franka_session_with_errors``): eye-in-hand on the builtin Panda's
@@ -69,12 +69,15 @@ def run_one(scenario: str, seed: int, folds: int) -> dict:
     return {"scenario": scenario, "seed": seed, "captures": len(s.captures), "folds": folds, "cpu_s": cpu,
             "estimator": res.estimator, "rms_px": res.rms_px, "warnings": res.warnings,
             "error": axis_errors(res.T, s.T_link_cam).tolist(),
+            "error_identifiable": axis_errors(res.T, s.T_link_cam_identifiable).tolist(),
             "std": {"model": vec(w["model_std"]) if w is not None else vec(res.std_deg_mm),
                     "internal_jackknife": vec(res.jackknife_std),
                     "whole_procedure": vec(w["std"]) if w is not None else None,
                     "reported": vec(res.std_deg_mm)},
             "closed_form_best": d["best"][1],
-            "closed_form_error": {m: axis_errors(T, s.T_link_cam).tolist() for m, (T, _) in d["fits"].items()}}
+            "closed_form_error": {m: axis_errors(T, s.T_link_cam).tolist() for m, (T, _) in d["fits"].items()},
+            "closed_form_error_identifiable": {m: axis_errors(T, s.T_link_cam_identifiable).tolist()
+                                               for m, (T, _) in d["fits"].items()}}
 
 
 def _seeds(spec: str) -> list[int]:
@@ -148,7 +151,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("run")
-    r.add_argument("--scenario", choices=list(SCENARIOS), required=True)
+    r.add_argument("--scenario", choices=list(SCENARIOS), nargs="+", required=True)
     r.add_argument("--seeds", default="0-59", help="inclusive range, e.g. 0-59")
     r.add_argument("--folds", type=int, default=10, help="whole-procedure folds (HandEyeConfig)")
     r.add_argument("--out", type=Path, required=True)
@@ -160,15 +163,15 @@ def main(argv=None) -> None:
         print(json.dumps(machine_info()))
         print("\n".join(table(_load(a.out))))
         return
-    f = a.out / f"{a.scenario}.jsonl"
-    done = {json.loads(x)["seed"] for x in f.read_text().splitlines() if x.strip()} if f.exists() else set()
-    for seed in _seeds(a.seeds):
-        if seed in done:
-            continue
-        row = run_one(a.scenario, seed, a.folds)
-        with f.open("a") as fh:
-            fh.write(json.dumps(row) + "\n")
-        print(f"{a.scenario} seed {seed}: {row['estimator']}, {row['cpu_s']:.1f} s", file=sys.stderr, flush=True)
+    done = {(r["scenario"], r["seed"]) for r in _load(a.out)}
+    for seed in _seeds(a.seeds):                 # seed-major: every scenario's table grows together
+        for sc in a.scenario:
+            if (sc, seed) in done:
+                continue
+            row = run_one(sc, seed, a.folds)
+            with (a.out / f"{sc}.jsonl").open("a") as fh:
+                fh.write(json.dumps(row) + "\n")
+            print(f"{sc} seed {seed}: {row['estimator']}, {row['cpu_s']:.1f} s", file=sys.stderr, flush=True)
 
 
 if __name__ == "__main__":

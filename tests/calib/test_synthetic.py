@@ -81,3 +81,18 @@ def test_each_error_source_moves_the_corners_off_the_nominal_model(errors, lo_px
     assert np.sqrt(np.mean(r ** 2)) > lo_px
     if errors.board_sag_mm:                             # the true (bent) board explains the corners exactly
         assert np.abs(_nominal_residuals(s, CAMERA, sagged_board_points(BOARD, 3e-4))).max() < 1e-9
+
+
+def test_the_identifiable_hand_eye_predicts_every_capture_through_the_nominal_arm():
+    """Only the last joint's offset and the fixed origins after it: the real arm is the nominal one
+    times a constant transform of the flange, which ``T_link_cam_identifiable`` absorbs exactly."""
+    e = SessionErrors(joint_offset_deg=(0.2, 0.3), corner_noise_px=0.0, encoder_noise_rad=0.0, captures=(8, 8))
+    s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=2)
+    assert np.rad2deg(abs(s.joint_offset_rad[-1])) >= 0.2
+    # with only joint 7 wrong (the others' offsets undone) the identifiable transform predicts exactly
+    q_only7 = s.q_logged.copy()
+    q_only7[:, -1] += s.joint_offset_rad[-1]
+    L_real = ROBOT.fk(q_only7, "panda_link8")
+    for k, c in enumerate(s.captures):
+        np.testing.assert_allclose(compose(c.T_world_link, s.T_link_cam_identifiable), compose(L_real[k], s.T_link_cam),
+                                   atol=1e-12)
