@@ -16,7 +16,9 @@ Sessions (``calib.synthetic.franka_session_with_errors``): eye-in-hand on the bu
 Per session and axis (rx ry rz in deg about the camera's axes, tx ty tz in mm in the link frame)
 the true error of ours and whether it lies within 1 and 2 std of: the model (gtsam marginal or
 sandwich; a chosen closed form has none), the internal jackknife (warm-started leave-one-out),
-the whole-procedure jackknife, and the reported std. Baseline on the same sessions: the OpenCV
+the whole-procedure jackknife, the std after the whole-procedure test (``before_lens_test``: what
+``calibrate_handeye`` reported before the lens test, ``calib.handeye.intrinsics_bias``), and the
+reported std. Baseline on the same sessions: the OpenCV
 closed form that ``calibrate_handeye`` scores best (lowest corner rms after fitting the board
 pose, truth-free), and every closed form's error.
 """
@@ -52,7 +54,7 @@ BOARD = {"board_sag_mm": 0.3}
 SCENARIOS = {"clean": SessionErrors(), "joints": SessionErrors(**JOINTS), "links": SessionErrors(**LINKS),
              "intrinsics": SessionErrors(**LENS), "k1-off": SessionErrors(given_distortion="k1-off", k1_error=0.03),
              "board": SessionErrors(**BOARD), "all": SessionErrors(**JOINTS, **LINKS, **LENS, **BOARD)}
-STDS = ("model", "internal_jackknife", "whole_procedure", "reported")
+STDS = ("model", "internal_jackknife", "whole_procedure", "before_lens_test", "reported")
 
 
 def run_one(scenario: str, seed: int, folds: int) -> dict:
@@ -73,7 +75,9 @@ def run_one(scenario: str, seed: int, folds: int) -> dict:
             "std": {"model": vec(w["model_std"]) if w is not None else vec(res.std_deg_mm),
                     "internal_jackknife": vec(res.jackknife_std),
                     "whole_procedure": vec(w["std"]) if w is not None else None,
+                    "before_lens_test": vec(res.intrinsics_bias["std_before"]) if res.intrinsics_bias else None,
                     "reported": vec(res.std_deg_mm)},
+            "lens_rejected": bool(res.intrinsics_bias and res.intrinsics_bias["rejected"]),
             "closed_form_best": d["best"][1],
             "closed_form_error": {m: axis_errors(T, s.T_link_cam).tolist() for m, (T, _) in d["fits"].items()},
             "closed_form_error_identifiable": {m: axis_errors(T, s.T_link_cam_identifiable).tolist()
@@ -101,9 +105,12 @@ def _norm_mm(e: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.asarray(e)[..., 3:], axis=-1)
 
 
-def table(rows: list[dict]) -> list[str]:
+def table(rows: list[dict], *, truth: str = "identifiable") -> list[str]:
     """Coverage per scenario and std source (1 / 2 std, +- the binomial standard error, over the
-    sessions x 6 axes) and the translation error of ours against the closed forms."""
+    sessions x 6 axes) and the translation error of ours against the closed forms, against the
+    ``identifiable`` truth (``FrankaSession.T_link_cam_identifiable``) or the ``nominal`` one."""
+    key = "error_identifiable" if truth == "identifiable" else "error"
+    cf_key = "closed_form_" + key
     order = [k for k in SCENARIOS if any(r["scenario"] == k for r in rows)]
     out = ["| Scenario | Sessions (axes) | Folds | " + " | ".join(f"{k}: 1 / 2 std (%)" for k in STDS)
            + " | per axis, reported, 1 std (%) rx ry rz tx ty tz |",
@@ -113,7 +120,7 @@ def table(rows: list[dict]) -> list[str]:
            "|---|---|---:|---:|---:|---:|---:|"]
     for sc in order:
         rs = [r for r in rows if r["scenario"] == sc]
-        err = np.abs(np.array([r["error"] for r in rs]))
+        err = np.abs(np.array([r[key] for r in rs]))
         cells = []
         for k in STDS:
             have = [i for i, r in enumerate(rs) if r["std"][k] is not None]
@@ -126,18 +133,20 @@ def table(rows: list[dict]) -> list[str]:
         zr = err / np.maximum(np.array([r["std"]["reported"] for r in rs]), 1e-300)
         per_axis = " ".join(f"{100 * np.mean(zr[:, j] < 1):.0f}" for j in range(6))
         folds = sorted({r["folds"] for r in rs})
-        out.append(f"| {sc} | {len(rs)} ({err.size}) | {','.join(map(str, folds))} | " + " | ".join(cells)
+        rej = sum(r.get("lens_rejected", False) for r in rs)
+        out.append(f"| {sc} | {len(rs)} ({err.size}); lens rejected in {rej} | {','.join(map(str, folds))} | "
+                   + " | ".join(cells)
                    + f" | {per_axis} |")
         ours = _norm_mm(err)
-        scored = _norm_mm(np.array([r["closed_form_error"][r["closed_form_best"]] for r in rs]))
-        forms = sorted(set.intersection(*(set(r["closed_form_error"]) for r in rs)))
-        med = {m: float(np.median(_norm_mm(np.array([r["closed_form_error"][m] for r in rs])))) for m in forms}
+        scored = _norm_mm(np.array([r[cf_key][r["closed_form_best"]] for r in rs]))
+        forms = sorted(set.intersection(*(set(r[cf_key]) for r in rs)))
+        med = {m: float(np.median(_norm_mm(np.array([r[cf_key][m] for r in rs])))) for m in forms}
         hind = min(med, key=med.get)
         chose = {}
         for r in rs:
             chose[r["estimator"]] = chose.get(r["estimator"], 0) + 1
         rot = np.linalg.norm(err[:, :3], axis=1)
-        rot_cf = np.linalg.norm(np.array([r["closed_form_error"][r["closed_form_best"]] for r in rs])[:, :3], axis=1)
+        rot_cf = np.linalg.norm(np.array([r[cf_key][r["closed_form_best"]] for r in rs])[:, :3], axis=1)
         acc.append(f"| {sc} | {', '.join(f'{k} {v}' for k, v in sorted(chose.items(), key=lambda x: -x[1]))} | "
                    f"{np.median(ours):.2f} / {np.mean(ours):.2f} | {np.median(scored):.2f} / {np.mean(scored):.2f} | "
                    f"{hind} {med[hind]:.2f} | {np.median(ours) / med[hind]:.2f}x | "
@@ -161,7 +170,10 @@ def main(argv=None) -> None:
     a.out.mkdir(parents=True, exist_ok=True)
     if a.cmd == "table":
         print(json.dumps(machine_info()))
-        print("\n".join(table(_load(a.out))))
+        rows = _load(a.out)
+        for truth in ("identifiable", "nominal"):
+            print(f"\nAgainst the {truth} truth\n")
+            print("\n".join(table(rows, truth=truth)))
         return
     done = {(r["scenario"], r["seed"]) for r in _load(a.out)}
     for seed in _seeds(a.seeds):                 # seed-major: every scenario's table grows together

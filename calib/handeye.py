@@ -35,6 +35,11 @@ scratch (closed-form start, noise model, estimator choice) without each capture 
 that spread exceeds the model's std beyond what the number of folds explains (a chi-square bound,
 ``honest_covariance``), the larger is reported, with a warning.
 
+The given lens (``intrinsics_bias``): a distortion given wrong biases every capture alike, so no
+jackknife sees it; fx, fy, cx, cy and k1 freed at the logged poses test it (k1's shift against its
+cluster-robust std, Student's t), and when the data reject the given distortion, the shift of the
+hand-eye it causes is added to the reported covariance as a bias, with a warning.
+
 Guards: too few captures, degenerate motion, outlier captures, and convention errors (wrong mode,
 inverted poses, pairing, units) told from real noise by what separates them: the board's pose in
 its fixed frame scattering by tens of cm or degrees across captures, closed forms disagreeing and
@@ -107,6 +112,9 @@ class HandEyeConfig:
             the larger is reported (``honest_covariance``). 0: off (the model's std, unchecked).
         pose_noise: ``isotropic``: one variance component for the rotation axes of the robot-pose
             prior, one for the translation axes; ``per-axis``: one per axis (link frame).
+        check_intrinsics: test the given lens distortion against the hand-eye data
+            (``intrinsics_bias``; not when the intrinsics are refined here); when rejected, its bias
+            is added to the reported covariance, with a warning.
     """
 
     prior_rot_rad: float = 1.5e-4
@@ -121,6 +129,7 @@ class HandEyeConfig:
     estimator: Literal["auto", "errors-in-variables", "reprojection"] = "auto"
     whole_procedure_folds: int = 10
     pose_noise: Literal["isotropic", "per-axis"] = "isotropic"
+    check_intrinsics: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -155,6 +164,7 @@ class HandEyeResult:
     estimator: str = "errors-in-variables"      # the candidate whose T these are ("closed-form tsai", ...)
     selection: dict | None = None               # estimator auto: every candidate's leave-one-out rms px, choice
     whole_procedure: dict | None = None         # whole-procedure jackknife and the test against the model's std
+    intrinsics_bias: dict | None = None         # the test of the given intrinsics and the bias added (intrinsics_bias)
 
     def summary(self) -> dict:
         """The noise model, leave-one-out prediction and consistency, for a rig's calibration block."""
@@ -171,6 +181,8 @@ class HandEyeResult:
             out["jackknife_std"] = self.jackknife_std
         if self.whole_procedure is not None:
             out["whole_procedure_jackknife"] = self.whole_procedure
+        if self.intrinsics_bias is not None:
+            out["intrinsics_bias"] = self.intrinsics_bias
         out["std_source"] = self.std_source
         if self.consistency is not None:
             out["consistency"] = self.consistency
@@ -181,10 +193,14 @@ class HandEyeResult:
         """Where the reported std comes from: ``model``, or the whole-procedure jackknife on some axes."""
         w = self.whole_procedure
         if w is None or not w["inflated"]:
-            return "model"
-        if w["model_std"] is None:
-            return "whole-procedure jackknife (a closed form has no noise model)"
-        return "model, raised to the whole-procedure jackknife on " + ", ".join(a.split("_")[0] for a in w["inflated"])
+            out = "model"
+        elif w["model_std"] is None:
+            out = "whole-procedure jackknife (a closed form has no noise model)"
+        else:
+            out = "model, raised to the whole-procedure jackknife on " + ", ".join(a.split("_")[0] for a in w["inflated"])
+        if self.intrinsics_bias is not None and self.intrinsics_bias["rejected"]:
+            out += ", plus the given intrinsics' bias"
+        return out
 
     @property
     def std_deg_mm(self) -> dict[str, float]:
@@ -1103,6 +1119,77 @@ def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict) -> tuple[
     return (Jinv @ C_new @ Jinv.T if fail.any() else cov), rec
 
 
+# ---- the given intrinsics: a bias no resampling sees ----------------------------------------------
+
+def _lens(camera: Camera, k: np.ndarray) -> Camera:
+    """``camera`` with fx fy cx cy and k1 moved by ``k`` (5,); a pinhole becomes an OpenCV lens."""
+    K = camera.K.copy()
+    K[0, 0] += k[0]
+    K[1, 1] += k[1]
+    K[0, 2] += k[2]
+    K[1, 2] += k[3]
+    dist = np.zeros(5) if camera.model == "pinhole" else np.array(camera.dist, dtype=np.float64)
+    dist[0] += k[4]
+    return Camera(camera.width, camera.height, "opencv", K, dist)
+
+
+def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: bool) -> tuple[np.ndarray, np.ndarray, int]:
+    """Corner reprojection at the logged poses over T and N, with fx fy cx cy k1 free or fixed;
+    returns the estimate (T's local coordinates about T0, N's, then the lens shift if free), its
+    cluster-robust covariance (captures as clusters, ``n / (n - 1)``) and n."""
+    P = 17 if free else 12
+    sizes = [len(c.obj) for c in captures]
+
+    def fun(x):
+        cam = _lens(camera, x[12:]) if free else camera
+        r = np.concatenate(reprojection(cam, mode, T0 @ se3_exp(x[:6]), N0 @ se3_exp(x[6:12]), captures))
+        return np.nan_to_num(r.reshape(-1), nan=1e4)
+    res = least_squares(fun, np.zeros(P), method="lm", x_scale=np.r_[[1e-3] * 12, [1.0] * 4, [1e-2]][:P],
+                        xtol=1e-12, ftol=1e-12)
+    J, r = res.jac, res.fun
+    M = np.linalg.inv(J.T @ J)
+    edges = np.cumsum([0] + [2 * m for m in sizes])
+    S = np.stack([J[a:b].T @ r[a:b] for a, b in zip(edges[:-1], edges[1:])])
+    n = len(captures)
+    return res.x, M @ (S.T @ S) @ M * n / max(n - 1, 1), n
+
+
+def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray, N0: np.ndarray, *,
+                    level: float = LEVEL) -> dict | None:
+    """Whether the hand-eye data reject the given lens distortion, and the bias it puts on ``T``.
+
+    A lens given wrong (a K without distortion, k1 off) is the same in every capture: it biases
+    ``T`` and no jackknife sees it, but it leaves corner residuals that grow with the radius. Test:
+    the corner reprojection at the logged poses (T, N; start ``T0``, ``N0``) refitted with fx, fy,
+    cx, cy and k1 free; under the given lens the shift of k1 over its cluster-robust standard error
+    (captures as clusters) is about Student's t with n - 1 degrees of freedom: above
+    ``t.ppf(1 - (1 - level) / 2, n - 1)`` the given distortion is rejected. The shift of ``T``
+    between the free and the fixed fit, ``d`` (gtsam local coordinates about ``T0``), then
+    estimates the bias, and the reported covariance adds ``d d^T`` (mean squared error: variance
+    plus squared bias; conservative by the variance of ``d``). None for a fisheye lens.
+
+    Returns:
+        ``{"statistic", "bound", "rejected", "want": {fx, fy, cx, cy (px), k1}, "shift": AXES ->
+        deg / mm, "d_local": (6,) list, "test"}``.
+    """
+    from scipy.stats import t as t_dist
+
+    if camera.model == "fisheye":
+        return None
+    x_fix, _, n = _fit_lens(camera, mode, T0, N0, captures, free=False)
+    x_free, C, _ = _fit_lens(camera, mode, T0, N0, captures, free=True)
+    stat = float(abs(x_free[16]) / np.sqrt(max(C[16, 16], 1e-300)))
+    bound = float(t_dist.ppf(1 - (1 - level) / 2, n - 1))
+    T_fix, T_free = T0 @ se3_exp(x_fix[:6]), T0 @ se3_exp(x_free[:6])
+    d = x_free[:6] - x_fix[:6]
+    return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound),
+            "want": dict(zip(("fx", "fy", "cx", "cy", "k1"), x_free[12:].tolist())),
+            "shift": dict(zip(AXES, _theta(T_fix, T_free).tolist())), "d_local": d.tolist(),
+            "test": f"fx fy cx cy k1 freed at the logged poses: |k1 shift| / its cluster-robust std above "
+                    f"t({1 - (1 - level) / 2:.3f}, {n - 1}) = {bound:.2f} rejects the given distortion; the shift of "
+                    "T is then added to the covariance as a bias"}
+
+
 # ---- the whole procedure ---------------------------------------------------------------------
 
 def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeMode,
@@ -1216,6 +1303,14 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                                        loos={k: v[0] for k, v in loos.items()}, spreads=spreads, noise=noise)
         if wp is not None:
             cov, whole = honest_covariance(cov, Tr, wp)
+    bias = None
+    if kstd is None and config.check_intrinsics:
+        bias = intrinsics_bias(camera, mode, captures, Tr, Nr)
+    if bias is not None:
+        bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
+        if bias["rejected"]:
+            shift = np.asarray(bias["d_local"])
+            cov = cov + np.outer(shift, shift)
     resid = reprojection(cam, mode, Tr, Nr, captures)
     rms = _rms(resid)
     scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in captures], meas)
@@ -1231,6 +1326,14 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             + ", ".join(f"{v} {k}" for k, v in sorted(whole["chosen"].items()))
             + "): the session's errors are not the model's (kinematics, intrinsics, board), the larger std is "
             "reported")
+    if bias is not None and bias["rejected"]:
+        sh = bias["shift"]
+        warnings.append(
+            f"the images reject the given lens distortion (freed at the logged poses they want k1 "
+            f"{bias['want']['k1']:+.4f}, {bias['statistic']:.1f} std from the given, more than {bias['bound']:.1f}): a lens given wrong biases the "
+            f"hand-eye by about {np.linalg.norm([sh[a] for a in AXES[:3]]):.2f} deg / "
+            f"{np.linalg.norm([sh[a] for a in AXES[3:]]):.1f} mm, which the reported std now includes; "
+            "recalibrate the intrinsics (with distortion) or pass --refine-intrinsics")
     noisy = (noise.sigma_px > NOISY_SIGMA_PX or noise.prior_trans_m > NOISY_PRIOR_FACTOR * config.prior_trans_m
              or noise.prior_rot_rad > NOISY_PRIOR_FACTOR * config.prior_rot_rad)
     if noisy:
@@ -1271,4 +1374,5 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                          per_capture_rms_px={c.name: _rms(r) for c, r in zip(captures, resid)},
                          captures_used=[c.name for c in captures], captures_rejected=rejected,
                          warnings=warnings, intrinsics_std=kstd, noise=noise_out, loo=loo, jackknife_std=jk,
-                         consistency=consistency, estimator=chosen, selection=selection, whole_procedure=whole)
+                         consistency=consistency, estimator=chosen, selection=selection, whole_procedure=whole,
+                         intrinsics_bias=bias)
