@@ -1,0 +1,52 @@
+"""Issue 22 item 3: a small Monte Carlo of the reported std on simulated Franka sessions with real
+sessions' errors (the long one: bench/bench_handeye_coverage.py, bench/RESULTS.md)."""
+
+import numpy as np
+import pytest
+
+from calib.handeye import AXES, HandEyeConfig, calibrate_handeye
+from calib.synthetic import SessionErrors, franka_session_with_errors
+from calib.targets import Checkerboard
+from rigtools.camera import Camera
+from rigtools.se3 import invert, rotvec_from_matrix
+
+CAMERA = Camera(640, 480, "opencv", [[615.0, 0, 321.3], [0, 615.5, 238.2], [0, 0, 1]], [-0.04, 0.02, 0.0, 0.0, 0.0])
+BOARD = Checkerboard(9, 6, 0.03, 0.03)
+FAST = HandEyeConfig(whole_procedure_folds=0)        # the whole-procedure jackknife is the bench's
+
+
+def _z(res, s, std):
+    D = invert(s.T_link_cam_identifiable) @ res.T
+    err = np.r_[np.rad2deg(rotvec_from_matrix(D[:3, :3])), 1e3 * (res.T[:3, 3] - s.T_link_cam_identifiable[:3, 3])]
+    return np.abs(err) / np.array([std[a] for a in AXES])
+
+
+def test_a_lens_given_without_distortion_is_caught_and_its_bias_reported():
+    """A K without distortion for a lens with k1 = -0.04 (one real session's rig): the hand-eye's
+    depth is biased by several of the model's std in every session; the lens test rejects it and
+    the reported std covers the error."""
+    e = SessionErrors(given_distortion="none", captures=(8, 9))
+    z_before, z_after = [], []
+    for seed in (1, 2, 3):
+        s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=seed)
+        res = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand", config=FAST)
+        b = res.intrinsics_bias
+        assert b["rejected"] and b["statistic"] > 3 * b["bound"]
+        assert any("reject the given lens distortion" in w for w in res.warnings)
+        assert "given intrinsics' bias" in res.std_source and res.summary()["intrinsics_bias"] is b
+        z_before.append(_z(res, s, b["std_before"]))
+        z_after.append(_z(res, s, res.std_deg_mm))
+    z_before, z_after = np.array(z_before), np.array(z_after)
+    assert z_before.max() > 4                              # the bias the model's std does not see
+    assert np.mean(z_after < 2) >= 0.8 and z_after.max() < 3.5, z_after
+
+
+def test_the_lens_test_keeps_quiet_on_a_right_lens():
+    e = SessionErrors(captures=(8, 9))
+    for seed in (1, 2):
+        s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=seed)
+        res = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand", config=FAST)
+        b = res.intrinsics_bias
+        assert not b["rejected"] and b["std_before"] == pytest.approx(res.std_deg_mm, rel=1e-9)
+        assert abs(b["want"]["k1"]) < 0.005
+        assert np.mean(_z(res, s, res.std_deg_mm) < 3) >= 5 / 6
