@@ -2,7 +2,8 @@
 real sessions' errors (issue 22 item 3).
 
 Run:  python bench/bench_handeye_coverage.py run --scenario clean joints all --seeds 0-59 --out DIR [--folds 10]
-      python bench/bench_handeye_coverage.py table --out DIR
+      python bench/bench_handeye_coverage.py table --out DIR [DIR ...]
+      python bench/bench_handeye_coverage.py complete --runs OLD_DIR --out DIR
 
 ``run`` appends one JSON line per session to ``DIR/<scenario>.jsonl``, seed by seed over the scenarios
 given, and skips the (scenario, seed) pairs already there (resumable; processes may split the seeds). ``table`` prints
@@ -38,7 +39,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_handeye import axis_errors, machine_info  # noqa: E402
 
-from calib.handeye import AXES, HandEyeConfig, calibrate_handeye, diagnose  # noqa: E402
+from calib.handeye import (AXES, HandEyeConfig, _deg_mm_jacobian, _nuisance_guess, calibrate_handeye,  # noqa: E402
+                           diagnose, intrinsics_bias)
 from calib.intrinsics import fit_pose  # noqa: E402
 from calib.synthetic import SessionErrors, franka_session_with_errors  # noqa: E402
 from calib.targets import Checkerboard  # noqa: E402
@@ -82,6 +84,24 @@ def run_one(scenario: str, seed: int, folds: int) -> dict:
             "closed_form_error": {m: axis_errors(T, s.T_link_cam).tolist() for m, (T, _) in d["fits"].items()},
             "closed_form_error_identifiable": {m: axis_errors(T, s.T_link_cam_identifiable).tolist()
                                                for m, (T, _) in d["fits"].items()}}
+
+
+def complete_with_lens_test(row: dict) -> dict:
+    """A record of a run made before the lens test existed, completed with it: the session rebuilt
+    from its seed, the estimate rebuilt from its recorded error, ``calib.handeye.intrinsics_bias``
+    on them (board pose started from the captures' PnP poses), and the reported std per axis as
+    ``calibrate_handeye`` forms it (``sqrt(std^2 + (J d)^2)`` when rejected, J to deg / mm)."""
+    s = franka_session_with_errors(TARGET, CAMERA, errors=SCENARIOS[row["scenario"]], seed=row["seed"])
+    e = np.asarray(row["error"])
+    T = make_transform(s.T_link_cam[:3, :3] @ matrix_from_rotvec(np.deg2rad(e[:3])), s.T_link_cam[:3, 3] + e[3:] / 1e3)
+    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
+            for p in (fit_pose(s.camera_given, c.obj, c.uv) for c in s.captures)]
+    N = _nuisance_guess("eye-in-hand", T, [c.T_world_link for c in s.captures], meas)
+    b = intrinsics_bias(s.camera_given, "eye-in-hand", s.captures, T, N)
+    before = np.asarray(row["std"]["reported"])
+    after = np.sqrt(before**2 + (_deg_mm_jacobian(T) @ np.asarray(b["d_local"])) ** 2) if b["rejected"] else before
+    std = {**row["std"], "before_lens_test": before.tolist(), "reported": after.tolist()}
+    return {**row, "std": std, "lens_rejected": b["rejected"], "lens_test": "applied to the saved estimate"}
 
 
 def _seeds(spec: str) -> list[int]:
@@ -165,16 +185,26 @@ def main(argv=None) -> None:
     r.add_argument("--folds", type=int, default=10, help="whole-procedure folds (HandEyeConfig)")
     r.add_argument("--out", type=Path, required=True)
     t = sub.add_parser("table")
-    t.add_argument("--out", type=Path, required=True)
+    t.add_argument("--out", type=Path, nargs="+", required=True, help="folders of run (their records pooled)")
+    c = sub.add_parser("complete", help="complete the records of a run made before the lens test with it")
+    c.add_argument("--runs", type=Path, required=True)
+    c.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
-    a.out.mkdir(parents=True, exist_ok=True)
+    if a.cmd == "complete":
+        a.out.mkdir(parents=True, exist_ok=True)
+        for row in _load(a.runs):
+            if "before_lens_test" not in row["std"]:
+                with (a.out / f"{row['scenario']}.jsonl").open("a") as fh:
+                    fh.write(json.dumps(complete_with_lens_test(row)) + "\n")
+        return
     if a.cmd == "table":
         print(json.dumps(machine_info()))
-        rows = _load(a.out)
+        rows = [r for o in a.out for r in _load(o)]
         for truth in ("identifiable", "nominal"):
             print(f"\nAgainst the {truth} truth\n")
             print("\n".join(table(rows, truth=truth)))
         return
+    a.out.mkdir(parents=True, exist_ok=True)
     done = {(r["scenario"], r["seed"]) for r in _load(a.out)}
     for seed in _seeds(a.seeds):                 # seed-major: every scenario's table grows together
         for sc in a.scenario:
