@@ -61,10 +61,73 @@ def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS)
         rig = rig_from_dict(yaml.safe_load(rig_path.read_text()), source=rig_path)
         settings = SimSettings(task=task, episodes=episodes, frames=frames, seed=100, views_per_episode=1,
                                always_groups=("wrist",), split=(0.9, 0.1, 0.0))
+        out.append(work / task)
+        if _complete(work / task, episodes=episodes, frames=frames, rig_text=rig_path.read_text()):
+            continue      # nothing to render, and the folder may be a read-only link to an earlier run's data
         generate(settings, rig=rig, rig_text=rig_path.read_text(), out=work / task, workers=workers,
                  groups={c: g for g, names in groups.items() for c in names})
-        out.append(work / task)
     return out
+
+
+def _complete(folder: Path, *, episodes: int, frames: int, rig_text: str) -> bool:
+    """Whether ``folder`` holds a finished dataset of these settings (every execution listed and written)."""
+    import hashlib
+
+    f = folder / "dataset.json"
+    if not f.is_file():
+        return False
+    m = json.loads(f.read_text())
+    st = m.get("settings", {})
+    return (st.get("episodes") == episodes and st.get("frames") == frames and len(m.get("episodes", [])) == episodes
+            and st.get("rig_sha256") == hashlib.sha256(rig_text.encode()).hexdigest()
+            and all((folder / e["name"] / "episode.json").is_file() for e in m["episodes"]))
+
+
+# Vision towers the base may carry in its own config.json (the tests' random ``tiny`` model keeps
+# adapter.backbone.tiny_config's tower); every one keeps patch 16 and merge 2 (token stride 32, the
+# stride of the rays), so only the tower's width and depth change. bench/bench_base_probe.py compares them.
+VISION_PRESETS = {
+    "tiny": {},
+    "wide": {"depth": 6, "hidden_size": 256, "intermediate_size": 1024, "num_heads": 4,
+             "deepstack_visual_indexes": [2]},
+}
+
+
+def init_random_base(folder: Path, *, vision: dict, seed: int) -> Path:
+    """A randomly initialised base folder: the tiny Qwen3-VL with ``vision`` overriding its tower's config.
+
+    The folder (config.json, model.safetensors, anyview_base.json; no progress head) is what
+    ``AdapterConfig(backbone=folder)`` builds from, so pretraining goes through the same loading path
+    as the shipped base. Written once; an existing folder with the same config is reused.
+    """
+    import torch
+    from transformers import Qwen3VLModel
+
+    from adapter.backbone import TINY_IDS, tiny_config
+
+    config = tiny_config()
+    for k, v in vision.items():
+        setattr(config.vision_config, k, v)
+    done = folder / "anyview_base.json"
+    if done.is_file() and json.loads(done.read_text()).get("vision") == vision:
+        return folder
+    torch.manual_seed(seed)
+    model = Qwen3VLModel(config)
+    tmp = folder.with_name(f".{folder.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    model.save_pretrained(str(tmp), safe_serialization=True)
+    (tmp / "anyview_base.json").write_text(json.dumps(_base_info(TINY_IDS) | {"vision": vision}, indent=1))
+    from rigtools.io import replace_folder
+    replace_folder(tmp, folder)
+    return folder
+
+
+def _base_info(ids) -> dict:
+    """The part of anyview_base.json that says how the folder is read (token ids, prompt encoding)."""
+    return {"format": "anyview-base-1", "prompt": "bytes", "image_size": IMAGE_SIZE,
+            "token_ids": {"vision_start": ids.vision_start, "vision_end": ids.vision_end, "image_pad": ids.image_pad,
+                          "progress": ids.progress, "pad": ids.pad}}
 
 
 def _small_battery():
@@ -155,14 +218,18 @@ def _append_val_row(path: Path, step: int, val: dict) -> None:
 
 def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8,
              clips_per_step: int = 4, frame_batch: int = 32, objective: str = "mse", freeze_vision: bool = False,
-             backbone_lr_scale: float = 1.0, p_shuffle: float = 0.25, state_dir: Path | None = None,
-             save_every: int = 100, val_every: int = 500, val_episodes: int = 8) -> tuple[object, dict]:
+             backbone_lr_scale: float = 1.0, p_shuffle: float = 0.25, vision: str = "tiny", normal_clips: int = 0,
+             state_dir: Path | None = None, save_every: int = 100, val_every: int = 500,
+             val_episodes: int = 8) -> tuple[object, dict]:
     """Full pretraining of the tiny model (backbone and head), from random weights.
 
     Steps alternate two batch kinds: ``frame_batch`` single frames (image reading), and
     ``clips_per_step`` augmented clips of ``frames_per_step`` frames (the sequence form LoRA and
     evaluation use; reversed / frozen / stepped-back / shuffled (``p_shuffle``) so frame position
-    alone is no help). ``objective``: ``mse`` regresses the expected progress (it learns image
+    alone is no help); with ``normal_clips`` even steps add a second loss term on that many normal
+    clips (whole executions in time order, what validation and ``eval`` score as normal): normal
+    clips weighted up, since there the clock is strongest and position and image together can beat it.
+    ``vision``: a ``VISION_PRESETS`` tower (the base then carries it in its config.json). ``objective``: ``mse`` regresses the expected progress (it learns image
     features from random weights on CPU where the paper's CE + MSE with bin weights did not, see
     bench/RESULTS.md); ``paper`` is that CE + MSE objective. With ``state_dir`` the run saves its
     state there every ``save_every`` steps and resumes from it (the recipe must match), and
@@ -184,11 +251,18 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
               "frames_per_step": frames_per_step, "clips_per_step": clips_per_step, "freeze_vision": freeze_vision,
               "backbone_lr_scale": backbone_lr_scale, "p_shuffle": p_shuffle,
               "datasets": [d.name for d in datasets]}
+    if vision != "tiny" or normal_clips:   # recipes of earlier runs (without these keys) still resume
+        recipe |= {"vision": vision, "normal_clips": normal_clips}
     torch.set_num_threads(2)
     torch.manual_seed(seed)
     cfg = load_config("r1", steps=steps, image_size=IMAGE_SIZE, frames_per_step=frames_per_step, augment="real",
                       seed=seed)
-    model = AnyviewMeter(AdapterConfig(backbone="tiny", use_lora=False, image_size=IMAGE_SIZE, seed=seed))
+    backbone = "tiny"
+    if vision != "tiny":
+        if state_dir is None:
+            raise ValueError("a vision preset other than tiny needs a state_dir (its random base is written beside it)")
+        backbone = str(init_random_base(state_dir.parent / f"init-{vision}", vision=VISION_PRESETS[vision], seed=seed))
+    model = AnyviewMeter(AdapterConfig(backbone=backbone, use_lora=False, image_size=IMAGE_SIZE, seed=seed))
     for p in model.backbone.parameters():   # full pretraining: backbone and head
         p.requires_grad = True
     if freeze_vision:  # keep the random vision tower's features (a probe reads progress from them)
@@ -250,12 +324,17 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
         out = model(x, ps)
         loss = progress_loss(out["readout_probs"], out["progress"], y, torch.ones_like(y, dtype=torch.bool),
                              model.centres, **terms)
+        if normal_clips and not (step % 2 or clips_per_step == 0):   # normal clips weighted up: their own term
+            xn, yn, pn = normal_clips_batch(stores, rng, n=normal_clips, prompt_of=prompt_of)
+            on = model(xn, pn)
+            loss = loss + progress_loss(on["readout_probs"], on["progress"], yn, torch.ones_like(yn, dtype=torch.bool),
+                                        model.centres, **terms)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, cfg.grad_clip)
         opt.step()
         sched.step()
-        losses.append(float(loss))
+        losses.append(float(loss.detach()))
         if step % 50 == 0:
             print(f"step {step}/{steps} loss {np.mean(losses[-50:]):.4f} ({time.time() - t0:.0f} s)", flush=True)
         if val_csv is not None and (step % val_every == 0 or step == steps):
@@ -272,6 +351,24 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
                    "final_loss": float(np.mean(losses[-100:]))}
 
 
+def normal_clips_batch(stores, rng: np.random.Generator, *, n: int, prompt_of) -> tuple:
+    """``n`` normal clips: whole labelled training executions in time order, one random view each (the
+    clips validation and ``eval`` score as ``normal``). Returns frames (n, F, 1, 3, S, S), target (n, F),
+    prompts; executions of one dataset share F (every pretraining dataset has the same ``--frames``)."""
+    import torch
+
+    xs, ys, ps = [], [], []
+    for _ in range(n):
+        store = stores[int(rng.integers(len(stores)))]
+        names = [e.name for e in store.split("train") if e.labeled]
+        d = store.load(names[int(rng.integers(len(names)))])                           # frames (F, V, S, S, 3)
+        v = int(rng.integers(d.frames.shape[1]))
+        xs.append(torch.from_numpy(d.frames[:, v]).permute(0, 3, 1, 2).float().div(255)[:, None])  # (F, 1, 3, S, S)
+        ys.append(torch.from_numpy(np.asarray(d.progress, np.float32)))
+        ps.append(prompt_of(d.task))
+    return torch.stack(xs), torch.stack(ys), ps
+
+
 def save_base(model, folder: Path, info: dict) -> None:
     import torch
     from safetensors.torch import save_file
@@ -284,10 +381,7 @@ def save_base(model, folder: Path, info: dict) -> None:
               str(tmp / "progress_head.safetensors"))
     ids = model.token_ids
     (tmp / "anyview_base.json").write_text(json.dumps({
-        "format": "anyview-base-1", "prompt": "bytes", "image_size": IMAGE_SIZE,
-        "token_ids": {"vision_start": ids.vision_start, "vision_end": ids.vision_end, "image_pad": ids.image_pad,
-                      "progress": ids.progress, "pad": ids.pad},
-        "recipe": "scripts/pretrain_base.py", **info}, indent=1))
+        **_base_info(ids), "recipe": "scripts/pretrain_base.py", **info}, indent=1))
     for f in tmp.iterdir():
         f.chmod(0o644)  # save_pretrained writes 0600; these files ship in the repository
     from rigtools.io import replace_folder
@@ -308,6 +402,10 @@ def main() -> None:
     ap.add_argument("--freeze-vision", action="store_true", help="train the language model and head only")
     ap.add_argument("--backbone-lr-scale", type=float, default=1.0, help="backbone LR = --lr x this (head: --lr)")
     ap.add_argument("--p-shuffle", type=float, default=0.25, help="probability that a clip's frame order is shuffled")
+    ap.add_argument("--vision", choices=tuple(VISION_PRESETS), default="tiny",
+                    help="the vision tower (VISION_PRESETS; the base carries it in its config.json)")
+    ap.add_argument("--normal-clips", type=int, default=0,
+                    help="unaugmented, time-ordered clips added to each even step (weights normal clips up)")
     ap.add_argument("--save-every", type=int, default=100, help="steps between saved states (resume)")
     ap.add_argument("--val-every", type=int, default=500, help="steps between validations (WORK/val.csv)")
     ap.add_argument("--seed", type=int, default=0)
@@ -321,6 +419,7 @@ def main() -> None:
                            clips_per_step=args.clips_per_step, frame_batch=args.frame_batch,
                            objective=args.objective, freeze_vision=args.freeze_vision,
                            backbone_lr_scale=args.backbone_lr_scale, p_shuffle=args.p_shuffle,
+                           vision=args.vision, normal_clips=args.normal_clips,
                            state_dir=work / "state", save_every=args.save_every, val_every=args.val_every)
     info["data"] = {"tasks": list(TASKS), "episodes_per_task": args.episodes, "frames": args.frames,
                     "cameras": "data cameras --kind train --n 12 --seed 100 --wrist: the wrist camera + 1 drawn per execution",

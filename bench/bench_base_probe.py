@@ -1,0 +1,188 @@
+"""Does the tiny base's vision tower resolve progress from one frame? (issue 21 item 3, session 8)
+
+Single frames of one pretraining dataset (the train / val split of scripts/pretrain_base.py's data),
+each predictor trained from scratch for the same wall-time budget on one thread, then scored on
+every val frame (per-frame MAE) beside the two baselines that never look at the image:
+the constant (median training label) and the clock (mean training label at the frame's index;
+experiments.baselines). Predictors:
+
+- ``tower``: the product path, ``AnyviewMeter`` on the tiny Qwen3-VL (patch 16, merge 2: 16
+  tokens per 128 px frame), backbone and head trained, MSE of the expected progress, lr 3e-4.
+- ``tower-256``: the same model fed the frames upsampled to 256 px (64 tokens per frame: the
+  token grid of an 8 px patch at 128 px, with the code path unchanged).
+- ``tower-wide``: the tiny model with a wider, deeper vision tower (``--wide`` preset of
+  scripts/pretrain_base.py, a random base folder built by ``init_random_base``), 16 tokens.
+- ``cnn``: a reference probe, not the product: a 5-layer CNN from scratch on the same frames
+  (does 128 px hold the information at all?).
+
+Run::
+
+    PYTHONPATH=. OMP_NUM_THREADS=1 python bench/bench_base_probe.py --data /work/base-v3/PickCube-v1 \\
+        --budget-s 150 --cache /work/base-v3/pick.npz --probes tower,tower-256,tower-wide,cnn --out /work/base-v3/probe-pick.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "scripts"))
+
+
+def load_frames(store, split: str):
+    """Every frame of the labelled executions of a split: frames (n, S, S, 3) uint8, labels (n,), index (n,)."""
+    frames, labels, index = [], [], []
+    for e in store.split(split):
+        if not e.labeled:
+            continue
+        d = store.load(e.name)                         # frames (T, V, S, S, 3)
+        T, V = d.frames.shape[:2]
+        frames.append(d.frames.reshape(T * V, *d.frames.shape[2:]))
+        labels.append(np.repeat(d.progress, V))
+        index.append(np.repeat(np.arange(T), V))
+    return np.concatenate(frames), np.concatenate(labels).astype(np.float32), np.concatenate(index)
+
+
+def as_input(frames: np.ndarray, size: int):
+    """(n, S, S, 3) uint8 -> (n, 3, size, size) float in [0, 1] (bilinear when size != S)."""
+    import torch
+    import torch.nn.functional as F
+
+    x = torch.from_numpy(frames).permute(0, 3, 1, 2).float().div(255)
+    if x.shape[-1] != size:
+        x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)
+    return x
+
+
+class SmallCNN:
+    """The reference probe: conv stride-2 stack to 4x4 x 128, then an MLP to a sigmoid progress."""
+
+    def __new__(cls):
+        import torch.nn as nn
+
+        def block(a, b):
+            return [nn.Conv2d(a, b, 3, stride=2, padding=1), nn.BatchNorm2d(b), nn.ReLU()]
+        return nn.Sequential(*block(3, 32), *block(32, 64), *block(64, 96), *block(96, 128), *block(128, 128),
+                             nn.Flatten(), nn.Linear(128 * 4 * 4, 128), nn.ReLU(), nn.Linear(128, 1), nn.Sigmoid())
+
+
+def build(probe: str, *, task: str, seed: int, work: Path):
+    """(model, predict(x) -> (n,) progress, input size, lr) of a probe."""
+    import torch
+
+    if probe == "cnn":
+        torch.manual_seed(seed)
+        net = SmallCNN()
+        return net, lambda x: net(x)[:, 0], 128, 1e-3
+    from adapter.model import AdapterConfig, AnyviewMeter
+    from adapter.predict import encode_prompt
+    from pretrain_base import VISION_PRESETS, init_random_base
+
+    size = 256 if probe == "tower-256" else 128
+    backbone = "tiny"
+    if probe == "tower-wide":
+        backbone = str(init_random_base(work / "init-wide", vision=VISION_PRESETS["wide"], seed=seed))
+    model = AnyviewMeter(AdapterConfig(backbone=backbone, use_lora=False, image_size=size, seed=seed))
+    for p in model.backbone.parameters():
+        p.requires_grad = True
+    prompt = encode_prompt(model, task)
+
+    def predict(x):
+        return model(x[:, None, None], [prompt] * x.shape[0])["progress"][:, 0]
+    return model, predict, size, 3e-4
+
+
+def run_probe(probe: str, *, train, val, task: str, budget_s: float, batch: int, seed: int, work: Path) -> dict:
+    import torch
+
+    model, predict, size, lr = build(probe, task=task, seed=seed, work=work)
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.01)
+    rng = np.random.default_rng(seed)
+    frames, labels = train[0], torch.from_numpy(train[1])
+    model.train()
+    t0, c0, step, losses = time.time(), time.process_time(), 0, []
+    while time.process_time() - c0 < budget_s:       # CPU time: the shared machine's load varies by minutes
+        for g in opt.param_groups:                       # 20-step warm-up, then constant
+            g["lr"] = lr * min(1.0, (step + 1) / 20)
+        i = rng.integers(len(frames), size=batch)
+        loss = torch.nn.functional.mse_loss(predict(as_input(frames[i], size)), labels[i])
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        losses.append(float(loss.detach()))
+        step += 1
+    train_s, cpu_s = time.time() - t0, time.process_time() - c0
+    model.eval()
+    with torch.no_grad():
+        pred = np.concatenate([predict(as_input(val[0][k:k + 64], size)).numpy() for k in range(0, len(val[0]), 64)])
+        tr = rng.integers(len(frames), size=min(512, len(frames)))
+        pred_tr = np.concatenate([predict(as_input(frames[tr[k:k + 64]], size)).numpy() for k in range(0, len(tr), 64)])
+    return {"probe": probe, "steps": step, "train_wall_s": round(train_s, 1), "train_cpu_s": round(cpu_s, 1),
+            "cpu_s_per_step": round(cpu_s / step, 3),
+            "params_M": round(sum(p.numel() for p in model.parameters()) / 1e6, 2),
+            "train_loss_last50": round(float(np.mean(losses[-50:])), 4),
+            "train_mae": round(float(np.abs(pred_tr - train[1][tr]).mean()), 4),
+            "val_mae": round(float(np.abs(pred - val[1]).mean()), 4)}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", required=True, help="a pretraining dataset folder (train / val splits)")
+    ap.add_argument("--probes", default="tower,tower-256,tower-wide,cnn")
+    ap.add_argument("--budget-s", type=float, default=300, help="training CPU time per probe (1 thread)")
+    ap.add_argument("--cache", help="an .npz of the decoded frames (written when missing)")
+    ap.add_argument("--batch", type=int, default=32)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=1)
+    ap.add_argument("--out", help="JSON of the results")
+    args = ap.parse_args()
+    import torch
+
+    from episodes.loader import DatasetStore
+    from experiments.baselines import fit_baselines
+
+    torch.set_num_threads(args.threads)
+    store = DatasetStore(args.data, image_size=128, cache_items=0)
+    if args.cache and Path(args.cache).is_file():
+        z = np.load(args.cache)
+        train, val = tuple(z[f"train{k}"] for k in range(3)), tuple(z[f"val{k}"] for k in range(3))
+        train_labels = list(z["train_episode_labels"])
+    else:
+        train, val = load_frames(store, "train"), load_frames(store, "val")
+        train_labels = [store.load(e.name).progress for e in store.split("train") if e.labeled]
+        if args.cache:
+            np.savez(args.cache, **{f"train{k}": a for k, a in enumerate(train)},
+                     **{f"val{k}": a for k, a in enumerate(val)}, train_episode_labels=np.stack(train_labels))
+    base = fit_baselines(train_labels)
+    F = len(base.clock)
+    rows = [{"probe": "constant (baseline)", "val_mae": round(float(np.abs(base.constant - val[1]).mean()), 4)},
+            {"probe": "clock per frame index (baseline)",
+             "val_mae": round(float(np.abs(base.predict("clock", F)[val[2]] - val[1]).mean()), 4)}]
+    task = json.loads((Path(args.data) / "dataset.json").read_text())["settings"].get("task", Path(args.data).name)
+    print(json.dumps({"data": args.data, "train_frames": len(train[1]), "val_frames": len(val[1])}), flush=True)
+    for r in rows:
+        print(json.dumps(r), flush=True)
+    with tempfile.TemporaryDirectory() as tmp:
+        for probe in args.probes.split(","):
+            r = run_probe(probe, train=train, val=val, task=task, budget_s=args.budget_s, batch=args.batch,
+                          seed=args.seed, work=Path(tmp))
+            rows.append(r)
+            print(json.dumps(r), flush=True)
+    if args.out:
+        from rigtools.io import atomic_path
+        with atomic_path(Path(args.out)) as tmp_out:
+            Path(tmp_out).write_text(json.dumps({"data": args.data, "budget_s": args.budget_s, "rows": rows}, indent=1))
+
+
+if __name__ == "__main__":
+    main()
