@@ -32,7 +32,8 @@ on the session's own leave-one-out. A rig's intrinsics covariance, when given, i
 propagated into the reported covariance (``_intrinsics_term``).
 
 Uncertainty of the whole procedure (``whole_procedure_jackknife``): the session refitted from
-scratch (closed-form start, noise model, estimator choice) without each capture (or group); where
+scratch (closed-form start, noise model, estimator choice: from the fold's own nested leave-one-out
+when the session's choice is a near tie, ``near_tie``) without each capture (or group); where
 that spread exceeds the model's std beyond what the number of folds explains (a chi-square bound,
 ``honest_covariance``), the larger is reported, with a warning.
 
@@ -1029,6 +1030,46 @@ def _fit_candidates(camera: Camera, mode: HandEyeMode, captures, config: HandEye
     return out
 
 
+def candidate_leave_one_out(camera: Camera, mode: HandEyeMode, captures, meas, config: HandEyeConfig,
+                            cands: dict[str, tuple]) -> tuple[dict[str, tuple[dict, dict]], dict[str, float]]:
+    """What ``select_candidate`` is given: the leave-one-capture-out of every candidate of ``cands``
+    (``_fit_candidates``) that ``config.estimator`` selects among (the estimators refitted warm,
+    the closed forms from scratch): name -> (leave-one-out record, jackknife std), and each one's
+    spread at the board (mm, ``spread_at_board_mm`` of its jackknife at the median board distance)."""
+    loos = {}
+    for name in ESTIMATORS:
+        if name in cands and config.estimator in ("auto", name):
+            Tc, Nc, _, _, _, links_c, noise_c = cands[name]
+            loos[name] = _leave_one_out(camera, mode, Tc, Nc, links_c, captures, meas, config, noise_c)
+    if config.estimator == "auto":
+        loos.update((CLOSED_FORM + m, v) for m, v in _closed_form_leave_one_out(
+            camera, mode, {m: c[0] for k, c in cands.items() if k.startswith(CLOSED_FORM)
+                           for m in [k[len(CLOSED_FORM):]]}, captures, meas).items())
+    distance_mm = 1e3 * float(np.median([np.linalg.norm(C[:3, 3]) for C in meas]))
+    spreads = {k: spread_at_board_mm(jackknife_cov(v[0]["thetas"]), distance_mm) for k, v in loos.items()}
+    return loos, spreads
+
+
+NESTED_MARGIN_SE = 3.0      # a whole-procedure fold redoes the choice when a rival is within this many SE
+
+
+def near_tie(selection: dict | None, *, margin_se: float = NESTED_MARGIN_SE) -> list[str]:
+    """The candidates a whole-procedure fold could plausibly choose instead of the session's
+    choice: those whose paired leave-one-out difference from the best is within ``margin_se`` of its
+    standard error (a drifting closed form too: a fold may make it the best); empty when the winner
+    is clear.
+
+    Why 3 SE: a fold's choice switches only to a candidate within one SE of the fold's best; the fold
+    moves the paired mean by leaving captures out (delete-g: about ``sqrt(g n) / (n - g)`` SE, 0.35 SE
+    for 3 of 30) and by refitting every candidate without them (on kuka_1 a rival 1.15 SE behind on the
+    session fell within one SE in 6 of 30 from-scratch reruns): two further SE cover both."""
+    if not selection:
+        return []
+    paired = selection["paired_vs_best"]
+    return sorted(k for k, v in paired.items() if k != selection["chosen"]
+                  and v["mean_diff_px2"] <= margin_se * v["se_px2"])
+
+
 def _restrict(loos: dict[str, dict], names) -> dict[str, dict]:
     keep = set(names)
     return {k: {"per_capture": {n: v for n, v in loo["per_capture"].items() if n in keep}} for k, loo in loos.items()}
@@ -1036,14 +1077,17 @@ def _restrict(loos: dict[str, dict], names) -> dict[str, dict]:
 
 def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas, config: HandEyeConfig, T_ref, *,
                               loos: dict[str, dict], spreads: dict[str, float],
-                              noise: NoiseModel | None = None) -> dict | None:
+                              noise: NoiseModel | None = None, nested: bool = False) -> dict | None:
     """The spread of the whole procedure: ``G = min(n, config.whole_procedure_folds)`` interleaved
     groups of captures, each left out in turn (one capture per group when n <= G: the leave-one-out
     jackknife; delete-a-group otherwise), and on the rest everything from scratch as on the full
     session: the closed forms and the best of them as the start, the noise model and Huber weights
-    re-estimated, and the candidate chosen (``auto``) by ``select_candidate`` on the
-    leave-one-capture-out errors of the fold's own captures (those of the full session's
-    leave-one-out: the nested pairs-left-out refits would cost n^2 fits); the choice is made before
+    re-estimated, and the candidate chosen (``auto``) by ``select_candidate``. With ``nested`` (the
+    session's selection a near tie, ``near_tie``) on the fold's own leave-one-out of every candidate
+    fitted on the fold (``candidate_leave_one_out``, as ``calibrate_handeye`` chooses: the choice's
+    own variance is then in the spread; about one full selection per fold). Otherwise on the
+    leave-one-capture-out errors of the fold's own captures from the full session's leave-one-out
+    (a clear winner does not switch); the choice is then made before
     fitting, so only the chosen candidate is fitted (a closed form: none; ``reprojection`` from the
     logged link poses rather than from ``errors-in-variables``' as on the full session: the same T to
     4e-10 deg / mm on real sessions). The outlier screening and
@@ -1053,7 +1097,7 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
 
     Returns:
         None when fewer than three folds could be fitted, else ``{"cov_deg_mm": (6, 6) over AXES,
-        "folds": G, "folds_refused": k, "chosen": {candidate: folds}}``.
+        "folds": G, "folds_refused": k, "chosen": {candidate: folds}, "nested": bool}``.
     """
     n = len(captures)
     groups = leave_out_groups(n, config.whole_procedure_folds)
@@ -1074,9 +1118,17 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
         nz = None if noise is None else NoiseModel(
             noise.sigma_px, noise.prior_rot_rad, noise.prior_trans_m,
             tuple(w for k, w in enumerate(noise.corner_weights) if k not in g), noise.prior_axis)
+        if config.estimator == "auto" and nested:
+            # a near tie: the fold's own choice, from its own leave-one-out of every candidate
+            cands = _fit_candidates(camera, mode, sub, config, d, marginals=False, noise0=nz)
+            floos, fspreads = candidate_leave_one_out(camera, mode, sub, msub, config, cands)
+            pick, _ = select_candidate({k: v[0] for k, v in floos.items()}, fspreads)
+            chosen[pick] = chosen.get(pick, 0) + 1
+            thetas.append(_theta(T_ref, cands[pick][0]))
+            continue
         if config.estimator == "auto":
-            # the choice needs only the fold's valid closed forms and the session's leave-one-out
-            # errors of its captures: fit only the candidate chosen (a closed form: no refit)
+            # a clear winner: the choice needs only the fold's valid closed forms and the session's
+            # leave-one-out errors of its captures: fit only the candidate chosen (a closed form: no refit)
             available = set(ESTIMATORS) | {CLOSED_FORM + m for m in d["fits"]}
             pick, _ = select_candidate(_restrict({k: v for k, v in loos.items() if k in available},
                                                  [c.name for c in sub]), spreads)
@@ -1097,7 +1149,7 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
     if len(thetas) < 3:
         return None
     return {"cov_deg_mm": jackknife_cov(np.array(thetas)), "folds": len(thetas), "folds_refused": refused,
-            "chosen": chosen}
+            "chosen": chosen, "nested": bool(nested and config.estimator == "auto")}
 
 
 def _deg_mm_jacobian(T: np.ndarray) -> np.ndarray:
@@ -1124,6 +1176,7 @@ def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict) -> tuple[
     C_jk = wp["cov_deg_mm"]
     G = wp["folds"]
     rec = {"std": _std_dict(C_jk), "folds": G, "folds_refused": wp["folds_refused"], "chosen": wp["chosen"],
+           "nested_choice": wp.get("nested", False),
            "test": f"per axis, jackknife / model variance above chi2({1 - (1 - LEVEL) / 6:.4f}, {G - 1}) / {G - 1} "
                    f"({100 * LEVEL:.0f} % over the six axes): the larger std is reported"}
     if cov is None:
@@ -1219,18 +1272,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     meas = meas_for(captures)
     cands = _fit_candidates(camera, mode, captures, config, d, marginals=True)
     T_eiv, N_eiv, _, _, _, links_eiv, noise = cands["errors-in-variables"]   # the session's noise (for the checks)
-    loos = {}
+    loos, spreads = {}, {}
     if config.leave_one_out and len(captures) > MIN_CAPTURES:
-        for name in ESTIMATORS:
-            if name in cands and config.estimator in ("auto", name):
-                Tc, Nc, _, _, _, links_c, noise_c = cands[name]
-                loos[name] = _leave_one_out(camera, mode, Tc, Nc, links_c, captures, meas, config, noise_c)
-        if config.estimator == "auto":
-            loos.update((CLOSED_FORM + m, v) for m, v in _closed_form_leave_one_out(
-                camera, mode, {m: c[0] for k, c in cands.items() if k.startswith(CLOSED_FORM)
-                               for m in [k[len(CLOSED_FORM):]]}, captures, meas).items())
-    distance_mm = 1e3 * float(np.median([np.linalg.norm(C[:3, 3]) for C in meas]))
-    spreads = {k: spread_at_board_mm(jackknife_cov(v[0]["thetas"]), distance_mm) for k, v in loos.items()}
+        loos, spreads = candidate_leave_one_out(camera, mode, captures, meas, config, cands)
     chosen, selection = config.estimator, None
     if config.estimator == "auto":
         chosen, selection = select_candidate({k: v[0] for k, v in loos.items()}, spreads)
@@ -1247,7 +1291,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     whole = None
     if config.whole_procedure_folds and len(captures) > MIN_CAPTURES:
         wp = whole_procedure_jackknife(camera, mode, captures, meas, config, Tr,
-                                       loos={k: v[0] for k, v in loos.items()}, spreads=spreads, noise=noise)
+                                       loos={k: v[0] for k, v in loos.items()}, spreads=spreads, noise=noise,
+                                       nested=bool(near_tie(selection)))
         if wp is not None:
             cov, whole = honest_covariance(cov, Tr, wp)
     resid = reprojection(cam, mode, Tr, Nr, captures)

@@ -5,7 +5,8 @@ import pytest
 from scipy.stats import chi2
 
 from calib.handeye import (AXES, CLOSED_FORM, HandEyeConfig, calibrate_handeye, honest_covariance,
-                           select_candidate, spread_at_board_mm)
+                           near_tie, select_candidate, spread_at_board_mm, whole_procedure_jackknife)
+from calib.intrinsics import fit_pose
 from rigtools.se3 import make_transform, matrix_from_rotvec
 
 from conftest import TRUE_OPENCV
@@ -130,3 +131,34 @@ def test_whole_procedure_off_keeps_the_model_std():
     cfg = HandEyeConfig(whole_procedure_folds=0, estimator="errors-in-variables")
     res = calibrate_handeye(TRUE_OPENCV, caps, mode="eye-in-hand", config=cfg)
     assert res.whole_procedure is None and res.std_source == "model" and res.estimator == "errors-in-variables"
+
+
+def test_near_tie_names_the_rivals_a_fold_could_choose():
+    rng = np.random.default_rng(1)
+    names = [f"{k:02d}" for k in range(12)]
+    base = 2.0 + rng.normal(0, 0.3, 12)
+    jitter = 0.25 * (-1.0) ** np.arange(12)
+    loos = {"A": _loo(dict(zip(names, base))), "C": _loo(dict(zip(names, base + 3.0)))}
+    for shift, rivals in ((0.05, ["A"]), (0.15, ["B"]), (1.0, [])):
+        # B behind A by `shift` px^2 (paired SE 0.075): tied (chosen, moves less), 2 SE behind, 13 SE behind
+        loos["B"] = _loo(dict(zip(names, np.sqrt(base**2 + shift + jitter))))
+        chosen, info = select_candidate(loos, {"A": 2.0, "B": 1.0, "C": 0.1})
+        assert near_tie(info) == rivals, shift
+    assert near_tie(None) == []
+
+
+def test_a_near_tie_makes_each_fold_choose_as_the_tool_does_on_it():
+    """8 captures with real-robot pose noise, 4 folds of 2: with ``nested`` each fold's choice is the
+    one ``calibrate_handeye`` makes on the fold's captures from scratch (its own leave-one-out)."""
+    _, caps = exact_captures(GRID, TRUE_OPENCV, "eye-in-hand", 8, 104, link_noise=(0.3, 0.002))
+    cfg = HandEyeConfig(whole_procedure_folds=4)
+    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:]) for p in (fit_pose(TRUE_OPENCV, c.obj, c.uv) for c in caps)]
+    wp = whole_procedure_jackknife(TRUE_OPENCV, "eye-in-hand", caps, meas, cfg, np.eye(4), loos={}, spreads={},
+                                   nested=True)
+    expect = {}
+    for g in range(4):
+        sub = [c for k, c in enumerate(caps) if k % 4 != g]
+        pick = calibrate_handeye(TRUE_OPENCV, sub, mode="eye-in-hand",
+                                 config=HandEyeConfig(whole_procedure_folds=0)).estimator
+        expect[pick] = expect.get(pick, 0) + 1
+    assert wp["nested"] and wp["folds"] == 4 and wp["chosen"] == expect
