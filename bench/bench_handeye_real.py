@@ -32,8 +32,9 @@ fit times for the closed forms). Jackknife std: the spread of the leave-one-out 
 (n-1)/n scaled. ``--session`` runs one session (each takes 1-3 minutes with ``--quick``).
 
 ``--selection-analysis`` (issue 22, minutes per session): every capture held out, the nested choice
-approximated as the tool's own whole-procedure jackknife makes it (``select_candidate`` on the
-session's leave-one-out errors of the fold's captures; real nested reruns agreed on 25 of 30 kuka_1
+approximated as the tool's own whole-procedure jackknife makes it where the session's choice is clear
+(``select_candidate`` on the session's leave-one-out errors of the fold's captures; on a near tie the
+tool's folds now choose from their own nested leave-one-out, this analysis does not; real nested reruns agreed on 25 of 30 kuka_1
 folds and 25 of 29 kuka_3 folds, missing switches where a high-influence capture is left out, so it is
 optimistic): held-out ratio against the best closed form with the choice rerun per fold and
 held fixed, the folds whose choice differs (and where the left-out capture ranks for the

@@ -46,6 +46,7 @@ says how noisy. Symmetric checkerboards: ``resolve_symmetric_views``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -1077,15 +1078,17 @@ def _restrict(loos: dict[str, dict], names) -> dict[str, dict]:
 
 def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas, config: HandEyeConfig, T_ref, *,
                               loos: dict[str, dict], spreads: dict[str, float],
-                              noise: NoiseModel | None = None, nested: bool = False) -> dict | None:
+                              noise: NoiseModel | None = None, nested: Sequence[str] = ()) -> dict | None:
     """The spread of the whole procedure: ``G = min(n, config.whole_procedure_folds)`` interleaved
     groups of captures, each left out in turn (one capture per group when n <= G: the leave-one-out
     jackknife; delete-a-group otherwise), and on the rest everything from scratch as on the full
     session: the closed forms and the best of them as the start, the noise model and Huber weights
     re-estimated, and the candidate chosen (``auto``) by ``select_candidate``. With ``nested`` (the
-    session's selection a near tie, ``near_tie``) on the fold's own leave-one-out of every candidate
-    fitted on the fold (``candidate_leave_one_out``, as ``calibrate_handeye`` chooses: the choice's
-    own variance is then in the spread; about one full selection per fold). Otherwise on the
+    session's choice and its near-tied rivals, ``near_tie``) among those, on the fold's own
+    leave-one-out of each fitted on the fold (``candidate_leave_one_out``, as ``calibrate_handeye``
+    chooses: the choice's own variance is then in the spread; at most one full selection per fold;
+    a candidate beyond the margin cannot plausibly be the fold's choice, by the same argument, and
+    leaving it out changes no fold's best or tie while it stays out of them). Otherwise on the
     leave-one-capture-out errors of the fold's own captures from the full session's leave-one-out
     (a clear winner does not switch); the choice is then made before
     fitting, so only the chosen candidate is fitted (a closed form: none; ``reprojection`` from the
@@ -1097,7 +1100,8 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
 
     Returns:
         None when fewer than three folds could be fitted, else ``{"cov_deg_mm": (6, 6) over AXES,
-        "folds": G, "folds_refused": k, "chosen": {candidate: folds}, "nested": bool}``.
+        "folds": G, "folds_refused": k, "chosen": {candidate: folds}, "nested": [candidates] (those
+        the folds chose among from their own leave-one-out; empty: the session's errors)}``.
     """
     n = len(captures)
     groups = leave_out_groups(n, config.whole_procedure_folds)
@@ -1119,9 +1123,10 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
             noise.sigma_px, noise.prior_rot_rad, noise.prior_trans_m,
             tuple(w for k, w in enumerate(noise.corner_weights) if k not in g), noise.prior_axis)
         if config.estimator == "auto" and nested:
-            # a near tie: the fold's own choice, from its own leave-one-out of every candidate
+            # a near tie: the fold's own choice among the near-tied, from its own leave-one-out of each
             cands = _fit_candidates(camera, mode, sub, config, d, marginals=False, noise0=nz)
-            floos, fspreads = candidate_leave_one_out(camera, mode, sub, msub, config, cands)
+            floos, fspreads = candidate_leave_one_out(camera, mode, sub, msub, config,
+                                                      {k: v for k, v in cands.items() if k in set(nested)})
             pick, _ = select_candidate({k: v[0] for k, v in floos.items()}, fspreads)
             chosen[pick] = chosen.get(pick, 0) + 1
             thetas.append(_theta(T_ref, cands[pick][0]))
@@ -1149,7 +1154,7 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
     if len(thetas) < 3:
         return None
     return {"cov_deg_mm": jackknife_cov(np.array(thetas)), "folds": len(thetas), "folds_refused": refused,
-            "chosen": chosen, "nested": bool(nested and config.estimator == "auto")}
+            "chosen": chosen, "nested": sorted(nested) if config.estimator == "auto" else []}
 
 
 def _deg_mm_jacobian(T: np.ndarray) -> np.ndarray:
@@ -1176,7 +1181,7 @@ def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict) -> tuple[
     C_jk = wp["cov_deg_mm"]
     G = wp["folds"]
     rec = {"std": _std_dict(C_jk), "folds": G, "folds_refused": wp["folds_refused"], "chosen": wp["chosen"],
-           "nested_choice": wp.get("nested", False),
+           "nested_choice": wp.get("nested", []),
            "test": f"per axis, jackknife / model variance above chi2({1 - (1 - LEVEL) / 6:.4f}, {G - 1}) / {G - 1} "
                    f"({100 * LEVEL:.0f} % over the six axes): the larger std is reported"}
     if cov is None:
@@ -1289,10 +1294,11 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                                              *intrinsics_covariance)
         cov = cov + cov_k
     whole = None
+    rivals = near_tie(selection)
     if config.whole_procedure_folds and len(captures) > MIN_CAPTURES:
         wp = whole_procedure_jackknife(camera, mode, captures, meas, config, Tr,
                                        loos={k: v[0] for k, v in loos.items()}, spreads=spreads, noise=noise,
-                                       nested=bool(near_tie(selection)))
+                                       nested=[chosen, *rivals] if rivals else ())
         if wp is not None:
             cov, whole = honest_covariance(cov, Tr, wp)
     resid = reprojection(cam, mode, Tr, Nr, captures)

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from calib.handeye import (AXES, CLOSED_FORM, HandEyeConfig, calibrate_handeye, honest_covariance,
-                           near_tie, select_candidate, spread_at_board_mm, whole_procedure_jackknife)
+from calib.handeye import (AXES, CLOSED_FORM, ESTIMATORS, HAND_EYE_METHODS, ROBOT_WORLD_METHODS, HandEyeConfig,
+                           calibrate_handeye, honest_covariance, near_tie, select_candidate, spread_at_board_mm,
+                           whole_procedure_jackknife)
 from calib.intrinsics import fit_pose
 from rigtools.se3 import make_transform, matrix_from_rotvec
 
@@ -152,13 +153,20 @@ def test_a_near_tie_makes_each_fold_choose_as_the_tool_does_on_it():
     one ``calibrate_handeye`` makes on the fold's captures from scratch (its own leave-one-out)."""
     _, caps = exact_captures(GRID, TRUE_OPENCV, "eye-in-hand", 8, 104, link_noise=(0.3, 0.002))
     cfg = HandEyeConfig(whole_procedure_folds=4)
-    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:]) for p in (fit_pose(TRUE_OPENCV, c.obj, c.uv) for c in caps)]
+    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
+            for p in (fit_pose(TRUE_OPENCV, c.obj, c.uv) for c in caps)]
+    every = [*ESTIMATORS, *(CLOSED_FORM + m for m in (*HAND_EYE_METHODS, *ROBOT_WORLD_METHODS))]
     wp = whole_procedure_jackknife(TRUE_OPENCV, "eye-in-hand", caps, meas, cfg, np.eye(4), loos={}, spreads={},
-                                   nested=True)
+                                   nested=every)
     expect = {}
     for g in range(4):
         sub = [c for k, c in enumerate(caps) if k % 4 != g]
         pick = calibrate_handeye(TRUE_OPENCV, sub, mode="eye-in-hand",
                                  config=HandEyeConfig(whole_procedure_folds=0)).estimator
         expect[pick] = expect.get(pick, 0) + 1
-    assert wp["nested"] and wp["folds"] == 4 and wp["chosen"] == expect
+    assert wp["nested"] == sorted(every) and wp["folds"] == 4 and wp["chosen"] == expect
+    # restricted to the near-tied (``near_tie``): the folds choose among those only
+    few = ["reprojection", CLOSED_FORM + "tsai"]
+    wp = whole_procedure_jackknife(TRUE_OPENCV, "eye-in-hand", caps, meas, cfg, np.eye(4), loos={}, spreads={},
+                                   nested=few)
+    assert set(wp["chosen"]) <= set(few) and sum(wp["chosen"].values()) == 4
