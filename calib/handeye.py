@@ -1247,7 +1247,7 @@ def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: bool) -
 
 
 def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray, N0: np.ndarray, *,
-                    level: float = LEVEL) -> dict | None:
+                    level: float = LEVEL, k1_var_given: float = 0.0) -> dict | None:
     """Whether the hand-eye data reject the given lens distortion, and the bias it puts on ``T``.
 
     A lens given wrong (a K without distortion, k1 off) is the same in every capture: it biases
@@ -1260,6 +1260,10 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     estimates the bias, and the reported covariance adds ``d d^T`` (mean squared error: variance
     plus squared bias; conservative by the variance of ``d``). None for a fisheye lens.
 
+    A given k1 that was itself estimated (``k1_var_given``: its variance from the intrinsics
+    calibration) is uncertain too: the shift is then judged against both variances, so a lens
+    calibrated from other images is not rejected for its own estimation error.
+
     Returns:
         ``{"statistic", "bound", "rejected", "want": {fx, fy, cx, cy (px), k1}, "shift": AXES ->
         deg / mm, "d_local": (6,) list, "test"}``.
@@ -1270,16 +1274,30 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
         return None
     x_fix, _, n = _fit_lens(camera, mode, T0, N0, captures, free=False)
     x_free, C, _ = _fit_lens(camera, mode, T0, N0, captures, free=True)
-    stat = float(abs(x_free[16]) / np.sqrt(max(C[16, 16], 1e-300)))
+    stat = float(abs(x_free[16]) / np.sqrt(max(C[16, 16] + max(k1_var_given, 0.0), 1e-300)))
     bound = float(t_dist.ppf(1 - (1 - level) / 2, n - 1))
     T_fix, T_free = T0 @ se3_exp(x_fix[:6]), T0 @ se3_exp(x_free[:6])
     d = x_free[:6] - x_fix[:6]
     return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound),
             "want": dict(zip(("fx", "fy", "cx", "cy", "k1"), x_free[12:].tolist())),
             "shift": dict(zip(AXES, _theta(T_fix, T_free).tolist())), "d_local": d.tolist(),
-            "test": f"fx fy cx cy k1 freed at the logged poses: |k1 shift| / its cluster-robust std above "
+            "k1_std_given": float(np.sqrt(max(k1_var_given, 0.0))),
+            "test": f"fx fy cx cy k1 freed at the logged poses: |k1 shift| / its cluster-robust std "
+                    f"(with the given k1's own std, when the intrinsics carry a covariance) above "
                     f"t({1 - (1 - level) / 2:.3f}, {n - 1}) = {bound:.2f} rejects the given distortion; the shift of "
                     "T is then added to the covariance as a bias"}
+
+
+def _given_k1_variance(intrinsics_covariance: tuple[list[str], np.ndarray] | None) -> float:
+    """The variance of the given k1 (``dist0``) in an intrinsics covariance, 0 without one."""
+    if intrinsics_covariance is None:
+        return 0.0
+    names, C = intrinsics_covariance
+    names = list(names)
+    if "dist0" not in names:
+        return 0.0
+    i = names.index("dist0")
+    return float(np.asarray(C, dtype=float)[i, i])
 
 
 # ---- the whole procedure ---------------------------------------------------------------------
@@ -1390,7 +1408,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             cov, whole = honest_covariance(cov, Tr, wp)
     bias = None
     if kstd is None and config.check_intrinsics:
-        bias = intrinsics_bias(camera, mode, captures, Tr, Nr)
+        bias = intrinsics_bias(camera, mode, captures, Tr, Nr, k1_var_given=_given_k1_variance(intrinsics_covariance))
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
         if bias["rejected"]:

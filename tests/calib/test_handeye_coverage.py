@@ -50,3 +50,23 @@ def test_the_lens_test_keeps_quiet_on_a_right_lens():
         assert not b["rejected"] and b["std_before"] == pytest.approx(res.std_deg_mm, rel=1e-9)
         assert abs(b["want"]["k1"]) < 0.005
         assert np.mean(_z(res, s, res.std_deg_mm) < 3) >= 5 / 6
+
+
+def test_a_given_k1_with_its_own_std_is_judged_with_it():
+    """A lens calibrated from other images is given with its k1's std: a k1 off by that std's
+    order is its estimation error, not a wrong lens. The same session is rejected when the given k1
+    is taken as exact and kept when its std is passed (the k1 shift judged against both variances)."""
+    e = SessionErrors(captures=(12, 12))
+    s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=4)
+    d = np.array(s.camera_given.dist, dtype=float)
+    d[0] += 0.008                                       # a k1 error a 10-image calibration can make
+    cam = Camera(CAMERA.width, CAMERA.height, "opencv", s.camera_given.K, d)
+    exact = calibrate_handeye(cam, s.captures, mode="eye-in-hand", config=FAST)
+    assert exact.intrinsics_bias["rejected"], exact.intrinsics_bias
+    names = ["fx", "fy", "cx", "cy", "dist0", "dist1", "dist2", "dist3", "dist4"]
+    C = np.diag([0.3, 0.3, 0.3, 0.3, 0.006, 0.01, 1e-4, 1e-4, 0.01]) ** 2
+    given = calibrate_handeye(cam, s.captures, mode="eye-in-hand", config=FAST, intrinsics_covariance=(names, C))
+    b = given.intrinsics_bias
+    assert not b["rejected"] and b["k1_std_given"] == pytest.approx(0.006)
+    assert b["statistic"] < exact.intrinsics_bias["statistic"] / 2
+    assert not any("reject the given lens distortion" in w for w in given.warnings)
