@@ -1268,14 +1268,15 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
         ``{"statistic", "bound", "rejected", "want": {fx, fy, cx, cy (px), k1}, "shift": AXES ->
         deg / mm, "d_local": (6,) list, "test"}``.
     """
-    from scipy.stats import t as t_dist
+    from scipy.special import stdtrit     # t.ppf(q, df) = stdtrit(df, q), as scipy.stats computes it, without
+                                          # importing scipy.stats on every calibration (calib/uncertainty.py)
 
     if camera.model == "fisheye":
         return None
     x_fix, _, n = _fit_lens(camera, mode, T0, N0, captures, free=False)
     x_free, C, _ = _fit_lens(camera, mode, T0, N0, captures, free=True)
     stat = float(abs(x_free[16]) / np.sqrt(max(C[16, 16] + max(k1_var_given, 0.0), 1e-300)))
-    bound = float(t_dist.ppf(1 - (1 - level) / 2, n - 1))
+    bound = float(stdtrit(n - 1, 1 - (1 - level) / 2))
     T_fix, T_free = T0 @ se3_exp(x_fix[:6]), T0 @ se3_exp(x_free[:6])
     d = x_free[:6] - x_fix[:6]
     return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound),
