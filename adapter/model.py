@@ -15,6 +15,7 @@ import torch
 from torch import nn
 
 from rigtools.errors import InputError
+from rigtools.rays import TOKEN_STRIDE_PX
 
 from .backbone import build_backbone
 from .geometry import QKRayAdapter, RayEncoder, register_attention
@@ -128,6 +129,13 @@ class AnyviewMeter(nn.Module):
         for name, p in backbone.named_parameters():
             p.requires_grad = "lora_" in name
         self.backbone = backbone
+        vc = backbone.config.vision_config
+        # the tower's patch and merge may differ (a finer patch, a larger merge) as long as one merged
+        # token still covers TOKEN_STRIDE_PX: the rays (rigtools.rays) and the layout assume that stride
+        self.patch_px, self.merge = int(vc.patch_size), int(vc.spatial_merge_size)
+        if self.patch_px * self.merge != TOKEN_STRIDE_PX:
+            raise ValueError(f"vision tower patch {self.patch_px} x merge {self.merge} must cover the token stride "
+                             f"{TOKEN_STRIDE_PX} px")
         dev = "meta" if meta else None
         with torch.device(dev) if dev else contextlib.nullcontext():
             torch.manual_seed(config.seed + 1)
@@ -250,7 +258,11 @@ class AnyviewMeter(nn.Module):
     def _pixels(self, frames: torch.Tensor) -> torch.Tensor:
         """(n, 3, H, W) in [0, 1] -> normalised Qwen patch rows."""
         x = (frames - self.config.image_mean) / self.config.image_std
-        return patchify(x)
+        return patchify(x, patch=self.patch_px, merge=self.merge)
+
+    def image_grid(self, n: int, H: int, W: int, *, device=None) -> torch.Tensor:
+        """(n, 3) Qwen-VL image grids (t, h, w in patches) of n images of H x W."""
+        return torch.tensor([[1, H // self.patch_px, W // self.patch_px]] * n, device=device)
 
     def visual_features(self, pixel_values: torch.Tensor, grid: torch.Tensor, rays: torch.Tensor | None):
         """Merged visual tokens of n images, with the ray encoder's offsets added when present.
@@ -280,7 +292,7 @@ class AnyviewMeter(nn.Module):
             progress of each view's token, ``progress`` (B, T) the readout, ``readout_probs`` (B, T, K).
         """
         B, T, V, C, H, W = frames.shape
-        N = (H // 32) * (W // 32)
+        N = (H // TOKEN_STRIDE_PX) * (W // TOKEN_STRIDE_PX)
         dev = frames.device
         bb = self.backbone
         ids, layout = input_ids(prompt_ids, T, V, tokens_per_image=N, token_ids=self.token_ids)
@@ -288,7 +300,7 @@ class AnyviewMeter(nn.Module):
         kind = layout.kind
         ids = ids.to(dev)
         mm_types = (kind == 2).to(torch.int32).to(dev)
-        grid = torch.tensor([[1, H // 16, W // 16]] * (B * T * V), device=dev)
+        grid = self.image_grid(B * T * V, H, W, device=dev)
         pixel_values = self._pixels(frames.reshape(B * T * V, C, H, W)).to(bb.dtype)
         valid2d = layout.valid.to(torch.long).to(dev)
         position_ids, _ = bb.get_rope_index(ids, mm_types, image_grid_thw=grid, attention_mask=valid2d)

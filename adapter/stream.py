@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import torch
 
+from rigtools.rays import TOKEN_STRIDE_PX
+
 from .model import AnyviewMeter
 from .sequence import additive_from_allowed, attention_allowed, batch_layout
 
@@ -33,7 +35,7 @@ class StreamingScorer:
         self.prompt = list(prompt_ids)
         self.V = n_views
         self.H, self.W = image_size
-        self.N = (self.H // 32) * (self.W // 32)
+        self.N = (self.H // TOKEN_STRIDE_PX) * (self.W // TOKEN_STRIDE_PX)
         self.t = 0
         bb = model.backbone
         self.cache = DynamicCache(config=bb.config.text_config)
@@ -54,13 +56,13 @@ class StreamingScorer:
         start = total - new_ids.shape[1]
         mm_types = (kind == 2).to(torch.int32)
         n_img = T * self.V
-        grid = torch.tensor([[1, self.H // 16, self.W // 16]] * n_img) if n_img else None
+        grid = model.image_grid(n_img, self.H, self.W) if n_img else None
         pos, _ = bb.get_rope_index(self.ids, mm_types, image_grid_thw=grid, attention_mask=torch.ones_like(self.ids))
         pos = pos[:, :, start:]
         mask = additive_from_allowed(attention_allowed(layout, model.config.attention)[:, start:, :], dtype=bb.dtype)
         kwargs = {}
         if not first:
-            new_grid = torch.tensor([[1, self.H // 16, self.W // 16]] * self.V)
+            new_grid = model.image_grid(self.V, self.H, self.W)
             vis = model.visual_features(model._pixels(frames).to(bb.dtype), new_grid, rays)
             kwargs.update(mm_encoder_outputs={"image": vis}, image_grid_thw=new_grid)
             if model.qk is not None:

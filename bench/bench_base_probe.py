@@ -12,6 +12,9 @@ experiments.baselines). Predictors:
   token grid of an 8 px patch at 128 px, with the code path unchanged).
 - ``tower-wide``: the tiny model with a wider, deeper vision tower (``--wide`` preset of
   scripts/pretrain_base.py, a random base folder built by ``init_random_base``), 16 tokens.
+- ``tower-fine``: the tiny tower on 8 px patches (256 per frame) merged 4 x 4 into the same 16
+  tokens (``fine`` preset); ``tower-PRESET`` for any preset of scripts/pretrain_base.py.
+- ``NAME@LR``: any of these with its learning rate replaced (e.g. ``tower@1e-3``).
 - ``cnn``: a reference probe, not the product: a 5-layer CNN from scratch on the same frames
   (does 128 px hold the information at all?).
 
@@ -75,8 +78,13 @@ class SmallCNN:
 
 
 def build(probe: str, *, task: str, seed: int, work: Path):
-    """(model, predict(x) -> (n,) progress, input size, lr) of a probe."""
+    """(model, predict(x) -> (n,) progress, input size, lr) of a probe (``NAME@LR`` overrides its lr)."""
     import torch
+
+    if "@" in probe:
+        name, lr = probe.split("@")
+        model, predict, size, _ = build(name, task=task, seed=seed, work=work)
+        return model, predict, size, float(lr)
 
     if probe == "cnn":
         torch.manual_seed(seed)
@@ -88,8 +96,9 @@ def build(probe: str, *, task: str, seed: int, work: Path):
 
     size = 256 if probe == "tower-256" else 128
     backbone = "tiny"
-    if probe == "tower-wide":
-        backbone = str(init_random_base(work / "init-wide", vision=VISION_PRESETS["wide"], seed=seed))
+    preset = probe.split("-", 1)[1] if probe.startswith("tower-") and probe != "tower-256" else None
+    if preset:
+        backbone = str(init_random_base(work / f"init-{preset}", vision=VISION_PRESETS[preset], seed=seed))
     model = AnyviewMeter(AdapterConfig(backbone=backbone, use_lora=False, image_size=size, seed=seed))
     for p in model.backbone.parameters():
         p.requires_grad = True

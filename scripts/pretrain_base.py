@@ -84,12 +84,15 @@ def _complete(folder: Path, *, episodes: int, frames: int, rig_text: str) -> boo
 
 
 # Vision towers the base may carry in its own config.json (the tests' random ``tiny`` model keeps
-# adapter.backbone.tiny_config's tower); every one keeps patch 16 and merge 2 (token stride 32, the
-# stride of the rays), so only the tower's width and depth change. bench/bench_base_probe.py compares them.
+# adapter.backbone.tiny_config's tower); every one keeps patch x merge = 32 px (the token stride of
+# the rays), so the language model sees the same 16 tokens per 128 px frame: ``wide`` widens and
+# deepens the tower, ``fine`` gives it 8 px patches (256 per frame, merged 4 x 4 into the 16 tokens).
+# bench/bench_base_probe.py compares them.
 VISION_PRESETS = {
     "tiny": {},
     "wide": {"depth": 6, "hidden_size": 256, "intermediate_size": 1024, "num_heads": 4,
              "deepstack_visual_indexes": [2]},
+    "fine": {"patch_size": 8, "spatial_merge_size": 4},
 }
 
 

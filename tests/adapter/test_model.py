@@ -104,3 +104,25 @@ def test_bin_centres_and_patch_order():
     rows = patchify(img).reshape(64, 4, -1)                         # (tokens, 2x2 patches, values)
     hot = torch.nonzero(rows.sum(dim=(1, 2))).reshape(-1)
     assert hot.tolist() == [2 * 8 + 5]
+
+
+def test_patch_order_of_a_finer_patch_keeps_the_token_grid():
+    # patch 8 merged 4 x 4: the same 32 px token grid (the rays' stride) as patch 16 merged 2 x 2
+    img = torch.zeros(1, 3, 256, 256)
+    img[0, :, 64:96, 160:192] = 1.0                                 # token (2, 5)
+    rows = patchify(img, patch=8, merge=4).reshape(64, 16, -1)       # (tokens, 4x4 patches, values)
+    hot = torch.nonzero(rows.sum(dim=(1, 2))).reshape(-1)
+    assert hot.tolist() == [2 * 8 + 5]
+    assert rows.shape[-1] == 3 * 2 * 8 * 8
+
+
+def test_a_tower_whose_patch_misses_the_token_stride_is_refused(tmp_path):
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+    from pretrain_base import init_random_base
+
+    folder = init_random_base(tmp_path / "bad", vision={"patch_size": 8, "spatial_merge_size": 2}, seed=0)
+    with pytest.raises(ValueError, match="token stride 32"):
+        AnyviewMeter(AdapterConfig(backbone=str(folder), use_lora=False))

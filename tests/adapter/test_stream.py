@@ -22,3 +22,29 @@ def test_streaming_equals_offline():
     online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
     assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
     assert torch.allclose(torch.tensor([o["per_view"] for o in online]), offline["per_view"][0], atol=1e-5)
+
+
+def test_streaming_equals_offline_with_a_finer_patch(tmp_path):
+    # the ``fine`` vision preset (8 px patches merged 4 x 4) through both paths, with rays
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+    from pretrain_base import VISION_PRESETS, init_random_base
+
+    folder = init_random_base(tmp_path / "fine", vision=VISION_PRESETS["fine"], seed=0)
+    model = AnyviewMeter(AdapterConfig(backbone=str(folder), use_lora=False, geometry="patch",
+                                       attention="block", inner_attention="eager")).eval()
+    with torch.no_grad():
+        model.ray_encoder.net[-1].weight.normal_(0, 0.02)
+    assert (model.patch_px, model.merge) == (8, 4)
+    g = torch.Generator().manual_seed(1)
+    T, V = 2, 2
+    frames = torch.rand(1, T, V, 3, 128, 128, generator=g)
+    rays = torch.randn(1, T, V, 16, 6, generator=g)
+    prompt = [7, 8, 9]
+    with torch.no_grad():
+        offline = model(frames, [prompt], rays)
+    stream = StreamingScorer(model, prompt, n_views=V, image_size=(128, 128))
+    online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
+    assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
