@@ -180,7 +180,7 @@ class FrameSampler:
 VAL_CLIP_TYPES = ("normal", "reversed", "frozen")
 
 
-def validate(model, stores, *, max_episodes: int) -> dict:
+def validate(model, stores, *, max_episodes: int, val_lengths: tuple[int, ...] = ()) -> dict:
     """MAE / tau_a per task and clip type on the val split, with the clock baseline's MAE on the same clips
     (the clock sees only each clip's frame positions: on a reversed clip it predicts the forward curve)."""
     from experiments.baselines import fit_baselines
@@ -201,8 +201,36 @@ def validate(model, stores, *, max_episodes: int) -> dict:
                          for c in clips]
             out[task][t] = {**{k: round(v, 4) for k, v in m["clip_types"][t].items()},
                             "clock_mae": round(float(np.mean(clock_err)), 4)}
+        for L in val_lengths:
+            out[task][f"normal_{L}"] = short_normal_val(model, s, length=L, max_episodes=max_episodes)
     model.train()
     return out
+
+
+def short_normal_val(model, store, *, length: int, max_episodes: int) -> dict:
+    """MAE on normal clips of ``length`` frames spread evenly over each val execution (``even_frames``),
+    every view, beside the clock fitted on the training executions subsampled the same way (the clock
+    of a dataset rendered with ``--frames length``)."""
+    import torch
+
+    from adapter.predict import encode_prompt
+    from experiments.baselines import fit_baselines
+    from rigtools.episode import read_episode
+
+    train = [np.asarray(read_episode(e.path).progress, float) for e in store.split("train") if e.labeled]
+    clock = fit_baselines([y[even_frames(len(y), length)] for y in train]).predict("clock", length)
+    val = [e for e in store.split("val") if e.labeled][: max_episodes or None]
+    errs, clock_errs = [], []
+    with torch.no_grad():
+        for e in val:
+            d = store.load(e.name)                                                     # frames (F, V, S, S, 3)
+            keep = even_frames(d.frames.shape[0], length)
+            y = np.asarray(d.progress, float)[keep]
+            x = torch.from_numpy(d.frames[keep]).permute(1, 0, 4, 2, 3).float().div(255)[:, :, None]  # (V, L, 1, 3, S, S)
+            p = model(x, [encode_prompt(model, d.task)] * x.shape[0])["progress"].numpy()            # (V, L)
+            errs += list(np.abs(p - y).mean(axis=1))
+            clock_errs += [float(np.abs(clock - y).mean())] * x.shape[0]
+    return {"mae": round(float(np.mean(errs)), 4), "clips": len(errs), "clock_mae": round(float(np.mean(clock_errs)), 4)}
 
 
 def _append_val_row(path: Path, step: int, val: dict) -> None:
@@ -222,6 +250,7 @@ def _append_val_row(path: Path, step: int, val: dict) -> None:
 def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8,
              clips_per_step: int = 4, frame_batch: int = 32, objective: str = "mse", freeze_vision: bool = False,
              backbone_lr_scale: float = 1.0, p_shuffle: float = 0.25, vision: str = "tiny", normal_clips: int = 0,
+             normal_lengths: tuple[int, ...] = (), val_lengths: tuple[int, ...] = (8,),
              state_dir: Path | None = None, save_every: int = 100, val_every: int = 500,
              val_episodes: int = 8) -> tuple[object, dict]:
     """Full pretraining of the tiny model (backbone and head), from random weights.
@@ -231,12 +260,16 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     evaluation use; reversed / frozen / stepped-back / shuffled (``p_shuffle``) so frame position
     alone is no help); with ``normal_clips`` even steps add a second loss term on that many normal
     clips (whole executions in time order, what validation and ``eval`` score as normal): normal
-    clips weighted up, since there the clock is strongest and position and image together can beat it.
+    clips weighted up, since there the clock is strongest and position and image together can beat it;
+    ``normal_lengths`` draws each step's normal-clip length from these (frames spread evenly over the
+    execution, as ``data sim --frames`` keeps them: the demo's executions have 8 frames, the
+    pretraining data 24), empty for whole executions.
     ``vision``: a ``VISION_PRESETS`` tower (the base then carries it in its config.json). ``objective``: ``mse`` regresses the expected progress (it learns image
     features from random weights on CPU where the paper's CE + MSE with bin weights did not, see
     bench/RESULTS.md); ``paper`` is that CE + MSE objective. With ``state_dir`` the run saves its
     state there every ``save_every`` steps and resumes from it (the recipe must match), and
     validates every ``val_every`` steps on the first ``val_episodes`` val executions of each task
+    (whole clips, and normal clips of each of ``val_lengths`` frames: ``short_normal_val``)
     (``state_dir/../val.csv``).
     """
     import torch
@@ -256,6 +289,8 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
               "datasets": [d.name for d in datasets]}
     if vision != "tiny" or normal_clips:   # recipes of earlier runs (without these keys) still resume
         recipe |= {"vision": vision, "normal_clips": normal_clips}
+    if normal_lengths:
+        recipe |= {"normal_lengths": list(normal_lengths)}
     torch.set_num_threads(2)
     torch.manual_seed(seed)
     cfg = load_config("r1", steps=steps, image_size=IMAGE_SIZE, frames_per_step=frames_per_step, augment="real",
@@ -328,7 +363,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
         loss = progress_loss(out["readout_probs"], out["progress"], y, torch.ones_like(y, dtype=torch.bool),
                              model.centres, **terms)
         if normal_clips and not (step % 2 or clips_per_step == 0):   # normal clips weighted up: their own term
-            xn, yn, pn = normal_clips_batch(stores, rng, n=normal_clips, prompt_of=prompt_of)
+            xn, yn, pn = normal_clips_batch(stores, rng, n=normal_clips, prompt_of=prompt_of, lengths=normal_lengths)
             on = model(xn, pn)
             loss = loss + progress_loss(on["readout_probs"], on["progress"], yn, torch.ones_like(yn, dtype=torch.bool),
                                         model.centres, **terms)
@@ -341,33 +376,46 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
         if step % 50 == 0:
             print(f"step {step}/{steps} loss {np.mean(losses[-50:]):.4f} ({time.time() - t0:.0f} s)", flush=True)
         if val_csv is not None and (step % val_every == 0 or step == steps):
-            val = validate(model, stores, max_episodes=val_episodes)
+            val = validate(model, stores, max_episodes=val_episodes, val_lengths=val_lengths)
             _append_val_row(val_csv, step, val)
             print(json.dumps({"step": step, "val": val}), flush=True)
         if state_dir is not None and (step % save_every == 0 or step == steps):
             save_resume_state(state_dir, model, opt, step=step, best={"losses": losses}, rng=rng)
     train_s = time.time() - t0
-    metrics = validate(model, stores, max_episodes=0)
+    metrics = validate(model, stores, max_episodes=0, val_lengths=val_lengths)
     model.eval()
     return model, {**{k: v for k, v in recipe.items() if k != "datasets"},
                    "train_s_this_process": round(train_s, 1), "val": metrics,
                    "final_loss": float(np.mean(losses[-100:]))}
 
 
-def normal_clips_batch(stores, rng: np.random.Generator, *, n: int, prompt_of) -> tuple:
+def even_frames(F: int, length: int) -> np.ndarray:
+    """Indices of ``length`` frames spread evenly over an execution of ``F`` (first and last kept): the
+    frames ``data sim --frames length`` would have kept of the same execution (it subsamples evenly)."""
+    if not 2 <= length <= F:
+        raise ValueError(f"a normal clip of {length} frames from an execution of {F}")
+    return np.round(np.linspace(0, F - 1, length)).astype(int)
+
+
+def normal_clips_batch(stores, rng: np.random.Generator, *, n: int, prompt_of,
+                       lengths: tuple[int, ...] = ()) -> tuple:
     """``n`` normal clips: whole labelled training executions in time order, one random view each (the
-    clips validation and ``eval`` score as ``normal``). Returns frames (n, F, 1, 3, S, S), target (n, F),
-    prompts; executions of one dataset share F (every pretraining dataset has the same ``--frames``)."""
+    clips validation and ``eval`` score as ``normal``), all of one length drawn from ``lengths`` (frames
+    spread evenly over the execution, ``even_frames``; empty: every frame). Returns frames
+    (n, L, 1, 3, S, S), target (n, L), prompts; executions of one dataset share F (every pretraining
+    dataset has the same ``--frames``)."""
     import torch
 
+    L = int(lengths[int(rng.integers(len(lengths)))]) if lengths else None
     xs, ys, ps = [], [], []
     for _ in range(n):
         store = stores[int(rng.integers(len(stores)))]
         names = [e.name for e in store.split("train") if e.labeled]
         d = store.load(names[int(rng.integers(len(names)))])                           # frames (F, V, S, S, 3)
         v = int(rng.integers(d.frames.shape[1]))
-        xs.append(torch.from_numpy(d.frames[:, v]).permute(0, 3, 1, 2).float().div(255)[:, None])  # (F, 1, 3, S, S)
-        ys.append(torch.from_numpy(np.asarray(d.progress, np.float32)))
+        keep = even_frames(d.frames.shape[0], L) if L else np.arange(d.frames.shape[0])
+        xs.append(torch.from_numpy(d.frames[keep, v]).permute(0, 3, 1, 2).float().div(255)[:, None])  # (L, 1, 3, S, S)
+        ys.append(torch.from_numpy(np.asarray(d.progress, np.float32)[keep]))
         ps.append(prompt_of(d.task))
     return torch.stack(xs), torch.stack(ys), ps
 
@@ -409,6 +457,9 @@ def main() -> None:
                     help="the vision tower (VISION_PRESETS; the base carries it in its config.json)")
     ap.add_argument("--normal-clips", type=int, default=0,
                     help="unaugmented, time-ordered clips added to each even step (weights normal clips up)")
+    ap.add_argument("--normal-lengths", default="",
+                    help="comma-separated lengths of the normal clips (frames spread evenly over the execution; "
+                         "default: every frame)")
     ap.add_argument("--save-every", type=int, default=100, help="steps between saved states (resume)")
     ap.add_argument("--val-every", type=int, default=500, help="steps between validations (WORK/val.csv)")
     ap.add_argument("--seed", type=int, default=0)
@@ -423,6 +474,7 @@ def main() -> None:
                            objective=args.objective, freeze_vision=args.freeze_vision,
                            backbone_lr_scale=args.backbone_lr_scale, p_shuffle=args.p_shuffle,
                            vision=args.vision, normal_clips=args.normal_clips,
+                           normal_lengths=tuple(int(x) for x in args.normal_lengths.split(",") if x),
                            state_dir=work / "state", save_every=args.save_every, val_every=args.val_every)
     info["data"] = {"tasks": list(TASKS), "episodes_per_task": args.episodes, "frames": args.frames,
                     "cameras": "data cameras --kind train --n 12 --seed 100 --wrist: the wrist camera + 1 drawn per execution",
