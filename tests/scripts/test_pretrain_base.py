@@ -1,0 +1,26 @@
+"""scripts/pretrain_base.py's clip construction (the recipe's pieces that are not the model)."""
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+from pretrain_base import even_frames  # noqa: E402
+
+
+def test_even_frames_keeps_the_ends_and_spreads_evenly():
+    assert even_frames(24, 8).tolist() == [0, 3, 7, 10, 13, 16, 20, 23]
+    assert even_frames(8, 8).tolist() == list(range(8))
+    assert even_frames(24, 2).tolist() == [0, 23]
+    for F, L in [(24, 16), (32, 8), (9, 5)]:
+        k = even_frames(F, L)
+        assert len(k) == L and k[0] == 0 and k[-1] == F - 1 and np.all(np.diff(k) > 0)
+        assert np.diff(k).max() - np.diff(k).min() <= 1        # strides differ by rounding only
+
+
+@pytest.mark.parametrize("F,L", [(8, 9), (8, 1), (8, 0)])
+def test_even_frames_refuses_what_the_execution_cannot_give(F, L):
+    with pytest.raises(ValueError, match="normal clip"):
+        even_frames(F, L)
