@@ -381,6 +381,71 @@ def selection_analysis(name, camera, caps, mode="eye-in-hand"):
     return lines
 
 
+def rerun_fold(camera, caps, meas, k, mode="eye-in-hand"):
+    """One fold of the every-capture rerun protocol: ``calibrate_handeye`` (default ``auto``, no
+    whole-procedure jackknife: it changes the std only) from scratch on every capture but ``k``, as a
+    user would run it, with what its selection saw recorded (each candidate's T, N on the fold, its own
+    leave-one-out over the fold's captures and spread), each candidate's and each bench closed form's
+    prediction of capture k. Everything a selection rule needs to be replayed offline on this fold."""
+    import calib.handeye as H
+    seen = {}
+    inner = H.candidate_leave_one_out
+
+    def spy(camera_, mode_, captures_, meas_, config_, cands_):
+        loos, spreads = inner(camera_, mode_, captures_, meas_, config_, cands_)
+        seen.update(captures=[c.name for c in captures_], cands=cands_, loos=loos, spreads=spreads)
+        return loos, spreads
+
+    sub, msub = caps[:k] + caps[k + 1:], meas[:k] + meas[k + 1:]
+    H.candidate_leave_one_out = spy
+    try:
+        t0 = time.process_time()
+        r = calibrate_handeye(camera, sub, mode=mode, config=HandEyeConfig(whole_procedure_folds=0))
+        cpu = time.process_time() - t0
+    finally:
+        H.candidate_leave_one_out = inner
+    pred = {m: _predict(v[2], mode, v[0], v[1], caps[k], meas[k]) for m, v in seen["cands"].items()}
+    bench_cf = {}
+    for m, (T, N, _) in _closed_fits(camera, mode, sub, msub).items():
+        if T is not None:
+            bench_cf[m] = {"T": T, "N": N, **_predict(camera, mode, T, N, caps[k], meas[k])}
+    return {"left_out": caps[k].name, "chosen": r.estimator, "T": r.T, "cpu_s": cpu,
+            "captures_used": seen["captures"], "rejected": dict(r.captures_rejected),
+            "cands": {m: {"T": v[0], "N": v[1], "K": v[2].K, "dist": np.asarray(v[2].dist)}
+                      for m, v in seen["cands"].items()},
+            "pred": pred, "bench_closed_forms": bench_cf,
+            "loos": {m: {"per_capture": v[0]["per_capture"], "thetas": v[0]["thetas"]} for m, v in seen["loos"].items()},
+            "spreads": seen["spreads"]}
+
+
+def every_capture_rerun(key, camera, caps, cache: Path, mode="eye-in-hand"):
+    """``--every-capture-rerun``: ``rerun_fold`` for every capture, each fold cached as
+    ``cache/<session>/<k>.pkl`` (a rerun resumes; delete the folder after changing the code). Returns
+    the folds."""
+    import pickle
+    d = cache / key
+    d.mkdir(parents=True, exist_ok=True)
+    meas = [_pnp(camera, c) for c in caps]
+    folds = []
+    for k in range(len(caps)):
+        f = d / f"{k:03d}.pkl"
+        if f.exists():
+            folds.append(pickle.loads(f.read_bytes()))
+            continue
+        r = rerun_fold(camera, caps, meas, k, mode)
+        tmp = f.with_suffix(".tmp")
+        tmp.write_bytes(pickle.dumps(r))
+        tmp.rename(f)
+        folds.append(r)
+        print(f"  [{key}] fold {k + 1}/{len(caps)}: chose {r['chosen']} ({r['cpu_s']:.1f} s CPU)",
+              file=sys.stderr, flush=True)
+    return folds
+
+
+def rerun_report(name, camera, caps, folds):
+    return [f"### {name}: every capture held out, calibrate_handeye rerun from scratch ({len(folds)} folds)", ""]
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="hold out every third capture only")
@@ -389,6 +454,11 @@ def main(argv=None):
                     help="no held-out folds for the two estimators alone (ours and the closed forms only)")
     ap.add_argument("--selection-analysis", action="store_true",
                     help="instead of the held-out folds: the selection analysis over every capture (see above)")
+    ap.add_argument("--every-capture-rerun", action="store_true",
+                    help="instead of the held-out folds: calibrate_handeye rerun from scratch without each capture in "
+                         "turn, its selection's inputs cached (--cache), scored by replaying the selection rules")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/handeye_rerun_cache"),
+                    help="folder of --every-capture-rerun's per-fold results (resumable)")
     ap.add_argument("--realdata", type=Path, default=None, help="the realdata folder (default: the cached fixtures)")
     ap.add_argument("--session", choices=("kuka", "doosan", "real-like", "kuka_1", "kuka_3"), action="append",
                     help="run only this session (repeatable; default: kuka, doosan, real-like; kuka_1 and kuka_3 "
@@ -409,6 +479,10 @@ def main(argv=None):
         if (args.session and key not in args.session) or (not args.session and key.startswith("kuka_")):
             continue
         cam, caps, T_true = make(args.realdata)
+        if args.every_capture_rerun:
+            out += rerun_report(name, cam, caps, every_capture_rerun(key, cam, caps, args.cache))
+            print("\n".join(out[-12:]), file=sys.stderr, flush=True)
+            continue
         if args.selection_analysis:
             out += selection_analysis(name, cam, caps)
             print("\n".join(out[-8:]), file=sys.stderr, flush=True)
