@@ -442,8 +442,92 @@ def every_capture_rerun(key, camera, caps, cache: Path, mode="eye-in-hand"):
     return folds
 
 
-def rerun_report(name, camera, caps, folds):
-    return [f"### {name}: every capture held out, calibrate_handeye rerun from scratch ({len(folds)} folds)", ""]
+RULES = ("current", "rank", "mean-regular", "mean-if-lowest", "tied-mean")
+
+
+def replay(camera, caps, fold, rule, mode="eye-in-hand"):
+    """The choice ``rule`` makes on one cached fold (``rerun_fold``) and its T and prediction of the
+    left-out capture: ``current`` (``select_candidate`` alone, what the cache was made with), ``tied-mean``
+    (``choose``: the mean of the tied as a candidate, the tool's rule now) or ``rank`` (among the tied,
+    the smallest mean rank of the per-capture errors; for comparison)."""
+    import calib.handeye as H
+    byname = {c.name: c for c in caps}
+    sub = [byname[n] for n in fold["captures_used"]]
+    meas = [_pnp(camera, c) for c in sub]
+    k = next(i for i, c in enumerate(caps) if c.name == fold["left_out"])
+    # (a cache made by code that has the tied mean may hold it: the rules here start from the others)
+    cands = {m: (v["T"], v["N"], Camera(camera.width, camera.height, camera.model, v["K"], v["dist"]),
+                 None, None, None, None) for m, v in fold["cands"].items() if m != H.TIED_MEAN}
+    loos = {m: (v, None) for m, v in fold["loos"].items() if m != H.TIED_MEAN}
+    spreads = fold["spreads"]
+    if rule == "tied-mean":
+        pick, _ = H.choose(camera, mode, sub, meas, loos, spreads, cands)
+        if pick == H.TIED_MEAN:
+            T, N = cands[pick][0], cands[pick][1]
+            return pick, T, _predict(camera, mode, T, N, caps[k], _pnp(camera, caps[k]))
+        return pick, fold["cands"][pick]["T"], fold["pred"][pick]
+    pick, info = H.select_candidate({m: v[0] for m, v in loos.items()}, spreads)
+    if rule in ("mean-regular", "mean-if-lowest") and info is not None and len(info["ties"]) > 1:
+        # the tied mean as one more candidate of select_candidate (spread tie-break and all), or chosen
+        # only when its leave-one-out error is the lowest
+        members = info["ties"]
+        T, (loo, _) = H.tied_mean_leave_one_out(camera, mode, {m: cands[m][0] for m in members},
+                                                {m: loos[m][0] for m in members}, sub, meas)
+        dist = 1e3 * float(np.median([np.linalg.norm(C[:3, 3]) for C in meas]))
+        all_loos = {**{m: v[0] for m, v in loos.items()}, H.TIED_MEAN: loo}
+        all_spreads = {**spreads, H.TIED_MEAN: H.spread_at_board_mm(jackknife_cov(loo["thetas"]), dist)}
+        p2, info2 = H.select_candidate(all_loos, all_spreads)
+        if rule == "mean-if-lowest":
+            p2 = H.TIED_MEAN if info2["best_leave_one_out"] == H.TIED_MEAN else pick
+        if p2 == H.TIED_MEAN:
+            N = fit_nuisance(camera, mode, T, sub, _nuisance_guess(mode, T, [c.T_world_link for c in sub], meas))
+            return p2, T, _predict(camera, mode, T, N, caps[k], _pnp(camera, caps[k]))
+        pick = p2
+    if rule == "rank" and info is not None and len(info["ties"]) > 1:
+        names = sorted(fold["loos"][pick]["per_capture"])
+        E = np.array([[fold["loos"][m]["per_capture"][n]["px"] for n in names] for m in info["ties"]])
+        ranks = np.argsort(np.argsort(E, axis=0), axis=0).mean(1)
+        pick = info["ties"][int(np.argmin(ranks))]
+    return pick, fold["cands"][pick]["T"], fold["pred"][pick]
+
+
+def rerun_report(name, camera, caps, folds, *, full: dict | None = None):
+    """Markdown lines of ``--every-capture-rerun``: per rule, the held-out rms against the best closed
+    form on the same folds (paired per-capture difference of squared px, its SE), the folds' choices,
+    and the from-scratch jackknife per axis of the folds' T (against ``full``'s reported std when
+    given: rule -> {"T": (4, 4), "std": (6,)})."""
+    bench = {m: np.array([f["bench_closed_forms"][m]["px"] ** 2 if m in f["bench_closed_forms"] else np.nan
+                          for f in folds]) for m in METHODS}
+    bench = {m: v for m, v in bench.items() if np.isfinite(v).all()}
+    best = min(bench, key=lambda m: bench[m].mean())
+    lines = [f"### {name}: every capture held out, `calibrate_handeye` rerun from scratch on each of {len(folds)} "
+             f"subsets", "", f"Best closed form on these folds: {best} ({np.sqrt(bench[best].mean()):.3f} px); "
+             f"CPU per fold {np.median([f['cpu_s'] for f in folds]):.1f} s (median).", "",
+             "| Rule | folds chose | held-out rms (px) | ratio | paired diff of sq. px +- SE | in SE | "
+             "from-scratch jackknife rx ry rz (deg) tx ty tz (mm) | reported / jackknife per axis |",
+             "|---|---|---:|---:|---:|---:|---|---|"]
+    out = {}
+    for rule in RULES:
+        picks, Ts, e = [], [], []
+        for f in folds:
+            p, T, pr = replay(camera, caps, f, rule)
+            picks.append(p)
+            Ts.append(T)
+            e.append(pr["px"] ** 2)
+        e = np.array(e)
+        d = e - bench[best]
+        se = float(np.std(d, ddof=1) / np.sqrt(len(d)))
+        ref = full[rule]["T"] if full and rule in full else Ts[0]
+        jk = np.sqrt(np.diag(jackknife_cov(np.array([_theta(ref, T) for T in Ts]))))
+        counts = ", ".join(f"{picks.count(p)} {p}" for p in sorted(set(picks), key=lambda p: -picks.count(p)))
+        ratio = (" ".join(f"{a:.2f}" for a in np.asarray(full[rule]["std"]) / jk)
+                 if full and rule in full else "-")
+        lines.append(f"| {rule} | {counts} | {np.sqrt(e.mean()):.3f} | {np.sqrt(e.mean() / bench[best].mean()):.3f}x | "
+                     f"{d.mean():+.3f} +- {se:.3f} | {d.mean() / se:+.2f} | " + " ".join(f"{x:.4g}" for x in jk)
+                     + f" | {ratio} |")
+        out[rule] = {"picks": picks, "sq_px": e.tolist(), "jk_std": jk.tolist()}
+    lines.append("")
+    return lines
 
 
 def main(argv=None):

@@ -51,7 +51,7 @@ says how noisy. Symmetric checkerboards: ``resolve_symmetric_views``.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Literal
 
@@ -1020,6 +1020,112 @@ def select_candidate(loos: dict[str, dict], spreads: dict[str, float], *, fallba
     return chosen, info
 
 
+TIED_MEAN = "tied mean"     # candidate name: the mean of the candidates tied with the best (``choose``)
+
+
+def mean_transform(Ts) -> np.ndarray:
+    """(4, 4) mean of rigid transforms: chordal mean of the rotations, arithmetic mean of the translations."""
+    Ts = np.stack(list(Ts))
+    return make_transform(_chordal_mean(Ts[:, :3, :3]), Ts[:, :3, 3].mean(0))
+
+
+def _from_theta(T_ref: np.ndarray, theta: np.ndarray) -> np.ndarray:
+    """The inverse of ``_theta``: the transform at (6,) ``theta`` (deg, mm) about ``T_ref``."""
+    return make_transform(T_ref[:3, :3] @ matrix_from_rotvec(np.deg2rad(theta[:3])), T_ref[:3, 3] + 1e-3 * theta[3:])
+
+
+def tied_mean_leave_one_out(camera: Camera, mode: HandEyeMode, members: dict[str, np.ndarray],
+                            loos: dict[str, dict], captures, meas) -> tuple[np.ndarray, dict]:
+    """The mean (``mean_transform``) of the candidates ``members`` (name -> its T on ``captures``) and its
+    leave-one-capture-out computed as every closed form's: without capture i, the mean of the members'
+    own fits without i (their leave-one-out estimates, ``loos[name]["thetas"][i]`` about their T), the
+    board pose fitted to the other captures' corners, capture i predicted from its logged pose.
+    Returns (T, leave-one-out record as ``_loo_summary``'s, with the jackknife std)."""
+    T = mean_transform(members.values())
+    per, thetas = {}, []
+    for i, c in enumerate(captures):
+        Ti = mean_transform(_from_theta(Tm, loos[m]["thetas"][i]) for m, Tm in members.items())
+        sub, msub = captures[:i] + captures[i + 1:], meas[:i] + meas[i + 1:]
+        Ni = fit_nuisance(camera, mode, Ti, sub, _nuisance_guess(mode, Ti, [x.T_world_link for x in sub], msub),
+                          max_points=LOO_NUISANCE_POINTS)
+        per[c.name] = _predict(camera, mode, Ti, Ni, c, meas[i])
+        thetas.append(_theta(T, Ti))
+    return T, _loo_summary(per, thetas)
+
+
+def select_with_mean(loos: dict[str, dict], spreads: dict[str, float],
+                     mean_loo: Callable[[list[str]], dict | None] | None = None, *,
+                     fallback: str = "errors-in-variables") -> tuple[str, dict | None]:
+    """``auto``'s choice: ``select_candidate``; then, when two or more candidates are tied with the
+    best (its ``ties``), their mean (``TIED_MEAN``; ``mean_loo(members)`` gives its leave-one-out
+    record, computed as every closed form's: ``tied_mean_leave_one_out``) is one more candidate,
+    compared with the best the same way (paired per-capture difference of squared px and its SE),
+    and chosen when it is itself within that tie; otherwise the spread tie-break's choice stands.
+
+    Why average instead of breaking the tie: the candidates in a tie are those the session's data
+    cannot tell apart, and picking one of them by any further statistic (the jackknife spread is
+    dominated by the few high-influence captures) makes the choice flip when such a capture is left
+    out; the flipped choice predicts that capture worse, a selection cost that held-out error pays
+    (issue 22: kuka_1, kuka_3, bench/RESULTS.md). The mean does not flip: a change of the tie's
+    membership moves it by 1/m of one member's offset, not the whole distance between two members.
+    And near the solutions the predicted corners are nearly affine in T (the board pose refitted, also
+    nearly affine), so per capture the mean's squared error is at most the members' mean squared
+    error less their spread about it (Jensen): it is within the tie whenever the members are, up to
+    the nonlinearity, which the check on its own leave-one-out catches. Without ``mean_loo`` (or with
+    fewer than two tied) this is ``select_candidate``."""
+    chosen, info = select_candidate(loos, spreads, fallback=fallback)
+    if info is None or mean_loo is None or len(info["ties"]) < 2:
+        return chosen, info
+    members = list(info["ties"])
+    m = mean_loo(members)
+    if m is None:
+        return chosen, info
+    names = sorted(set.intersection(*(set(v["per_capture"]) for v in (*loos.values(), m))))
+    best = info["best_leave_one_out"]
+    e = np.array([m["per_capture"][n]["px"] ** 2 for n in names])
+    d = e - np.array([loos[best]["per_capture"][n]["px"] ** 2 for n in names])
+    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    info["paired_vs_best"][TIED_MEAN] = {"mean_diff_px2": float(np.mean(d)), "se_px2": se}
+    info["leave_one_out_rms_px"][TIED_MEAN] = float(np.sqrt(np.mean(e)))
+    info["tied_mean"] = {"members": members, "tie_break_choice": chosen}
+    info["rule"] = ("lowest leave-one-capture-out error; when other candidates are within one paired standard error "
+                    "of it (drifting closed forms, Andreff and Li, only when lowest), their mean (chordal mean of the "
+                    "rotations, mean translation) if its own leave-one-out is within that tie, else the tied one with "
+                    "the smallest spread at the board")
+    if float(np.mean(d)) <= se:
+        info["ties"] = [*info["ties"], TIED_MEAN]
+        chosen = info["chosen"] = TIED_MEAN
+    return chosen, info
+
+
+def choose(camera: Camera, mode: HandEyeMode, captures, meas, loos: dict[str, tuple[dict, dict]],
+           spreads: dict[str, float], cands: dict[str, tuple], *, fallback: str = "errors-in-variables"
+           ) -> tuple[str, dict | None]:
+    """``select_with_mean`` on ``candidate_leave_one_out``'s ``loos`` and ``spreads`` of ``cands``
+    (``_fit_candidates``), the tied mean's leave-one-out by ``tied_mean_leave_one_out`` over the members
+    that predict through ``camera`` (with ``refine_intrinsics`` the estimators have their own). When
+    the mean is chosen it is added to ``cands`` (its board pose fitted to every capture; no covariance
+    of its own: its jackknife is) and to ``loos``."""
+    made = {}
+
+    def mean_loo(members):
+        ok = [k for k in members if k in cands and np.array_equal(cands[k][2].K, camera.K)
+              and np.array_equal(cands[k][2].dist, camera.dist)]
+        if len(ok) < 2:
+            return None
+        made["T"], made["loo"] = tied_mean_leave_one_out(camera, mode, {k: cands[k][0] for k in ok},
+                                                         {k: loos[k][0] for k in ok}, captures, meas)
+        return made["loo"][0]
+
+    chosen, info = select_with_mean({k: v[0] for k, v in loos.items()}, spreads, mean_loo, fallback=fallback)
+    if chosen == TIED_MEAN:
+        T = made["T"]
+        N = fit_nuisance(camera, mode, T, captures, _nuisance_guess(mode, T, [c.T_world_link for c in captures], meas))
+        cands[TIED_MEAN] = (T, N, camera, None, None, None, None)
+        loos[TIED_MEAN] = made["loo"]
+    return chosen, info
+
+
 def _fit_candidates(camera: Camera, mode: HandEyeMode, captures, config: HandEyeConfig, d: dict, *,
                     marginals: bool, noise0: NoiseModel | None = None) -> dict[str, tuple]:
     """Every candidate fitted on ``captures`` from the best closed form of ``diagnose``'s ``d``:
@@ -1141,31 +1247,41 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
         if config.estimator == "auto" and nested:
             # a near tie: the fold's own choice among the near-tied, from its own leave-one-out of each
             cands = _fit_candidates(camera, mode, sub, config, d, marginals=False, noise0=nz)
-            floos, fspreads = candidate_leave_one_out(camera, mode, sub, msub, config,
-                                                      {k: v for k, v in cands.items() if k in set(nested)})
-            pick, _ = select_candidate({k: v[0] for k, v in floos.items()}, fspreads)
+            cands = {k: v for k, v in cands.items() if k in set(nested)}
+            floos, fspreads = candidate_leave_one_out(camera, mode, sub, msub, config, cands)
+            pick, _ = choose(camera, mode, sub, msub, floos, fspreads, cands)
             chosen[pick] = chosen.get(pick, 0) + 1
             thetas.append(_theta(T_ref, cands[pick][0]))
             continue
+        members = None
         if config.estimator == "auto":
-            # a clear winner: the choice needs only the fold's valid closed forms and the session's
-            # leave-one-out errors of its captures: fit only the candidate chosen (a closed form: no refit)
+            # a clear winner, or the tied mean: the choice needs only the fold's valid closed forms and the
+            # session's leave-one-out errors of its captures (the tied mean's: the session's, of its members
+            # there): fit only the candidates chosen (a closed form: no refit)
             available = set(ESTIMATORS) | {CLOSED_FORM + m for m in d["fits"]}
-            pick, _ = select_candidate(_restrict({k: v for k, v in loos.items() if k in available},
-                                                 [c.name for c in sub]), spreads)
+            names = [c.name for c in sub]
+            mean_loo = None if TIED_MEAN not in loos else (lambda _: _restrict({TIED_MEAN: loos[TIED_MEAN]},
+                                                                               names)[TIED_MEAN])
+            pick, info = select_with_mean(_restrict({k: v for k, v in loos.items() if k in available}, names),
+                                          spreads, mean_loo)
+            if pick == TIED_MEAN:
+                members = info["tied_mean"]["members"]
         else:
             pick = config.estimator
         chosen[pick] = chosen.get(pick, 0) + 1
-        if pick.startswith(CLOSED_FORM):
-            T_pick = d["fits"][pick[len(CLOSED_FORM):]][0]
-        elif pick == "reprojection":
-            # from the logged link poses, not errors-in-variables' (its priors pin them there): the
-            # same T to 4e-10 deg / mm on the KUKA and Doosan sessions, without the noise-model fit
-            T_pick = _fit_at_logged_poses(camera, mode, d["best"][2], d["best"][3], sub, config, None,
-                                          [c.T_world_link for c in sub])[0]
-        else:
-            T_pick = _fit_candidates(camera, mode, sub, replace(config, estimator=pick), d, marginals=False,
-                                     noise0=nz)[pick][0]
+
+        def fold_fit(pick):
+            if pick.startswith(CLOSED_FORM):
+                return d["fits"][pick[len(CLOSED_FORM):]][0]
+            if pick == "reprojection":
+                # from the logged link poses, not errors-in-variables' (its priors pin them there): the
+                # same T to 4e-10 deg / mm on the KUKA and Doosan sessions, without the noise-model fit
+                return _fit_at_logged_poses(camera, mode, d["best"][2], d["best"][3], sub, config, None,
+                                            [c.T_world_link for c in sub])[0]
+            return _fit_candidates(camera, mode, sub, replace(config, estimator=pick), d, marginals=False,
+                                   noise0=nz)[pick][0]
+
+        T_pick = mean_transform(fold_fit(m) for m in members) if members else fold_fit(pick)
         thetas.append(_theta(T_ref, T_pick))
     if len(thetas) < 3:
         return None
@@ -1388,7 +1504,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         loos, spreads = candidate_leave_one_out(camera, mode, captures, meas, config, cands)
     chosen, selection = config.estimator, None
     if config.estimator == "auto":
-        chosen, selection = select_candidate({k: v[0] for k, v in loos.items()}, spreads)
+        chosen, selection = choose(camera, mode, captures, meas, loos, spreads, cands)
     Tr, Nr, cam, cov, kstd, links_ref, fit_noise = cands[chosen]
     loo, jk = loos.get(chosen, (None, None))
     if cov is None and loo is not None:       # a closed form: no noise model, its own jackknife
@@ -1400,7 +1516,10 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                                              *intrinsics_covariance)
         cov = cov + cov_k
     whole = None
-    rivals = near_tie(selection)
+    # a near tie: the folds choose from their own nested leave-one-out, as the tool would on them; not
+    # when the tied mean is chosen: it does not flip between its members (``select_with_mean``), its
+    # folds average the members refitted on them, the membership from the session's leave-one-out
+    rivals = near_tie(selection) if chosen != TIED_MEAN else []
     if config.whole_procedure_folds and len(captures) > MIN_CAPTURES:
         wp = whole_procedure_jackknife(camera, mode, captures, meas, config, Tr,
                                        loos={k: v[0] for k, v in loos.items()}, spreads=spreads, noise=noise,

@@ -4,8 +4,9 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from calib.handeye import (AXES, CLOSED_FORM, ESTIMATORS, HAND_EYE_METHODS, ROBOT_WORLD_METHODS, HandEyeConfig,
-                           calibrate_handeye, honest_covariance, near_tie, select_candidate, spread_at_board_mm,
+from calib.handeye import (AXES, CLOSED_FORM, ESTIMATORS, HAND_EYE_METHODS, ROBOT_WORLD_METHODS, TIED_MEAN,
+                           HandEyeConfig, _from_theta, _theta, calibrate_handeye, honest_covariance, mean_transform,
+                           near_tie, select_candidate, select_with_mean, spread_at_board_mm,
                            whole_procedure_jackknife)
 from calib.intrinsics import fit_pose
 from rigtools.se3 import make_transform, matrix_from_rotvec
@@ -170,3 +171,57 @@ def test_a_near_tie_makes_each_fold_choose_as_the_tool_does_on_it():
     wp = whole_procedure_jackknife(TRUE_OPENCV, "eye-in-hand", caps, meas, cfg, np.eye(4), loos={}, spreads={},
                                    nested=few)
     assert set(wp["chosen"]) <= set(few) and sum(wp["chosen"].values()) == 4
+
+
+def test_a_tie_is_averaged_when_the_mean_is_itself_within_it():
+    """``select_with_mean`` on exact per-capture errors: A best, B tied (paired diff 0.05 px^2, SE 0.075),
+    C far worse. The mean of A and B (its leave-one-out given) replaces the spread tie-break when its
+    own paired difference from A is within its SE; otherwise B (the smaller spread) stays chosen; with
+    a clear winner the mean is never asked for."""
+    names = [f"{k:02d}" for k in range(12)]
+    base = 2.0 + 0.1 * np.arange(12)
+    jitter = 0.25 * (-1.0) ** np.arange(12)
+    loos = {"A": _loo(dict(zip(names, base))), "B": _loo(dict(zip(names, np.sqrt(base**2 + 0.05 + jitter)))),
+            "C": _loo(dict(zip(names, base + 3.0)))}
+    spreads = {"A": 2.0, "B": 1.0, "C": 0.1}
+    asked = []
+
+    def mean_of(sq_shift):
+        def mean_loo(members):
+            asked.append(sorted(members))
+            return _loo(dict(zip(names, np.sqrt(base**2 + sq_shift))))
+        return mean_loo
+
+    # the mean 0.02 px^2 behind A on every capture: SE 0, so 0.02 > 0 is outside the tie -> B by spread
+    chosen, info = select_with_mean(loos, spreads, mean_of(0.02))
+    assert chosen == "B" and asked == [["A", "B"]] and TIED_MEAN not in info["ties"]
+    assert info["paired_vs_best"][TIED_MEAN] == pytest.approx({"mean_diff_px2": 0.02, "se_px2": 0.0}, abs=1e-12)
+    assert info["tied_mean"] == {"members": ["A", "B"], "tie_break_choice": "B"}
+    # the mean better than A on every capture: chosen, and named among the ties
+    chosen, info = select_with_mean(loos, spreads, mean_of(-0.03))
+    assert chosen == TIED_MEAN == info["chosen"] and info["ties"] == ["A", "B", TIED_MEAN]
+    assert info["leave_one_out_rms_px"][TIED_MEAN] == pytest.approx(np.sqrt(np.mean(base**2 - 0.03)))
+    # the mean behind A by less than its own paired SE: within the tie, chosen
+    jit = np.sqrt(base**2 + 0.01 + jitter)
+    chosen, info = select_with_mean(loos, spreads, lambda m: _loo(dict(zip(names, jit))))
+    p = info["paired_vs_best"][TIED_MEAN]
+    assert chosen == TIED_MEAN and 0 < p["mean_diff_px2"] <= p["se_px2"]
+    # a clear winner: no tie, the mean is not asked for, select_candidate's answer
+    asked.clear()
+    loos["B"] = _loo(dict(zip(names, np.sqrt(base**2 + 1.0 + 0.1 * jitter))))
+    assert select_with_mean(loos, spreads, mean_of(-1.0))[0] == "A" and asked == []
+    # no mean_loo: exactly select_candidate
+    assert select_with_mean(loos, spreads) == select_candidate(loos, spreads)
+
+
+def test_mean_transform_and_theta_round_trip():
+    rng = np.random.default_rng(3)
+    T = make_transform(matrix_from_rotvec(rng.normal(0, 1, 3)), rng.normal(0, 0.1, 3))
+    th = np.r_[rng.normal(0, 0.5, 3), rng.normal(0, 2.0, 3)]           # deg, mm
+    assert _from_theta(T, _theta(T, _from_theta(T, th))) == pytest.approx(_from_theta(T, th), abs=1e-12)
+    assert _theta(T, _from_theta(T, th)) == pytest.approx(th, abs=1e-9)
+    # symmetric offsets about T average back to T; translations average arithmetically
+    M = mean_transform([_from_theta(T, th), _from_theta(T, -th)])
+    assert _theta(T, M) == pytest.approx(np.zeros(6), abs=1e-9)
+    M = mean_transform([T, _from_theta(T, np.r_[0, 0, 0, 3.0, 0, 0])])
+    assert _theta(T, M) == pytest.approx([0, 0, 0, 1.5, 0, 0], abs=1e-12)
