@@ -41,6 +41,15 @@ held fixed, the folds whose choice differs (and where the left-out capture ranks
 whole-session choice), and the reported std against the jackknife of those folds per axis (a
 closed form refitted from scratch, an estimator from its warm leave-one-out fit). Every 4th
 capture alone gives a jackknife that moves 4-12x with the offset on kuka_1 (two captures dominate).
+
+``--every-capture-rerun [--cache DIR]`` (issue 22, the real nested protocol; about n x one fit of CPU
+per session, resumable): ``calibrate_handeye`` (default ``auto``, whole-procedure jackknife off) rerun
+from scratch on every leave-one-out subset, what its selection saw cached per fold, and the selection
+rules replayed on those folds (``replay``: the rule before the tied mean, the tool's rule now and three
+alternatives): held-out rms of each against the best closed form on the same folds (paired difference
+of squared px and its SE), the folds' choices, the from-scratch jackknife per axis of the folds' T, and
+the tool's reported std on the whole session against it. A fold's cache holds only what does not
+depend on the rule (every candidate's fit and leave-one-out), so it stays valid when the rule changes.
 """
 
 from __future__ import annotations
@@ -564,7 +573,15 @@ def main(argv=None):
             continue
         cam, caps, T_true = make(args.realdata)
         if args.every_capture_rerun:
-            out += rerun_report(name, cam, caps, every_capture_rerun(key, cam, caps, args.cache))
+            folds = every_capture_rerun(key, cam, caps, args.cache)
+            t0 = time.process_time()
+            whole = calibrate_handeye(cam, caps, mode="eye-in-hand")     # the reported std, the tool's rule
+            cpu = time.process_time() - t0
+            out += rerun_report(name, cam, caps, folds,
+                                full={"tied-mean": {"T": whole.T, "std": [whole.std_deg_mm[a] for a in AXES]}})
+            out.append(f"- On the whole session `auto` chose `{whole.estimator}`; reported std ({whole.std_source}) "
+                       + " ".join(f"{whole.std_deg_mm[a]:.4g}" for a in AXES) + f" (deg, mm); `calibrate_handeye` "
+                       f"{cpu:.1f} s CPU; warnings {len(whole.warnings)}.\n")
             print("\n".join(out[-12:]), file=sys.stderr, flush=True)
             continue
         if args.selection_analysis:

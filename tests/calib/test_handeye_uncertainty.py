@@ -5,7 +5,7 @@ import pytest
 from scipy.stats import chi2
 
 from calib.handeye import (AXES, CLOSED_FORM, ESTIMATORS, HAND_EYE_METHODS, ROBOT_WORLD_METHODS, TIED_MEAN,
-                           HandEyeConfig, _from_theta, _theta, calibrate_handeye, honest_covariance, mean_transform,
+                           HandEyeConfig, _from_theta, _theta, calibrate_handeye, closed_forms, honest_covariance, mean_transform,
                            near_tie, select_candidate, select_with_mean, spread_at_board_mm,
                            whole_procedure_jackknife)
 from calib.intrinsics import fit_pose
@@ -166,11 +166,11 @@ def test_a_near_tie_makes_each_fold_choose_as_the_tool_does_on_it():
                                  config=HandEyeConfig(whole_procedure_folds=0)).estimator
         expect[pick] = expect.get(pick, 0) + 1
     assert wp["nested"] == sorted(every) and wp["folds"] == 4 and wp["chosen"] == expect
-    # restricted to the near-tied (``near_tie``): the folds choose among those only
+    # restricted to the near-tied (``near_tie``): the folds choose among those only (or their mean, when tied)
     few = ["reprojection", CLOSED_FORM + "tsai"]
     wp = whole_procedure_jackknife(TRUE_OPENCV, "eye-in-hand", caps, meas, cfg, np.eye(4), loos={}, spreads={},
                                    nested=few)
-    assert set(wp["chosen"]) <= set(few) and sum(wp["chosen"].values()) == 4
+    assert set(wp["chosen"]) <= {*few, TIED_MEAN} and sum(wp["chosen"].values()) == 4
 
 
 def test_a_tie_is_averaged_when_the_mean_is_itself_within_it():
@@ -225,3 +225,28 @@ def test_mean_transform_and_theta_round_trip():
     assert _theta(T, M) == pytest.approx(np.zeros(6), abs=1e-9)
     M = mean_transform([T, _from_theta(T, np.r_[0, 0, 0, 3.0, 0, 0])])
     assert _theta(T, M) == pytest.approx([0, 0, 0, 1.5, 0, 0], abs=1e-12)
+
+
+def test_simulated_session_with_a_tie_of_closed_forms_reports_their_mean():
+    """10 captures with real-robot pose noise where five closed forms tie: ``auto`` reports their mean
+    (rotations' chordal mean, mean translation of the forms OpenCV gives on the captures), which
+    predicts the left-out captures no worse than the members on average (the Jensen argument of
+    ``select_with_mean``); its whole-procedure folds average the members refitted on them, without
+    nesting, and the reported std is at least the mean's own leave-one-out jackknife."""
+    T_true, caps = exact_captures(GRID, TRUE_OPENCV, "eye-in-hand", 10, 105, link_noise=(0.3, 0.002))
+    res = calibrate_handeye(TRUE_OPENCV, caps, mode="eye-in-hand")
+    sel = res.selection
+    members = sel["tied_mean"]["members"]
+    assert res.estimator == TIED_MEAN and len(members) >= 2 and all(m.startswith(CLOSED_FORM) for m in members)
+    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
+            for p in (fit_pose(TRUE_OPENCV, c.obj, c.uv) for c in caps if c.name in res.captures_used)]
+    forms = closed_forms("eye-in-hand", [c.T_world_link for c in caps if c.name in res.captures_used], meas)
+    assert res.T == pytest.approx(mean_transform(forms[m[len(CLOSED_FORM):]][0] for m in members), abs=1e-12)
+    rms = sel["leave_one_out_rms_px"]
+    assert rms[TIED_MEAN] ** 2 <= np.mean([rms[m] ** 2 for m in members])
+    p = sel["paired_vs_best"][TIED_MEAN]
+    assert p["mean_diff_px2"] <= p["se_px2"] and TIED_MEAN in sel["ties"]
+    w = res.whole_procedure
+    assert w["nested_choice"] == [] and w["folds"] == 10 and w["chosen"].get(TIED_MEAN, 0) >= 1
+    own = res.jackknife_std
+    assert all(res.std_deg_mm[a] >= own[a] * (1 - 1e-9) for a in AXES)
