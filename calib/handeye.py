@@ -26,14 +26,18 @@ Estimators (``HandEyeConfig.estimator``): ``errors-in-variables`` (the link pose
 learned prior: nearest the truth when the pose noise is as modelled) and ``reprojection`` (the
 corners at the logged poses: the better predictor at noisy logged poses, cluster-robust sandwich
 std); ``auto`` (default) chooses among both and every OpenCV closed form by paired leave-one-out
-error, a tie going to the smallest spread (``select_candidate``; the drifting Andreff and Li only
-as the lowest error), so it cannot predict worse than the best closed form beyond one standard error
-on the session's own leave-one-out. A rig's intrinsics covariance, when given, is
+error; when others are tied with the best (within one paired standard error), their mean
+(``TIED_MEAN``: chordal mean of the rotations, mean translation) scored by its own leave-one-out
+and chosen when it is itself within the tie, else the tied one with the smallest spread
+(``select_with_mean``, ``select_candidate``; the drifting Andreff and Li only as the lowest error),
+so it cannot predict worse than the best closed form beyond one standard error on the session's own
+leave-one-out, and the choice does not flip among the tied when a capture is left out. A rig's intrinsics covariance, when given, is
 propagated into the reported covariance (``_intrinsics_term``).
 
 Uncertainty of the whole procedure (``whole_procedure_jackknife``): the session refitted from
 scratch (closed-form start, noise model, estimator choice: from the fold's own nested leave-one-out
-when the session's choice is a near tie, ``near_tie``) without each capture (or group); where
+when the session's choice is a near tie, ``near_tie``, unless the tied mean is chosen: then the
+fold's mean of its tied members refitted on it) without each capture (or group); where
 that spread exceeds the model's std beyond what the number of folds explains (a chi-square bound,
 ``honest_covariance``), the larger is reported, with a warning.
 
@@ -98,9 +102,10 @@ class HandEyeConfig:
         leave_one_out: refit without each capture to report its prediction error and the jackknife std.
         estimator: ``auto`` (default): the candidates are both estimators below and every valid
             OpenCV closed form, each with its leave-one-capture-out prediction; the lowest error
-            wins, and among the candidates tied with it (within one standard error of the paired
-            per-capture difference of squared px) the one with the smallest spread at the board
-            (``select_candidate``; Andreff and Li, which drift on real data, only as the lowest);
+            wins, and when candidates are tied with it (within one standard error of the paired
+            per-capture difference of squared px) their mean (``TIED_MEAN``) if its own
+            leave-one-out is within that tie, else the tied one with the smallest spread at the
+            board (``select_with_mean``; Andreff and Li, which drift on real data, only as the lowest);
             without a leave-one-out: ``errors-in-variables``.
             ``errors-in-variables``: the link poses are free under the learned
             prior and the covariance is gtsam's marginal (the most accurate against the truth on
