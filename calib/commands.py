@@ -278,7 +278,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     import sys
 
     from .detect import NotFound, detect
-    from .handeye import Capture, HandEyeConfig, HandEyeError, calibrate_handeye, resolve_symmetric_views
+    from .handeye import (TIED_MEAN, Capture, HandEyeConfig, HandEyeError, calibrate_handeye,
+                          resolve_symmetric_views)
     from .pipeline import read_gray
     from .report import write_handeye_report
     from .targets import load_target, target_to_dict
@@ -331,6 +332,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     std = res.std_deg_mm
     calibration["handeye"] = {
         "method": (f"{res.estimator}, chosen by leave-one-capture-out error" if res.estimator.startswith("closed-form")
+                   else "the mean of the candidates tied with the best (" + ", ".join(res.selection["tied_mean"]["members"])
+                   + "), chosen by leave-one-capture-out error" if res.estimator == TIED_MEAN
                    else f"{res.method} closed form, then gtsam joint refinement ({res.estimator})"),
         "mode": args.mode, "link": args.link,
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
@@ -375,7 +378,9 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     if res.selection is not None:
         print(f"estimator {res.estimator} (leave-one-capture-out rms " + ", ".join(
             f"{k} {v:.3f} px" for k, v in res.selection["leave_one_out_rms_px"].items())
-            + f"; tied with the best: {', '.join(res.selection['ties'])}; the smallest spread wins)")
+            + f"; tied with the best: {', '.join(res.selection['ties'])}; "
+            + ("their mean is within the tie and is reported)" if res.estimator == TIED_MEAN
+               else "the smallest spread wins)"))
     if res.whole_procedure is not None:
         w = res.whole_procedure
         print(f"whole procedure refitted on {w['folds']} leave-out subsets: std " + ", ".join(

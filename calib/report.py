@@ -553,6 +553,10 @@ def _selection_html(selection: dict | None) -> str:
     if not selection:
         return ""
     loo = ", ".join(f"{_e(k)} {v:.3f} px" for k, v in selection["leave_one_out_rms_px"].items())
+    if "tied_mean" in selection and selection["chosen"] == "tied mean":
+        return (f"<p>Chosen by the leave-one-capture-out prediction ({loo}): the mean of those within one paired "
+                f"standard error of the best ({_e(', '.join(selection['tied_mean']['members']))}), its own "
+                "leave-one-out within that tie.</p>")
     return (f"<p>Chosen by the leave-one-capture-out prediction ({loo}): {_e(selection['chosen'])}, the smallest "
             f"spread among those within one paired standard error of the best ({_e(', '.join(selection['ties']))})."
             "</p>")
