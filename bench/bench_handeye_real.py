@@ -41,6 +41,15 @@ held fixed, the folds whose choice differs (and where the left-out capture ranks
 whole-session choice), and the reported std against the jackknife of those folds per axis (a
 closed form refitted from scratch, an estimator from its warm leave-one-out fit). Every 4th
 capture alone gives a jackknife that moves 4-12x with the offset on kuka_1 (two captures dominate).
+
+``--every-capture-rerun [--cache DIR]`` (issue 22, the real nested protocol; about n x one fit of CPU
+per session, resumable): ``calibrate_handeye`` (default ``auto``, whole-procedure jackknife off) rerun
+from scratch on every leave-one-out subset, what its selection saw cached per fold, and the selection
+rules replayed on those folds (``replay``: the rule before the tied mean, the tool's rule now and three
+alternatives): held-out rms of each against the best closed form on the same folds (paired difference
+of squared px and its SE), the folds' choices, the from-scratch jackknife per axis of the folds' T, and
+the tool's reported std on the whole session against it. A fold's cache holds only what does not
+depend on the rule (every candidate's fit and leave-one-out), so it stays valid when the rule changes.
 """
 
 from __future__ import annotations
@@ -381,6 +390,155 @@ def selection_analysis(name, camera, caps, mode="eye-in-hand"):
     return lines
 
 
+def rerun_fold(camera, caps, meas, k, mode="eye-in-hand"):
+    """One fold of the every-capture rerun protocol: ``calibrate_handeye`` (default ``auto``, no
+    whole-procedure jackknife: it changes the std only) from scratch on every capture but ``k``, as a
+    user would run it, with what its selection saw recorded (each candidate's T, N on the fold, its own
+    leave-one-out over the fold's captures and spread), each candidate's and each bench closed form's
+    prediction of capture k. Everything a selection rule needs to be replayed offline on this fold."""
+    import calib.handeye as H
+    seen = {}
+    inner = H.candidate_leave_one_out
+
+    def spy(camera_, mode_, captures_, meas_, config_, cands_):
+        loos, spreads = inner(camera_, mode_, captures_, meas_, config_, cands_)
+        seen.update(captures=[c.name for c in captures_], cands=cands_, loos=loos, spreads=spreads)
+        return loos, spreads
+
+    sub, msub = caps[:k] + caps[k + 1:], meas[:k] + meas[k + 1:]
+    H.candidate_leave_one_out = spy
+    try:
+        t0 = time.process_time()
+        r = calibrate_handeye(camera, sub, mode=mode, config=HandEyeConfig(whole_procedure_folds=0))
+        cpu = time.process_time() - t0
+    finally:
+        H.candidate_leave_one_out = inner
+    pred = {m: _predict(v[2], mode, v[0], v[1], caps[k], meas[k]) for m, v in seen["cands"].items()}
+    bench_cf = {}
+    for m, (T, N, _) in _closed_fits(camera, mode, sub, msub).items():
+        if T is not None:
+            bench_cf[m] = {"T": T, "N": N, **_predict(camera, mode, T, N, caps[k], meas[k])}
+    return {"left_out": caps[k].name, "chosen": r.estimator, "T": r.T, "cpu_s": cpu,
+            "captures_used": seen["captures"], "rejected": dict(r.captures_rejected),
+            "cands": {m: {"T": v[0], "N": v[1], "K": v[2].K, "dist": np.asarray(v[2].dist)}
+                      for m, v in seen["cands"].items()},
+            "pred": pred, "bench_closed_forms": bench_cf,
+            "loos": {m: {"per_capture": v[0]["per_capture"], "thetas": v[0]["thetas"]} for m, v in seen["loos"].items()},
+            "spreads": seen["spreads"]}
+
+
+def every_capture_rerun(key, camera, caps, cache: Path, mode="eye-in-hand"):
+    """``--every-capture-rerun``: ``rerun_fold`` for every capture, each fold cached as
+    ``cache/<session>/<k>.pkl`` (a rerun resumes; delete the folder after changing the code). Returns
+    the folds."""
+    import pickle
+    d = cache / key
+    d.mkdir(parents=True, exist_ok=True)
+    meas = [_pnp(camera, c) for c in caps]
+    folds = []
+    for k in range(len(caps)):
+        f = d / f"{k:03d}.pkl"
+        if f.exists():
+            folds.append(pickle.loads(f.read_bytes()))
+            continue
+        r = rerun_fold(camera, caps, meas, k, mode)
+        tmp = f.with_suffix(".tmp")
+        tmp.write_bytes(pickle.dumps(r))
+        tmp.rename(f)
+        folds.append(r)
+        print(f"  [{key}] fold {k + 1}/{len(caps)}: chose {r['chosen']} ({r['cpu_s']:.1f} s CPU)",
+              file=sys.stderr, flush=True)
+    return folds
+
+
+RULES = ("current", "rank", "mean-regular", "mean-if-lowest", "tied-mean")
+
+
+def replay(camera, caps, fold, rule, mode="eye-in-hand"):
+    """The choice ``rule`` makes on one cached fold (``rerun_fold``) and its T and prediction of the
+    left-out capture: ``current`` (``select_candidate`` alone, what the cache was made with), ``tied-mean``
+    (``choose``: the mean of the tied as a candidate, the tool's rule now) or ``rank`` (among the tied,
+    the smallest mean rank of the per-capture errors; for comparison)."""
+    import calib.handeye as H
+    byname = {c.name: c for c in caps}
+    sub = [byname[n] for n in fold["captures_used"]]
+    meas = [_pnp(camera, c) for c in sub]
+    k = next(i for i, c in enumerate(caps) if c.name == fold["left_out"])
+    # (a cache made by code that has the tied mean may hold it: the rules here start from the others)
+    cands = {m: (v["T"], v["N"], Camera(camera.width, camera.height, camera.model, v["K"], v["dist"]),
+                 None, None, None, None) for m, v in fold["cands"].items() if m != H.TIED_MEAN}
+    loos = {m: (v, None) for m, v in fold["loos"].items() if m != H.TIED_MEAN}
+    spreads = fold["spreads"]
+    if rule == "tied-mean":
+        pick, _ = H.choose(camera, mode, sub, meas, loos, spreads, cands)
+        if pick == H.TIED_MEAN:
+            T, N = cands[pick][0], cands[pick][1]
+            return pick, T, _predict(camera, mode, T, N, caps[k], _pnp(camera, caps[k]))
+        return pick, fold["cands"][pick]["T"], fold["pred"][pick]
+    pick, info = H.select_candidate({m: v[0] for m, v in loos.items()}, spreads)
+    if rule in ("mean-regular", "mean-if-lowest") and info is not None and len(info["ties"]) > 1:
+        # the tied mean as one more candidate of select_candidate (spread tie-break and all), or chosen
+        # only when its leave-one-out error is the lowest
+        members = info["ties"]
+        T, (loo, _) = H.tied_mean_leave_one_out(camera, mode, {m: cands[m][0] for m in members},
+                                                {m: loos[m][0] for m in members}, sub, meas)
+        dist = 1e3 * float(np.median([np.linalg.norm(C[:3, 3]) for C in meas]))
+        all_loos = {**{m: v[0] for m, v in loos.items()}, H.TIED_MEAN: loo}
+        all_spreads = {**spreads, H.TIED_MEAN: H.spread_at_board_mm(jackknife_cov(loo["thetas"]), dist)}
+        p2, info2 = H.select_candidate(all_loos, all_spreads)
+        if rule == "mean-if-lowest":
+            p2 = H.TIED_MEAN if info2["best_leave_one_out"] == H.TIED_MEAN else pick
+        if p2 == H.TIED_MEAN:
+            N = fit_nuisance(camera, mode, T, sub, _nuisance_guess(mode, T, [c.T_world_link for c in sub], meas))
+            return p2, T, _predict(camera, mode, T, N, caps[k], _pnp(camera, caps[k]))
+        pick = p2
+    if rule == "rank" and info is not None and len(info["ties"]) > 1:
+        names = sorted(fold["loos"][pick]["per_capture"])
+        E = np.array([[fold["loos"][m]["per_capture"][n]["px"] for n in names] for m in info["ties"]])
+        ranks = np.argsort(np.argsort(E, axis=0), axis=0).mean(1)
+        pick = info["ties"][int(np.argmin(ranks))]
+    return pick, fold["cands"][pick]["T"], fold["pred"][pick]
+
+
+def rerun_report(name, camera, caps, folds, *, full: dict | None = None):
+    """Markdown lines of ``--every-capture-rerun``: per rule, the held-out rms against the best closed
+    form on the same folds (paired per-capture difference of squared px, its SE), the folds' choices,
+    and the from-scratch jackknife per axis of the folds' T (against ``full``'s reported std when
+    given: rule -> {"T": (4, 4), "std": (6,)})."""
+    bench = {m: np.array([f["bench_closed_forms"][m]["px"] ** 2 if m in f["bench_closed_forms"] else np.nan
+                          for f in folds]) for m in METHODS}
+    bench = {m: v for m, v in bench.items() if np.isfinite(v).all()}
+    best = min(bench, key=lambda m: bench[m].mean())
+    lines = [f"### {name}: every capture held out, `calibrate_handeye` rerun from scratch on each of {len(folds)} "
+             f"subsets", "", f"Best closed form on these folds: {best} ({np.sqrt(bench[best].mean()):.3f} px); "
+             f"CPU per fold {np.median([f['cpu_s'] for f in folds]):.1f} s (median).", "",
+             "| Rule | folds chose | held-out rms (px) | ratio | paired diff of sq. px +- SE | in SE | "
+             "from-scratch jackknife rx ry rz (deg) tx ty tz (mm) | reported / jackknife per axis |",
+             "|---|---|---:|---:|---:|---:|---|---|"]
+    out = {}
+    for rule in RULES:
+        picks, Ts, e = [], [], []
+        for f in folds:
+            p, T, pr = replay(camera, caps, f, rule)
+            picks.append(p)
+            Ts.append(T)
+            e.append(pr["px"] ** 2)
+        e = np.array(e)
+        d = e - bench[best]
+        se = float(np.std(d, ddof=1) / np.sqrt(len(d)))
+        ref = full[rule]["T"] if full and rule in full else Ts[0]
+        jk = np.sqrt(np.diag(jackknife_cov(np.array([_theta(ref, T) for T in Ts]))))
+        counts = ", ".join(f"{picks.count(p)} {p}" for p in sorted(set(picks), key=lambda p: -picks.count(p)))
+        ratio = (" ".join(f"{a:.2f}" for a in np.asarray(full[rule]["std"]) / jk)
+                 if full and rule in full else "-")
+        lines.append(f"| {rule} | {counts} | {np.sqrt(e.mean()):.3f} | {np.sqrt(e.mean() / bench[best].mean()):.3f}x | "
+                     f"{d.mean():+.3f} +- {se:.3f} | {d.mean() / se:+.2f} | " + " ".join(f"{x:.4g}" for x in jk)
+                     + f" | {ratio} |")
+        out[rule] = {"picks": picks, "sq_px": e.tolist(), "jk_std": jk.tolist()}
+    lines.append("")
+    return lines
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="hold out every third capture only")
@@ -389,6 +547,11 @@ def main(argv=None):
                     help="no held-out folds for the two estimators alone (ours and the closed forms only)")
     ap.add_argument("--selection-analysis", action="store_true",
                     help="instead of the held-out folds: the selection analysis over every capture (see above)")
+    ap.add_argument("--every-capture-rerun", action="store_true",
+                    help="instead of the held-out folds: calibrate_handeye rerun from scratch without each capture in "
+                         "turn, its selection's inputs cached (--cache), scored by replaying the selection rules")
+    ap.add_argument("--cache", type=Path, default=Path("/tmp/handeye_rerun_cache"),
+                    help="folder of --every-capture-rerun's per-fold results (resumable)")
     ap.add_argument("--realdata", type=Path, default=None, help="the realdata folder (default: the cached fixtures)")
     ap.add_argument("--session", choices=("kuka", "doosan", "real-like", "kuka_1", "kuka_3"), action="append",
                     help="run only this session (repeatable; default: kuka, doosan, real-like; kuka_1 and kuka_3 "
@@ -409,6 +572,18 @@ def main(argv=None):
         if (args.session and key not in args.session) or (not args.session and key.startswith("kuka_")):
             continue
         cam, caps, T_true = make(args.realdata)
+        if args.every_capture_rerun:
+            folds = every_capture_rerun(key, cam, caps, args.cache)
+            t0 = time.process_time()
+            whole = calibrate_handeye(cam, caps, mode="eye-in-hand")     # the reported std, the tool's rule
+            cpu = time.process_time() - t0
+            out += rerun_report(name, cam, caps, folds,
+                                full={"tied-mean": {"T": whole.T, "std": [whole.std_deg_mm[a] for a in AXES]}})
+            out.append(f"- On the whole session `auto` chose `{whole.estimator}`; reported std ({whole.std_source}) "
+                       + " ".join(f"{whole.std_deg_mm[a]:.4g}" for a in AXES) + f" (deg, mm); `calibrate_handeye` "
+                       f"{cpu:.1f} s CPU; warnings {len(whole.warnings)}.\n")
+            print("\n".join(out[-12:]), file=sys.stderr, flush=True)
+            continue
         if args.selection_analysis:
             out += selection_analysis(name, cam, caps)
             print("\n".join(out[-8:]), file=sys.stderr, flush=True)
