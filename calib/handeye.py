@@ -1516,8 +1516,11 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         J = _deg_mm_jacobian(Tr)
         cov = np.linalg.inv(J) @ jackknife_cov(loo["thetas"]) @ np.linalg.inv(J).T
     propagated = []
-    if intrinsics_covariance is not None and kstd is None and fit_noise is not None:
-        cov_k, propagated = _intrinsics_term(camera, mode, Tr, Nr, captures, config, fit_noise, links_ref,
+    # a closed form or the tied mean has no noise model of its own: how its T moves with the intrinsics is
+    # taken as the maximum-likelihood fit's at that T, under the session's errors-in-variables noise model
+    k_noise, k_links = (fit_noise, links_ref) if fit_noise is not None else (noise, links_eiv)
+    if intrinsics_covariance is not None and kstd is None and k_noise is not None:
+        cov_k, propagated = _intrinsics_term(camera, mode, Tr, Nr, captures, config, k_noise, k_links,
                                              *intrinsics_covariance)
         cov = cov + cov_k
     whole = None
