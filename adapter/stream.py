@@ -15,7 +15,7 @@ import torch
 from rigtools.rays import TOKEN_STRIDE_PX
 
 from .model import AnyviewMeter
-from .sequence import additive_from_allowed, attention_allowed, batch_layout
+from .sequence import PromptIds, additive_from_allowed, attention_allowed, batch_layout
 
 
 class StreamingScorer:
@@ -23,16 +23,21 @@ class StreamingScorer:
 
     Args:
         model: an AnyviewMeter (eval mode recommended).
-        prompt_ids: the task prompt's token ids.
+        prompt_ids: the task prompt's token ids, or a ``PromptIds`` (Robometer's sequence: a text label
+            before every frame after the first, fed with that frame).
         n_views: views per step (fixed for the stream).
         image_size: (H, W) of the frames given to ``step``.
     """
 
-    def __init__(self, model: AnyviewMeter, prompt_ids: list[int], *, n_views: int, image_size=(256, 256)):
+    def __init__(self, model: AnyviewMeter, prompt_ids: list[int] | PromptIds, *, n_views: int,
+                 image_size=(256, 256)):
         from transformers import DynamicCache
 
         self.model = model
-        self.prompt = list(prompt_ids)
+        if isinstance(prompt_ids, PromptIds):
+            self.prompt, self.labels = list(prompt_ids.prompt), [list(x) for x in prompt_ids.labels]
+        else:
+            self.prompt, self.labels = list(prompt_ids), None
         self.V = n_views
         self.H, self.W = image_size
         self.N = (self.H // TOKEN_STRIDE_PX) * (self.W // TOKEN_STRIDE_PX)
@@ -44,8 +49,17 @@ class StreamingScorer:
         self.key_has = torch.zeros(1, len(self.prompt))
         self._run(self.ids, torch.zeros(0, 3, self.H, self.W), None, first=True)
 
+    def _label(self, f: int) -> list[int]:
+        """The text before frame f (t * V + v): none for the first frame or a plain prompt."""
+        if self.labels is None or f == 0:
+            return []
+        if f - 1 >= len(self.labels):
+            raise ValueError(f"the prompt has labels for {len(self.labels) + 1} frames, the stream reached frame {f + 1}")
+        return self.labels[f - 1]
+
     def _layout(self, T: int):
-        return batch_layout([len(self.prompt)], T, self.V, tokens_per_image=self.N)
+        label_lens = None if self.labels is None else [[len(self._label(f)) for f in range(1, T * self.V)]]
+        return batch_layout([len(self.prompt)], T, self.V, tokens_per_image=self.N, label_lens=label_lens)
 
     def _run(self, new_ids, frames, rays, *, first=False):
         model, bb = self.model, self.model.backbone
@@ -93,8 +107,8 @@ class StreamingScorer:
             raise ValueError("this model needs rays for every step")
         ids = self.model.token_ids
         block = []
-        for _ in range(self.V):
-            block += [ids.vision_start] + [ids.image_pad] * self.N + [ids.vision_end, ids.progress]
+        for v in range(self.V):
+            block += self._label(self.t * self.V + v) + [ids.vision_start] + [ids.image_pad] * self.N + [ids.vision_end, ids.progress]
         new = torch.tensor([block], dtype=torch.long)
         self.ids = torch.cat([self.ids, new], dim=1)
         hidden, layout, start = self._run(new, frames, rays)

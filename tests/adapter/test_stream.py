@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from adapter.model import AdapterConfig, AnyviewMeter
@@ -48,3 +49,33 @@ def test_streaming_equals_offline_with_a_finer_patch(tmp_path):
     stream = StreamingScorer(model, prompt, n_views=V, image_size=(128, 128))
     online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
     assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
+
+
+def test_streaming_equals_offline_with_per_frame_labels():
+    # Robometer's sequence: a text label before every frame after the first (PromptIds), two views
+    from adapter.sequence import PromptIds
+
+    model = AnyviewMeter(AdapterConfig(geometry="patch+qk", attention="block", inner_attention="eager")).eval()
+    with torch.no_grad():
+        for a in model.qk.values():
+            a.alpha.fill_(0.5)
+        model.ray_encoder.net[-1].weight.normal_(0, 0.02)
+    g = torch.Generator().manual_seed(2)
+    T, V = 3, 2
+    frames = torch.rand(1, T, V, 3, 128, 128, generator=g)
+    rays = torch.randn(1, T, V, 16, 6, generator=g)
+    prompt = PromptIds((7, 8, 9), tuple((20 + k, 30 + k, 40) for k in range(T * V)))
+    with torch.no_grad():
+        offline = model(frames, [prompt], rays)
+    stream = StreamingScorer(model, prompt, n_views=V, image_size=(128, 128))
+    online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
+    assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
+    assert torch.allclose(torch.tensor([o["per_view"] for o in online]), offline["per_view"][0], atol=1e-5)
+    # the labels matter: without them the same frames score otherwise
+    with torch.no_grad():
+        plain = model(frames, [[7, 8, 9]], rays)
+    assert not torch.allclose(plain["progress"], offline["progress"], atol=1e-4)
+    short = StreamingScorer(model, PromptIds((7,), ((1,),)), n_views=V, image_size=(128, 128))
+    short.step(frames[0, 0], rays[0, 0])
+    with pytest.raises(ValueError, match="labels for 2 frames"):
+        short.step(frames[0, 1], rays[0, 1])
