@@ -184,6 +184,10 @@ def prepare_out(out: Path, settings: dict) -> None:
             diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
             raise InputError(f"was written with other settings ({', '.join(diff)}); use a new --out to score "
                              "again", source=record)
+        # a run killed while writing leaves its temporary behind (``atomic_path``: ".NAME.XXXX.tmp.json"):
+        # never a result, and only this command writes into its own scores folder
+        for stale in (out / "episodes").glob(".*.json.*.tmp.json"):
+            stale.unlink()
         return
     if out.is_dir() and any(out.iterdir()):
         raise InputError("is a non-empty folder that is not a scores folder (no score.json); use a new --out",

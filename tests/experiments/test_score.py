@@ -316,3 +316,21 @@ def test_sigkill_then_rerun_scores_only_what_is_missing(tmp_path, checkpoint):
     assert main(argv[:-1] + [str(fresh)]) == 0
     for p in after:
         assert json.loads(p.read_text())["progress"] == json.loads((fresh / "episodes" / p.name).read_text())["progress"]
+
+
+def test_a_rerun_removes_the_temporary_a_killed_run_left(tmp_path, checkpoint):
+    """A kill between a temporary's creation and its rename leaves ".NAME.XXXX.tmp.json" beside the results;
+    the resumed run removes it (it is never a result) and scores every episode."""
+    from rigtools.cli import main
+
+    data = synthetic_dataset(tmp_path / "d", n_train=2, n_val=0, n_test=1, frames=4, size_px=32)
+    out = tmp_path / "scores"
+    argv = ["score", "--checkpoint", str(checkpoint), "--data", str(data), "--out", str(out)]
+    assert main(argv) == 0
+    results = sorted((out / "episodes").glob("*.json"))
+    stale = out / "episodes" / f".{results[0].name}.k1ll3d.tmp.json"
+    stale.write_text("{")                                      # half-written, as a kill leaves it
+    results[0].unlink()                                         # its result never reached its name
+    assert main(argv) == 0
+    assert not stale.exists()
+    assert sorted((out / "episodes").glob("*.json")) == results
