@@ -5,24 +5,36 @@ from adapter.model import AdapterConfig, AnyviewMeter
 from adapter.stream import StreamingScorer
 
 
+def _wake(model, alpha: float):
+    """Non-zero geometry (Q/K gains, ray encoder output), so the comparison covers it."""
+    with torch.no_grad():
+        if model.qk is not None:
+            for a in model.qk.values():
+                a.alpha.fill_(alpha)
+        model.ray_encoder.net[-1].weight.normal_(0, 0.02)
+
+
+def _stream_equals_offline(model, prompt, frames, rays, **kwargs):
+    """Offline forward of frames (1, T, V, 3, H, W) and the stream step by step agree; returns the offline output."""
+    T, V = frames.shape[1:3]
+    with torch.no_grad():
+        offline = model(frames, [prompt], rays)
+    stream = StreamingScorer(model, prompt, n_views=V, **kwargs)
+    online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
+    assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
+    assert torch.allclose(torch.tensor([o["per_view"] for o in online]), offline["per_view"][0], atol=1e-5)
+    return offline
+
+
 def test_streaming_equals_offline():
     model = AnyviewMeter(AdapterConfig(geometry="patch+qk", attention="block+self-readout",
                                        inner_attention="eager")).eval()
-    with torch.no_grad():                    # wake the geometry so the test covers it
-        for a in model.qk.values():
-            a.alpha.fill_(0.7)
-        model.ray_encoder.net[-1].weight.normal_(0, 0.02)
+    _wake(model, 0.7)
     g = torch.Generator().manual_seed(0)
     T, V = 3, 2
     frames = torch.rand(1, T, V, 3, 256, 256, generator=g)
     rays = torch.randn(1, T, V, 64, 6, generator=g)
-    prompt = [7, 8, 9, 10]
-    with torch.no_grad():
-        offline = model(frames, [prompt], rays)
-    stream = StreamingScorer(model, prompt, n_views=V)
-    online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
-    assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
-    assert torch.allclose(torch.tensor([o["per_view"] for o in online]), offline["per_view"][0], atol=1e-5)
+    _stream_equals_offline(model, [7, 8, 9, 10], frames, rays)
 
 
 def test_streaming_equals_offline_with_a_finer_patch(tmp_path):
@@ -36,19 +48,12 @@ def test_streaming_equals_offline_with_a_finer_patch(tmp_path):
     folder = init_random_base(tmp_path / "fine", vision=VISION_PRESETS["fine"], seed=0)
     model = AnyviewMeter(AdapterConfig(backbone=str(folder), use_lora=False, geometry="patch",
                                        attention="block", inner_attention="eager")).eval()
-    with torch.no_grad():
-        model.ray_encoder.net[-1].weight.normal_(0, 0.02)
+    _wake(model, 0.0)
     assert (model.patch_px, model.merge) == (8, 4)
     g = torch.Generator().manual_seed(1)
-    T, V = 2, 2
-    frames = torch.rand(1, T, V, 3, 128, 128, generator=g)
-    rays = torch.randn(1, T, V, 16, 6, generator=g)
-    prompt = [7, 8, 9]
-    with torch.no_grad():
-        offline = model(frames, [prompt], rays)
-    stream = StreamingScorer(model, prompt, n_views=V, image_size=(128, 128))
-    online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
-    assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
+    frames = torch.rand(1, 2, 2, 3, 128, 128, generator=g)
+    rays = torch.randn(1, 2, 2, 16, 6, generator=g)
+    _stream_equals_offline(model, [7, 8, 9], frames, rays, image_size=(128, 128))
 
 
 def test_streaming_equals_offline_with_per_frame_labels():
@@ -56,21 +61,13 @@ def test_streaming_equals_offline_with_per_frame_labels():
     from adapter.sequence import PromptIds
 
     model = AnyviewMeter(AdapterConfig(geometry="patch+qk", attention="block", inner_attention="eager")).eval()
-    with torch.no_grad():
-        for a in model.qk.values():
-            a.alpha.fill_(0.5)
-        model.ray_encoder.net[-1].weight.normal_(0, 0.02)
+    _wake(model, 0.5)
     g = torch.Generator().manual_seed(2)
     T, V = 3, 2
     frames = torch.rand(1, T, V, 3, 128, 128, generator=g)
     rays = torch.randn(1, T, V, 16, 6, generator=g)
     prompt = PromptIds((7, 8, 9), tuple((20 + k, 30 + k, 40) for k in range(T * V)))
-    with torch.no_grad():
-        offline = model(frames, [prompt], rays)
-    stream = StreamingScorer(model, prompt, n_views=V, image_size=(128, 128))
-    online = [stream.step(frames[0, t], rays[0, t]) for t in range(T)]
-    assert torch.allclose(torch.tensor([o["progress"] for o in online]), offline["progress"][0], atol=1e-5)
-    assert torch.allclose(torch.tensor([o["per_view"] for o in online]), offline["per_view"][0], atol=1e-5)
+    offline = _stream_equals_offline(model, prompt, frames, rays, image_size=(128, 128))
     # the labels matter: without them the same frames score otherwise
     with torch.no_grad():
         plain = model(frames, [[7, 8, 9]], rays)
