@@ -101,7 +101,7 @@ def build_backbone(kind: str, *, seed: int = 0, meta: bool = False, dtype: torch
     return load_local_backbone(backbone_folder(kind), dtype=dtype)
 
 
-SequenceForm = Literal["robometer", "short"]
+SequenceForm = Literal["robometer", "short", "labelled"]
 
 
 @dataclass(frozen=True)
@@ -112,7 +112,9 @@ class BackboneDefaults:
         kind: ``builtin`` (tiny, qwen3-vl-4b) or the folder's kind (``folder_kind``).
         bin_centres: ``robometer`` (b / 9) for Robometer checkpoints, ``paper`` ((b + 0.5) / 10) else.
         sequence: ``robometer``: Robometer's progress prompt in Qwen's chat template with
-            "Picture k: " before each frame (needs a tokenizer); ``short``: the short byte prompt.
+            "Picture k: " before each frame (needs a tokenizer); ``short``: the short byte prompt;
+            ``labelled``: the short byte prompt with "Frame k: " before each time step (a base
+            pretrained with it records ``"prompt": "bytes-labelled"`` in anyview_base.json).
         resize: ``smart``: Qwen's smart_resize (aspect kept, sides multiples of 32, bicubic);
             ``square``: a plain stretch to the model's square input.
     """
@@ -131,7 +133,8 @@ def backbone_defaults(backbone: str) -> BackboneDefaults:
     kind = folder_kind(folder)
     if kind == "anyview-base":
         info = read_base_info(folder) or {}
-        return BackboneDefaults(kind, "paper", "short" if info.get("prompt") == "bytes" else "robometer", "square")
+        forms = {"bytes": "short", "bytes-labelled": "labelled"}
+        return BackboneDefaults(kind, "paper", forms.get(info.get("prompt"), "robometer"), "square")
     if kind.startswith("robometer"):
         return BackboneDefaults(kind, "robometer", "robometer", "smart")
     return BackboneDefaults(kind, "paper", "robometer", "square")
@@ -543,8 +546,8 @@ def describe_folder(path: str | Path) -> dict:  # noqa: C901 - one report, read 
     d = backbone_defaults(str(path))
     if has_tokenizer(path):
         info["tokenizer"] = "present"
-    elif d.sequence == "short":
-        info["tokenizer"] = "absent (not needed: the short byte prompt)"
+    elif d.sequence in ("short", "labelled"):
+        info["tokenizer"] = f"absent (not needed: the {d.sequence} byte prompt)"
     else:
         info["tokenizer"] = "absent: give predict --tokenizer DIR or model init --tokenizer DIR"
     settings, source = upstream_settings(path) if kind.startswith("robometer") else ({}, None)

@@ -156,9 +156,10 @@ def _register_predict(cli) -> None:
     p.add_argument("--views", help="comma-separated views (default: all, in the episode's order)")
     p.add_argument("--rig", help="rig file whose cameras override the episode's (by view name)")
     p.add_argument("--tokenizer", help="local folder of the base model's tokenizer (Robometer checkpoints ship none)")
-    p.add_argument("--sequence", choices=("robometer", "short"),
+    p.add_argument("--sequence", choices=("robometer", "short", "labelled"),
                    help="robometer: Robometer's chat prompt with 'Picture k: ' labels (needs a tokenizer); short: the "
-                        "byte prompt of the tiny models (default: the backbone's; see anyview model inspect)")
+                        "byte prompt of the tiny models; labelled: it with 'Frame k: ' before each step (default: the "
+                        "backbone's; see anyview model inspect)")
     p.add_argument("--resize", choices=("smart", "square"),
                    help="smart: Qwen's aspect-keeping resize to multiples of 32; square: stretch to the checkpoint's "
                         "image_size (default: the backbone's)")

@@ -28,6 +28,10 @@ CHAT_USER_PREFIX = "<|im_start|>user\n"
 # ``short`` form): one token per byte would make Robometer's 330-character prompt longer than a
 # clip's frames.
 SHORT_PROMPT = "Task: {task}\nPredict the task progress, from 0 to 1, after each frame."
+# The ``labelled`` byte form: the short prompt, and this label before every time step after the
+# first (1-based, as Robometer counts its pictures), so a step's position in the clip is text the
+# model reads rather than only a rotary distance.
+STEP_LABEL = "Frame {k}: "
 # "Picture k: " labels are precomputed for this many images per clip (T x V).
 MAX_LABELED_FRAMES = 512
 def robometer_prompt(tokenizer, task: str, *, n_frames: int = MAX_LABELED_FRAMES) -> PromptIds:
@@ -82,16 +86,35 @@ def prompt_tokenizer(model: AnyviewMeter, tokenizer: str | Path | None = None):
 
 def encode_prompt(model: AnyviewMeter, task: str, *, sequence: SequenceForm | None = None,
                   tokenizer: str | Path | None = None) -> list[int] | PromptIds:
-    """A model's prompt: Robometer's sequence (``robometer_prompt``, through a tokenizer) or the
-    short prompt as bytes (``short``, for backbones without a tokenizer). The default form is
+    """A model's prompt: Robometer's sequence (``robometer_prompt``, through a tokenizer), the
+    short prompt as bytes (``short``, for backbones without a tokenizer) or the short prompt with a
+    byte label before each time step (``labelled``, ``byte_step_labels``). The default form is
     ``model.sequence_form`` when set, else the backbone's (``backbone_defaults``)."""
     from .backbone import backbone_defaults
 
     form = sequence or getattr(model, "sequence_form", None) or backbone_defaults(model.config.backbone).sequence
-    if form == "short":
-        limit = 255 if model.backbone.config.text_config.vocab_size < 151_000 else 151_000
-        return [min(b, limit) for b in SHORT_PROMPT.format(task=task).encode("utf-8")]
+    if form in ("short", "labelled"):
+        ids = byte_ids(model, SHORT_PROMPT.format(task=task))
+        return ids if form == "short" else PromptIds(tuple(ids), byte_step_labels(model), per_step=True)
     return robometer_prompt(prompt_tokenizer(model, tokenizer), task)
+
+
+def byte_ids(model: AnyviewMeter, text: str) -> list[int]:
+    """UTF-8 bytes as token ids (byte-level backbones; capped below the special tokens of a small vocabulary)."""
+    limit = 255 if model.backbone.config.text_config.vocab_size < 151_000 else 151_000
+    return [min(b, limit) for b in text.encode("utf-8")]
+
+
+def byte_step_labels(model: AnyviewMeter, *, n_steps: int = MAX_LABELED_FRAMES) -> tuple[tuple[int, ...], ...]:
+    """``STEP_LABEL`` as bytes before time steps 2..n_steps (``PromptIds.labels`` with ``per_step``)."""
+    return tuple(tuple(byte_ids(model, STEP_LABEL.format(k=k))) for k in range(2, n_steps + 1))
+
+
+def sequence_name(prompt) -> str:
+    """The form of an encoded prompt (``SequenceForm``), as reports record it."""
+    if isinstance(prompt, PromptIds):
+        return "labelled" if prompt.per_step else "robometer"
+    return "short"
 
 
 def episode_inputs(episode: Episode, views: list[str], *, image_size: int = 256, rig=None,
@@ -154,7 +177,7 @@ def _prepared(model: AnyviewMeter, episode: Episode, *, views, rig, sequence, re
     prompt = encode_prompt(model, episode.task, sequence=sequence, tokenizer=tokenizer)
     frames, rays = episode_inputs(episode, views, image_size=model.config.image_size, rig=rig, resize=resize)
     settings = {"backbone": defaults.kind, "bin_centres": model.bin_convention,
-                "sequence": "robometer" if isinstance(prompt, PromptIds) else "short", "resize": resize,
+                "sequence": sequence_name(prompt), "resize": resize,
                 "input_hw": list(frames.shape[-2:])}
     return views, prompt, frames, rays, settings
 

@@ -12,7 +12,8 @@ Batches are right-padded.
 
 Robometer's own sequence (``PromptIds``, Qwen's chat template with ``add_vision_id``) puts a text
 label before every frame: ``<|im_start|>user\n{prompt}Picture 1: F_1 p_1 Picture 2: F_2 p_2 ...``;
-label tokens are text (kind 0) between the progress token of one frame and the next frame.
+label tokens are text (kind 0) between the progress token of one frame and the next frame. The tiny
+base's labelled byte prompt (``labelled``) labels time steps instead: ``{prompt} B_1 Frame 2: B_2 ...``.
 """
 
 from __future__ import annotations
@@ -55,29 +56,48 @@ class Layout:
 
 @dataclass(frozen=True)
 class PromptIds:
-    """Text token ids of a clip whose frames carry labels (Robometer's "Picture k: ").
+    """Text token ids of a clip whose frames carry labels.
+
+    Robometer's "Picture k: " labels every image (``per_step`` False: frame f = t * V + v gets
+    label f); the tiny base's labelled byte prompt labels every time step (``per_step`` True: the
+    first view of step t gets label t, the other views of the step none), so a label says how far
+    into the clip a step is whatever the number of views.
 
     Attributes:
         prompt: every token before the first frame's vision start (the chat turn's opening, the
-            prompt and the first frame's label).
-        labels: ``labels[k]`` is the text before frame k + 2 (k = 0, 1, ...), for as many frames
-            as a clip may hold.
+            prompt and, for Robometer, the first frame's label).
+        labels: ``labels[k]`` is the text before image k + 2 (``per_step``: before time step
+            k + 2), k = 0, 1, ..., for as many as a clip may hold.
+        per_step: labels per time step instead of per image.
     """
 
     prompt: tuple[int, ...]
     labels: tuple[tuple[int, ...], ...]
+    per_step: bool = False
 
-    def text(self, n_frames: int) -> tuple[list[int], list[list[int]]]:
-        """(prompt ids, the label ids before frames 1..n-1 (0-based))."""
-        if n_frames - 1 > len(self.labels):
-            raise ValueError(f"the prompt has labels for {len(self.labels) + 1} frames, the clip has {n_frames}")
-        return list(self.prompt), [list(x) for x in self.labels[: max(0, n_frames - 1)]]
+    def label(self, f: int, n_views: int = 1) -> list[int]:
+        """The text ids before frame f (t * V + v, 0-based) of a clip with ``n_views`` views."""
+        if f == 0:
+            return []
+        t, v = divmod(f, n_views)
+        if self.per_step and v:
+            return []
+        k = (t if self.per_step else f) - 1
+        if k >= len(self.labels):
+            unit = "time steps" if self.per_step else "frames"
+            raise ValueError(f"the prompt has labels for {len(self.labels) + 1} {unit}, the clip reached "
+                             f"{'step' if self.per_step else 'frame'} {k + 2}")
+        return list(self.labels[k])
+
+    def text(self, n_frames: int, n_views: int = 1) -> tuple[list[int], list[list[int]]]:
+        """(prompt ids, the label ids before frames 1..n-1 (0-based)) of ``n_frames`` = T x V frames."""
+        return list(self.prompt), [self.label(f, n_views) for f in range(1, n_frames)]
 
 
-def prompt_text(prompt, n_frames: int) -> tuple[list[int], list[list[int]]]:
+def prompt_text(prompt, n_frames: int, n_views: int = 1) -> tuple[list[int], list[list[int]]]:
     """(prompt ids, per-frame label ids) of a plain id list (no labels) or a ``PromptIds``."""
     if isinstance(prompt, PromptIds):
-        return prompt.text(n_frames)
+        return prompt.text(n_frames, n_views)
     return list(prompt), [[] for _ in range(max(0, n_frames - 1))]
 
 
@@ -125,7 +145,7 @@ def input_ids(prompts: list, T: int, V: int, *, tokens_per_image: int, token_ids
         tokens_per_image: N image tokens per frame.
         token_ids: the backbone's ``TokenIds`` (vision start / end, image pad, progress, pad).
     """
-    texts = [prompt_text(p, T * V) for p in prompts]                                # (prompt, labels)
+    texts = [prompt_text(p, T * V, V) for p in prompts]                                # (prompt, labels)
     layout = batch_layout([len(p) for p, _ in texts], T, V, tokens_per_image=tokens_per_image,
                           label_lens=[[len(x) for x in lab] for _, lab in texts])
     kind = layout.kind

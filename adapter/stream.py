@@ -35,7 +35,7 @@ class StreamingScorer:
 
         self.model = model
         if isinstance(prompt_ids, PromptIds):
-            self.prompt, self.labels = list(prompt_ids.prompt), [list(x) for x in prompt_ids.labels]
+            self.prompt, self.labels = list(prompt_ids.prompt), prompt_ids
         else:
             self.prompt, self.labels = list(prompt_ids), None
         self.V = n_views
@@ -51,11 +51,7 @@ class StreamingScorer:
 
     def _label(self, f: int) -> list[int]:
         """The text before frame f (t * V + v): none for the first frame or a plain prompt."""
-        if self.labels is None or f == 0:
-            return []
-        if f - 1 >= len(self.labels):
-            raise ValueError(f"the prompt has labels for {len(self.labels) + 1} frames, the stream reached frame {f + 1}")
-        return self.labels[f - 1]
+        return [] if self.labels is None else self.labels.label(f, self.V)
 
     def _layout(self, T: int):
         label_lens = None if self.labels is None else [[len(self._label(f)) for f in range(1, T * self.V)]]

@@ -9,7 +9,11 @@ from the far side of the table, +-90 deg from the sides. Elevation is above the 
   elevations), ``edge-azimuth`` (4, 1-15 deg outside the range), ``far-azimuth`` (4, 31-61 deg
   outside), ``changed-fov`` (4, seen azimuths, FOV 26-32 deg), ``canonical`` (1, azimuth 0,
   elevation 30 deg, paired with every battery camera in two-view tests).
-- A wrist camera on ``panda_hand``, looking past the fingers.
+- A wrist camera on ``panda_hand``, looking past the fingers; or (``wrist_mounts``) that many
+  wrist cameras mounted at random around the hand (``random_wrist_camera``).
+- Lens variety (``aspects``, ``k1``; off by default): a camera's sensor may be wider than tall
+  (4:3, 16:9) and is then stretched into the square image, as ``--resize square`` feeds a real
+  camera, and may have radial distortion (OpenCV k1).
 
 The rig file gets a top-level ``groups: {group: [camera, ...]}`` (rig readers ignore it).
 """
@@ -51,6 +55,11 @@ class BatteryConfig:
     edge_outside_deg: tuple[float, float] = (1.0, 15.0)
     far_outside_deg: tuple[float, float] = (31.0, 61.0)
     target_jitter_m: float = 0.03
+    # lens variety (the defaults draw nothing, so batteries made before these fields are unchanged):
+    aspects: tuple[float, ...] = (1.0,)          # sensor width / height, one drawn per camera
+    k1: tuple[float, float] = (0.0, 0.0)         # OpenCV radial k1, uniform per camera
+    wrist_mounts: int = 0                        # random wrist cameras (0: the one ``wrist_camera``)
+    wrist_fov_deg: tuple[float, float] = (60.0, 90.0)   # their horizontal field of view
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, *, up: np.ndarray = np.array([0.0, 0.0, 1.0])) -> np.ndarray:
@@ -77,16 +86,69 @@ def pinhole_for_fov(fov_deg: float, size_px: int) -> Camera:
     return Camera(size_px, size_px, "pinhole", np.array([[f, 0, c], [0, f, c], [0, 0, 1.0]]), np.zeros(0))
 
 
+def stretched_lens(hfov_deg: float, size_px: int, *, aspect: float = 1.0, k1: float = 0.0) -> Camera:
+    """The square ``size_px`` image of a lens with horizontal field of view ``hfov_deg`` on a sensor
+    ``aspect`` times wider than tall (square pixels), stretched to the square: fy = aspect * fx.
+    ``k1`` != 0 gives an OpenCV model with that radial term (other coefficients 0)."""
+    if aspect == 1.0 and k1 == 0.0:
+        return pinhole_for_fov(hfov_deg, size_px)
+    fx = 0.5 * size_px / math.tan(math.radians(hfov_deg) / 2)
+    c = (size_px - 1) / 2
+    K = np.array([[fx, 0, c], [0, aspect * fx, c], [0, 0, 1.0]])
+    if k1 == 0.0:
+        return Camera(size_px, size_px, "pinhole", K, np.zeros(0))
+    return Camera(size_px, size_px, "opencv", K, np.array([k1, 0.0, 0.0, 0.0, 0.0]))
+
+
+def _lens_draw(rng, config: "BatteryConfig") -> dict:
+    """A camera's aspect and k1 (nothing drawn when the config asks for no variety)."""
+    out = {}
+    if config.aspects != (1.0,):
+        out["aspect"] = float(config.aspects[int(rng.integers(len(config.aspects)))])
+    if config.k1 != (0.0, 0.0):
+        out["k1"] = _u(rng, config.k1)
+    return out
+
+
+def random_wrist_camera(name: str, rng: np.random.Generator, *, size_px: int, config: "BatteryConfig") -> RigCamera:
+    """A camera on ``panda_hand`` at a random mount: 4-8 cm off the hand's axis, at most 50 deg around
+    it from the hand's x axis either side (the fingers travel along y: a camera beside them sees
+    only a finger), 0-4 cm behind the fingers' base, tilted 5-25 deg towards the axis (so the fingers
+    and what they hold are in view), rolled at random about its optical axis (mounts differ by
+    how the image is turned); field of view and lens as ``config``."""
+    phi = math.radians(_u(rng, (-50.0, 50.0))) + (math.pi if rng.random() < 0.5 else 0.0)
+    r, dz = _u(rng, (0.04, 0.08)), _u(rng, (0.0, 0.04))
+    tilt, roll = math.radians(_u(rng, (5.0, 25.0))), _u(rng, (0.0, 2 * math.pi))
+    p = np.array([r * math.cos(phi), r * math.sin(phi), dz])
+    inward = -np.array([math.cos(phi), math.sin(phi), 0.0])
+    z = math.cos(tilt) * np.array([0.0, 0.0, 1.0]) + math.sin(tilt) * inward     # optical axis, in the hand frame
+    x0 = np.cross(z, inward)
+    x0 /= np.linalg.norm(x0)
+    y0 = np.cross(z, x0)
+    x, y = math.cos(roll) * x0 + math.sin(roll) * y0, -math.sin(roll) * x0 + math.cos(roll) * y0
+    fov = _u(rng, config.wrist_fov_deg)
+    lens = _lens_draw(rng, config)
+    info = {"generator": "anyview data cameras", "fov_deg": fov, "mount_angle_deg": math.degrees(phi),
+            "tilt_deg": math.degrees(tilt), "roll_deg": math.degrees(roll), **lens}
+    return RigCamera(name=name, camera=stretched_lens(fov, size_px, **lens), mount="panda_hand",
+                     T_link_cam=make_transform(np.stack([x, y, z], axis=1), p), calibration=info)
+
+
 def orbit_camera(name: str, *, centre, azimuth_deg: float, elevation_deg: float, radius_m: float, fov_deg: float,
-                 size_px: int, target_offset=(0.0, 0.0, 0.0), meta: dict | None = None) -> RigCamera:
-    """A fixed camera on the sphere around ``centre`` looking at it."""
+                 size_px: int, target_offset=(0.0, 0.0, 0.0), meta: dict | None = None, aspect: float = 1.0,
+                 k1: float = 0.0) -> RigCamera:
+    """A fixed camera on the sphere around ``centre`` looking at it (``fov_deg`` horizontal; lens as
+    ``stretched_lens``)."""
     az, el = math.radians(azimuth_deg), math.radians(elevation_deg)
     c = np.asarray(centre, float)
     eye = c + radius_m * np.array([math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)])
     T = look_at(eye, c + np.asarray(target_offset, float))
     info = {"generator": "anyview data cameras", "azimuth_deg": azimuth_deg, "elevation_deg": elevation_deg,
             "radius_m": radius_m, "fov_deg": fov_deg, **(meta or {})}
-    return RigCamera(name=name, camera=pinhole_for_fov(fov_deg, size_px), T_world_cam=T, calibration=info)
+    if aspect != 1.0 or k1 != 0.0:
+        info |= {"aspect": aspect, "k1": k1}
+    return RigCamera(name=name, camera=stretched_lens(fov_deg, size_px, aspect=aspect, k1=k1), T_world_cam=T,
+                     calibration=info)
 
 
 def wrist_camera(*, size_px: int = 256, fov_deg: float = 70.0, name: str = "wrist") -> RigCamera:
@@ -132,7 +194,7 @@ def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 16, wrist:
         jitter = rng.uniform(-config.target_jitter_m, config.target_jitter_m, 3) * np.array([1, 1, 0.5])
         kw.setdefault("radius_m", _u(rng, config.radius_m))
         cams[name] = orbit_camera(name, centre=centre, size_px=config.size_px, target_offset=jitter,
-                                  meta={"group": group}, **kw)
+                                  meta={"group": group}, **kw, **_lens_draw(rng, config))
         groups.setdefault(group, []).append(name)
 
     def add_canonical():
@@ -165,7 +227,11 @@ def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 16, wrist:
         add_canonical()
     else:
         raise InputError(f"unknown battery kind '{kind}' (known: train, test, canonical)", key="--kind")
-    if wrist:
+    if wrist and config.wrist_mounts:
+        for i in range(config.wrist_mounts):
+            cams[f"wrist{i:02d}"] = random_wrist_camera(f"wrist{i:02d}", rng, size_px=config.size_px, config=config)
+        groups["wrist"] = [f"wrist{i:02d}" for i in range(config.wrist_mounts)]
+    elif wrist:
         cams["wrist"] = wrist_camera(size_px=config.size_px)
         groups["wrist"] = ["wrist"]
     return cams, groups

@@ -412,7 +412,7 @@ def register(cli) -> None:
                    "--lerobot, the cameras of --cameras")
     p.add_argument("--views", help="comma-separated views (default: every view of each episode)")
     p.add_argument("--tokenizer", help="local folder of the base model's tokenizer (Robometer checkpoints ship none)")
-    p.add_argument("--sequence", choices=("robometer", "short"), help="as anyview predict")
+    p.add_argument("--sequence", choices=("robometer", "short", "labelled"), help="as anyview predict")
     p.add_argument("--resize", choices=("smart", "square"), help="as anyview predict")
     p.add_argument("--window", type=int, default=None,
                    help="score frame t from this many frames spread over 0..t (LeRobot's frame-steps rule, cost "

@@ -43,28 +43,44 @@ TASKS = ("PickCube-v1", "PushCube-v1", "StackCube-v1", "PegInsertionSide-v1")
 IMAGE_SIZE = 128
 
 
-def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS) -> list[Path]:
-    """One simulated dataset per task: train / val 90 / 10 %, the wrist camera + one battery camera."""
+# Camera sets of the pretraining data: ``plain`` (the first bases': 12 square pinhole cameras around the
+# workspace and one wrist mount, every execution seen by the wrist camera and one of the 12), ``varied``
+# (lenses like users' rigs: 4:3 and 16:9 sensors stretched into the square input as ``--resize square``
+# feeds them, radial distortion, wider fields of view, and 6 wrist cameras at random mounts; every
+# execution seen by 2 cameras drawn from all 18). A base pretrained on ``plain`` alone reads the demo's
+# 640x480 lenses no better than a constant (bench/RESULTS.md, session 10).
+CAMERA_SETS = ("plain", "varied")
+
+
+def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS, cameras: str = "plain") -> list[Path]:
+    """One simulated dataset per task: train / val 90 / 10 %, cameras as ``cameras`` (``CAMERA_SETS``);
+    ``varied`` datasets are ``WORK/{task}-varied`` (other executions: seed 101)."""
     from episodes.batteries import battery, battery_to_yaml
     from episodes.sim import SimSettings, generate
     from rigtools.rig import rig_from_dict
 
     import yaml
 
+    if cameras not in CAMERA_SETS:
+        raise ValueError(f"cameras must be one of {', '.join(CAMERA_SETS)}, got {cameras!r}")
+    varied = cameras == "varied"
+    seed = 101 if varied else 100
     out = []
     for task in tasks:
-        cams, groups = battery("train", task=task, n=12, seed=100, wrist=True, config=_small_battery())
+        name = f"{task}-varied" if varied else task
+        cams, groups = battery("train", task=task, n=12, seed=seed, wrist=True, config=_small_battery(varied))
         text = battery_to_yaml(cams, groups)
-        rig_path = work / f"{task}-rig.yaml"
+        rig_path = work / f"{name}-rig.yaml"
         if not rig_path.exists():
             rig_path.write_text(text)
         rig = rig_from_dict(yaml.safe_load(rig_path.read_text()), source=rig_path)
-        settings = SimSettings(task=task, episodes=episodes, frames=frames, seed=100, views_per_episode=1,
-                               always_groups=("wrist",), split=(0.9, 0.1, 0.0))
-        out.append(work / task)
-        if _complete(work / task, episodes=episodes, frames=frames, rig_text=rig_path.read_text()):
+        settings = SimSettings(task=task, episodes=episodes, frames=frames, seed=seed,
+                               views_per_episode=2 if varied else 1,
+                               always_groups=() if varied else ("wrist",), split=(0.9, 0.1, 0.0))
+        out.append(work / name)
+        if _complete(work / name, episodes=episodes, frames=frames, rig_text=rig_path.read_text()):
             continue      # nothing to render, and the folder may be a read-only link to an earlier run's data
-        generate(settings, rig=rig, rig_text=rig_path.read_text(), out=work / task, workers=workers,
+        generate(settings, rig=rig, rig_text=rig_path.read_text(), out=work / name, workers=workers,
                  groups={c: g for g, names in groups.items() for c in names})
     return out
 
@@ -126,16 +142,23 @@ def init_random_base(folder: Path, *, vision: dict, seed: int) -> Path:
     return folder
 
 
-def _base_info(ids) -> dict:
+# anyview_base.json's "prompt" -> the sequence form the base is read with (adapter.backbone.backbone_defaults)
+PROMPTS = {"bytes": "short", "bytes-labelled": "labelled"}
+
+
+def _base_info(ids, prompt: str = "bytes") -> dict:
     """The part of anyview_base.json that says how the folder is read (token ids, prompt encoding)."""
-    return {"format": "anyview-base-1", "prompt": "bytes", "image_size": IMAGE_SIZE,
+    return {"format": "anyview-base-1", "prompt": prompt, "image_size": IMAGE_SIZE,
             "token_ids": {"vision_start": ids.vision_start, "vision_end": ids.vision_end, "image_pad": ids.image_pad,
                           "progress": ids.progress, "pad": ids.pad}}
 
 
-def _small_battery():
+def _small_battery(varied: bool = False):
     from episodes.batteries import BatteryConfig
-    return BatteryConfig(size_px=IMAGE_SIZE)
+    if not varied:
+        return BatteryConfig(size_px=IMAGE_SIZE)
+    return BatteryConfig(size_px=IMAGE_SIZE, fov_deg=(40.0, 70.0), aspects=(1.0, 4 / 3, 16 / 9), k1=(-0.15, 0.05),
+                         wrist_mounts=6)
 
 
 def lr_factor(step: int, steps: int) -> float:
@@ -250,7 +273,7 @@ def _append_val_row(path: Path, step: int, val: dict) -> None:
 def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_per_step: int = 8,
              clips_per_step: int = 4, frame_batch: int = 32, objective: str = "mse", freeze_vision: bool = False,
              backbone_lr_scale: float = 1.0, p_shuffle: float = 0.25, vision: str = "tiny", normal_clips: int = 0,
-             normal_lengths: tuple[int, ...] = (), val_lengths: tuple[int, ...] = (8,),
+             normal_lengths: tuple[int, ...] = (), val_lengths: tuple[int, ...] = (8,), prompt: str = "bytes",
              state_dir: Path | None = None, save_every: int = 100, val_every: int = 500,
              val_episodes: int = 8) -> tuple[object, dict]:
     """Full pretraining of the tiny model (backbone and head), from random weights.
@@ -291,6 +314,8 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
         recipe |= {"vision": vision, "normal_clips": normal_clips}
     if normal_lengths:
         recipe |= {"normal_lengths": list(normal_lengths)}
+    if prompt != "bytes":
+        recipe |= {"prompt": prompt}
     torch.set_num_threads(2)
     torch.manual_seed(seed)
     cfg = load_config("r1", steps=steps, image_size=IMAGE_SIZE, frames_per_step=frames_per_step, augment="real",
@@ -301,6 +326,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
             raise ValueError("a vision preset other than tiny needs a state_dir (its random base is written beside it)")
         backbone = str(init_random_base(state_dir.parent / f"init-{vision}", vision=VISION_PRESETS[vision], seed=seed))
     model = AnyviewMeter(AdapterConfig(backbone=backbone, use_lora=False, image_size=IMAGE_SIZE, seed=seed))
+    model.sequence_form = PROMPTS[prompt]       # training, validation and the saved base read the same prompt
     for p in model.backbone.parameters():   # full pretraining: backbone and head
         p.requires_grad = True
     if freeze_vision:  # keep the random vision tower's features (a probe reads progress from them)
@@ -432,7 +458,7 @@ def save_base(model, folder: Path, info: dict) -> None:
               str(tmp / "progress_head.safetensors"))
     ids = model.token_ids
     (tmp / "anyview_base.json").write_text(json.dumps({
-        **_base_info(ids), "recipe": "scripts/pretrain_base.py", **info}, indent=1))
+        **_base_info(ids, info.get("prompt", "bytes")), "recipe": "scripts/pretrain_base.py", **info}, indent=1))
     for f in tmp.iterdir():
         f.chmod(0o644)  # save_pretrained writes 0600; these files ship in the repository
     from rigtools.io import replace_folder
@@ -444,6 +470,9 @@ def main() -> None:
     ap.add_argument("--work", required=True, help="folder for the simulated pretraining data")
     ap.add_argument("--episodes", type=int, default=150, help="executions per task")
     ap.add_argument("--frames", type=int, default=24)
+    ap.add_argument("--cameras", choices=CAMERA_SETS + ("both",), default="plain",
+                    help="the data's camera set (CAMERA_SETS); both: the plain and the varied datasets together")
+    ap.add_argument("--varied-episodes", type=int, default=100, help="executions per task of the varied datasets")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--lr", type=float, default=3e-4, help="peak LR (1e-3 cannot even fit 24 frames)")
     ap.add_argument("--frame-batch", type=int, default=32, help="single frames per odd step")
@@ -460,6 +489,9 @@ def main() -> None:
     ap.add_argument("--normal-lengths", default="",
                     help="comma-separated lengths of the normal clips (frames spread evenly over the execution; "
                          "default: every frame)")
+    ap.add_argument("--prompt", choices=tuple(PROMPTS), default="bytes",
+                    help="bytes: the short byte prompt; bytes-labelled: it with 'Frame k: ' before each time step "
+                         "after the first (the clip position as text; the base is then read with --sequence labelled)")
     ap.add_argument("--save-every", type=int, default=100, help="steps between saved states (resume)")
     ap.add_argument("--val-every", type=int, default=500, help="steps between validations (WORK/val.csv)")
     ap.add_argument("--seed", type=int, default=0)
@@ -468,17 +500,27 @@ def main() -> None:
     args = ap.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
-    datasets = make_data(work, args.episodes, args.frames, args.workers)
+    datasets = []
+    if args.cameras in ("plain", "both"):
+        datasets += make_data(work, args.episodes, args.frames, args.workers)
+    if args.cameras in ("varied", "both"):
+        n = args.episodes if args.cameras == "varied" else args.varied_episodes
+        datasets += make_data(work, n, args.frames, args.workers, cameras="varied")
     model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed, frames_per_step=args.frames_per_step,
                            clips_per_step=args.clips_per_step, frame_batch=args.frame_batch,
                            objective=args.objective, freeze_vision=args.freeze_vision,
                            backbone_lr_scale=args.backbone_lr_scale, p_shuffle=args.p_shuffle,
                            vision=args.vision, normal_clips=args.normal_clips,
                            normal_lengths=tuple(int(x) for x in args.normal_lengths.split(",") if x),
+                           prompt=args.prompt,
                            state_dir=work / "state", save_every=args.save_every, val_every=args.val_every)
-    info["data"] = {"tasks": list(TASKS), "episodes_per_task": args.episodes, "frames": args.frames,
-                    "cameras": "data cameras --kind train --n 12 --seed 100 --wrist: the wrist camera + 1 drawn per execution",
-                    "image_size": IMAGE_SIZE}
+    plain = "data cameras --kind train --n 12 --seed 100 --wrist: the wrist camera + 1 drawn per execution"
+    varied = ("seed 101: 12 cameras (FOV 40-70 deg, sensors 1:1 / 4:3 / 16:9 stretched to the square, k1 in "
+              "[-0.15, 0.05]) and 6 wrist cameras at random mounts, 2 drawn per execution")
+    info["data"] = {"tasks": list(TASKS), "frames": args.frames, "image_size": IMAGE_SIZE, "sets": [
+        {"cameras": plain, "episodes_per_task": args.episodes}] * (args.cameras in ("plain", "both")) + [
+        {"cameras": varied, "episodes_per_task": args.episodes if args.cameras == "varied" else args.varied_episodes}
+    ] * (args.cameras in ("varied", "both"))}
     save_base(model, Path(args.out), info)
     print(json.dumps(info, indent=1))
 

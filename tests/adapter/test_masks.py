@@ -55,3 +55,27 @@ def test_prompt_stays_token_causal_and_future_blocks_masked():
 def test_unknown_mode():
     with pytest.raises(ValueError, match="attention mode"):
         attention_allowed(batch_layout([1], 1, 1, tokens_per_image=0), "bidirectional")
+
+
+def test_step_labels_precede_the_first_view_of_each_step_only():
+    # the tiny base's labelled byte prompt: one label per time step (before its first view), exact ids
+    from adapter.sequence import PromptIds, input_ids
+
+    class Ids:
+        vision_start, vision_end, image_pad, progress, pad = 1, 3, 2, 4, 0
+
+    prompt = PromptIds((9,), ((21, 22), (31, 32), (41, 42)), per_step=True)
+    ids, layout = input_ids([prompt], 3, 2, tokens_per_image=1, token_ids=Ids)
+    F = [1, 2, 3, 4]                                                   # one frame and its progress token
+    assert ids[0].tolist() == [9] + F + F + [21, 22] + F + F + [31, 32] + F + F
+    # labels are text: token-causal, outside every block, so block attention cannot reach a later label
+    assert (layout.kind[0] == 0).sum() == 5
+    allowed = attention_allowed(layout, "block")[0]
+    label_of_step_2 = 9 + 2                                           # position of id 31
+    assert not allowed[:label_of_step_2, label_of_step_2].any()
+    # per image (Robometer): every frame after the first has its own label
+    per_image = PromptIds((9,), ((21,), (31,), (41,)))
+    ids, _ = input_ids([per_image], 2, 2, tokens_per_image=1, token_ids=Ids)
+    assert ids[0].tolist() == [9] + F + [21] + F + [31] + F + [41] + F
+    with pytest.raises(ValueError, match="labels for 4 time steps"):
+        input_ids([prompt], 5, 1, tokens_per_image=1, token_ids=Ids)

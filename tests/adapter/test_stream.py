@@ -76,3 +76,24 @@ def test_streaming_equals_offline_with_per_frame_labels():
     short.step(frames[0, 0], rays[0, 0])
     with pytest.raises(ValueError, match="labels for 2 frames"):
         short.step(frames[0, 1], rays[0, 1])
+
+
+def test_streaming_equals_offline_with_per_step_labels():
+    # the labelled byte prompt (encode_prompt's ``labelled`` form): labels per time step, two views
+    from adapter.predict import encode_prompt
+
+    model = AnyviewMeter(AdapterConfig(geometry="patch+qk", attention="block+self-readout",
+                                       inner_attention="eager")).eval()
+    _wake(model, 0.5)
+    prompt = encode_prompt(model, "pick the cube", sequence="labelled")
+    assert prompt.per_step and bytes(prompt.labels[0]) == b"Frame 2: "
+    assert list(prompt.prompt) == encode_prompt(model, "pick the cube", sequence="short")
+    g = torch.Generator().manual_seed(3)
+    T, V = 3, 2
+    frames = torch.rand(1, T, V, 3, 128, 128, generator=g)
+    rays = torch.randn(1, T, V, 16, 6, generator=g)
+    offline = _stream_equals_offline(model, prompt, frames, rays, image_size=(128, 128))
+    with torch.no_grad():
+        plain = model(frames, [list(prompt.prompt)], rays)
+    assert torch.allclose(plain["progress"][0, 0], offline["progress"][0, 0], atol=1e-6)   # no label before step 1
+    assert not torch.allclose(plain["progress"][0, 1:], offline["progress"][0, 1:], atol=1e-4)

@@ -241,3 +241,51 @@ def test_cli_size_px_too_small_is_one_line(tmp_path, capsys):
     rc, _, err = run_cli(["data", "cameras", "--kind", "test", "--size-px", "8", "--out", tmp_path / "b.yaml"], capsys)
     assert_one_line_error(rc, err, "--size-px")
     assert list(tmp_path.iterdir()) == []
+
+
+# ---- lens variety and random wrist mounts (the pretraining's ``varied`` cameras) -------------------
+
+def test_stretched_lens_keeps_the_horizontal_fov_and_stretches_vertically():
+    from episodes.batteries import stretched_lens
+
+    cam = stretched_lens(60.0, 128, aspect=4 / 3)
+    assert cam.model == "pinhole" and fov_of(cam) == pytest.approx(60.0)
+    assert cam.K[1, 1] == pytest.approx(4 / 3 * cam.K[0, 0])
+    # a ray at the sensor's top edge (vertical half-angle of a 4:3 sensor) lands on the image's top row edge
+    half_v = math.atan(math.tan(math.radians(30.0)) * 3 / 4)
+    uv = cam.project(np.array([[0.0, -math.tan(half_v), 1.0]]))
+    assert uv[0, 1] == pytest.approx(-0.5, abs=1e-9)
+    assert stretched_lens(60.0, 128) == pinhole_for_fov(60.0, 128)
+    d = stretched_lens(60.0, 128, aspect=16 / 9, k1=-0.1)
+    assert d.model == "opencv" and d.dist.tolist() == [-0.1, 0, 0, 0, 0]
+
+
+def test_varied_battery_draws_lenses_and_wrist_mounts(tmp_path):
+    from episodes.batteries import random_wrist_camera
+
+    cfg = BatteryConfig(size_px=128, aspects=(1.0, 4 / 3, 16 / 9), k1=(-0.15, 0.05), wrist_mounts=6)
+    cams, groups = battery("train", n=12, seed=3, wrist=True, config=cfg)
+    assert groups["wrist"] == [f"wrist{i:02d}" for i in range(6)] and "wrist" not in cams
+    ratios = {round(c.camera.K[1, 1] / c.camera.K[0, 0], 6) for c in cams.values()}
+    assert ratios <= {1.0, round(4 / 3, 6), round(16 / 9, 6)} and len(ratios) > 1
+    k1 = [c.camera.dist[0] for c in cams.values() if c.camera.model == "opencv"]
+    assert k1 and all(-0.15 <= k <= 0.05 for k in k1)
+    rng = np.random.default_rng(0)
+    for i in range(200):
+        w = random_wrist_camera("w", rng, size_px=128, config=cfg)
+        R, p = w.T_link_cam[:3, :3], w.T_link_cam[:3, 3]
+        np.testing.assert_allclose(R.T @ R, np.eye(3), atol=1e-12)
+        assert np.linalg.det(R) == pytest.approx(1.0)
+        assert 0.04 <= math.hypot(p[0], p[1]) <= 0.08 and 0.0 <= p[2] <= 0.04
+        # at most 50 deg from the hand's x axis (away from the fingers' travel along y)
+        assert abs(math.degrees(math.atan2(abs(p[1]), abs(p[0])))) <= 50.0 + 1e-9
+        # looks forward, tilted 5-25 deg towards the hand's axis
+        z = R[:, 2]
+        assert math.degrees(math.acos(z[2])) == pytest.approx(w.calibration["tilt_deg"])
+        assert 5.0 - 1e-9 <= w.calibration["tilt_deg"] <= 25.0 + 1e-9
+        assert z[:2] @ p[:2] < 0
+    path = tmp_path / "rig.yaml"
+    save_battery(path, cams, groups)
+    rig = load_rig(path)
+    assert rig.cameras["wrist03"].mount == "panda_hand"
+    assert rig.T_world_cam("wrist03", np.zeros(7)).shape == (4, 4)

@@ -24,3 +24,22 @@ def test_even_frames_keeps_the_ends_and_spreads_evenly():
 def test_even_frames_refuses_what_the_execution_cannot_give(F, L):
     with pytest.raises(ValueError, match="normal clip"):
         even_frames(F, L)
+
+
+def test_a_base_pretrained_with_step_labels_is_read_with_them(tmp_path):
+    # save_base records the prompt form; loading the folder gives the labelled byte prompt by default
+    from pretrain_base import save_base
+
+    from adapter.backbone import backbone_defaults
+    from adapter.model import AdapterConfig, AnyviewMeter
+    from adapter.predict import encode_prompt
+    from adapter.sequence import PromptIds
+
+    raw = AnyviewMeter(AdapterConfig(use_lora=False, image_size=128))
+    save_base(raw, tmp_path / "base", {"prompt": "bytes-labelled"})
+    assert backbone_defaults(str(tmp_path / "base")).sequence == "labelled"
+    model = AnyviewMeter(AdapterConfig(backbone=str(tmp_path / "base"), image_size=128))
+    p = encode_prompt(model, "push the cube")
+    assert isinstance(p, PromptIds) and p.per_step and bytes(p.labels[2]) == b"Frame 4: "
+    save_base(raw, tmp_path / "plain", {})
+    assert backbone_defaults(str(tmp_path / "plain")).sequence == "short"
