@@ -102,6 +102,8 @@ def build_backbone(kind: str, *, seed: int = 0, meta: bool = False, dtype: torch
 
 
 SequenceForm = Literal["robometer", "short", "labelled"]
+# anyview_base.json's "prompt" (how a pretrained tiny base encodes its text) -> the sequence form it is read with
+BASE_PROMPT_FORMS: dict[str, SequenceForm] = {"bytes": "short", "bytes-labelled": "labelled"}
 
 
 @dataclass(frozen=True)
@@ -133,8 +135,7 @@ def backbone_defaults(backbone: str) -> BackboneDefaults:
     kind = folder_kind(folder)
     if kind == "anyview-base":
         info = read_base_info(folder) or {}
-        forms = {"bytes": "short", "bytes-labelled": "labelled"}
-        return BackboneDefaults(kind, "paper", forms.get(info.get("prompt"), "robometer"), "square")
+        return BackboneDefaults(kind, "paper", BASE_PROMPT_FORMS.get(info.get("prompt"), "robometer"), "square")
     if kind.startswith("robometer"):
         return BackboneDefaults(kind, "robometer", "robometer", "smart")
     return BackboneDefaults(kind, "paper", "robometer", "square")

@@ -23,8 +23,8 @@ class StreamingScorer:
 
     Args:
         model: an AnyviewMeter (eval mode recommended).
-        prompt_ids: the task prompt's token ids, or a ``PromptIds`` (Robometer's sequence: a text label
-            before every frame after the first, fed with that frame).
+        prompt_ids: the task prompt's token ids, or a ``PromptIds`` (text labels before frames, per image
+            as Robometer's or per time step as the labelled byte prompt, each fed with its frame).
         n_views: views per step (fixed for the stream).
         image_size: (H, W) of the frames given to ``step``.
     """

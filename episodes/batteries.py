@@ -90,11 +90,11 @@ def stretched_lens(hfov_deg: float, size_px: int, *, aspect: float = 1.0, k1: fl
     """The square ``size_px`` image of a lens with horizontal field of view ``hfov_deg`` on a sensor
     ``aspect`` times wider than tall (square pixels), stretched to the square: fy = aspect * fx.
     ``k1`` != 0 gives an OpenCV model with that radial term (other coefficients 0)."""
+    square = pinhole_for_fov(hfov_deg, size_px)
     if aspect == 1.0 and k1 == 0.0:
-        return pinhole_for_fov(hfov_deg, size_px)
-    fx = 0.5 * size_px / math.tan(math.radians(hfov_deg) / 2)
-    c = (size_px - 1) / 2
-    K = np.array([[fx, 0, c], [0, aspect * fx, c], [0, 0, 1.0]])
+        return square
+    K = square.K.copy()
+    K[1, 1] *= aspect
     if k1 == 0.0:
         return Camera(size_px, size_px, "pinhole", K, np.zeros(0))
     return Camera(size_px, size_px, "opencv", K, np.array([k1, 0.0, 0.0, 0.0, 0.0]))
@@ -228,9 +228,9 @@ def battery(kind: BatteryKind, *, task: str = "PickCube-v1", n: int = 16, wrist:
     else:
         raise InputError(f"unknown battery kind '{kind}' (known: train, test, canonical)", key="--kind")
     if wrist and config.wrist_mounts:
-        for i in range(config.wrist_mounts):
-            cams[f"wrist{i:02d}"] = random_wrist_camera(f"wrist{i:02d}", rng, size_px=config.size_px, config=config)
         groups["wrist"] = [f"wrist{i:02d}" for i in range(config.wrist_mounts)]
+        for name in groups["wrist"]:
+            cams[name] = random_wrist_camera(name, rng, size_px=config.size_px, config=config)
     elif wrist:
         cams["wrist"] = wrist_camera(size_px=config.size_px)
         groups["wrist"] = ["wrist"]

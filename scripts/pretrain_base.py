@@ -142,10 +142,6 @@ def init_random_base(folder: Path, *, vision: dict, seed: int) -> Path:
     return folder
 
 
-# anyview_base.json's "prompt" -> the sequence form the base is read with (adapter.backbone.backbone_defaults)
-PROMPTS = {"bytes": "short", "bytes-labelled": "labelled"}
-
-
 def _base_info(ids, prompt: str = "bytes") -> dict:
     """The part of anyview_base.json that says how the folder is read (token ids, prompt encoding)."""
     return {"format": "anyview-base-1", "prompt": prompt, "image_size": IMAGE_SIZE,
@@ -326,7 +322,8 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
             raise ValueError("a vision preset other than tiny needs a state_dir (its random base is written beside it)")
         backbone = str(init_random_base(state_dir.parent / f"init-{vision}", vision=VISION_PRESETS[vision], seed=seed))
     model = AnyviewMeter(AdapterConfig(backbone=backbone, use_lora=False, image_size=IMAGE_SIZE, seed=seed))
-    model.sequence_form = PROMPTS[prompt]       # training, validation and the saved base read the same prompt
+    from adapter.backbone import BASE_PROMPT_FORMS
+    model.sequence_form = BASE_PROMPT_FORMS[prompt]   # training, validation and the saved base read the same prompt
     for p in model.backbone.parameters():   # full pretraining: backbone and head
         p.requires_grad = True
     if freeze_vision:  # keep the random vision tower's features (a probe reads progress from them)
@@ -466,6 +463,8 @@ def save_base(model, folder: Path, info: dict) -> None:
 
 
 def main() -> None:
+    from adapter.backbone import BASE_PROMPT_FORMS
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--work", required=True, help="folder for the simulated pretraining data")
     ap.add_argument("--episodes", type=int, default=150, help="executions per task")
@@ -489,7 +488,7 @@ def main() -> None:
     ap.add_argument("--normal-lengths", default="",
                     help="comma-separated lengths of the normal clips (frames spread evenly over the execution; "
                          "default: every frame)")
-    ap.add_argument("--prompt", choices=tuple(PROMPTS), default="bytes",
+    ap.add_argument("--prompt", choices=tuple(BASE_PROMPT_FORMS), default="bytes",
                     help="bytes: the short byte prompt; bytes-labelled: it with 'Frame k: ' before each time step "
                          "after the first (the clip position as text; the base is then read with --sequence labelled)")
     ap.add_argument("--save-every", type=int, default=100, help="steps between saved states (resume)")
@@ -500,12 +499,17 @@ def main() -> None:
     args = ap.parse_args()
     work = Path(args.work)
     work.mkdir(parents=True, exist_ok=True)
-    datasets = []
+    datasets, sets = [], []
     if args.cameras in ("plain", "both"):
         datasets += make_data(work, args.episodes, args.frames, args.workers)
+        sets.append({"cameras": "data cameras --kind train --n 12 --seed 100 --wrist: the wrist camera + 1 drawn per "
+                                "execution", "episodes_per_task": args.episodes})
     if args.cameras in ("varied", "both"):
         n = args.episodes if args.cameras == "varied" else args.varied_episodes
         datasets += make_data(work, n, args.frames, args.workers, cameras="varied")
+        sets.append({"cameras": "seed 101: 12 cameras (FOV 40-70 deg, sensors 1:1 / 4:3 / 16:9 stretched to the "
+                                "square, k1 in [-0.15, 0.05]) and 6 wrist cameras at random mounts, 2 drawn per "
+                                "execution", "episodes_per_task": n})
     model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed, frames_per_step=args.frames_per_step,
                            clips_per_step=args.clips_per_step, frame_batch=args.frame_batch,
                            objective=args.objective, freeze_vision=args.freeze_vision,
@@ -514,13 +518,7 @@ def main() -> None:
                            normal_lengths=tuple(int(x) for x in args.normal_lengths.split(",") if x),
                            prompt=args.prompt,
                            state_dir=work / "state", save_every=args.save_every, val_every=args.val_every)
-    plain = "data cameras --kind train --n 12 --seed 100 --wrist: the wrist camera + 1 drawn per execution"
-    varied = ("seed 101: 12 cameras (FOV 40-70 deg, sensors 1:1 / 4:3 / 16:9 stretched to the square, k1 in "
-              "[-0.15, 0.05]) and 6 wrist cameras at random mounts, 2 drawn per execution")
-    info["data"] = {"tasks": list(TASKS), "frames": args.frames, "image_size": IMAGE_SIZE, "sets": [
-        {"cameras": plain, "episodes_per_task": args.episodes}] * (args.cameras in ("plain", "both")) + [
-        {"cameras": varied, "episodes_per_task": args.episodes if args.cameras == "varied" else args.varied_episodes}
-    ] * (args.cameras in ("varied", "both"))}
+    info["data"] = {"tasks": list(TASKS), "frames": args.frames, "image_size": IMAGE_SIZE, "sets": sets}
     save_base(model, Path(args.out), info)
     print(json.dumps(info, indent=1))
 
