@@ -1,7 +1,7 @@
 """Monte Carlo coverage of ``calibrate_handeye``'s reported std on simulated Franka sessions with
 real sessions' errors (issue 22 item 3).
 
-Run:  python bench/bench_handeye_coverage.py run --scenario clean joints all --seeds 0-59 --out DIR [--folds 10]
+Run:  python bench/bench_handeye_coverage.py run --scenario clean joints all --seeds 0-59 --out DIR [--folds N]
       python bench/bench_handeye_coverage.py table --out DIR [DIR ...]
       python bench/bench_handeye_coverage.py complete --runs OLD_DIR --out DIR
 
@@ -182,7 +182,8 @@ def main(argv=None) -> None:
     r = sub.add_parser("run")
     r.add_argument("--scenario", choices=list(SCENARIOS), nargs="+", required=True)
     r.add_argument("--seeds", default="0-59", help="inclusive range, e.g. 0-59")
-    r.add_argument("--folds", type=int, default=10, help="whole-procedure folds (HandEyeConfig)")
+    r.add_argument("--folds", type=int, default=HandEyeConfig.whole_procedure_folds,
+                   help="whole-procedure folds (default: HandEyeConfig's)")
     r.add_argument("--out", type=Path, required=True)
     t = sub.add_parser("table")
     t.add_argument("--out", type=Path, nargs="+", required=True, help="folders of run (their records pooled)")

@@ -44,18 +44,21 @@ def _intrinsics_covariance(calibration) -> tuple[list[str], np.ndarray] | None:
     return [names[i] for i in keep], M[np.ix_(keep, keep)]
 
 
-def _whole_procedure_folds(args: argparse.Namespace) -> int:
-    """``--whole-procedure-folds``, checked (0: off, else at least 3)."""
+def _whole_procedure_folds(args: argparse.Namespace, config_cls) -> int:
+    """``--whole-procedure-folds``, checked (0: off, else at least 3); not given: ``config_cls``'s default."""
+    if args.whole_procedure_folds is None:
+        return config_cls.whole_procedure_folds
     if args.whole_procedure_folds < 0 or 0 < args.whole_procedure_folds < 3:
         raise InputError(f"--whole-procedure-folds {args.whole_procedure_folds}: give 0 (off) or at least 3")
     return args.whole_procedure_folds
 
 
-def _add_whole_procedure_option(p, what: str) -> None:
-    p.add_argument("--whole-procedure-folds", type=int, default=10,
-                   help=f"rerun the calibration from scratch without each of at most N groups of {what} (default "
-                        "10; 0: off) and report the larger of that spread and the model's std where they disagree "
-                        "beyond what N folds explain (costs about N calibrations without diagnostics)")
+def _add_whole_procedure_option(p, what: str, default: str) -> None:
+    p.add_argument("--whole-procedure-folds", type=int, default=None,
+                   help=f"rerun the calibration from scratch without each of at most N groups of {what} (one each "
+                        f"when there are at most N; default {default}; 0: off) and report the larger of that spread "
+                        "and the model's std where they disagree beyond what the folds explain (costs about N "
+                        "calibrations without diagnostics)")
 
 
 def cmd_intrinsics(args: argparse.Namespace) -> int:
@@ -67,7 +70,7 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
     from .report import write_intrinsics_report
     from .targets import load_target
 
-    folds = _whole_procedure_folds(args)
+    folds = _whole_procedure_folds(args, IntrinsicsConfig)
     target = load_target(args.target)
     rig = load_rig(args.rig) if args.rig else None
     out = check_output(args.out, args.rig, args.target)
@@ -169,7 +172,7 @@ def register(cli) -> None:
                    help="camera model (default opencv; its distortion terms are selected from the data, from "
                         "k1 k2 up to OpenCV's rational k4-k6 and thin-prism s1-s4 terms for wide lenses: 5, 8 or 12 "
                         "coefficients in the rig file)")
-    _add_whole_procedure_option(p, "images")
+    _add_whole_procedure_option(p, "images", "10")
     p.add_argument("--report", help="report folder (default: beside --out)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     _register_handeye(cli)
@@ -286,7 +289,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
 
     if not np.isfinite(args.time_offset):
         raise InputError(f"--time-offset must be a number of seconds, got {args.time_offset}")
-    folds = _whole_procedure_folds(args)
+    folds = _whole_procedure_folds(args, HandEyeConfig)
     rig = load_rig(args.rig)
     out = check_output(args.out, args.rig, args.captures or args.poses, args.target)
     rc = rig.camera(args.camera)
@@ -439,7 +442,7 @@ def _register_handeye(cli) -> None:
                         "errors-in-variables: link poses free under the "
                         "robot-pose noise learned from the session; reprojection: corner reprojection at the logged "
                         "poses, its std from the captures' own residuals (cluster-robust sandwich)")
-    _add_whole_procedure_option(p, "captures")
+    _add_whole_procedure_option(p, "captures", "40; a near tie's folds, which redo the choice, at most 10")
     p.add_argument("--report", help="report folder (default: beside --out)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
 

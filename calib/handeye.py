@@ -116,9 +116,11 @@ class HandEyeConfig:
             against the truth on simulated sessions with 2 mm / 0.3 deg pose noise (bench/RESULTS.md),
             where its held-out error ties the other's.
         whole_procedure_folds: the whole-procedure jackknife (``whole_procedure_jackknife``) leaves
-            out each of at most this many groups of captures (one capture each for smaller sessions)
-            and refits everything from scratch; its spread is tested against the model's std and
-            the larger is reported (``honest_covariance``). 0: off (the model's std, unchecked).
+            out each of at most this many groups of captures (one capture each for smaller sessions:
+            the default leaves every capture of a 40-capture session out in turn) and refits
+            everything from scratch; its spread is tested against the model's std and the larger is
+            reported (``honest_covariance``). Folds that redo a near-tied choice (each about one
+            calibration) are at most ``NESTED_FOLDS`` groups. 0: off (the model's std, unchecked).
         pose_noise: ``isotropic``: one variance component for the rotation axes of the robot-pose
             prior, one for the translation axes; ``per-axis``: one per axis (link frame).
         check_intrinsics: test the given lens distortion against the hand-eye data
@@ -136,7 +138,7 @@ class HandEyeConfig:
     noise_iterations: int = 12
     leave_one_out: bool = True
     estimator: Literal["auto", "errors-in-variables", "reprojection"] = "auto"
-    whole_procedure_folds: int = 10
+    whole_procedure_folds: int = 40
     pose_noise: Literal["isotropic", "per-axis"] = "isotropic"
     check_intrinsics: bool = True
 
@@ -1179,6 +1181,11 @@ def candidate_leave_one_out(camera: Camera, mode: HandEyeMode, captures, meas, c
 
 
 NESTED_MARGIN_SE = 3.0      # a whole-procedure fold redoes the choice when a rival is within this many SE
+NESTED_FOLDS = 10           # ... and such folds (a selection each) are at most this many groups of captures: the
+                            # folds that only refit (the tied mean, a clear winner, a fixed estimator) leave one
+                            # capture out each up to ``whole_procedure_folds`` (the issue's from-scratch jackknife;
+                            # 10 groups of 3 spread kuka_3's tx 1.57 mm where its 29 from-scratch reruns spread it
+                            # 2.63 mm: a grouped jackknife has a third of the degrees of freedom)
 
 
 def near_tie(selection: dict | None, *, margin_se: float = NESTED_MARGIN_SE) -> list[str]:
@@ -1213,8 +1220,8 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
     re-estimated, and the candidate chosen (``auto``) by ``select_candidate``. With ``nested`` (the
     session's choice and its near-tied rivals, ``near_tie``) among those, on the fold's own
     leave-one-out of each fitted on the fold (``candidate_leave_one_out``, as ``calibrate_handeye``
-    chooses: the choice's own variance is then in the spread; at most one full selection per fold;
-    a candidate beyond the margin cannot plausibly be the fold's choice, by the same argument, and
+    chooses: the choice's own variance is then in the spread; at most one full selection per fold,
+    and at most ``NESTED_FOLDS`` groups; a candidate beyond the margin cannot plausibly be the fold's choice, by the same argument, and
     leaving it out changes no fold's best or tie while it stays out of them). Otherwise on the
     leave-one-capture-out errors of the fold's own captures from the full session's leave-one-out
     (a clear winner does not switch); the choice is then made before
@@ -1231,7 +1238,9 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
         the folds chose among from their own leave-one-out; empty: the session's errors)}``.
     """
     n = len(captures)
-    groups = leave_out_groups(n, config.whole_procedure_folds)
+    nests = config.estimator == "auto" and bool(nested)
+    groups = leave_out_groups(n, min(config.whole_procedure_folds, NESTED_FOLDS) if nests
+                              else config.whole_procedure_folds)
     if len(groups) < 3 or n - max(len(g) for g in groups) < MIN_CAPTURES:
         return None
     thetas, chosen, refused = [], {}, 0
@@ -1249,7 +1258,7 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
         nz = None if noise is None else NoiseModel(
             noise.sigma_px, noise.prior_rot_rad, noise.prior_trans_m,
             tuple(w for k, w in enumerate(noise.corner_weights) if k not in g), noise.prior_axis)
-        if config.estimator == "auto" and nested:
+        if nests:
             # a near tie: the fold's own choice among the near-tied, from its own leave-one-out of each
             cands = _fit_candidates(camera, mode, sub, config, d, marginals=False, noise0=nz)
             cands = {k: v for k, v in cands.items() if k in set(nested)}

@@ -3,7 +3,7 @@ import pytest
 import yaml
 
 from calib.detect import Detection, detect
-from calib.handeye import Capture, HandEyeConfig, HandEyeError, calibrate_handeye, check_motion
+from calib.handeye import NESTED_FOLDS, Capture, HandEyeConfig, HandEyeError, calibrate_handeye, check_motion
 from calib.render import project_points
 from calib.synthetic import default_handeye_geometry, synthetic_handeye_session, write_handeye_session
 from calib.targets import AprilGrid, Checkerboard, target_to_dict
@@ -45,9 +45,15 @@ def test_recovers_truth_within_reported_3_sigma(session):
     assert np.linalg.det(res.T[:3, :3]) == pytest.approx(1.0)
     assert {"tsai", "park", "horaud", "andreff", "daniilidis", "shah", "li"} == set(res.closed_forms)
     # no noise or intrinsics warning; the whole-procedure check may raise the std (with its warning)
-    # where the 16 refits spread beyond the model's std by more than 10 folds explain
+    # where the refits spread beyond the model's std by more than the folds explain
     assert res.rms_px < 1.0 and not [w for w in res.warnings if not w.startswith("the whole procedure")]
-    assert res.whole_procedure["folds"] == 10 and res.std_source.startswith("model")
+    assert res.whole_procedure["folds"] == folds_expected(res) and res.std_source.startswith("model")
+
+
+def folds_expected(res) -> int:
+    """Every capture left out in turn, unless the folds redo a near-tied choice (then at most NESTED_FOLDS groups)."""
+    n = len(res.captures_used)
+    return min(n, NESTED_FOLDS) if res.whole_procedure["nested_choice"] else n
 
 
 def test_wrong_mode_is_caught_and_named(session):
@@ -132,7 +138,9 @@ def test_cli_eye_in_hand_then_wrist_poses(tmp_path, capsys):
     assert block["mode"] == "eye-in-hand" and len(block["closed_forms"]) == 7
     # issue 22: the whole procedure's spread beside the model's, and where the reported std comes from
     wp = block["whole_procedure_jackknife"]
-    assert wp["folds"] == 10 and set(wp["std"]) == set(block["std"]) and block["std_source"].startswith("model")
+    n = len(block["leave_one_out"]["per_capture_px"])
+    assert wp["folds"] == (min(n, NESTED_FOLDS) if wp["nested_choice"] else n)
+    assert set(wp["std"]) == set(block["std"]) and block["std_source"].startswith("model")
     assert {"jackknife_std", "leave_one_out", "estimator_selection"} <= set(block)     # the old keys stay
     page = (tmp_path / "he_wrist_handeye_report" / "index.html").read_text(encoding="utf-8")
     assert "whole-procedure jackknife" in page and f"{wp['std']['tx_mm']:.4f}" in page
