@@ -76,6 +76,9 @@ def main() -> int:
                     help="stages: simulate labelled failures and also train R1 on successes + labelled failures")
     ap.add_argument("--success-frames", type=int, default=3, help="frames the mean / max success rules read")
     ap.add_argument("--out", help="work folder (default: a temporary one)")
+    ap.add_argument("--backbone", default="tiny-base",
+                    help="the base model scored with zero LoRA and adapted by R1 (default the shipped tiny-base; a "
+                         "base folder such as a scripts/pretrain_base.py candidate)")
     args = ap.parse_args()
 
     import torch
@@ -88,7 +91,9 @@ def main() -> int:
     torch.set_num_threads(1)
     work = Path(args.out or tempfile.mkdtemp(prefix="bench_score_"))
     work.mkdir(parents=True, exist_ok=True)
-    rig, data, ck, scores = work / "rig.yaml", work / "data", work / "ck", work / "scores"
+    tag = "" if args.backbone == "tiny-base" else "_" + Path(args.backbone).name   # runs of other bases beside
+    rig, data, ck, scores = work / "rig.yaml", work / "data", work / f"ck{tag}", work / f"scores{tag}"
+    base_label = f"{'tiny-base' if not tag else Path(args.backbone).name} (zero LoRA)"
     t0 = time.perf_counter()
     if not rig.exists():
         assert anyview(["data", "cameras", "--kind", "canonical", "--task", "PickCube-v1", "--size-px", "128",
@@ -99,9 +104,9 @@ def main() -> int:
                     "--out", str(data)]) == 0
     sim_s = time.perf_counter() - t0
     if not ck.exists():
-        assert anyview(["model", "init", "--backbone", "tiny-base", "--geometry", "none", "--attention", "causal",
+        assert anyview(["model", "init", "--backbone", args.backbone, "--geometry", "none", "--attention", "causal",
                         "--out", str(ck)]) == 0
-    checkpoints = {"tiny-base (zero LoRA)": ck}
+    checkpoints = {base_label: ck}
     train_s = {}
     if args.train_steps:
         cfg = work / "train.yaml"     # the demo's CPU settings: whole augmented clips (reversed / frozen /
@@ -111,10 +116,10 @@ def main() -> int:
         if args.failure_labels == "stages":
             arms["successes + labelled failures"] = data
         for arm, arm_data in arms.items():
-            run = work / f"r1_aug_{args.train_steps}_{arm.split()[0]}{'_failures' if '+' in arm else ''}"
+            run = work / f"r1_aug_{args.train_steps}_{arm.split()[0]}{'_failures' if '+' in arm else ''}{tag}"
             t = time.perf_counter()
             if not (run / "best").exists():
-                assert anyview(["train", "--data", str(arm_data), "--preset", "r1", "--backbone", "tiny-base",
+                assert anyview(["train", "--data", str(arm_data), "--preset", "r1", "--backbone", args.backbone,
                                 "--steps", str(args.train_steps), "--config", str(cfg), "--out", str(run)]) == 0
             train_s[arm] = time.perf_counter() - t
             checkpoints[f"R1, {args.train_steps} steps, trained on {arm}"] = run / "best"
@@ -154,7 +159,7 @@ def main() -> int:
                     "auroc_clock": c, "auroc_clock_se": auroc_standard_error(c, n_s, n_f),
                     "mean_score_success": float(np.mean(model_s["success"])),
                     "mean_score_failure": float(np.mean(model_s["failure"]))}
-    n_frames, score_s = timing["tiny-base (zero LoRA)"]
+    n_frames, score_s = timing[base_label]
     lengths = {}                                   # cost against episode length: one episode of T frames
     if args.lengths:
         from adapter.predict import predict_episode, predict_episode_windows
@@ -179,7 +184,7 @@ def main() -> int:
               "timing": {k: {"frames": f, "seconds": s_} for k, (f, s_) in timing.items()},
               "episode_length_s": lengths,
               "auroc": [dict(model=k[0], episodes=k[1], success_rule=k[2], **v) for k, v in rows.items()]}
-    (work / "bench_score.json").write_text(json.dumps(report, indent=1))
+    (work / f"bench_score{tag}.json").write_text(json.dumps(report, indent=1))
     print(f"### {report['date']}, {report['cpu']} ({torch.get_num_threads()} thread, load {report['load_avg'][0]:.1f})")
     print(f"PickCube-v1, {len(entries)} executions x {args.frames} frames, canonical camera 128 x 128; simulation "
           f"{sim_s:.0f} s" + "".join(f", training on {k} {v:.0f} s" for k, v in train_s.items()))

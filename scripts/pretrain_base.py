@@ -52,9 +52,14 @@ IMAGE_SIZE = 128
 CAMERA_SETS = ("plain", "varied")
 
 
-def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS, cameras: str = "plain") -> list[Path]:
+def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS, cameras: str = "plain",
+              failures: bool = False) -> list[Path]:
     """One simulated dataset per task: train / val 90 / 10 %, cameras as ``cameras`` (``CAMERA_SETS``);
-    ``varied`` datasets are ``WORK/{task}-varied`` (other executions: seed 101)."""
+    ``varied`` datasets are ``WORK/{task}-varied`` (other executions: seed 101). With ``failures``:
+    ``WORK/{task}-failures``, failures only (truncated, perturbed, dropped; seed 102), labelled by their
+    stage progress (``episodes.labels``, ``failures="stages"``: at most 0.95, no running maximum), seen
+    by the varied cameras: the other datasets' failures are masked (the paper's rule for adaptation), so
+    without these a base never sees what a failed execution's last frames are worth."""
     from episodes.batteries import battery, battery_to_yaml
     from episodes.sim import SimSettings, generate
     from rigtools.rig import rig_from_dict
@@ -64,11 +69,14 @@ def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS,
     if cameras not in CAMERA_SETS:
         raise ValueError(f"cameras must be one of {', '.join(CAMERA_SETS)}, got {cameras!r}")
     varied = cameras == "varied"
-    seed = 101 if varied else 100
+    if failures and not varied:
+        raise ValueError("the failure datasets are seen by the varied cameras")
+    seed = 102 if failures else 101 if varied else 100
     out = []
     for task in tasks:
-        name = f"{task}-varied" if varied else task
-        cams, groups = battery("train", task=task, n=12, seed=seed, wrist=True, config=_small_battery(varied))
+        name = f"{task}-failures" if failures else f"{task}-varied" if varied else task
+        cams, groups = battery("train", task=task, n=12, seed=min(seed, 101), wrist=True,
+                               config=_small_battery(varied))          # the failures: the varied datasets' cameras
         text = battery_to_yaml(cams, groups)
         rig_path = work / f"{name}-rig.yaml"
         if not rig_path.exists():
@@ -76,7 +84,8 @@ def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS,
         rig = rig_from_dict(yaml.safe_load(rig_path.read_text()), source=rig_path)
         settings = SimSettings(task=task, episodes=episodes, frames=frames, seed=seed,
                                views_per_episode=2 if varied else 1,
-                               always_groups=() if varied else ("wrist",), split=(0.9, 0.1, 0.0))
+                               always_groups=() if varied else ("wrist",), split=(0.9, 0.1, 0.0),
+                               **({"mix": (0.0, 0.0, 1.0), "failure_labels": "stages"} if failures else {}))
         out.append(work / name)
         if _complete(work / name, episodes=episodes, frames=frames, rig_text=rig_path.read_text()):
             continue      # nothing to render, and the folder may be a read-only link to an earlier run's data
@@ -271,8 +280,9 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
              backbone_lr_scale: float = 1.0, p_shuffle: float = 0.25, vision: str = "tiny", normal_clips: int = 0,
              normal_lengths: tuple[int, ...] = (), val_lengths: tuple[int, ...] = (8,), prompt: str = "bytes",
              state_dir: Path | None = None, save_every: int = 100, val_every: int = 500,
-             val_episodes: int = 8) -> tuple[object, dict]:
-    """Full pretraining of the tiny model (backbone and head), from random weights.
+             val_episodes: int = 8, init: Path | None = None) -> tuple[object, dict]:
+    """Full pretraining of the tiny model (backbone and head), from random weights or, with ``init``, from
+    an earlier base's (its backbone and head; the optimizer and the LR schedule start afresh).
 
     Steps alternate two batch kinds: ``frame_batch`` single frames (image reading), and
     ``clips_per_step`` augmented clips of ``frames_per_step`` frames (the sequence form LoRA and
@@ -312,11 +322,17 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
         recipe |= {"normal_lengths": list(normal_lengths)}
     if prompt != "bytes":
         recipe |= {"prompt": prompt}
+    if init is not None:
+        base = json.loads((Path(init) / "anyview_base.json").read_text())
+        if base.get("prompt", "bytes") != prompt or vision != "tiny":
+            raise SystemExit(f"{init}: a base with prompt {base.get('prompt', 'bytes')!r} and the tiny tower; "
+                             f"this run has --prompt {prompt} --vision {vision}")
+        recipe |= {"init": str(init)}
     torch.set_num_threads(2)
     torch.manual_seed(seed)
     cfg = load_config("r1", steps=steps, image_size=IMAGE_SIZE, frames_per_step=frames_per_step, augment="real",
                       seed=seed)
-    backbone = "tiny"
+    backbone = "tiny" if init is None else str(init)
     if vision != "tiny":
         if state_dir is None:
             raise ValueError("a vision preset other than tiny needs a state_dir (its random base is written beside it)")
@@ -472,6 +488,10 @@ def main() -> None:
     ap.add_argument("--cameras", choices=CAMERA_SETS + ("both",), default="plain",
                     help="the data's camera set (CAMERA_SETS); both: the plain and the varied datasets together")
     ap.add_argument("--varied-episodes", type=int, default=100, help="executions per task of the varied datasets")
+    ap.add_argument("--failure-episodes", type=int, default=0,
+                    help="add WORK/{task}-failures: this many failures per task labelled by stage progress, seen by "
+                         "the varied cameras (0: none)")
+    ap.add_argument("--init", help="start from this base folder's weights (backbone and head) instead of random ones")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--lr", type=float, default=3e-4, help="peak LR (1e-3 cannot even fit 24 frames)")
     ap.add_argument("--frame-batch", type=int, default=32, help="single frames per odd step")
@@ -510,6 +530,10 @@ def main() -> None:
         sets.append({"cameras": "seed 101: 12 cameras (FOV 40-70 deg, sensors 1:1 / 4:3 / 16:9 stretched to the "
                                 "square, k1 in [-0.15, 0.05]) and 6 wrist cameras at random mounts, 2 drawn per "
                                 "execution", "episodes_per_task": n})
+    if args.failure_episodes:
+        datasets += make_data(work, args.failure_episodes, args.frames, args.workers, cameras="varied", failures=True)
+        sets.append({"cameras": "the varied cameras (seed 101), 2 drawn per execution; failures only (seed 102), "
+                                "labelled by stage progress", "episodes_per_task": args.failure_episodes})
     model, info = pretrain(datasets, steps=args.steps, lr=args.lr, seed=args.seed, frames_per_step=args.frames_per_step,
                            clips_per_step=args.clips_per_step, frame_batch=args.frame_batch,
                            objective=args.objective, freeze_vision=args.freeze_vision,
@@ -517,7 +541,8 @@ def main() -> None:
                            vision=args.vision, normal_clips=args.normal_clips,
                            normal_lengths=tuple(int(x) for x in args.normal_lengths.split(",") if x),
                            prompt=args.prompt,
-                           state_dir=work / "state", save_every=args.save_every, val_every=args.val_every)
+                           state_dir=work / "state", save_every=args.save_every, val_every=args.val_every,
+                           init=Path(args.init) if args.init else None)
     info["data"] = {"tasks": list(TASKS), "frames": args.frames, "image_size": IMAGE_SIZE, "sets": sets}
     save_base(model, Path(args.out), info)
     print(json.dumps(info, indent=1))
