@@ -47,19 +47,24 @@ IMAGE_SIZE = 128
 # workspace and one wrist mount, every execution seen by the wrist camera and one of the 12), ``varied``
 # (lenses like users' rigs: 4:3 and 16:9 sensors stretched into the square input as ``--resize square``
 # feeds them, radial distortion, wider fields of view, and 6 wrist cameras at random mounts; every
-# execution seen by 2 cameras drawn from all 18). A base pretrained on ``plain`` alone reads the demo's
-# 640x480 lenses no better than a constant (bench/RESULTS.md, session 10).
-CAMERA_SETS = ("plain", "varied")
+# execution seen by 2 cameras drawn from all 18), ``many`` (the varied lenses on 96 cameras and 24 wrist
+# mounts: about one camera of its own per execution). A base pretrained on ``plain`` alone reads the demo's
+# 640x480 lenses no better than a constant (bench/RESULTS.md, session 10), and one pretrained on 12 + 12
+# cameras reads PickCube's test battery no better than a constant (session 11).
+CAMERA_SETS = ("plain", "varied", "many")
+# name -> (battery seed, training cameras, random wrist mounts (0: the one fixed wrist camera), varied lenses)
+CAMERA_SET_BATTERIES = {"plain": (100, 12, 0, False), "varied": (101, 12, 6, True), "many": (103, 96, 24, True)}
 
 
 def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS, cameras: str = "plain",
               failures: bool = False) -> list[Path]:
     """One simulated dataset per task: train / val 90 / 10 %, cameras as ``cameras`` (``CAMERA_SETS``);
-    ``varied`` datasets are ``WORK/{task}-varied`` (other executions: seed 101). With ``failures``:
+    ``varied`` datasets are ``WORK/{task}-varied`` (other executions: seed 101), ``many`` ones
+    ``WORK/{task}-many`` (seed 103). With ``failures`` (the varied cameras):
     ``WORK/{task}-failures``, failures only (truncated, perturbed, dropped; seed 102), labelled by their
-    stage progress (``episodes.labels``, ``failures="stages"``: at most 0.95, no running maximum), seen
-    by the varied cameras: the other datasets' failures are masked (the paper's rule for adaptation), so
-    without these a base never sees what a failed execution's last frames are worth."""
+    stage progress (``episodes.labels``, ``failures="stages"``: at most 0.95, no running maximum): the
+    other datasets' failures are masked (the paper's rule for adaptation), so without these a base never
+    sees what a failed execution's last frames are worth."""
     from episodes.batteries import battery, battery_to_yaml
     from episodes.sim import SimSettings, generate
     from rigtools.rig import rig_from_dict
@@ -68,15 +73,15 @@ def make_data(work: Path, episodes: int, frames: int, workers: int, tasks=TASKS,
 
     if cameras not in CAMERA_SETS:
         raise ValueError(f"cameras must be one of {', '.join(CAMERA_SETS)}, got {cameras!r}")
-    varied = cameras == "varied"
-    if failures and not varied:
+    if failures and cameras != "varied":
         raise ValueError("the failure datasets are seen by the varied cameras")
-    seed = 102 if failures else 101 if varied else 100
+    battery_seed, n_cameras, mounts, varied = CAMERA_SET_BATTERIES[cameras]
+    seed = 102 if failures else battery_seed       # the executions' seed
     out = []
     for task in tasks:
-        name = f"{task}-failures" if failures else f"{task}-varied" if varied else task
-        cams, groups = battery("train", task=task, n=12, seed=min(seed, 101), wrist=True,
-                               config=_small_battery(varied))          # the failures: the varied datasets' cameras
+        name = f"{task}-failures" if failures else task if cameras == "plain" else f"{task}-{cameras}"
+        cams, groups = battery("train", task=task, n=n_cameras, seed=battery_seed, wrist=True,
+                               config=_small_battery(varied, wrist_mounts=mounts))
         text = battery_to_yaml(cams, groups)
         rig_path = work / f"{name}-rig.yaml"
         if not rig_path.exists():
@@ -158,12 +163,12 @@ def _base_info(ids, prompt: str = "bytes") -> dict:
                           "progress": ids.progress, "pad": ids.pad}}
 
 
-def _small_battery(varied: bool = False):
+def _small_battery(varied: bool = False, *, wrist_mounts: int = 6):
     from episodes.batteries import BatteryConfig
     if not varied:
         return BatteryConfig(size_px=IMAGE_SIZE)
     return BatteryConfig(size_px=IMAGE_SIZE, fov_deg=(40.0, 70.0), aspects=(1.0, 4 / 3, 16 / 9), k1=(-0.15, 0.05),
-                         wrist_mounts=6)
+                         wrist_mounts=wrist_mounts)
 
 
 def lr_factor(step: int, steps: int) -> float:
@@ -488,6 +493,9 @@ def main() -> None:
     ap.add_argument("--cameras", choices=CAMERA_SETS + ("both",), default="plain",
                     help="the data's camera set (CAMERA_SETS); both: the plain and the varied datasets together")
     ap.add_argument("--varied-episodes", type=int, default=100, help="executions per task of the varied datasets")
+    ap.add_argument("--many-episodes", type=int, default=0,
+                    help="add WORK/{task}-many: this many executions per task, each seen by 2 of 96 cameras and 24 "
+                         "wrist mounts with the varied lenses (0: none)")
     ap.add_argument("--failure-episodes", type=int, default=0,
                     help="add WORK/{task}-failures: this many failures per task labelled by stage progress, seen by "
                          "the varied cameras (0: none)")
@@ -530,6 +538,10 @@ def main() -> None:
         sets.append({"cameras": "seed 101: 12 cameras (FOV 40-70 deg, sensors 1:1 / 4:3 / 16:9 stretched to the "
                                 "square, k1 in [-0.15, 0.05]) and 6 wrist cameras at random mounts, 2 drawn per "
                                 "execution", "episodes_per_task": n})
+    if args.many_episodes:
+        datasets += make_data(work, args.many_episodes, args.frames, args.workers, cameras="many")
+        sets.append({"cameras": "seed 103: 96 cameras (the varied lenses) and 24 wrist cameras at random mounts, 2 "
+                                "drawn per execution", "episodes_per_task": args.many_episodes})
     if args.failure_episodes:
         datasets += make_data(work, args.failure_episodes, args.frames, args.workers, cameras="varied", failures=True)
         sets.append({"cameras": "the varied cameras (seed 101), 2 drawn per execution; failures only (seed 102), "
