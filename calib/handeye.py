@@ -1221,8 +1221,9 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
     session's choice and its near-tied rivals, ``near_tie``) among those, on the fold's own
     leave-one-out of each fitted on the fold (``candidate_leave_one_out``, as ``calibrate_handeye``
     chooses: the choice's own variance is then in the spread; at most one full selection per fold,
-    and at most ``NESTED_FOLDS`` groups; a candidate beyond the margin cannot plausibly be the fold's choice, by the same argument, and
-    leaving it out changes no fold's best or tie while it stays out of them). Otherwise on the
+    and at most ``NESTED_FOLDS`` groups; a candidate beyond the margin cannot plausibly be the fold's
+    choice, by the same argument, and leaving it out changes no fold's best or tie while it stays out
+    of them). Otherwise on the
     leave-one-capture-out errors of the fold's own captures from the full session's leave-one-out
     (a clear winner does not switch); the choice is then made before
     fitting, so only the chosen candidate is fitted (a closed form: none; ``reprojection`` from the
