@@ -119,12 +119,15 @@ class BackboneDefaults:
             pretrained with it records ``"prompt": "bytes-labelled"`` in anyview_base.json).
         resize: ``smart``: Qwen's smart_resize (aspect kept, sides multiples of 32, bicubic);
             ``square``: a plain stretch to the model's square input.
+        image_size: the square input (px) a project base was pretrained at (its anyview_base.json
+            ``image_size``: 128 for ``tiny-base``); None: ``AdapterConfig``'s default.
     """
 
     kind: str
     bin_centres: Literal["paper", "robometer"]
     sequence: SequenceForm
     resize: ResizeMode
+    image_size: int | None = None
 
 
 def backbone_defaults(backbone: str) -> BackboneDefaults:
@@ -135,7 +138,9 @@ def backbone_defaults(backbone: str) -> BackboneDefaults:
     kind = folder_kind(folder)
     if kind == "anyview-base":
         info = read_base_info(folder) or {}
-        return BackboneDefaults(kind, "paper", BASE_PROMPT_FORMS.get(info.get("prompt"), "robometer"), "square")
+        size = info.get("image_size")
+        return BackboneDefaults(kind, "paper", BASE_PROMPT_FORMS.get(info.get("prompt"), "robometer"), "square",
+                                int(size) if isinstance(size, int) and size > 0 else None)
     if kind.startswith("robometer"):
         return BackboneDefaults(kind, "robometer", "robometer", "smart")
     return BackboneDefaults(kind, "paper", "robometer", "square")

@@ -17,8 +17,13 @@ def _config_from_args(args):
     if backbone not in ("tiny", "tiny-base", "qwen3-vl-4b") and not Path(backbone).is_dir():
         raise InputError("--backbone must be tiny, tiny-base, qwen3-vl-4b or a local checkpoint folder",
                          source=backbone)
+    from .backbone import backbone_defaults
+
+    # a project base is read at the size it was pretrained at (tiny-base: 128), others at AdapterConfig's
+    size = backbone_defaults(backbone).image_size
     return AdapterConfig(backbone=backbone, geometry=args.geometry, attention=args.attention, readout=args.readout,
-                         seed=args.seed, bin_centres=getattr(args, "bin_centres", None))
+                         seed=args.seed, bin_centres=getattr(args, "bin_centres", None),
+                         **({"image_size": size} if size else {}))
 
 
 def _add_model_flags(p, *, required: bool):

@@ -81,7 +81,9 @@ class TrainConfig:
     mixed_precision: Literal["auto", "no", "bf16"] = "auto"
     consistency_weight: float = 0.0
     objective: Literal["paper", "mse"] = "paper"
-    image_size: int = 256
+    # square model input (px); 0: the backbone's, resolved when training starts (a project base's pretraining
+    # size, 128 for tiny-base; else AdapterConfig's 256)
+    image_size: int = 0
     seed: int = 0
 
     def to_dict(self) -> dict:
@@ -159,8 +161,8 @@ def _check(cfg: TrainConfig, source) -> None:
             raise InputError(f"must be one of {', '.join(allowed)}", source=source, key=k)
     if cfg.views not in (1, 2):
         raise InputError("must be 1 or 2", source=source, key="views")
-    for k in ("steps", "frames_per_step", "clips_per_step", "eval_every", "save_every", "val_clips"):
-        if getattr(cfg, k) < (0 if k in ("steps", "val_clips") else 1):
+    for k in ("steps", "frames_per_step", "clips_per_step", "eval_every", "save_every", "val_clips", "image_size"):
+        if getattr(cfg, k) < (0 if k in ("steps", "val_clips", "image_size") else 1):
             raise InputError("is out of range", source=source, key=k)
 
 

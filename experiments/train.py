@@ -29,7 +29,7 @@ import os
 import shutil
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -41,6 +41,17 @@ from .presets import TrainConfig
 
 LOG_CORE = ("step", "loss", "grad_norm", "val_mae", "val_tau_a", "elapsed_s")
 LOG_FIELDS = LOG_CORE + ("patch_out_norm", "qk_alpha_abs")   # logs of older runs lack the last two
+
+
+def resolve_image_size(cfg: TrainConfig, backbone: str) -> TrainConfig:
+    """``cfg`` with ``image_size`` 0 replaced by the backbone's (``backbone_defaults``: a project base's
+    pretraining size) or ``AdapterConfig``'s default; a size given is kept."""
+    from adapter.backbone import backbone_defaults
+    from adapter.model import AdapterConfig
+
+    if cfg.image_size:
+        return cfg
+    return replace(cfg, image_size=backbone_defaults(backbone).image_size or AdapterConfig.image_size)
 
 
 def adapter_config(cfg: TrainConfig, backbone: str):
@@ -260,6 +271,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     from . import vision_cache
     from .evaluate import EvalSpec, evaluate
 
+    cfg = resolve_image_size(cfg, backbone)
     run = Path(out)
     settings = {"train": cfg.to_dict(), "backbone": backbone, "data": str(Path(data).resolve()),
                 "val_data": None if val_data is None else str(Path(val_data).resolve())}
