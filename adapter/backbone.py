@@ -140,7 +140,7 @@ def backbone_defaults(backbone: str) -> BackboneDefaults:
         info = read_base_info(folder) or {}
         size = info.get("image_size")
         return BackboneDefaults(kind, "paper", BASE_PROMPT_FORMS.get(info.get("prompt"), "robometer"), "square",
-                                int(size) if isinstance(size, int) and size > 0 else None)
+                                size if isinstance(size, int) and size > 0 else None)
     if kind.startswith("robometer"):
         return BackboneDefaults(kind, "robometer", "robometer", "smart")
     return BackboneDefaults(kind, "paper", "robometer", "square")

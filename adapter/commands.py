@@ -11,19 +11,15 @@ GROUP_HELP = "The reward-model adapter: build, inspect."
 
 
 def _config_from_args(args):
-    from .model import AdapterConfig
+    from .model import AdapterConfig, default_image_size
 
     backbone = args.backbone
     if backbone not in ("tiny", "tiny-base", "qwen3-vl-4b") and not Path(backbone).is_dir():
         raise InputError("--backbone must be tiny, tiny-base, qwen3-vl-4b or a local checkpoint folder",
                          source=backbone)
-    from .backbone import backbone_defaults
-
-    # a project base is read at the size it was pretrained at (tiny-base: 128), others at AdapterConfig's
-    size = backbone_defaults(backbone).image_size
     return AdapterConfig(backbone=backbone, geometry=args.geometry, attention=args.attention, readout=args.readout,
                          seed=args.seed, bin_centres=getattr(args, "bin_centres", None),
-                         **({"image_size": size} if size else {}))
+                         image_size=default_image_size(backbone))
 
 
 def _add_model_flags(p, *, required: bool):

@@ -82,6 +82,14 @@ class AdapterConfig:
         return asdict(self)
 
 
+def default_image_size(backbone: str) -> int:
+    """The square input (px) ``backbone`` is read at unless one is given: a project base's pretraining
+    size (its anyview_base.json ``image_size``: 128 for tiny-base), else ``AdapterConfig``'s."""
+    from .backbone import backbone_defaults
+
+    return backbone_defaults(backbone).image_size or AdapterConfig.image_size
+
+
 class ProgressHead(nn.Module):
     """Robometer's head: Linear(D, D/2) -> LayerNorm -> GELU -> Dropout -> Linear(D/2, K)."""
 

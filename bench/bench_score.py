@@ -93,7 +93,7 @@ def main() -> int:
     work.mkdir(parents=True, exist_ok=True)
     tag = "" if args.backbone == "tiny-base" else "_" + Path(args.backbone).name   # runs of other bases beside
     rig, data, ck, scores = work / "rig.yaml", work / "data", work / f"ck{tag}", work / f"scores{tag}"
-    base_label = f"{'tiny-base' if not tag else Path(args.backbone).name} (zero LoRA)"
+    base_label = f"{Path(args.backbone).name} (zero LoRA)"
     t0 = time.perf_counter()
     if not rig.exists():
         assert anyview(["data", "cameras", "--kind", "canonical", "--task", "PickCube-v1", "--size-px", "128",

@@ -44,14 +44,11 @@ LOG_FIELDS = LOG_CORE + ("patch_out_norm", "qk_alpha_abs")   # logs of older run
 
 
 def resolve_image_size(cfg: TrainConfig, backbone: str) -> TrainConfig:
-    """``cfg`` with ``image_size`` 0 replaced by the backbone's (``backbone_defaults``: a project base's
-    pretraining size) or ``AdapterConfig``'s default; a size given is kept."""
-    from adapter.backbone import backbone_defaults
-    from adapter.model import AdapterConfig
+    """``cfg`` with ``image_size`` 0 replaced by the backbone's (``adapter.model.default_image_size``); a size
+    given is kept."""
+    from adapter.model import default_image_size
 
-    if cfg.image_size:
-        return cfg
-    return replace(cfg, image_size=backbone_defaults(backbone).image_size or AdapterConfig.image_size)
+    return cfg if cfg.image_size else replace(cfg, image_size=default_image_size(backbone))
 
 
 def adapter_config(cfg: TrainConfig, backbone: str):
