@@ -90,7 +90,8 @@ def complete_with_lens_test(row: dict) -> dict:
     """A record of a run made before the lens test existed, completed with it: the session rebuilt
     from its seed, the estimate rebuilt from its recorded error, ``calib.handeye.intrinsics_bias``
     on them (board pose started from the captures' PnP poses), and the reported std per axis as
-    ``calibrate_handeye`` forms it (``sqrt(std^2 + (J d)^2)`` when rejected, J to deg / mm)."""
+    ``calibrate_handeye`` forms it (``sqrt(std^2 + (J b)^2)`` when rejected, ``b`` the bias estimate
+    ``intrinsics_bias`` gives, J to deg / mm)."""
     s = franka_session_with_errors(TARGET, CAMERA, errors=SCENARIOS[row["scenario"]], seed=row["seed"])
     e = np.asarray(row["error"])
     T = make_transform(s.T_link_cam[:3, :3] @ matrix_from_rotvec(np.deg2rad(e[:3])), s.T_link_cam[:3, 3] + e[3:] / 1e3)
@@ -99,7 +100,7 @@ def complete_with_lens_test(row: dict) -> dict:
     N = _nuisance_guess("eye-in-hand", T, [c.T_world_link for c in s.captures], meas)
     b = intrinsics_bias(s.camera_given, "eye-in-hand", s.captures, T, N)
     before = np.asarray(row["std"]["reported"])
-    after = np.sqrt(before**2 + (_deg_mm_jacobian(T) @ np.asarray(b["d_local"])) ** 2) if b["rejected"] else before
+    after = np.sqrt(before**2 + (_deg_mm_jacobian(T) @ np.asarray(b["b_local"])) ** 2) if b["rejected"] else before
     std = {**row["std"], "before_lens_test": before.tolist(), "reported": after.tolist()}
     return {**row, "std": std, "lens_rejected": b["rejected"], "lens_test": "applied to the saved estimate"}
 

@@ -1356,10 +1356,13 @@ def _lens(camera: Camera, k: np.ndarray) -> Camera:
     return Camera(camera.width, camera.height, "opencv", K, dist)
 
 
-def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: bool) -> tuple[np.ndarray, np.ndarray, int]:
+def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: bool
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Corner reprojection at the logged poses over T and N, with fx fy cx cy k1 free or fixed;
-    returns the estimate (T's local coordinates about T0, N's, then the lens shift if free), its
-    cluster-robust covariance (captures as clusters, ``n / (n - 1)``) and n."""
+    returns the estimate (P,) (T's local coordinates about T0, N's, then the lens shift if free), its
+    cluster-robust covariance (P, P) (captures as clusters, ``n / (n - 1)``) and each capture's
+    influence on the estimate (n, P) (``-M J_i^T r_i``; the covariance is their sum of outer products
+    times ``n / (n - 1)``)."""
     P = 17 if free else 12
     sizes = [len(c.obj) for c in captures]
 
@@ -1372,9 +1375,9 @@ def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: bool) -
     J, r = res.jac, res.fun
     M = np.linalg.inv(J.T @ J)
     edges = np.cumsum([0] + [2 * m for m in sizes])
-    S = np.stack([J[a:b].T @ r[a:b] for a, b in zip(edges[:-1], edges[1:])])
+    S = np.stack([J[a:b].T @ r[a:b] for a, b in zip(edges[:-1], edges[1:])])     # (n, P)
     n = len(captures)
-    return res.x, M @ (S.T @ S) @ M * n / max(n - 1, 1), n
+    return res.x, M @ (S.T @ S) @ M * n / max(n - 1, 1), -S @ M
 
 
 def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray, N0: np.ndarray, *,
@@ -1388,8 +1391,14 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     (captures as clusters) is about Student's t with n - 1 degrees of freedom: above
     ``t.ppf(1 - (1 - level) / 2, n - 1)`` the given distortion is rejected. The shift of ``T``
     between the free and the fixed fit, ``d`` (gtsam local coordinates about ``T0``), then
-    estimates the bias, and the reported covariance adds ``d d^T`` (mean squared error: variance
-    plus squared bias; conservative by the variance of ``d``). None for a fisheye lens.
+    estimates the bias ``b``, and the reported covariance adds an estimate of ``b b^T`` (mean squared
+    error: variance plus squared bias). ``d d^T`` itself would overstate it by the variance of ``d``
+    (``E[d_a^2] = b_a^2 + V_aa`` per axis): ``V`` is the cluster-robust covariance of the difference
+    (from the two fits' per-capture influences, so it counts their correlation), and per reported
+    axis (deg / mm) the term is ``d_a^2 - V_aa``, the unbiased estimate, at its positive part: the
+    rank-one ``(s d)(s d)^T`` with ``s_a = sqrt(max(0, 1 - V_aa / d_a^2))`` (``shrink`` = s^2). Per axis,
+    not ``d^T V^-1 d``: with 8-15 captures V's inverse in six dimensions is dominated by its noise
+    (Hotelling's T^2 with n - 1 degrees of freedom), one variance per axis is not. None for a fisheye lens.
 
     A given k1 that was itself estimated (``k1_var_given``: its variance from the intrinsics
     calibration) is uncertain too: the shift is then judged against both variances, so a lens
@@ -1397,27 +1406,37 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
 
     Returns:
         ``{"statistic", "bound", "rejected", "want": {fx, fy, cx, cy (px), k1}, "shift": AXES ->
-        deg / mm, "d_local": (6,) list, "test"}``.
+        deg / mm, "d_local": (6,) list, "shift_var": AXES -> its variance (deg^2 / mm^2), "shrink":
+        AXES -> s_a^2, "b_local": (6,) the bias estimate (local coordinates), "test"}``.
     """
     from scipy.special import stdtrit     # t.ppf(q, df) = stdtrit(df, q), as scipy.stats computes it, without
                                           # importing scipy.stats on every calibration (calib/uncertainty.py)
 
     if camera.model == "fisheye":
         return None
-    x_fix, _, n = _fit_lens(camera, mode, T0, N0, captures, free=False)
-    x_free, C, _ = _fit_lens(camera, mode, T0, N0, captures, free=True)
+    x_fix, _, inf_fix = _fit_lens(camera, mode, T0, N0, captures, free=False)
+    x_free, C, inf_free = _fit_lens(camera, mode, T0, N0, captures, free=True)
+    n = len(captures)
     stat = float(abs(x_free[16]) / np.sqrt(max(C[16, 16] + max(k1_var_given, 0.0), 1e-300)))
     bound = float(stdtrit(n - 1, 1 - (1 - level) / 2))
     T_fix, T_free = T0 @ se3_exp(x_fix[:6]), T0 @ se3_exp(x_free[:6])
     d = x_free[:6] - x_fix[:6]
+    J = _deg_mm_jacobian(T0)
+    g = (inf_free[:, :6] - inf_fix[:, :6]) @ J.T                          # (n, 6) each capture's influence on J d
+    var = np.sum(g**2, axis=0) * n / max(n - 1, 1)                        # (6,) per reported axis
+    dd = (J @ d) ** 2
+    shrink = np.where(dd > 0, np.clip(1.0 - var / np.where(dd > 0, dd, 1.0), 0.0, 1.0), 0.0)
+    b_local = np.linalg.solve(J, np.sqrt(shrink) * (J @ d))              # the bias estimate, local coordinates
     return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound),
+            "shift_var": dict(zip(AXES, var.tolist())), "shrink": dict(zip(AXES, shrink.tolist())),
+            "b_local": b_local.tolist(),
             "want": dict(zip(("fx", "fy", "cx", "cy", "k1"), x_free[12:].tolist())),
             "shift": dict(zip(AXES, _theta(T_fix, T_free).tolist())), "d_local": d.tolist(),
             "k1_std_given": float(np.sqrt(max(k1_var_given, 0.0))),
             "test": f"fx fy cx cy k1 freed at the logged poses: |k1 shift| / its cluster-robust std "
                     f"(with the given k1's own std, when the intrinsics carry a covariance) above "
                     f"t({1 - (1 - level) / 2:.3f}, {n - 1}) = {bound:.2f} rejects the given distortion; the shift of "
-                    "T is then added to the covariance as a bias"}
+                    "T is then added to the covariance as a bias, less its own variance per axis (positive part)"}
 
 
 def _given_k1_variance(intrinsics_covariance: tuple[list[str], np.ndarray] | None) -> float:
@@ -1550,8 +1569,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
         if bias["rejected"]:
-            shift = np.asarray(bias["d_local"])
-            cov = cov + np.outer(shift, shift)
+            b = np.asarray(bias["b_local"])
+            cov = cov + np.outer(b, b)
     resid = reprojection(cam, mode, Tr, Nr, captures)
     rms = _rms(resid)
     scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in captures], meas)

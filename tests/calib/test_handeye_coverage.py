@@ -34,11 +34,22 @@ def test_a_lens_given_without_distortion_is_caught_and_its_bias_reported():
         assert b["rejected"] and b["statistic"] > 3 * b["bound"]
         assert any("reject the given lens distortion" in w for w in res.warnings)
         assert "given intrinsics' bias" in res.std_source and res.summary()["intrinsics_bias"] is b
+        # per axis, d_a^2 less its variance at the positive part: a bias this far beyond its noise is
+        # added almost whole on the axes it moves (the largest shift's axis)
+        sh, var = b["shrink"], b["shift_var"]
+        big = max(AXES, key=lambda a: abs(b["shift"][a]) / np.sqrt(var[a]))
+        for a in AXES:
+            d2 = b["shift"][a] ** 2
+            assert sh[a] == pytest.approx(max(0.0, 1 - var[a] / d2), abs=0.02 + 0.05 * sh[a])
+        assert sh[big] > 0.8
         z_before.append(_z(res, s, b["std_before"]))
         z_after.append(_z(res, s, res.std_deg_mm))
     z_before, z_after = np.array(z_before), np.array(z_after)
     assert z_before.max() > 4                              # the bias the model's std does not see
-    assert np.mean(z_after < 2) >= 0.8 and z_after.max() < 3.5, z_after
+    # (the bias added less its own noise per axis: an axis whose shift is within its noise gets little,
+    # so one of the 18 may stand beyond 3; the 360-session Monte Carlo, bench/RESULTS.md, is the check
+    # of the rate)
+    assert np.mean(z_after < 2) >= 0.8 and np.mean(z_after < 3) >= 17 / 18, z_after
 
 
 def test_the_lens_test_keeps_quiet_on_a_right_lens():
@@ -49,6 +60,9 @@ def test_the_lens_test_keeps_quiet_on_a_right_lens():
         b = res.intrinsics_bias
         assert not b["rejected"] and b["std_before"] == pytest.approx(res.std_deg_mm, rel=1e-9)
         assert abs(b["want"]["k1"]) < 0.005
+        # no bias: the shift is its own noise, d_a^2 / its variance of order one per axis
+        z2 = [b["shift"][a] ** 2 / b["shift_var"][a] for a in AXES]
+        assert np.median(z2) < 4 and max(z2) < 40, z2
         assert np.mean(_z(res, s, res.std_deg_mm) < 3) >= 5 / 6
 
 
