@@ -96,13 +96,39 @@ def build(probe: str, *, task: str, seed: int, work: Path):
 
     size = 256 if probe == "tower-256" else 128
     backbone = "tiny"
-    preset = probe.split("-", 1)[1] if probe.startswith("tower-") and probe != "tower-256" else None
+    if probe == "tower-frame":
+        # one token per frame through the whole path: 32 px patches merged 4 x 4, so the merger reads
+        # the frame's 16 patch features in grid order (as tower-flat's MLP) and the language model sees
+        # one visual token; single frames only (the rays' 32 px token stride is not this one's)
+        import adapter.model as AM
+        AM.TOKEN_STRIDE_PX = 128
+        backbone = str(init_random_base(work / "init-frame", vision={"patch_size": 32, "spatial_merge_size": 4},
+                                        seed=seed))
+    preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-frame")
+              else None)
     if preset:
         backbone = str(init_random_base(work / f"init-{preset}", vision=VISION_PRESETS[preset], seed=seed))
     model = AnyviewMeter(AdapterConfig(backbone=backbone, use_lora=False, image_size=size, seed=seed))
     for p in model.backbone.parameters():
         p.requires_grad = True
     prompt = encode_prompt(model, task)
+    if probe in ("tower-direct", "tower-flat"):
+        # the tower alone, the language model bypassed: its merged tokens pooled (direct) or
+        # concatenated in grid order (flat, as the CNN probe's 4 x 4 map) into a small MLP
+        import torch.nn as nn
+        D = model.backbone.config.text_config.hidden_size
+        N = (size // 32) ** 2
+        mlp = nn.Sequential(nn.Linear(D * (N if probe == "tower-flat" else 1), 128), nn.ReLU(), nn.Linear(128, 1),
+                            nn.Sigmoid())
+        model.add_module("direct_head", mlp)
+
+        def predict(x):
+            n = x.shape[0]
+            grid = model.image_grid(n, x.shape[-2], x.shape[-1])
+            vis = model.backbone.get_image_features(model._pixels(x), grid, return_dict=True)
+            f = torch.stack([v.float() for v in vis.pooler_output])                        # (n, N, D)
+            return mlp(f.reshape(n, -1) if probe == "tower-flat" else f.mean(1))[:, 0]
+        return model, predict, size, 3e-4
 
     def predict(x):
         return model(x[:, None, None], [prompt] * x.shape[0])["progress"][:, 0]
