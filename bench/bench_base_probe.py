@@ -14,6 +14,11 @@ experiments.baselines). Predictors:
   scripts/pretrain_base.py, a random base folder built by ``init_random_base``), 16 tokens.
 - ``tower-fine``: the tiny tower on 8 px patches (256 per frame) merged 4 x 4 into the same 16
   tokens (``fine`` preset); ``tower-PRESET`` for any preset of scripts/pretrain_base.py.
+- ``tower-direct`` / ``tower-flat``: the tower alone, the language model bypassed: its 16 merged
+  tokens mean-pooled (direct) or concatenated in grid order (flat) into a small MLP (session 12:
+  where the path loses the frame's state).
+- ``tower-frame``: the full path with one token per frame (32 px patches merged 4 x 4; single
+  frames only, the model's token stride set to 128 px while it runs).
 - ``NAME@LR``: any of these with its learning rate replaced (e.g. ``tower@1e-3``).
 - ``cnn``: a reference probe, not the product: a 5-layer CNN from scratch on the same frames
   (does 128 px hold the information at all?).
@@ -27,6 +32,7 @@ Run::
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import tempfile
@@ -77,7 +83,19 @@ class SmallCNN:
                              nn.Flatten(), nn.Linear(128 * 4 * 4, 128), nn.ReLU(), nn.Linear(128, 1), nn.Sigmoid())
 
 
-def build(probe: str, *, task: str, seed: int, work: Path):
+@contextlib.contextmanager
+def _token_stride(px: int):
+    """``adapter.model``'s token stride set to ``px`` while inside (the one-token-per-frame probe only)."""
+    import adapter.model as AM
+
+    old, AM.TOKEN_STRIDE_PX = AM.TOKEN_STRIDE_PX, px
+    try:
+        yield
+    finally:
+        AM.TOKEN_STRIDE_PX = old
+
+
+def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny"):
     """(model, predict(x) -> (n,) progress, input size, lr) of a probe (``NAME@LR`` overrides its lr)."""
     import torch
 
@@ -95,15 +113,19 @@ def build(probe: str, *, task: str, seed: int, work: Path):
     from pretrain_base import VISION_PRESETS, init_random_base
 
     size = 256 if probe == "tower-256" else 128
-    backbone = "tiny"
     if probe == "tower-frame":
         # one token per frame through the whole path: 32 px patches merged 4 x 4, so the merger reads
         # the frame's 16 patch features in grid order (as tower-flat's MLP) and the language model sees
         # one visual token; single frames only (the rays' 32 px token stride is not this one's)
-        import adapter.model as AM
-        AM.TOKEN_STRIDE_PX = 128
         backbone = str(init_random_base(work / "init-frame", vision={"patch_size": 32, "spatial_merge_size": 4},
                                         seed=seed))
+        with _token_stride(128):
+            model, predict, size, lr = build("tower", task=task, seed=seed, work=work, backbone=backbone)
+
+        def predict_frame(x):
+            with _token_stride(128):
+                return predict(x)
+        return model, predict_frame, size, lr
     preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-frame")
               else None)
     if preset:
