@@ -84,3 +84,25 @@ def test_a_given_k1_with_its_own_std_is_judged_with_it():
     assert not b["rejected"] and b["k1_std_given"] == pytest.approx(0.006)
     assert b["statistic"] < exact.intrinsics_bias["statistic"] / 2
     assert not any("reject the given lens distortion" in w for w in given.warnings)
+
+
+def test_the_lens_shift_variance_is_about_right_on_right_lenses():
+    """Monte Carlo of ``intrinsics_bias``'s ``shift_var`` (the cluster-robust variance of the shift that is
+    subtracted from the squared shift): 20 sessions of 8-12 captures with the right lens, the test run at
+    the true T: per axis the squared shift over its variance is chi-square with one degree of freedom when
+    the variance is right (median 0.45). With 8-12 captures the sandwich is low (about 2x here: median near
+    0.9), which leaves the bias term conservative; a variance 4x too small (median about 1.8) or 3x too
+    large (0.15) fails."""
+    from calib.handeye import _nuisance_guess, intrinsics_bias
+    from calib.intrinsics import fit_pose
+    from rigtools.se3 import make_transform, matrix_from_rotvec
+
+    r = []
+    for seed in range(20):
+        s = franka_session_with_errors(BOARD, CAMERA, errors=SessionErrors(captures=(8, 12)), seed=seed)
+        meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
+                for p in (fit_pose(s.camera_given, c.obj, c.uv) for c in s.captures)]
+        N = _nuisance_guess("eye-in-hand", s.T_link_cam, [c.T_world_link for c in s.captures], meas)
+        b = intrinsics_bias(s.camera_given, "eye-in-hand", s.captures, s.T_link_cam, N)
+        r += [b["shift"][a] ** 2 / b["shift_var"][a] for a in AXES]
+    assert 0.3 < np.median(r) < 1.5, np.median(r)
