@@ -1377,7 +1377,8 @@ def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: bool
     edges = np.cumsum([0] + [2 * m for m in sizes])
     S = np.stack([J[a:b].T @ r[a:b] for a, b in zip(edges[:-1], edges[1:])])     # (n, P)
     n = len(captures)
-    return res.x, M @ (S.T @ S) @ M * n / max(n - 1, 1), -S @ M
+    influence = -S @ M                                                            # (n, P)
+    return res.x, influence.T @ influence * n / max(n - 1, 1), influence
 
 
 def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray, N0: np.ndarray, *,
@@ -1425,7 +1426,7 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     g = (inf_free[:, :6] - inf_fix[:, :6]) @ J.T                          # (n, 6) each capture's influence on J d
     var = np.sum(g**2, axis=0) * n / max(n - 1, 1)                        # (6,) per reported axis
     dd = (J @ d) ** 2
-    shrink = np.where(dd > 0, np.clip(1.0 - var / np.where(dd > 0, dd, 1.0), 0.0, 1.0), 0.0)
+    shrink = np.clip(1.0 - np.divide(var, dd, out=np.full(6, np.inf), where=dd > 0), 0.0, 1.0)   # 0 where d_a = 0
     b_local = np.linalg.solve(J, np.sqrt(shrink) * (J @ d))              # the bias estimate, local coordinates
     return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound),
             "shift_var": dict(zip(AXES, var.tolist())), "shrink": dict(zip(AXES, shrink.tolist())),

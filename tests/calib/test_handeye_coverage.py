@@ -4,7 +4,7 @@ sessions' errors (the long one: bench/bench_handeye_coverage.py, bench/RESULTS.m
 import numpy as np
 import pytest
 
-from calib.handeye import AXES, HandEyeConfig, calibrate_handeye
+from calib.handeye import AXES, HandEyeConfig, _deg_mm_jacobian, calibrate_handeye
 from calib.synthetic import SessionErrors, franka_session_with_errors
 from calib.targets import Checkerboard
 from rigtools.camera import Camera
@@ -19,6 +19,11 @@ def _z(res, s, std):
     D = invert(s.T_link_cam_identifiable) @ res.T
     err = np.r_[np.rad2deg(rotvec_from_matrix(D[:3, :3])), 1e3 * (res.T[:3, 3] - s.T_link_cam_identifiable[:3, 3])]
     return np.abs(err) / np.array([std[a] for a in AXES])
+
+
+def _shift_deg_mm(b: dict, T) -> dict:
+    """The lens test's shift of T per reported axis (deg / mm), as ``intrinsics_bias`` judges it."""
+    return dict(zip(AXES, _deg_mm_jacobian(T) @ np.asarray(b["d_local"])))
 
 
 def test_a_lens_given_without_distortion_is_caught_and_its_bias_reported():
@@ -36,11 +41,10 @@ def test_a_lens_given_without_distortion_is_caught_and_its_bias_reported():
         assert "given intrinsics' bias" in res.std_source and res.summary()["intrinsics_bias"] is b
         # per axis, d_a^2 less its variance at the positive part: a bias this far beyond its noise is
         # added almost whole on the axes it moves (the largest shift's axis)
-        sh, var = b["shrink"], b["shift_var"]
-        big = max(AXES, key=lambda a: abs(b["shift"][a]) / np.sqrt(var[a]))
+        sh, var, shift = b["shrink"], b["shift_var"], _shift_deg_mm(b, res.T)
+        big = max(AXES, key=lambda a: abs(shift[a]) / np.sqrt(var[a]))
         for a in AXES:
-            d2 = b["shift"][a] ** 2
-            assert sh[a] == pytest.approx(max(0.0, 1 - var[a] / d2), abs=0.02 + 0.05 * sh[a])
+            assert sh[a] == pytest.approx(max(0.0, 1 - var[a] / shift[a] ** 2), abs=1e-9)
         assert sh[big] > 0.8
         z_before.append(_z(res, s, b["std_before"]))
         z_after.append(_z(res, s, res.std_deg_mm))
@@ -61,7 +65,8 @@ def test_the_lens_test_keeps_quiet_on_a_right_lens():
         assert not b["rejected"] and b["std_before"] == pytest.approx(res.std_deg_mm, rel=1e-9)
         assert abs(b["want"]["k1"]) < 0.005
         # no bias: the shift is its own noise, d_a^2 / its variance of order one per axis
-        z2 = [b["shift"][a] ** 2 / b["shift_var"][a] for a in AXES]
+        shift = _shift_deg_mm(b, res.T)
+        z2 = [shift[a] ** 2 / b["shift_var"][a] for a in AXES]
         assert np.median(z2) < 4 and max(z2) < 40, z2
         assert np.mean(_z(res, s, res.std_deg_mm) < 3) >= 5 / 6
 
@@ -104,5 +109,6 @@ def test_the_lens_shift_variance_is_about_right_on_right_lenses():
                 for p in (fit_pose(s.camera_given, c.obj, c.uv) for c in s.captures)]
         N = _nuisance_guess("eye-in-hand", s.T_link_cam, [c.T_world_link for c in s.captures], meas)
         b = intrinsics_bias(s.camera_given, "eye-in-hand", s.captures, s.T_link_cam, N)
-        r += [b["shift"][a] ** 2 / b["shift_var"][a] for a in AXES]
+        shift = _shift_deg_mm(b, s.T_link_cam)
+        r += [shift[a] ** 2 / b["shift_var"][a] for a in AXES]
     assert 0.3 < np.median(r) < 1.5, np.median(r)
