@@ -18,10 +18,15 @@ experiments.baselines). Predictors:
   tokens mean-pooled (direct) or concatenated in grid order (flat) into a small MLP (session 12:
   where the path loses the frame's state).
 - ``tower-frame``: the full path with one token per frame (32 px patches merged 4 x 4; single
-  frames only, the model's token stride set to 128 px while it runs).
+  frames only, the model's token stride set to 128 px while it runs); ``tower-quad``: four tokens
+  per frame (16 px patches merged 4 x 4, stride 64 px).
 - ``NAME@LR``: any of these with its learning rate replaced (e.g. ``tower@1e-3``).
 - ``cnn``: a reference probe, not the product: a 5-layer CNN from scratch on the same frames
   (does 128 px hold the information at all?).
+- ``NAME+clock``: any probe told the frame's index: its output is a correction to the clock's
+  logit at that index (it starts about the clock), so val MAE below the clock's means what it reads
+  from the image adds to what the index gives (session 13: can a tiny model beat the clock on
+  forward executions, and which part of the path loses what the image adds?).
 
 Run::
 
@@ -95,38 +100,58 @@ def _token_stride(px: int):
         AM.TOKEN_STRIDE_PX = old
 
 
-def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny"):
-    """(model, predict(x) -> (n,) progress, input size, lr) of a probe (``NAME@LR`` overrides its lr)."""
+def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny", clock=None):
+    """(model, predict(x, idx) -> (n,) progress, input size, lr) of a probe (``NAME@LR`` overrides its lr).
+
+    ``clock``: (F,) the clock baseline per frame index (``NAME+clock`` probes only); ``idx``: (n,) frame indices.
+    """
     import torch
 
     if "@" in probe:
         name, lr = probe.split("@")
-        model, predict, size, _ = build(name, task=task, seed=seed, work=work)
+        model, predict, size, _ = build(name, task=task, seed=seed, work=work, clock=clock)
         return model, predict, size, float(lr)
+    if probe.endswith("+clock"):
+        # the probe's output read as a correction to the clock's logit at the frame's index:
+        # sigmoid(logit(clock[k]) + a logit(p) + b[k]), a = 0.1 and b = 0 at the start (about the clock)
+        import torch.nn as nn
+        inner, predict_inner, size, lr = build(probe[:-len("+clock")], task=task, seed=seed, work=work)
+        F_ = len(clock)
+        clock_logit = torch.logit(torch.as_tensor(np.clip(clock, 0.01, 0.99), dtype=torch.float32))
+        gain, bias = nn.Parameter(torch.tensor(0.1)), nn.Parameter(torch.zeros(F_))
+        inner.register_parameter("clock_gain", gain)
+        inner.register_parameter("clock_bias", bias)
+
+        def predict_clock(x, idx):
+            idx = torch.as_tensor(idx)
+            p = predict_inner(x).clamp(1e-4, 1 - 1e-4)
+            return torch.sigmoid(clock_logit[idx] + gain * torch.logit(p) + bias[idx])
+        return inner, predict_clock, size, lr
 
     if probe == "cnn":
         torch.manual_seed(seed)
         net = SmallCNN()
-        return net, lambda x: net(x)[:, 0], 128, 1e-3
+        return net, lambda x, idx=None: net(x)[:, 0], 128, 1e-3
     from adapter.model import AdapterConfig, AnyviewMeter
     from adapter.predict import encode_prompt
     from pretrain_base import VISION_PRESETS, init_random_base
 
     size = 256 if probe == "tower-256" else 128
-    if probe == "tower-frame":
-        # one token per frame through the whole path: 32 px patches merged 4 x 4, so the merger reads
-        # the frame's 16 patch features in grid order (as tower-flat's MLP) and the language model sees
-        # one visual token; single frames only (the rays' 32 px token stride is not this one's)
-        backbone = str(init_random_base(work / "init-frame", vision={"patch_size": 32, "spatial_merge_size": 4},
+    if probe in ("tower-frame", "tower-quad"):
+        # fewer, richer tokens through the whole path: the merger reads 4 x 4 patches in grid order (as
+        # tower-flat's MLP). frame: 32 px patches, one token per 128 px frame; quad: 16 px patches, 4 tokens
+        # (64 px each). Single frames only (the rays' 32 px token stride is not these ones')
+        patch, stride = (32, 128) if probe == "tower-frame" else (16, 64)
+        backbone = str(init_random_base(work / f"init-{probe}", vision={"patch_size": patch, "spatial_merge_size": 4},
                                         seed=seed))
-        with _token_stride(128):
+        with _token_stride(stride):
             model, predict, size, lr = build("tower", task=task, seed=seed, work=work, backbone=backbone)
 
-        def predict_frame(x):
-            with _token_stride(128):
+        def predict_frame(x, idx=None):
+            with _token_stride(stride):
                 return predict(x)
         return model, predict_frame, size, lr
-    preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-frame")
+    preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-frame", "tower-quad")
               else None)
     if preset:
         backbone = str(init_random_base(work / f"init-{preset}", vision=VISION_PRESETS[preset], seed=seed))
@@ -144,7 +169,7 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
                             nn.Sigmoid())
         model.add_module("direct_head", mlp)
 
-        def predict(x):
+        def predict(x, idx=None):
             n = x.shape[0]
             grid = model.image_grid(n, x.shape[-2], x.shape[-1])
             vis = model.backbone.get_image_features(model._pixels(x), grid, return_dict=True)
@@ -152,15 +177,16 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
             return mlp(f.reshape(n, -1) if probe == "tower-flat" else f.mean(1))[:, 0]
         return model, predict, size, 3e-4
 
-    def predict(x):
+    def predict(x, idx=None):
         return model(x[:, None, None], [prompt] * x.shape[0])["progress"][:, 0]
     return model, predict, size, 3e-4
 
 
-def run_probe(probe: str, *, train, val, task: str, budget_s: float, batch: int, seed: int, work: Path) -> dict:
+def run_probe(probe: str, *, train, val, task: str, budget_s: float, batch: int, seed: int, work: Path,
+              clock=None) -> dict:
     import torch
 
-    model, predict, size, lr = build(probe, task=task, seed=seed, work=work)
+    model, predict, size, lr = build(probe, task=task, seed=seed, work=work, clock=clock)
     params = [p for p in model.parameters() if p.requires_grad]
     opt = torch.optim.AdamW(params, lr=lr, weight_decay=0.01)
     rng = np.random.default_rng(seed)
@@ -171,7 +197,7 @@ def run_probe(probe: str, *, train, val, task: str, budget_s: float, batch: int,
         for g in opt.param_groups:                       # 20-step warm-up, then constant
             g["lr"] = lr * min(1.0, (step + 1) / 20)
         i = rng.integers(len(frames), size=batch)
-        loss = torch.nn.functional.mse_loss(predict(as_input(frames[i], size)), labels[i])
+        loss = torch.nn.functional.mse_loss(predict(as_input(frames[i], size), train[2][i]), labels[i])
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 1.0)
@@ -181,9 +207,11 @@ def run_probe(probe: str, *, train, val, task: str, budget_s: float, batch: int,
     train_s, cpu_s = time.time() - t0, time.process_time() - c0
     model.eval()
     with torch.no_grad():
-        pred = np.concatenate([predict(as_input(val[0][k:k + 64], size)).numpy() for k in range(0, len(val[0]), 64)])
+        pred = np.concatenate([predict(as_input(val[0][k:k + 64], size), val[2][k:k + 64]).numpy()
+                               for k in range(0, len(val[0]), 64)])
         tr = rng.integers(len(frames), size=min(512, len(frames)))
-        pred_tr = np.concatenate([predict(as_input(frames[tr[k:k + 64]], size)).numpy() for k in range(0, len(tr), 64)])
+        pred_tr = np.concatenate([predict(as_input(frames[tr[k:k + 64]], size), train[2][tr[k:k + 64]]).numpy()
+                                  for k in range(0, len(tr), 64)])
     return {"probe": probe, "steps": step, "train_wall_s": round(train_s, 1), "train_cpu_s": round(cpu_s, 1),
             "cpu_s_per_step": round(cpu_s / step, 3),
             "params_M": round(sum(p.numel() for p in model.parameters()) / 1e6, 2),
@@ -232,7 +260,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         for probe in args.probes.split(","):
             r = run_probe(probe, train=train, val=val, task=task, budget_s=args.budget_s, batch=args.batch,
-                          seed=args.seed, work=Path(tmp))
+                          seed=args.seed, work=Path(tmp), clock=base.predict("clock", F))
             rows.append(r)
             print(json.dumps(r), flush=True)
     if args.out:
