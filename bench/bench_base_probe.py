@@ -19,7 +19,8 @@ experiments.baselines). Predictors:
   where the path loses the frame's state).
 - ``tower-frame``: the full path with one token per frame (32 px patches merged 4 x 4; single
   frames only, the model's token stride set to 128 px while it runs); ``tower-quad``: four tokens
-  per frame (16 px patches merged 4 x 4, stride 64 px).
+  per frame (16 px patches merged 4 x 4, stride 64 px); ``tower-bare``: the full path with a
+  one-byte prompt instead of the task's ~50 bytes; ``NAME-bare`` any full-path probe with it.
 - ``NAME@LR``: any of these with its learning rate replaced (e.g. ``tower@1e-3``).
 - ``cnn``: a reference probe, not the product: a 5-layer CNN from scratch on the same frames
   (does 128 px hold the information at all?).
@@ -100,7 +101,7 @@ def _token_stride(px: int):
         AM.TOKEN_STRIDE_PX = old
 
 
-def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny", clock=None):
+def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny", clock=None, bare: bool = False):
     """(model, predict(x, idx) -> (n,) progress, input size, lr) of a probe (``NAME@LR`` overrides its lr).
 
     ``clock``: (F,) the clock baseline per frame index (``NAME+clock`` probes only); ``idx``: (n,) frame indices.
@@ -133,10 +134,14 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
         net = SmallCNN()
         return net, lambda x, idx=None: net(x)[:, 0], 128, 1e-3
     from adapter.model import AdapterConfig, AnyviewMeter
-    from adapter.predict import encode_prompt
+    from adapter.predict import byte_ids, encode_prompt
     from pretrain_base import VISION_PRESETS, init_random_base
 
     size = 256 if probe == "tower-256" else 128
+    if probe.endswith("-bare") and probe != "tower-bare":
+        # NAME-bare: that full-path probe with tower-bare's one-byte prompt
+        return build(probe[:-len("-bare")], task=task, seed=seed, work=work, bare=True)
+    bare = bare or probe == "tower-bare"
     if probe in ("tower-frame", "tower-quad"):
         # fewer, richer tokens through the whole path: the merger reads 4 x 4 patches in grid order (as
         # tower-flat's MLP). frame: 32 px patches, one token per 128 px frame; quad: 16 px patches, 4 tokens
@@ -145,20 +150,21 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
         backbone = str(init_random_base(work / f"init-{probe}", vision={"patch_size": patch, "spatial_merge_size": 4},
                                         seed=seed))
         with _token_stride(stride):
-            model, predict, size, lr = build("tower", task=task, seed=seed, work=work, backbone=backbone)
+            model, predict, size, lr = build("tower", task=task, seed=seed, work=work, backbone=backbone, bare=bare)
 
         def predict_frame(x, idx=None):
             with _token_stride(stride):
                 return predict(x)
         return model, predict_frame, size, lr
-    preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-frame", "tower-quad")
+    preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-frame", "tower-quad", "tower-bare")
               else None)
     if preset:
         backbone = str(init_random_base(work / f"init-{preset}", vision=VISION_PRESETS[preset], seed=seed))
     model = AnyviewMeter(AdapterConfig(backbone=backbone, use_lora=False, image_size=size, seed=seed))
     for p in model.backbone.parameters():
         p.requires_grad = True
-    prompt = encode_prompt(model, task)
+    # tower-bare: a one-byte prompt, so the progress token reads the frame among 3 text tokens, not ~50
+    prompt = byte_ids(model, task[:1]) if bare else encode_prompt(model, task)
     if probe in ("tower-direct", "tower-flat"):
         # the tower alone, the language model bypassed: its merged tokens pooled (direct) or
         # concatenated in grid order (flat, as the CNN probe's 4 x 4 map) into a small MLP
