@@ -23,6 +23,10 @@ progress) through ``anyview score``, and reports
   one episode of 8, 32 and 128 frames (``--lengths``) scored whole (one causal forward, as
   ``predict``) and with ``--window 4`` (one 4-frame clip per frame): how the cost grows with length.
 
+With ``--heldout DATA --checkpoints LABEL=CHECKPOINT,... --clock-from TRAIN_DATA`` nothing is simulated
+or trained: the given checkpoints score an existing dataset with known outcomes (e.g. new executions of
+the demo's rig, ``data sim --split test=1``), the clock fitted on ``TRAIN_DATA``'s train-split successes.
+
 It prints a Markdown block for bench/RESULTS.md.
 """
 
@@ -79,14 +83,15 @@ def main() -> int:
     ap.add_argument("--backbone", default="tiny-base",
                     help="the base model scored with zero LoRA and adapted by R1 (default the shipped tiny-base; a "
                          "base folder such as a scripts/pretrain_base.py candidate)")
+    ap.add_argument("--heldout", help="score this existing dataset instead of simulating one (no training): the "
+                                      "checkpoints of --checkpoints, the clock fitted on --clock-from")
+    ap.add_argument("--checkpoints", default="", help="with --heldout: LABEL=CHECKPOINT,... to score")
+    ap.add_argument("--clock-from", help="with --heldout: the dataset whose train-split successes fit the clock")
     args = ap.parse_args()
+    if args.heldout and not (args.checkpoints and args.clock_from):
+        ap.error("--heldout needs --checkpoints and --clock-from")
 
     import torch
-
-    from episodes.loader import read_manifest
-    from experiments.metrics import auroc, auroc_standard_error
-    from rigtools.cli import main as anyview
-    from rigtools.episode import read_episode
 
     torch.set_num_threads(1)
     work = Path(args.out or tempfile.mkdtemp(prefix="bench_score_"))
@@ -95,6 +100,20 @@ def main() -> int:
     rig, data, ck, scores = work / "rig.yaml", work / "data", work / f"ck{tag}", work / f"scores{tag}"
     base_label = f"{Path(args.backbone).name} (zero LoRA)"
     t0 = time.perf_counter()
+    if args.heldout:
+        data, sim_s, train_s = Path(args.heldout), 0.0, {}
+        checkpoints = dict(c.split("=", 1) for c in args.checkpoints.split(","))
+        checkpoints = {k: Path(v) for k, v in checkpoints.items()}
+        base_label = next(iter(checkpoints))
+    else:
+        data, sim_s, checkpoints, train_s = simulate_and_train(args, work, rig, data, ck, base_label, tag, t0)
+    return score_and_report(args, work, data, scores, checkpoints, base_label, sim_s, train_s, ck, tag)
+
+
+def simulate_and_train(args, work: Path, rig: Path, data: Path, ck: Path, base_label: str, tag: str, t0: float):
+    """The simulated executions, the base's zero-LoRA checkpoint and the trained R1 arms."""
+    from rigtools.cli import main as anyview
+
     if not rig.exists():
         assert anyview(["data", "cameras", "--kind", "canonical", "--task", "PickCube-v1", "--size-px", "128",
                         "--out", str(rig)]) == 0
@@ -123,13 +142,25 @@ def main() -> int:
                                 "--steps", str(args.train_steps), "--config", str(cfg), "--out", str(run)]) == 0
             train_s[arm] = time.perf_counter() - t
             checkpoints[f"R1, {args.train_steps} steps, trained on {arm}"] = run / "best"
+    return data, sim_s, checkpoints, train_s
+
+
+def score_and_report(args, work: Path, data: Path, scores: Path, checkpoints: dict, base_label: str, sim_s: float,
+                     train_s: dict, ck: Path, tag: str) -> int:
+    """Every checkpoint's AUROC of successes over failures on ``data`` beside the clock's; timing."""
+    import torch
+
     from adapter.checkpoint import load_checkpoint
     from experiments.score import ScoreRules, prepare_out, run_settings, score_dataset, success_rule_text, \
         success_score
 
+    from episodes.loader import read_manifest
+    from experiments.metrics import auroc, auroc_standard_error
+    from rigtools.episode import read_episode
+
     entries = {e.name: e for e in read_manifest(data)}
-    train = [read_episode(entries[n].path).progress for n in entries
-             if entries[n].split == "train" and entries[n].outcome == "success"]
+    fit = {e.name: e for e in read_manifest(Path(args.clock_from))} if args.heldout else entries
+    train = [read_episode(fit[n].path).progress for n in fit if fit[n].split == "train" and fit[n].outcome == "success"]
     clock = clock_baseline([p for p in train if p is not None])
     rules = ScoreRules()
     success_rules = [ScoreRules(success_rule=r, success_frames=args.success_frames) for r in ("last", "mean", "max")]
@@ -161,7 +192,7 @@ def main() -> int:
                     "mean_score_failure": float(np.mean(model_s["failure"]))}
     n_frames, score_s = timing[base_label]
     lengths = {}                                   # cost against episode length: one episode of T frames
-    if args.lengths:
+    if args.lengths and not args.heldout:
         from adapter.predict import predict_episode, predict_episode_windows
         from episodes.synthetic import synthetic_dataset
 
@@ -186,7 +217,8 @@ def main() -> int:
               "auroc": [dict(model=k[0], episodes=k[1], success_rule=k[2], **v) for k, v in rows.items()]}
     (work / f"bench_score{tag}.json").write_text(json.dumps(report, indent=1))
     print(f"### {report['date']}, {report['cpu']} ({torch.get_num_threads()} thread, load {report['load_avg'][0]:.1f})")
-    print(f"PickCube-v1, {len(entries)} executions x {args.frames} frames, canonical camera 128 x 128; simulation "
+    print(f"{data}: {len(entries)} executions" if args.heldout else
+          f"PickCube-v1, {len(entries)} executions x {args.frames} frames, canonical camera 128 x 128; simulation "
           f"{sim_s:.0f} s" + "".join(f", training on {k} {v:.0f} s" for k, v in train_s.items()))
     print("\n| model | episodes | success score | successes / failures | AUROC score +- SE | AUROC clock baseline "
           "+- SE | mean success score: successes / failures |")
