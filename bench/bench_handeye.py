@@ -62,10 +62,10 @@ from _machine import cpu_model  # noqa: E402
 
 from rigtools.camera import Camera  # noqa: E402
 from rigtools.robot import load_robot  # noqa: E402
-from rigtools.se3 import invert, make_transform, matrix_from_rotvec, rotation_angle, rotvec_from_matrix  # noqa: E402
+from rigtools.se3 import invert, rotation_angle, rotvec_from_matrix  # noqa: E402
 
 from calib.handeye import Capture, HandEyeConfig, calibrate_handeye, closed_forms  # noqa: E402
-from calib.intrinsics import fit_pose  # noqa: E402
+from calib.intrinsics import fit_T_cam_board  # noqa: E402
 from calib.render import project_points  # noqa: E402
 from calib.synthetic import default_handeye_geometry, sample_handeye_configurations  # noqa: E402
 from calib.targets import AprilGrid  # noqa: E402
@@ -148,8 +148,8 @@ def coverage(res, T_true) -> tuple[bool, list[float]]:
 
 
 def closed_form_estimates(camera: Camera, mode: str, caps) -> dict:
-    """Every closed form on PnP poses from ``fit_pose``, exactly as ``calibrate_handeye`` feeds them."""
-    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:]) for p in (fit_pose(camera, c.obj, c.uv) for c in caps)]
+    """Every closed form on PnP poses from ``fit_T_cam_board``, exactly as ``calibrate_handeye`` feeds them."""
+    meas = [fit_T_cam_board(camera, c.obj, c.uv) for c in caps]
     return closed_forms(mode, [c.T_world_link for c in caps], meas)
 
 

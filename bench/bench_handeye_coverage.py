@@ -41,7 +41,7 @@ from bench_handeye import axis_errors, machine_info  # noqa: E402
 
 from calib.handeye import (AXES, HandEyeConfig, _deg_mm_jacobian, _nuisance_guess, calibrate_handeye,  # noqa: E402
                            diagnose, intrinsics_bias)
-from calib.intrinsics import fit_pose  # noqa: E402
+from calib.intrinsics import fit_T_cam_board  # noqa: E402
 from calib.synthetic import SessionErrors, franka_session_with_errors  # noqa: E402
 from calib.targets import Checkerboard  # noqa: E402
 from rigtools.camera import Camera  # noqa: E402
@@ -65,8 +65,7 @@ def run_one(scenario: str, seed: int, folds: int) -> dict:
     res = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand",
                             config=HandEyeConfig(whole_procedure_folds=folds))
     cpu = time.process_time() - t0
-    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
-            for p in (fit_pose(s.camera_given, c.obj, c.uv) for c in s.captures)]
+    meas = [fit_T_cam_board(s.camera_given, c.obj, c.uv) for c in s.captures]
     d = diagnose(s.camera_given, "eye-in-hand", s.captures, meas)
     w = res.whole_procedure
     vec = lambda dct: None if dct is None else [dct[a] for a in AXES]   # noqa: E731
@@ -95,8 +94,7 @@ def complete_with_lens_test(row: dict) -> dict:
     s = franka_session_with_errors(TARGET, CAMERA, errors=SCENARIOS[row["scenario"]], seed=row["seed"])
     e = np.asarray(row["error"])
     T = make_transform(s.T_link_cam[:3, :3] @ matrix_from_rotvec(np.deg2rad(e[:3])), s.T_link_cam[:3, 3] + e[3:] / 1e3)
-    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
-            for p in (fit_pose(s.camera_given, c.obj, c.uv) for c in s.captures)]
+    meas = [fit_T_cam_board(s.camera_given, c.obj, c.uv) for c in s.captures]
     N = _nuisance_guess("eye-in-hand", T, [c.T_world_link for c in s.captures], meas)
     b = intrinsics_bias(s.camera_given, "eye-in-hand", s.captures, T, N)
     before = np.asarray(row["std"]["reported"])

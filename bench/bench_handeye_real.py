@@ -71,13 +71,13 @@ from bench_handeye import machine_info  # noqa: E402
 
 from calib.handeye import (AXES, Capture, HandEyeConfig, HandEyeError, _nuisance_guess, _predict,  # noqa: E402
                            _theta, calibrate_handeye, closed_forms, fit_nuisance, resolve_symmetric_views)
-from calib.intrinsics import fit_pose  # noqa: E402
+from calib.intrinsics import fit_T_cam_board  # noqa: E402
 from calib.uncertainty import jackknife_cov  # noqa: E402
 from calib.render import project_points  # noqa: E402
 from calib.targets import AprilGrid, Charuco, Checkerboard  # noqa: E402
 from rigtools.camera import Camera  # noqa: E402
 from rigtools.logs import read_pose_table  # noqa: E402
-from rigtools.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, se3_exp, transform_points  # noqa: E402
+from rigtools.se3 import invert, rotvec_from_matrix, se3_exp, transform_points  # noqa: E402
 
 METHODS = ("tsai", "park", "horaud", "andreff", "daniilidis", "shah", "li")
 DATA = ROOT / "tests" / "calib" / "data"
@@ -125,8 +125,7 @@ def real_like_session(seed: int = 1):
 
 
 def _pnp(camera, c):
-    p = fit_pose(camera, c.obj, c.uv)
-    return make_transform(matrix_from_rotvec(p[:3]), p[3:])
+    return fit_T_cam_board(camera, c.obj, c.uv)
 
 
 def _closed_fits(camera, mode, caps, meas):

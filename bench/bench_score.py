@@ -151,11 +151,10 @@ def score_and_report(args, work: Path, data: Path, scores: Path, checkpoints: di
     import torch
 
     from adapter.checkpoint import load_checkpoint
-    from experiments.score import ScoreRules, prepare_out, run_settings, score_dataset, success_rule_text, \
-        success_score
-
     from episodes.loader import read_manifest
     from experiments.metrics import auroc, auroc_standard_error
+    from experiments.score import ScoreRules, prepare_out, run_settings, score_dataset, success_rule_text, \
+        success_score
     from rigtools.episode import read_episode
 
     entries = {e.name: e for e in read_manifest(data)}

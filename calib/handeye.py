@@ -67,7 +67,7 @@ from rigtools.camera import Camera
 from rigtools.se3 import (compose, invert, make_transform, matrix_from_rotvec, rotation_angle,
                           rotvec_from_matrix, se3_exp, transform_points)
 
-from .intrinsics import fit_pose
+from .intrinsics import fit_pose, fit_T_cam_board
 from .uncertainty import LEVEL, jackknife_cov, larger_where_beyond, leave_out_groups, variance_ratio_bound
 
 HandEyeMode = Literal["eye-in-hand", "eye-to-hand"]
@@ -1484,8 +1484,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     captures = list(captures)
     rejected: dict[str, str] = {}
     check_motion([c.T_world_link for c in captures], min_rotation_deg=config.min_rotation_deg)
-    meas_of = {c.name: make_transform(matrix_from_rotvec(p[:3]), p[3:])
-               for c, p in ((c, fit_pose(camera, c.obj, c.uv)) for c in captures)}
+    meas_of = {c.name: fit_T_cam_board(camera, c.obj, c.uv) for c in captures}
     captures_all = list(captures)
     n0 = len(captures)
 

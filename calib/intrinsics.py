@@ -434,6 +434,18 @@ def fit_pose(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
         return x0
 
 
+def fit_T_cam_board(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """(4, 4) ``T_cam_board`` of one view: ``fit_pose`` as a transform.
+
+    Args:
+        camera: intrinsics (the full lens model).
+        obj: (M, 3) board points.
+        uv: (M, 2) pixels.
+    """
+    p = fit_pose(camera, obj, uv)
+    return make_transform(matrix_from_rotvec(p[:3]), p[3:])
+
+
 def _rms(resid: np.ndarray) -> float:
     return float(np.sqrt(np.mean(np.sum(resid**2, axis=-1)))) if len(resid) else float("nan")
 

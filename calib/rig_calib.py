@@ -37,10 +37,10 @@ import numpy as np
 from rigtools.camera import Camera
 from rigtools.errors import InputError
 from rigtools.logs import joints_at
-from rigtools.se3 import compose, invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, transform_points
+from rigtools.se3 import compose, invert, rotvec_from_matrix, transform_points
 
 from . import handeye
-from .intrinsics import fit_pose
+from .intrinsics import fit_T_cam_board
 from .session import Session
 
 BIAS_FLOOR_PX = 0.05      # per-view corner bias of OpenCV's subpixel corners: a floor for an averaged view
@@ -470,8 +470,7 @@ def _delta(T_a: np.ndarray, T_b: np.ndarray) -> np.ndarray:
 
 def _pnp(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """``T_cam_board`` of one view by PnP through the full lens model."""
-    p = fit_pose(camera, obj, uv)
-    return make_transform(matrix_from_rotvec(p[:3]), p[3:])
+    return fit_T_cam_board(camera, obj, uv)
 
 
 def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig = RigCalibConfig(),

@@ -99,14 +99,12 @@ def test_the_lens_shift_variance_is_about_right_on_right_lenses():
     0.9), which leaves the bias term conservative; a variance 4x too small (median about 1.8) or 3x too
     large (0.15) fails."""
     from calib.handeye import _nuisance_guess, intrinsics_bias
-    from calib.intrinsics import fit_pose
-    from rigtools.se3 import make_transform, matrix_from_rotvec
+    from calib.intrinsics import fit_T_cam_board
 
     r = []
     for seed in range(20):
         s = franka_session_with_errors(BOARD, CAMERA, errors=SessionErrors(captures=(8, 12)), seed=seed)
-        meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
-                for p in (fit_pose(s.camera_given, c.obj, c.uv) for c in s.captures)]
+        meas = [fit_T_cam_board(s.camera_given, c.obj, c.uv) for c in s.captures]
         N = _nuisance_guess("eye-in-hand", s.T_link_cam, [c.T_world_link for c in s.captures], meas)
         b = intrinsics_bias(s.camera_given, "eye-in-hand", s.captures, s.T_link_cam, N)
         shift = _shift_deg_mm(b, s.T_link_cam)

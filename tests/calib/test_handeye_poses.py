@@ -9,7 +9,7 @@ import yaml
 
 from calib.handeye import (Capture, HandEyeConfig, HandEyeError, board_scatter, calibrate_handeye, closed_form_spread,
                            closed_forms, diagnose, resolve_symmetric_views)
-from calib.intrinsics import fit_pose
+from calib.intrinsics import fit_T_cam_board
 from calib.render import project_points
 from calib.synthetic import default_handeye_geometry, sample_handeye_configurations, synthetic_handeye_session, \
     write_handeye_session
@@ -250,9 +250,7 @@ SYM = Checkerboard(7, 5, 0.04, 0.04)        # 7 + 5 even: looks the same turned 
 
 
 def fit(c):
-    from rigtools.se3 import make_transform, matrix_from_rotvec
-    p = fit_pose(TRUE_OPENCV, c.obj, c.uv)
-    return make_transform(matrix_from_rotvec(p[:3]), p[3:])
+    return fit_T_cam_board(TRUE_OPENCV, c.obj, c.uv)
 
 
 @pytest.fixture(scope="module")

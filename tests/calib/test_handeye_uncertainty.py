@@ -8,7 +8,7 @@ from calib.handeye import (AXES, CLOSED_FORM, ESTIMATORS, HAND_EYE_METHODS, ROBO
                            HandEyeConfig, _from_theta, _theta, calibrate_handeye, closed_forms, honest_covariance, mean_transform,
                            near_tie, select_candidate, select_with_mean, spread_at_board_mm,
                            whole_procedure_jackknife)
-from calib.intrinsics import fit_pose
+from calib.intrinsics import fit_T_cam_board
 from rigtools.se3 import make_transform, matrix_from_rotvec
 
 from conftest import TRUE_OPENCV
@@ -154,8 +154,7 @@ def test_a_near_tie_makes_each_fold_choose_as_the_tool_does_on_it():
     one ``calibrate_handeye`` makes on the fold's captures from scratch (its own leave-one-out)."""
     _, caps = exact_captures(GRID, TRUE_OPENCV, "eye-in-hand", 8, 104, link_noise=(0.3, 0.002))
     cfg = HandEyeConfig(whole_procedure_folds=4)
-    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
-            for p in (fit_pose(TRUE_OPENCV, c.obj, c.uv) for c in caps)]
+    meas = [fit_T_cam_board(TRUE_OPENCV, c.obj, c.uv) for c in caps]
     every = [*ESTIMATORS, *(CLOSED_FORM + m for m in (*HAND_EYE_METHODS, *ROBOT_WORLD_METHODS))]
     wp = whole_procedure_jackknife(TRUE_OPENCV, "eye-in-hand", caps, meas, cfg, np.eye(4), loos={}, spreads={},
                                    nested=every)
@@ -238,8 +237,7 @@ def test_simulated_session_with_a_tie_of_closed_forms_reports_their_mean():
     sel = res.selection
     members = sel["tied_mean"]["members"]
     assert res.estimator == TIED_MEAN and len(members) >= 2 and all(m.startswith(CLOSED_FORM) for m in members)
-    meas = [make_transform(matrix_from_rotvec(p[:3]), p[3:])
-            for p in (fit_pose(TRUE_OPENCV, c.obj, c.uv) for c in caps if c.name in res.captures_used)]
+    meas = [fit_T_cam_board(TRUE_OPENCV, c.obj, c.uv) for c in caps if c.name in res.captures_used]
     forms = closed_forms("eye-in-hand", [c.T_world_link for c in caps if c.name in res.captures_used], meas)
     assert res.T == pytest.approx(mean_transform(forms[m[len(CLOSED_FORM):]][0] for m in members), abs=1e-12)
     rms = sel["leave_one_out_rms_px"]
