@@ -20,7 +20,8 @@ experiments.baselines). Predictors:
 - ``tower-frame``: the full path with one token per frame (32 px patches merged 4 x 4; single
   frames only, the model's token stride set to 128 px while it runs); ``tower-quad``: four tokens
   per frame (16 px patches merged 4 x 4, stride 64 px); ``tower-bare``: the full path with a
-  one-byte prompt instead of the task's ~50 bytes; ``NAME-bare`` any full-path probe with it.
+  one-byte prompt instead of the task's ~50 bytes; ``NAME-bare`` any full-path probe with it;
+  ``tower-heads8``: the language model with 8 attention heads of 32 instead of 4 of 64.
 - ``NAME@LR``: any of these with its learning rate replaced (e.g. ``tower@1e-3``).
 - ``cnn``: a reference probe, not the product: a 5-layer CNN from scratch on the same frames
   (does 128 px hold the information at all?).
@@ -156,6 +157,14 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
             with _token_stride(stride):
                 return predict(x)
         return model, predict_frame, size, lr
+    if probe == "tower-heads8":
+        # the language model with 8 heads of 32 (the same width): more, narrower queries for the progress
+        # token, each with its own M-RoPE frequencies over the grid (the sections halved with the head)
+        backbone = str(init_random_base(work / "init-heads8", vision={}, seed=seed, text={
+            "num_attention_heads": 8, "num_key_value_heads": 4, "head_dim": 32,
+            "rope_parameters": {"rope_type": "default", "rope_theta": 10000.0, "mrope_section": [6, 5, 5],
+                                "mrope_interleaved": True}}))
+        return build("tower", task=task, seed=seed, work=work, backbone=backbone, bare=bare)
     preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-frame", "tower-quad", "tower-bare")
               else None)
     if preset:

@@ -126,8 +126,9 @@ VISION_PRESETS = {
 }
 
 
-def init_random_base(folder: Path, *, vision: dict, seed: int) -> Path:
-    """A randomly initialised base folder: the tiny Qwen3-VL with ``vision`` overriding its tower's config.
+def init_random_base(folder: Path, *, vision: dict, seed: int, text: dict | None = None) -> Path:
+    """A randomly initialised base folder: the tiny Qwen3-VL with ``vision`` overriding its tower's config
+    (and ``text``, when given, its language model's: e.g. more attention heads).
 
     The folder (config.json, model.safetensors, anyview_base.json; no progress head) is what
     ``AdapterConfig(backbone=folder)`` builds from, so pretraining goes through the same loading path
@@ -141,8 +142,11 @@ def init_random_base(folder: Path, *, vision: dict, seed: int) -> Path:
     config = tiny_config()
     for k, v in vision.items():
         setattr(config.vision_config, k, v)
+    for k, v in (text or {}).items():
+        setattr(config.text_config, k, v)
     done = folder / "anyview_base.json"
-    if done.is_file() and json.loads(done.read_text()).get("vision") == vision:
+    if done.is_file() and json.loads(done.read_text()).get("vision") == vision and \
+            json.loads(done.read_text()).get("text") == text:
         return folder
     torch.manual_seed(seed)
     model = Qwen3VLModel(config)
@@ -150,7 +154,7 @@ def init_random_base(folder: Path, *, vision: dict, seed: int) -> Path:
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     model.save_pretrained(str(tmp), safe_serialization=True)
-    (tmp / "anyview_base.json").write_text(json.dumps(_base_info(TINY_IDS) | {"vision": vision}, indent=1))
+    (tmp / "anyview_base.json").write_text(json.dumps(_base_info(TINY_IDS) | {"vision": vision} | ({"text": text} if text else {}), indent=1))
     from rigtools.io import replace_folder
     replace_folder(tmp, folder)
     return folder
