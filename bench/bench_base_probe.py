@@ -22,7 +22,8 @@ experiments.baselines). Predictors:
   per frame (16 px patches merged 4 x 4, stride 64 px); ``tower-bare``: the full path with a
   one-byte prompt instead of the task's ~50 bytes; ``NAME-bare`` any full-path probe with it;
   ``tower-heads8``: the language model with 8 attention heads of 32 instead of 4 of 64;
-  ``tower-flat-binned``: tower-flat's grid-order read into the product's binned progress head.
+  ``tower-flat-binned``: tower-flat's grid-order read into the product's binned progress head
+  (``tower-flat-binned0``: that head without its dropout).
 - ``NAME@LR``: any of these with its learning rate replaced (e.g. ``tower@1e-3``).
 - ``cnn``: a reference probe, not the product: a 5-layer CNN from scratch on the same frames
   (does 128 px hold the information at all?).
@@ -166,7 +167,7 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
             "rope_parameters": {"rope_type": "default", "rope_theta": 10000.0, "mrope_section": [6, 5, 5],
                                 "mrope_interleaved": True}}))
         return build("tower", task=task, seed=seed, work=work, backbone=backbone, bare=bare)
-    preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-flat-binned", "tower-frame", "tower-quad", "tower-bare")
+    preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-flat-binned", "tower-flat-binned0", "tower-frame", "tower-quad", "tower-bare")
               else None)
     if preset:
         backbone = str(init_random_base(work / f"init-{preset}", vision=VISION_PRESETS[preset], seed=seed))
@@ -175,7 +176,7 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
         p.requires_grad = True
     # tower-bare: a one-byte prompt, so the progress token reads the frame among 3 text tokens, not ~50
     prompt = byte_ids(model, task[:1]) if bare else encode_prompt(model, task)
-    if probe in ("tower-direct", "tower-flat", "tower-flat-binned"):
+    if probe in ("tower-direct", "tower-flat", "tower-flat-binned", "tower-flat-binned0"):
         # the tower alone, the language model bypassed: its merged tokens pooled (direct) or
         # concatenated in grid order (flat, as the CNN probe's 4 x 4 map) into a small MLP
         import torch.nn as nn
@@ -183,7 +184,7 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
         N = (size // 32) ** 2
         flat = probe != "tower-direct"
         mlp = nn.Sequential(nn.Linear(D * (N if flat else 1), 128), nn.ReLU(), nn.Linear(128, 1), nn.Sigmoid())
-        if probe == "tower-flat-binned":
+        if probe.startswith("tower-flat-binned"):
             # the grid-order read into the product's binned progress head (expected value over its bins):
             # does the head, not the language model, cost the signal?
             proj = nn.Linear(D * N, D)
@@ -192,6 +193,10 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
             def mlp(f):                                                             # noqa: F811
                 return (model.head(proj(f)).softmax(-1) @ centres)[:, None]
             model.add_module("direct_proj", proj)
+            if probe == "tower-flat-binned0":          # the head without its dropout
+                for m in model.head.modules():
+                    if isinstance(m, nn.Dropout):
+                        m.p = 0.0
         else:
             model.add_module("direct_head", mlp)
 
