@@ -139,22 +139,25 @@ def init_random_base(folder: Path, *, vision: dict, seed: int, text: dict | None
 
     from adapter.backbone import TINY_IDS, tiny_config
 
+    text = text or None
     config = tiny_config()
     for k, v in vision.items():
         setattr(config.vision_config, k, v)
     for k, v in (text or {}).items():
         setattr(config.text_config, k, v)
     done = folder / "anyview_base.json"
-    if done.is_file() and json.loads(done.read_text()).get("vision") == vision and \
-            json.loads(done.read_text()).get("text") == text:
-        return folder
+    if done.is_file():
+        info = json.loads(done.read_text())
+        if info.get("vision") == vision and info.get("text") == text:
+            return folder
     torch.manual_seed(seed)
     model = Qwen3VLModel(config)
     tmp = folder.with_name(f".{folder.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
     model.save_pretrained(str(tmp), safe_serialization=True)
-    (tmp / "anyview_base.json").write_text(json.dumps(_base_info(TINY_IDS) | {"vision": vision} | ({"text": text} if text else {}), indent=1))
+    info = _base_info(TINY_IDS) | {"vision": vision} | ({"text": text} if text else {})
+    (tmp / "anyview_base.json").write_text(json.dumps(info, indent=1))
     from rigtools.io import replace_folder
     replace_folder(tmp, folder)
     return folder

@@ -126,3 +126,28 @@ def test_a_tower_whose_patch_misses_the_token_stride_is_refused(tmp_path):
     folder = init_random_base(tmp_path / "bad", vision={"patch_size": 8, "spatial_merge_size": 2}, seed=0)
     with pytest.raises(ValueError, match="token stride 32"):
         AnyviewMeter(AdapterConfig(backbone=str(folder), use_lora=False))
+
+
+def test_a_random_base_with_language_model_overrides_builds_and_scores(tmp_path):
+    """``init_random_base(text=...)``: the overrides reach the saved config, the folder records them
+    (a different override is a different base), and the adapter builds and scores a frame from it."""
+    import json
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "scripts"))
+    from pretrain_base import init_random_base
+
+    text = {"num_attention_heads": 8, "num_key_value_heads": 4, "head_dim": 32,
+            "rope_parameters": {"rope_type": "default", "rope_theta": 10000.0, "mrope_section": [6, 5, 5],
+                                "mrope_interleaved": True}}
+    folder = init_random_base(tmp_path / "heads8", vision={}, seed=0, text=text)
+    cfg = json.loads((folder / "config.json").read_text())["text_config"]
+    assert (cfg["num_attention_heads"], cfg["head_dim"]) == (8, 32)
+    assert json.loads((folder / "anyview_base.json").read_text())["text"] == text
+    plain = init_random_base(tmp_path / "heads8", vision={}, seed=0)          # not the same base: rebuilt
+    assert json.loads((plain / "config.json").read_text())["text_config"]["num_attention_heads"] == 4
+    model = AnyviewMeter(AdapterConfig(backbone=str(init_random_base(tmp_path / "h8", vision={}, seed=0, text=text)),
+                                       use_lora=False, image_size=64))
+    out = model(torch.rand(1, 1, 1, 3, 64, 64), [[1, 2, 3]])
+    assert out["progress"].shape == (1, 1) and torch.isfinite(out["progress"]).all()

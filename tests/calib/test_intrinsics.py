@@ -156,3 +156,17 @@ def test_selection_prefers_fewer_terms_within_the_noise():
 def test_too_few_views():
     with pytest.raises(ValueError, match="at least 3"):
         calibrate_intrinsics(exact_views(n=2), width=640, height=480)
+
+
+@pytest.mark.parametrize("kind", ["checkerboard", "aprilgrid"])
+def test_fit_T_cam_board_recovers_exact_board_poses(kind):
+    """Noise-free corners of known poses through the full lens model: PnP gives T_cam_board back."""
+    from calib.intrinsics import fit_T_cam_board
+
+    target = TARGETS[kind]
+    for T in sample_board_poses(target, TRUE_OPENCV, 4, np.random.default_rng(3)):
+        uv = project_points(target, TRUE_OPENCV, T)
+        ok = np.all(np.isfinite(uv), axis=1)
+        T_fit = fit_T_cam_board(TRUE_OPENCV, target.object_points()[ok], uv[ok])
+        assert T_fit.shape == (4, 4) and np.allclose(T_fit[3], [0, 0, 0, 1])
+        assert np.allclose(T_fit[:3, :3], T[:3, :3], atol=1e-8) and np.allclose(T_fit[:3, 3], T[:3, 3], atol=1e-9)
