@@ -174,7 +174,7 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
     model = AnyviewMeter(AdapterConfig(backbone=backbone, use_lora=False, image_size=size, seed=seed))
     for p in model.backbone.parameters():
         p.requires_grad = True
-    # tower-bare: a one-byte prompt, so the progress token reads the frame among 3 text tokens, not ~50
+    # tower-bare: a one-byte prompt, so the progress token reads the frame beside one text token, not ~50
     prompt = byte_ids(model, task[:1]) if bare else encode_prompt(model, task)
     if probe in ("tower-direct", "tower-flat", "tower-flat-binned", "tower-flat-binned0"):
         # the tower alone, the language model bypassed: its merged tokens pooled (direct) or
@@ -183,29 +183,29 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
         D = model.backbone.config.text_config.hidden_size
         N = (size // 32) ** 2
         flat = probe != "tower-direct"
-        mlp = nn.Sequential(nn.Linear(D * (N if flat else 1), 128), nn.ReLU(), nn.Linear(128, 1), nn.Sigmoid())
         if probe.startswith("tower-flat-binned"):
             # the grid-order read into the product's binned progress head (expected value over its bins):
             # does the head, not the language model, cost the signal?
             proj = nn.Linear(D * N, D)
-            centres = model.centres
-
-            def mlp(f):                                                             # noqa: F811
-                return (model.head(proj(f)).softmax(-1) @ centres)[:, None]
             model.add_module("direct_proj", proj)
             if probe == "tower-flat-binned0":          # the head without its dropout
                 for m in model.head.modules():
                     if isinstance(m, nn.Dropout):
                         m.p = 0.0
+
+            def readout(f):
+                return (model.head(proj(f)).softmax(-1) @ model.centres)[:, None]
         else:
-            model.add_module("direct_head", mlp)
+            readout = nn.Sequential(nn.Linear(D * (N if flat else 1), 128), nn.ReLU(), nn.Linear(128, 1),
+                                    nn.Sigmoid())
+            model.add_module("direct_head", readout)
 
         def predict(x, idx=None):
             n = x.shape[0]
             grid = model.image_grid(n, x.shape[-2], x.shape[-1])
             vis = model.backbone.get_image_features(model._pixels(x), grid, return_dict=True)
             f = torch.stack([v.float() for v in vis.pooler_output])                        # (n, N, D)
-            return mlp(f.reshape(n, -1) if flat else f.mean(1))[:, 0]
+            return readout(f.reshape(n, -1) if flat else f.mean(1))[:, 0]
         return model, predict, size, 3e-4
 
     def predict(x, idx=None):
