@@ -124,10 +124,6 @@ def real_like_session(seed: int = 1):
     return B.CAMERA, caps, T
 
 
-def _pnp(camera, c):
-    return fit_T_cam_board(camera, c.obj, c.uv)
-
-
 def _closed_fits(camera, mode, caps, meas):
     """method -> (T, N) fitted on caps (None when the form fails or returns a reflection), seconds."""
     links = [c.T_world_link for c in caps]
@@ -185,7 +181,7 @@ def _norms(s):
 
 
 def bench_session(name, camera, caps, T_true, mode="eye-in-hand", *, quick=False, fold_step=None, alone=True):
-    meas = [_pnp(camera, c) for c in caps]
+    meas = [fit_T_cam_board(camera, c.obj, c.uv) for c in caps]
     n = len(caps)
     step = fold_step or (3 if quick else 1)
     folds = range(0, n, step)
@@ -339,7 +335,7 @@ def selection_analysis(name, camera, caps, mode="eye-in-hand"):
         H.select_candidate = select
     loos, spreads = seen["loos"], seen["spreads"]
     names = [c.name for c in caps]
-    meas = [_pnp(camera, c) for c in caps]
+    meas = [fit_T_cam_board(camera, c.obj, c.uv) for c in caps]
     E = {k: np.array([v["per_capture"][n]["px"] ** 2 for n in names]) for k, v in loos.items()}
     forms = [k for k in E if k.startswith(H.CLOSED_FORM)]
     best = min(forms, key=lambda k: E[k].mean())
@@ -433,7 +429,7 @@ def every_capture_rerun(key, camera, caps, cache: Path, mode="eye-in-hand"):
     import pickle
     d = cache / key
     d.mkdir(parents=True, exist_ok=True)
-    meas = [_pnp(camera, c) for c in caps]
+    meas = [fit_T_cam_board(camera, c.obj, c.uv) for c in caps]
     folds = []
     for k in range(len(caps)):
         f = d / f"{k:03d}.pkl"
@@ -461,7 +457,7 @@ def replay(camera, caps, fold, rule, mode="eye-in-hand"):
     import calib.handeye as H
     byname = {c.name: c for c in caps}
     sub = [byname[n] for n in fold["captures_used"]]
-    meas = [_pnp(camera, c) for c in sub]
+    meas = [fit_T_cam_board(camera, c.obj, c.uv) for c in sub]
     k = next(i for i, c in enumerate(caps) if c.name == fold["left_out"])
     # (a cache made by code that has the tied mean may hold it: the rules here start from the others)
     cands = {m: (v["T"], v["N"], Camera(camera.width, camera.height, camera.model, v["K"], v["dist"]),
@@ -472,7 +468,7 @@ def replay(camera, caps, fold, rule, mode="eye-in-hand"):
         pick, _ = H.choose(camera, mode, sub, meas, loos, spreads, cands)
         if pick == H.TIED_MEAN:
             T, N = cands[pick][0], cands[pick][1]
-            return pick, T, _predict(camera, mode, T, N, caps[k], _pnp(camera, caps[k]))
+            return pick, T, _predict(camera, mode, T, N, caps[k], fit_T_cam_board(camera, caps[k].obj, caps[k].uv))
         return pick, fold["cands"][pick]["T"], fold["pred"][pick]
     pick, info = H.select_candidate({m: v[0] for m, v in loos.items()}, spreads)
     if rule in ("mean-regular", "mean-if-lowest") and info is not None and len(info["ties"]) > 1:
@@ -489,7 +485,7 @@ def replay(camera, caps, fold, rule, mode="eye-in-hand"):
             p2 = H.TIED_MEAN if info2["best_leave_one_out"] == H.TIED_MEAN else pick
         if p2 == H.TIED_MEAN:
             N = fit_nuisance(camera, mode, T, sub, _nuisance_guess(mode, T, [c.T_world_link for c in sub], meas))
-            return p2, T, _predict(camera, mode, T, N, caps[k], _pnp(camera, caps[k]))
+            return p2, T, _predict(camera, mode, T, N, caps[k], fit_T_cam_board(camera, caps[k].obj, caps[k].uv))
         pick = p2
     if rule == "rank" and info is not None and len(info["ties"]) > 1:
         names = sorted(fold["loos"][pick]["per_capture"])

@@ -102,8 +102,7 @@ def main() -> int:
     t0 = time.perf_counter()
     if args.heldout:
         data, sim_s, train_s = Path(args.heldout), 0.0, {}
-        checkpoints = dict(c.split("=", 1) for c in args.checkpoints.split(","))
-        checkpoints = {k: Path(v) for k, v in checkpoints.items()}
+        checkpoints = {k: Path(v) for k, v in (c.split("=", 1) for c in args.checkpoints.split(","))}
         base_label = next(iter(checkpoints))
     else:
         data, sim_s, checkpoints, train_s = simulate_and_train(args, work, rig, data, ck, base_label, tag, t0)

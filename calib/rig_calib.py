@@ -379,7 +379,7 @@ def _initial(problem: _Problem, offset_s: float) -> tuple[dict, np.ndarray, dict
         except handeye.HandEyeError as exc:
             raise InputError(f"camera '{c}': {exc}", source=s.root) from None
         cam = problem.cameras[c]
-        meas = [_pnp(cam, cp.obj, cp.uv) for cp in caps]
+        meas = [fit_T_cam_board(cam, cp.obj, cp.uv) for cp in caps]
         d = handeye.diagnose(cam, mode, caps, meas)
         if not d["consistent"]:
             kind = "wrist" if mode == "eye-in-hand" else "fixed"
@@ -397,7 +397,7 @@ def _initial(problem: _Problem, offset_s: float) -> tuple[dict, np.ndarray, dict
     for i, v in enumerate(views):
         if v.camera in T0:
             continue
-        T0[v.camera] = compose(T_board, invert(_pnp(problem.cameras[v.camera], v.obj, v.uv)))
+        T0[v.camera] = compose(T_board, invert(fit_T_cam_board(problem.cameras[v.camera], v.obj, v.uv)))
     return T0, T_board, tables
 
 
@@ -413,7 +413,7 @@ def _reject_captures(problem: _Problem, offset_s: float) -> tuple[list[View], di
         while len(idx) - len(drop) > handeye.MIN_CAPTURES and len(drop) < len(idx) // 3:
             keep = [i for i in idx if i not in drop]
             cam = problem.cameras[c]
-            meas = [_pnp(cam, views[i].obj, views[i].uv) for i in keep]
+            meas = [fit_T_cam_board(cam, views[i].obj, views[i].uv) for i in keep]
             mis = handeye.motion_angle_mismatch_deg([links[i] for i in keep], meas)
             w = int(np.argmax(mis))
             med = float(np.median(mis))
@@ -466,11 +466,6 @@ def _delta(T_a: np.ndarray, T_b: np.ndarray) -> np.ndarray:
     import gtsam
 
     return gtsam.Pose3.Logmap(gtsam.Pose3(T_a).between(gtsam.Pose3(T_b)))
-
-
-def _pnp(camera: Camera, obj: np.ndarray, uv: np.ndarray) -> np.ndarray:
-    """``T_cam_board`` of one view by PnP through the full lens model."""
-    return fit_T_cam_board(camera, obj, uv)
 
 
 def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig = RigCalibConfig(),
@@ -580,7 +575,7 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
             _, ri, _ = problem.solve(offset, res, skip=i)
             r = problem.residuals(ri, i, L=links[i])[problem.weights[i] > 0]     # rejected corners left out
             Tcb = problem.T_cam_board(ri, i, L=links[i])
-            meas = _pnp(problem.camera_at(res, v.camera), v.obj, v.uv)
+            meas = fit_T_cam_board(problem.camera_at(res, v.camera), v.obj, v.uv)
             dmm = transform_points(Tcb, v.obj) - transform_points(meas, v.obj)
             loo_px[v.camera][v.name] = handeye._rms(r)
             loo_mm[v.camera][v.name] = float(1e3 * np.sqrt(np.mean(np.sum(dmm ** 2, axis=1))))
@@ -661,7 +656,7 @@ def _cross_camera(problem: _Problem, res, links: dict[int, np.ndarray]) -> dict:
 
     def world_board(i):
         v = views[i]
-        T_cam_board = _pnp(problem.camera_at(res, v.camera), v.obj, v.uv)
+        T_cam_board = fit_T_cam_board(problem.camera_at(res, v.camera), v.obj, v.uv)
         T_world_cam = T[v.camera] if v.t_cam_s is None else compose(links[i], T[v.camera])
         return compose(T_world_cam, T_cam_board), T_world_cam
 
