@@ -299,6 +299,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         raise InputError("image folder not found", source=images)
     rows, skipped, source, timed = _handeye_rows(args, rig, images)
     captures, joints = [], {}
+    robot = rig.robot() if any(r[3] is not None for r in rows) else None   # poses from joints: FK's Jacobian too
     for name, _, T_world_link, q in (rows if args.quiet else __import__("tqdm").tqdm(rows, desc="detecting",
                                                                                   unit="image", leave=False)):
         img = read_gray(images / name)
@@ -309,7 +310,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         if isinstance(det, NotFound):
             skipped[name] = f"no target: {det.reason}"
             continue
-        captures.append(Capture(name, T_world_link, target.object_points()[det.ids], det.uv))
+        captures.append(Capture(name, T_world_link, target.object_points()[det.ids], det.uv,
+                                J_link_q=None if q is None else robot.body_jacobian(q, args.link)))
         if q is not None:
             joints[name] = q
     if not captures:
@@ -388,6 +390,11 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         w = res.whole_procedure
         print(f"whole procedure refitted on {w['folds']} leave-out subsets: std " + ", ".join(
             f"{k.split('_')[0]} {v:.3g}" for k, v in w["std"].items()) + f" (deg, mm); reported std: {res.std_source}")
+    if res.joint_offsets is not None:
+        jo = res.joint_offsets
+        print(("joint offsets estimated and used" if jo["used"] else "joint offsets estimated, not chosen")
+              + f" ({jo['determined']} of {len(jo['deg'])} determined by the session; deg, +- std): " + ", ".join(
+                  f"{k + 1}: {v:+.3f} +- {s:.3f}" for k, (v, s) in enumerate(zip(jo["deg"], jo["std_deg"]))))
     if res.loo is not None:
         print(f"leave-one-capture-out prediction: rms {res.loo['rms_px']:.3f} px, {res.loo['rms_mm']:.2f} mm at the "
               f"board (worst {res.loo['worst']}: {res.loo['per_capture'][res.loo['worst']]['px']:.2f} px)")

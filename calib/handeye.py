@@ -46,6 +46,15 @@ jackknife sees it; fx, fy, cx, cy and k1 freed at the logged poses test it (k1's
 cluster-robust std, Student's t), and when the data reject the given distortion, the shift of the
 hand-eye it causes is added to the reported covariance as a bias, with a warning.
 
+The arm's kinematics (``fit_joint_offsets``, candidate ``KINEMATIC``): a real arm's joints sit a few
+tenths of a degree off its nominal model, the same in every capture, so they bias T by an amount that
+depends on the configurations and that no resampling of the captures sees. When the link poses come
+from joints (each ``Capture`` with its FK Jacobian ``J_link_q``), T, the board pose and the constant
+joint offsets the session can tell apart from the two transforms (``joint_offset_directions``: not the
+Panda's joints 1 and 7) are fitted to the corners; ``auto`` takes that fit as one more candidate, by
+the same paired leave-one-out, so it is reported only where it predicts left-out captures better, and
+the offsets are reported with it (``HandEyeResult.joint_offsets``).
+
 Guards: too few captures, degenerate motion, outlier captures, and convention errors (wrong mode,
 inverted poses, pairing, units) told from real noise by what separates them: the board's pose in
 its fixed frame scattering by tens of cm or degrees across captures, closed forms disagreeing and
@@ -126,6 +135,9 @@ class HandEyeConfig:
         check_intrinsics: test the given lens distortion against the hand-eye data
             (``intrinsics_bias``; not when the intrinsics are refined here); when rejected, its bias
             is added to the reported covariance, with a warning.
+        joint_offsets: with ``auto`` and captures that carry their FK Jacobian (``Capture.J_link_q``:
+            poses from joints), ``KINEMATIC`` (T with the arm's constant joint offsets freed,
+            ``fit_joint_offsets``) is one more candidate, chosen like the others by leave-one-out.
     """
 
     prior_rot_rad: float = 1.5e-4
@@ -141,6 +153,7 @@ class HandEyeConfig:
     whole_procedure_folds: int = 40
     pose_noise: Literal["isotropic", "per-axis"] = "isotropic"
     check_intrinsics: bool = True
+    joint_offsets: bool = True
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,6 +164,8 @@ class Capture:
     T_world_link: np.ndarray     # (4, 4)
     obj: np.ndarray              # (M, 3) board points
     uv: np.ndarray               # (M, 2) pixels
+    J_link_q: np.ndarray | None = None   # (6, J) FK's Jacobian at the logged joints (``Robot.body_jacobian``):
+                                         # lets joint offsets be estimated (``KINEMATIC``); None from a pose log
 
 
 @dataclass(eq=False)
@@ -176,6 +191,7 @@ class HandEyeResult:
     selection: dict | None = None               # estimator auto: every candidate's leave-one-out rms px, choice
     whole_procedure: dict | None = None         # whole-procedure jackknife and the test against the model's std
     intrinsics_bias: dict | None = None         # the test of the given intrinsics and the bias added (intrinsics_bias)
+    joint_offsets: dict | None = None           # KINEMATIC's estimate: deg / std_deg per joint, used (chosen or not)
 
     def summary(self) -> dict:
         """The noise model, leave-one-out prediction and consistency, for a rig's calibration block."""
@@ -194,6 +210,8 @@ class HandEyeResult:
             out["whole_procedure_jackknife"] = self.whole_procedure
         if self.intrinsics_bias is not None:
             out["intrinsics_bias"] = self.intrinsics_bias
+        if self.joint_offsets is not None:
+            out["joint_offsets"] = self.joint_offsets
         out["std_source"] = self.std_source
         if self.consistency is not None:
             out["consistency"] = self.consistency
@@ -254,7 +272,7 @@ def fit_nuisance(camera, mode, T, captures, T0: np.ndarray, *, max_points: int =
     starts; the refinement uses every corner)."""
     def thin(c):
         k = max(1, int(np.ceil(len(c.obj) / max_points)))
-        return c if k == 1 else Capture(c.name, c.T_world_link, c.obj[::k], c.uv[::k])
+        return c if k == 1 else replace(c, obj=c.obj[::k], uv=c.uv[::k])
     captures = [thin(c) for c in captures]
     # T_cam_board_i = A_i @ N in both modes (A_i = inv(T) inv(L_i) or inv(T) L_i): one batched
     # transform of every corner per evaluation
@@ -747,7 +765,7 @@ def resolve_symmetric_views(camera: Camera, captures: list[Capture], *, centre: 
     out, names = [], []
     for k, c in enumerate(captures):
         if label[k] == 1:
-            out.append(Capture(c.name, c.T_world_link, flipped_obj[k], c.uv))
+            out.append(replace(c, obj=flipped_obj[k]))
             names.append(c.name)
         else:
             out.append(c)
@@ -1134,12 +1152,15 @@ def choose(camera: Camera, mode: HandEyeMode, captures, meas, loos: dict[str, tu
 
 
 def _fit_candidates(camera: Camera, mode: HandEyeMode, captures, config: HandEyeConfig, d: dict, *,
-                    marginals: bool, noise0: NoiseModel | None = None) -> dict[str, tuple]:
+                    marginals: bool, noise0: NoiseModel | None = None,
+                    extras: dict | None = None) -> dict[str, tuple]:
     """Every candidate fitted on ``captures`` from the best closed form of ``diagnose``'s ``d``:
     name -> (T, N, camera, covariance or None, intrinsics std or None, link poses or None, noise or
     None). The estimators of ``config.estimator`` (both for ``auto``), and for ``auto`` every valid
-    closed form (``CLOSED_FORM + method``, no covariance of its own). ``noise0``: where the noise
-    model's estimation starts (default: the configured priors and the closed form's residuals)."""
+    closed form (``CLOSED_FORM + method``, no covariance of its own), and ``KINEMATIC`` where the
+    captures allow it (``can_fit_joint_offsets``; its link poses: the corrected ones; its
+    ``JointOffsetFit`` in ``extras``). ``noise0``: where the noise model's estimation starts
+    (default: the configured priors and the closed form's residuals)."""
     _, _, T, N = d["best"]
     r0 = np.concatenate(reprojection(camera, mode, T, N, captures))
     sigma_px = max(1.4826 * float(np.median(np.abs(r0))), MIN_SIGMA_PX)
@@ -1157,6 +1178,11 @@ def _fit_candidates(camera: Camera, mode: HandEyeMode, captures, config: HandEye
     if config.estimator == "auto":
         for m, (Tm, Nm) in d["fits"].items():
             out[CLOSED_FORM + m] = (Tm, Nm, camera, None, None, None, None)
+    if config.estimator == "auto" and config.joint_offsets and can_fit_joint_offsets(captures):
+        f = fit_joint_offsets(camera, mode, *out["reprojection"][:2], captures, robust=config.robust)
+        out[KINEMATIC] = (f.T, f.T_nuisance, camera, f.covariance, None, [c.T_world_link for c in f.captures], None)
+        if extras is not None:
+            extras[KINEMATIC] = f
     return out
 
 
@@ -1171,6 +1197,9 @@ def candidate_leave_one_out(camera: Camera, mode: HandEyeMode, captures, meas, c
         if name in cands and config.estimator in ("auto", name):
             Tc, Nc, _, _, _, links_c, noise_c = cands[name]
             loos[name] = _leave_one_out(camera, mode, Tc, Nc, links_c, captures, meas, config, noise_c)
+    if config.estimator == "auto" and KINEMATIC in cands:
+        loos[KINEMATIC] = _joint_offset_leave_one_out(camera, mode, *cands[KINEMATIC][:2], captures, meas,
+                                                      robust=config.robust)
     if config.estimator == "auto":
         loos.update((CLOSED_FORM + m, v) for m, v in _closed_form_leave_one_out(
             camera, mode, {m: c[0] for k, c in cands.items() if k.startswith(CLOSED_FORM)
@@ -1274,6 +1303,8 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
             # session's leave-one-out errors of its captures (the tied mean's: the session's, of its members
             # there): fit only the candidates chosen (a closed form: no refit)
             available = set(ESTIMATORS) | {CLOSED_FORM + m for m in d["fits"]}
+            if config.joint_offsets and can_fit_joint_offsets(sub):
+                available.add(KINEMATIC)
             names = [c.name for c in sub]
             mean_loo = None if TIED_MEAN not in loos else (lambda _: _restrict({TIED_MEAN: loos[TIED_MEAN]},
                                                                                names)[TIED_MEAN])
@@ -1288,6 +1319,8 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
         def fold_fit(pick):
             if pick.startswith(CLOSED_FORM):
                 return d["fits"][pick[len(CLOSED_FORM):]][0]
+            if pick == KINEMATIC:
+                return fit_joint_offsets(camera, mode, d["best"][2], d["best"][3], sub, robust=config.robust).T
             if pick == "reprojection":
                 # from the logged link poses, not errors-in-variables' (its priors pin them there): the
                 # same T to 4e-10 deg / mm on the KUKA and Doosan sessions, without the noise-model fit
@@ -1452,6 +1485,145 @@ def _given_k1_variance(intrinsics_covariance: tuple[list[str], np.ndarray] | Non
     return float(np.asarray(C, dtype=float)[i, i])
 
 
+# ---- joint offsets: the arm's own kinematic error -----------------------------------------------
+
+KINEMATIC = "reprojection + joint offsets"   # candidate name (``fit_joint_offsets``)
+KINEMATIC_MIN_REDUNDANCY = 12   # corner-free degrees of freedom (6 per capture less T, N, the offsets) it needs
+
+
+def _adjoint(T: np.ndarray) -> np.ndarray:
+    """(6, 6) adjoint of ``T`` for twists in gtsam's order (rotation, translation):
+    ``T @ se3_exp(xi) @ inv(T) = se3_exp(Ad(T) @ xi)``."""
+    R, p = T[:3, :3], T[:3, 3]
+    A = np.zeros((6, 6))
+    A[:3, :3] = R
+    A[3:, 3:] = R
+    A[3:, :3] = _skew(p) @ R
+    return A
+
+
+def joint_offset_directions(captures, *, rtol: float = 1e-6) -> np.ndarray:
+    """(J, r) orthonormal basis of the constant joint offsets a session can tell apart from ``T`` and the
+    board pose.
+
+    A joint offset ``delta`` moves capture i's link pose by the twist ``J_i delta`` in the link's frame
+    (``Capture.J_link_q``). In both modes a twist that is the same in the link frame for every capture
+    (``c``) is absorbed by the transform on the link side (``T_link_cam`` or ``T_link_board``), and one
+    that is the same in the world frame (``Ad(inv(L_i)) w``) by the transform on the world side: such
+    offsets (the Panda's joint 7 about the flange, joint 1 about the base's z) move no corner the two
+    transforms cannot. The basis spans the offsets orthogonal to those, from the SVD of the stacked
+    ``J_i`` with the span of ``[I, Ad(inv(L_i))]`` projected out (singular values below ``rtol`` times
+    the largest of the stacked ``J_i`` dropped: exactly confounded, not weakly determined)."""
+    A = np.concatenate([c.J_link_q for c in captures])                                    # (6n, J)
+    B = np.concatenate([np.hstack([np.eye(6), _adjoint(invert(c.T_world_link))]) for c in captures])   # (6n, 12)
+    U, sb, _ = np.linalg.svd(B, full_matrices=False)
+    U = U[:, sb > 1e-9 * sb.max()]
+    P = A - U @ (U.T @ A)
+    _, sp, Vt = np.linalg.svd(P, full_matrices=False)
+    return Vt[sp > rtol * max(np.linalg.norm(A, 2), 1e-300)].T
+
+
+def with_joint_offsets(captures, delta: np.ndarray) -> list[Capture]:
+    """The captures with each link pose moved by constant joint offsets ``delta`` (J,) (radians / metres),
+    to first order (``L_i @ se3_exp(J_i @ delta)``: off by the square of the offsets times the reach, 0.03 mm
+    at the Panda's flange for offsets of 0.3 deg on five joints)."""
+    return [replace(c, T_world_link=c.T_world_link @ se3_exp(c.J_link_q @ delta)) for c in captures]
+
+
+def can_fit_joint_offsets(captures) -> bool:
+    """Every capture has its joints' Jacobian, and the session has the redundancy to free the offsets."""
+    if not captures or any(c.J_link_q is None for c in captures):
+        return False
+    return 6 * len(captures) - 12 - joint_offset_directions(captures).shape[1] >= KINEMATIC_MIN_REDUNDANCY
+
+
+@dataclass(frozen=True, eq=False)
+class JointOffsetFit:
+    """``fit_joint_offsets``'s result.
+
+    Attributes:
+        T, T_nuisance: the hand-eye transform and the board pose under the corrected kinematics.
+        delta_rad: (J,) the joint offsets, minimum norm over the confounded directions (zero there).
+        directions: (J, r) the offsets the session determines (``joint_offset_directions``).
+        covariance: (6, 6) cluster-robust covariance of T (captures as clusters, gtsam local coordinates).
+        delta_std_rad: (J,) std of ``delta_rad`` from the same sandwich.
+        captures: the captures with the corrected link poses.
+    """
+
+    T: np.ndarray
+    T_nuisance: np.ndarray
+    delta_rad: np.ndarray
+    directions: np.ndarray
+    covariance: np.ndarray
+    delta_std_rad: np.ndarray
+    captures: list
+
+
+def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.ndarray, captures, *,
+                      robust: bool = True) -> JointOffsetFit:
+    """The ``KINEMATIC`` estimator: corner reprojection over T, the board pose and constant joint offsets.
+
+    A real arm's joints are offset from its nominal kinematics by a few tenths of a degree (the
+    Panda's nominal DH against the arm): the same in every capture, so they bias T in a way that
+    depends on the configurations, which no resampling of the captures sees. With each capture's FK
+    Jacobian the offsets the session can determine (``joint_offset_directions``) are estimated with
+    T and the board pose (Levenberg-Marquardt from ``T0``, ``N0``; Huber weights per corner from the
+    start's residuals, once refreshed). Covariance: the cluster-robust sandwich, captures as clusters.
+    """
+    V = joint_offset_directions(captures)
+    r = V.shape[1]
+    sizes = [len(c.obj) for c in captures]
+    edges = np.cumsum([0] + [2 * m for m in sizes])
+    # one batched residual for the whole session (LM evaluates it ~100 times): every corner with its capture
+    L = np.stack([c.T_world_link for c in captures])                            # (n, 4, 4)
+    JL = np.stack([c.J_link_q for c in captures]) @ V                            # (n, 6, r)
+    idx = np.repeat(np.arange(len(captures)), sizes)
+    obj = np.concatenate([c.obj for c in captures])                              # (M, 3)
+    uv = np.concatenate([c.uv for c in captures])
+
+    def residuals(T, N, z):                                                     # (M, 2)
+        Lz = L @ se3_exp(JL @ z)                                                 # (n, 4, 4)
+        inner = invert(Lz) if mode == "eye-in-hand" else Lz
+        A = invert(T)[None] @ inner @ N[None]                                    # (n, 4, 4) T_cam_board
+        p = np.einsum("mij,mj->mi", A[idx, :3, :3], obj) + A[idx, :3, 3]
+        return camera.project(p) - uv
+
+    T, N, z = T0, N0, np.zeros(r)
+    for _ in range(2):
+        res0 = residuals(T, N, z)
+        norm = np.linalg.norm(res0, axis=1)
+        sigma = max(float(np.median(norm)) / 1.1774, MIN_SIGMA_PX)
+        u = np.nan_to_num(norm / sigma, nan=1e6)
+        w = np.where(u <= HUBER_K, 1.0, HUBER_K / np.maximum(u, 1e-12)) if robust else np.ones(len(u))
+        sw = np.repeat(np.sqrt(w), 2)
+
+        def fun(x, T=T, N=N, z=z, sw=sw):
+            res = residuals(T @ se3_exp(x[:6]), N @ se3_exp(x[6:12]), z + x[12:])
+            return np.nan_to_num(res.reshape(-1), nan=1e4) * sw
+        sol = least_squares(fun, np.zeros(12 + r), method="lm", x_scale=1e-3, xtol=1e-12, ftol=1e-12)
+        T, N, z = T @ se3_exp(sol.x[:6]), N @ se3_exp(sol.x[6:12]), z + sol.x[12:]
+    Jac, res = sol.jac, sol.fun
+    M = np.linalg.pinv(Jac.T @ Jac)
+    S = np.stack([Jac[a:b].T @ res[a:b] for a, b in zip(edges[:-1], edges[1:])])      # (n, 12 + r)
+    n = len(captures)
+    inf = -S @ M
+    C = inf.T @ inf * n / max(n - 1, 1)
+    Cd = V @ C[12:, 12:] @ V.T
+    return JointOffsetFit(T, N, V @ z, V, C[:6, :6], np.sqrt(np.clip(np.diag(Cd), 0, None)),
+                          with_joint_offsets(captures, V @ z))
+
+
+def _joint_offset_leave_one_out(camera, mode, T, N, captures, meas, robust: bool = True) -> tuple[dict, dict]:
+    """``KINEMATIC`` refitted without each capture (warm start, the offsets' directions of the fold),
+    the left-out capture predicted from its logged joints through the fold's offsets."""
+    per, thetas = {}, []
+    for i, c in enumerate(captures):
+        f = fit_joint_offsets(camera, mode, T, N, captures[:i] + captures[i + 1:], robust=robust)
+        per[c.name] = _predict(camera, mode, f.T, f.T_nuisance, with_joint_offsets([c], f.delta_rad)[0], meas[i])
+        thetas.append(_theta(T, f.T))
+    return _loo_summary(per, thetas)
+
+
 # ---- the whole procedure ---------------------------------------------------------------------
 
 def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeMode,
@@ -1531,7 +1703,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     _, method, T, N = best
     table = d["table"]
     meas = meas_for(captures)
-    cands = _fit_candidates(camera, mode, captures, config, d, marginals=True)
+    extras: dict = {}
+    cands = _fit_candidates(camera, mode, captures, config, d, marginals=True, extras=extras)
     T_eiv, N_eiv, _, _, _, links_eiv, noise = cands["errors-in-variables"]   # the session's noise (for the checks)
     loos, spreads = {}, {}
     if config.leave_one_out and len(captures) > MIN_CAPTURES:
@@ -1541,15 +1714,19 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         chosen, selection = choose(camera, mode, captures, meas, loos, spreads, cands)
     Tr, Nr, cam, cov, kstd, links_ref, fit_noise = cands[chosen]
     loo, jk = loos.get(chosen, (None, None))
+    kin = extras.get(KINEMATIC)
+    # the captures as the chosen fit sees them: with the estimated joint offsets when KINEMATIC is chosen
+    fit_caps = kin.captures if chosen == KINEMATIC else captures
     if cov is None and loo is not None:       # a closed form: no noise model, its own jackknife
         J = _deg_mm_jacobian(Tr)
         cov = np.linalg.inv(J) @ jackknife_cov(loo["thetas"]) @ np.linalg.inv(J).T
     propagated = []
     # a closed form or the tied mean has no noise model of its own: how its T moves with the intrinsics is
     # taken as the maximum-likelihood fit's at that T, under the session's errors-in-variables noise model
-    k_noise, k_links = (fit_noise, links_ref) if fit_noise is not None else (noise, links_eiv)
+    k_noise, k_links = (fit_noise, links_ref) if fit_noise is not None else \
+        (noise, links_ref if chosen == KINEMATIC else links_eiv)
     if intrinsics_covariance is not None and kstd is None and k_noise is not None:
-        cov_k, propagated = _intrinsics_term(camera, mode, Tr, Nr, captures, config, k_noise, k_links,
+        cov_k, propagated = _intrinsics_term(camera, mode, Tr, Nr, fit_caps, config, k_noise, k_links,
                                              *intrinsics_covariance)
         cov = cov + cov_k
     whole = None
@@ -1565,16 +1742,37 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             cov, whole = honest_covariance(cov, Tr, wp)
     bias = None
     if kstd is None and config.check_intrinsics:
-        bias = intrinsics_bias(camera, mode, captures, Tr, Nr, k1_var_given=_given_k1_variance(intrinsics_covariance))
+        bias = intrinsics_bias(camera, mode, fit_caps, Tr, Nr, k1_var_given=_given_k1_variance(intrinsics_covariance))
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
         if bias["rejected"]:
             b = np.asarray(bias["b_local"])
             cov = cov + np.outer(b, b)
-    resid = reprojection(cam, mode, Tr, Nr, captures)
+    resid = reprojection(cam, mode, Tr, Nr, fit_caps)
     rms = _rms(resid)
-    scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in captures], meas)
+    scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in fit_caps], meas)
     warnings = []
+    joint_offsets = None
+    if kin is not None:
+        kloo = loos.get(KINEMATIC, (None,))[0]
+        joint_offsets = {
+            "used": chosen == KINEMATIC, "deg": np.rad2deg(kin.delta_rad).tolist(),
+            "std_deg": np.rad2deg(kin.delta_std_rad).tolist(), "determined": int(kin.directions.shape[1]),
+            "leave_one_out_rms_px": None if kloo is None else kloo["rms_px"],
+            "note": "constant offsets of the joints (the columns of the joint log, base first) that make the corners fit, "
+                    "minimum norm over those the session cannot tell from T and the board pose (joint 7 about "
+                    "the flange, joint 1 about the base: 0 there); T is for the arm with them added"}
+        if chosen == KINEMATIC:
+            big = np.argsort(-np.abs(kin.delta_rad))[:3]
+            other = selection["leave_one_out_rms_px"] if selection else {}
+            at_logged = min((v for k, v in other.items() if k != KINEMATIC), default=float("nan"))
+            warnings.append(
+                "the arm's joints look offset from its nominal kinematics: with constant joint offsets freed the "
+                f"left-out captures are predicted at {loo['rms_px']:.2f} px, at the logged joints at best "
+                f"{at_logged:.2f} px; estimated offsets " + ", ".join(
+                    f"joint {k + 1} {np.rad2deg(kin.delta_rad[k]):+.3f} deg" for k in sorted(big))
+                + "; the hand-eye transform is for the arm with these offsets added to its joints (add them to the "
+                "joint logs before computing camera poses, or calibrate the arm's kinematics)")
     if whole is not None and whole["inflated"]:      # (a chosen closed form's "model" is its own jackknife)
         worst = max(whole["inflated"], key=lambda a: whole["std_ratio"][a])
         unit = "deg" if worst.endswith("deg") else "mm"
@@ -1635,4 +1833,4 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                          captures_used=[c.name for c in captures], captures_rejected=rejected,
                          warnings=warnings, intrinsics_std=kstd, noise=noise_out, loo=loo, jackknife_std=jk,
                          consistency=consistency, estimator=chosen, selection=selection, whole_procedure=whole,
-                         intrinsics_bias=bias)
+                         intrinsics_bias=bias, joint_offsets=joint_offsets)

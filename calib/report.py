@@ -562,6 +562,18 @@ def _selection_html(selection: dict | None) -> str:
             "</p>")
 
 
+def _joint_offsets_html(jo: dict | None) -> str:
+    """The ``KINEMATIC`` candidate's joint offsets (``HandEyeResult.joint_offsets``), or nothing."""
+    if jo is None:
+        return ""
+    rows = [[f"joint {k + 1}", f"{v:+.4f}", f"{s:.4f}"] for k, (v, s) in enumerate(zip(jo["deg"], jo["std_deg"]))]
+    used = ("used: the hand-eye transform above is for the arm with these offsets added to its joints"
+            if jo["used"] else "not chosen: the transform above is for the nominal kinematics")
+    return (f"<h2>Joint offsets</h2><p>Constant offsets of the joints freed with the hand-eye "
+            f"({jo['determined']} of {len(jo['deg'])} determined by the session; the others are 0); {_e(used)}.</p>"
+            + _table(["joint", "offset (deg)", "std (deg)"], rows, num_cols=(1, 2)))
+
+
 def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipped: dict[str, str],
                          scene=None) -> Path:
     """A one-page hand-eye report (``index.html``, ``handeye.png`` and, given ``scene``, ``rig.png``).
@@ -627,6 +639,7 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
             (f"<p>Whole-procedure jackknife: everything refitted from scratch on {wp['folds']} leave-out subsets "
              f"(the estimator chosen inside each); reported std: {_e(result.std_source)} (a ratio above "
              f"{wp['bound_std_ratio']:.2f}x is beyond what {wp['folds']} folds explain).</p>" if wp else ""),
+            _joint_offsets_html(result.joint_offsets),
             "<h2>Noise model and consistency</h2>", _table(["quantity", "value"], noise_rows, num_cols=(1,)),
             "<h2>Captures: fitted and left-out prediction</h2>"
             + (f"<p>Leave-one-capture-out prediction: rms {loo['rms_px']:.3f} px, {loo['rms_mm']:.2f} mm at the "

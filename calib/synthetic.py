@@ -374,6 +374,7 @@ def franka_session_with_errors(target: Target, camera: Camera, *, errors: Sessio
     q_logged = q_true - offset + rng.normal(0.0, errors.encoder_noise_rad, q_true.shape)
     L_true = fk_with_errors(robot, q_true, link, origin_offsets_m=origins)
     L_logged = robot.fk(q_logged, link)
+    J_logged = robot.body_jacobian(q_logged, link)
     p_board = sagged_board_points(target, 1e-3 * errors.board_sag_mm)
     flat = target.object_points()
     captures = []
@@ -383,7 +384,8 @@ def franka_session_with_errors(target: Target, camera: Camera, *, errors: Sessio
         ok = np.all(np.isfinite(uv), axis=1) & (p_cam[:, 2] > 0) & np.all(uv >= -0.5, axis=1) \
             & (uv[:, 0] <= camera.width - 0.5) & (uv[:, 1] <= camera.height - 0.5)
         captures.append(Capture(f"{k:02d}", L_logged[k], flat[ok],
-                                uv[ok] + rng.normal(0.0, errors.corner_noise_px, (int(ok.sum()), 2))))
+                                uv[ok] + rng.normal(0.0, errors.corner_noise_px, (int(ok.sum()), 2)),
+                                J_link_q=J_logged[k]))
     dist = np.array(camera.dist, dtype=np.float64)
     if errors.given_distortion == "none":
         dist = np.zeros_like(dist)

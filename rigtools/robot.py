@@ -170,6 +170,34 @@ class Robot:
             T = self._pk_chain(link).forward_kinematics(torch.from_numpy(q.reshape(-1, len(names)))).get_matrix()
         return T.numpy().reshape(batch + (4, 4))
 
+    def body_jacobian(self, q: np.ndarray, link: str) -> np.ndarray:
+        """Batched Jacobian of ``T_world_link`` in the link's own frame, float64.
+
+        ``fk(q + dq) ~= fk(q) @ se3_exp(J @ dq)`` (``rigtools.se3.se3_exp``, gtsam's order: rotation
+        then translation, both in ``link``'s axes): what a constant joint offset does to each pose.
+
+        Args:
+            q: (..., n) joint positions for ``joint_names(link)``.
+            link: the link whose pose is differentiated.
+
+        Returns:
+            J_link_q: (..., 6, n).
+        """
+        import torch
+
+        names = self.joint_names(link)
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape[-1:] != (len(names),):
+            raise ValueError(f"the Jacobian of {link} needs {len(names)} joint values, got shape {q.shape}")
+        batch = q.shape[:-1]
+        flat = q.reshape(-1, len(names))
+        with torch.no_grad():
+            J_world = self._pk_chain(link).jacobian(torch.from_numpy(flat)).numpy()    # (B, 6, n): v then w, world
+        R = self.fk(flat, link)[:, :3, :3]
+        Rt = np.transpose(R, (0, 2, 1))
+        J = np.concatenate([Rt @ J_world[:, 3:], Rt @ J_world[:, :3]], axis=1)          # (B, 6, n): w then v, link
+        return J.reshape(batch + (6, len(names)))
+
     def fk_reference(self, q: np.ndarray, link: str) -> np.ndarray:
         """FK of one configuration through yourdfpy (the reference implementation).
 

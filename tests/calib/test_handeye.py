@@ -3,7 +3,7 @@ import pytest
 import yaml
 
 from calib.detect import Detection, detect
-from calib.handeye import NESTED_FOLDS, Capture, HandEyeConfig, HandEyeError, calibrate_handeye, check_motion
+from calib.handeye import KINEMATIC, NESTED_FOLDS, Capture, HandEyeConfig, HandEyeError, calibrate_handeye, check_motion
 from calib.render import project_points
 from calib.synthetic import default_handeye_geometry, synthetic_handeye_session, write_handeye_session
 from calib.targets import AprilGrid, Checkerboard, target_to_dict
@@ -144,6 +144,11 @@ def test_cli_eye_in_hand_then_wrist_poses(tmp_path, capsys):
     assert {"jackknife_std", "leave_one_out", "estimator_selection"} <= set(block)     # the old keys stay
     page = (tmp_path / "he_wrist_handeye_report" / "index.html").read_text(encoding="utf-8")
     assert "whole-procedure jackknife" in page and f"{wp['std']['tx_mm']:.4f}" in page
+    # poses from joints: the arm's joint offsets are a candidate, printed, kept and in the report
+    jo = block["joint_offsets"]
+    assert len(jo["deg"]) == 7 and jo["determined"] == 5 and jo["used"] == (block["estimator"] == KINEMATIC)
+    assert "reprojection + joint offsets" in block["estimator_selection"]["leave_one_out_rms_px"]
+    assert "joint offsets estimated" in out and "<h2>Joint offsets</h2>" in page
     # a whole-procedure jackknife with fewer than 3 folds: one line, nothing written
     code, _, err = run(["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode",
                         "eye-in-hand", "--target", str(tmp_path / "t.yaml"), "--captures", str(csv), "--images",

@@ -118,3 +118,28 @@ def test_joint_log_errors(tmp_path, panda, rows, header, words):
     with pytest.raises(InputError, match=words) as err:
         read_joint_table(path, joint_names=ARM, limits=panda.joint_limits("panda_link8"))
     assert "log.csv" in str(err.value) and "\n" not in str(err.value)
+
+
+def test_body_jacobian_is_the_derivative_of_fk_in_the_link_frame(panda):
+    """``fk(q + dq) ~= fk(q) @ se3_exp(J dq)`` to second order: per joint, the difference shrinks as h^2."""
+    from rigtools.se3 import se3_exp
+
+    q = random_q(panda, 5, seed=2)
+    for link in ("panda_link8", "panda_hand_tcp", "panda_link4"):
+        n = len(panda.joint_names(link))
+        J = panda.body_jacobian(q[:, :n], link)
+        assert J.shape == (5, 6, n) and J.dtype == np.float64
+        for j in range(n):
+            err = []
+            for h in (1e-3, 1e-4):
+                dq = np.zeros(n)
+                dq[j] = h
+                err.append(np.abs(panda.fk(q[:, :n] + dq, link)
+                                  - panda.fk(q[:, :n], link) @ se3_exp(h * J[:, :, j])).max())
+            # second order: 100x smaller for 10x smaller h (unless exact already: a joint whose motion is linear)
+            assert err[1] < 2e-8 and (err[1] < err[0] / 50 or err[0] < 1e-10)
+    # the last joint of the Panda turns the flange about its own z axis: (0, 0, 1, 0, 0, 0) at every q
+    assert np.allclose(panda.body_jacobian(q, "panda_link8")[:, :, 6], [0, 0, 1, 0, 0, 0], atol=1e-12)
+    assert panda.body_jacobian(q.reshape(5, 1, 7), "panda_link8").shape == (5, 1, 6, 7)
+    with pytest.raises(ValueError, match="7 joint values"):
+        panda.body_jacobian(np.zeros(6), "panda_link8")

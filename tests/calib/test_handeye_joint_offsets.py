@@ -1,0 +1,142 @@
+"""Hand-eye with the arm's constant joint offsets freed (``calib.handeye.KINEMATIC``, issue 22): what the
+session can determine, the estimate on simulated Franka sessions with known offsets, and the candidate
+in ``calibrate_handeye``'s selection."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from calib.handeye import (KINEMATIC, HandEyeConfig, _adjoint, calibrate_handeye, can_fit_joint_offsets,
+                           diagnose, fit_joint_offsets, joint_offset_directions, with_joint_offsets)
+from calib.intrinsics import fit_T_cam_board
+from calib.synthetic import SessionErrors, franka_session_with_errors
+from calib.targets import Checkerboard
+from rigtools.camera import Camera
+from rigtools.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, se3_exp
+
+CAMERA = Camera(640, 480, "opencv", [[615.0, 0, 321.3], [0, 615.5, 238.2], [0, 0, 1]], [-0.04, 0.02, 0.0, 0.0, 0.0])
+BOARD = Checkerboard(9, 6, 0.03, 0.03)
+FAST = HandEyeConfig(whole_procedure_folds=0)
+JOINTS = SessionErrors(joint_offset_deg=(0.1, 0.3), captures=(10, 11))
+
+
+def _err_deg_mm(T, T_true):
+    D = invert(T_true) @ T
+    return np.rad2deg(np.linalg.norm(rotvec_from_matrix(D[:3, :3]))), 1e3 * np.linalg.norm(T[:3, 3] - T_true[:3, 3])
+
+
+def test_adjoint_moves_a_twist_between_frames():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        T = make_transform(matrix_from_rotvec(rng.normal(size=3)), rng.normal(size=3))
+        xi = 0.3 * rng.normal(size=6)
+        assert np.allclose(T @ se3_exp(xi) @ invert(T), se3_exp(_adjoint(T) @ xi), atol=1e-12)
+
+
+@pytest.fixture(scope="module")
+def session():
+    return franka_session_with_errors(BOARD, CAMERA, errors=JOINTS, seed=3)
+
+
+def test_the_offsets_no_session_can_tell_from_the_two_transforms_are_left_out(session):
+    """Joint 7 turns the flange about its own axis (absorbed by T_link_cam), joint 1 turns the whole arm
+    about the base's z (absorbed by T_world_board): the basis spans exactly joints 2-6. (Eye-to-hand
+    absorbs the same two, on the other sides: the basis does not depend on the mode.)"""
+    V = joint_offset_directions(session.captures)
+    assert V.shape == (7, 5)
+    assert np.allclose(V.T @ V, np.eye(5), atol=1e-10)
+    assert np.abs(V[[0, 6]]).max() < 1e-8
+    # poses from a log have no Jacobian: no such candidate
+    assert can_fit_joint_offsets(session.captures)
+    assert not can_fit_joint_offsets([replace(c, J_link_q=None) for c in session.captures])
+    assert not can_fit_joint_offsets(session.captures[:4])          # 24 equations for 12 + 5 unknowns
+
+
+def test_with_joint_offsets_is_fk_of_the_offset_joints(session):
+    from rigtools.robot import load_robot
+
+    delta = np.deg2rad([0.0, 0.2, -0.3, 0.1, 0.25, -0.15, 0.0])
+    moved = with_joint_offsets(session.captures, delta)
+    exact = load_robot("builtin:franka_panda").fk(session.q_logged + delta, "panda_link8")
+    # first order: the square of the offsets (5e-3 rad) times the reach, 3e-5 m (and rad) here
+    assert max(np.abs(m.T_world_link - e).max() for m, e in zip(moved, exact)) < 5e-5
+    assert all(m.obj is c.obj and m.J_link_q is c.J_link_q for m, c in zip(moved, session.captures))
+
+
+def test_the_offsets_are_recovered_and_the_hand_eye_with_them(session):
+    cam, caps = session.camera_given, session.captures
+    meas = [fit_T_cam_board(cam, c.obj, c.uv) for c in caps]
+    d = diagnose(cam, "eye-in-hand", caps, meas)
+    f = fit_joint_offsets(cam, "eye-in-hand", d["best"][2], d["best"][3], caps)
+    true = np.rad2deg(session.joint_offset_rad)
+    got = np.rad2deg(f.delta_rad)
+    assert abs(got[0]) < 1e-6 and abs(got[6]) < 1e-6             # minimum norm over the confounded joints
+    assert np.abs(got[1:6] - true[1:6]).max() < 0.03, (got, true)   # offsets of 0.1-0.3 deg
+    assert np.all(f.delta_std_rad[1:6] > 0)
+    rot, tr = _err_deg_mm(f.T, session.T_link_cam_identifiable)
+    rot_cf, tr_cf = _err_deg_mm(d["best"][2], session.T_link_cam_identifiable)
+    assert rot < rot_cf / 3 and tr < tr_cf / 2, (rot, rot_cf, tr, tr_cf)
+
+
+def test_calibrate_handeye_chooses_the_offsets_when_the_arm_has_them(session):
+    res = calibrate_handeye(session.camera_given, session.captures, mode="eye-in-hand", config=FAST)
+    assert res.estimator == KINEMATIC
+    loo = res.selection["leave_one_out_rms_px"]
+    assert loo[KINEMATIC] < 0.5 * min(v for k, v in loo.items() if k != KINEMATIC)
+    assert any("joints look offset" in w for w in res.warnings)
+    jo = res.summary()["joint_offsets"]
+    assert jo["used"] and jo["determined"] == 5 and len(jo["deg"]) == 7
+    meas = [fit_T_cam_board(session.camera_given, c.obj, c.uv) for c in session.captures]
+    fits = diagnose(session.camera_given, "eye-in-hand", session.captures, meas)["fits"]
+    best_cf = min(_err_deg_mm(T, session.T_link_cam_identifiable)[1] for T, _ in fits.values())
+    assert _err_deg_mm(res.T, session.T_link_cam_identifiable)[1] < best_cf / 2   # every closed form, in hindsight
+    # the rms is that of the corrected arm
+    assert res.rms_px < 0.3
+
+
+def test_without_the_jacobian_or_switched_off_there_is_no_such_candidate(session):
+    caps = [replace(c, J_link_q=None) for c in session.captures]
+    res = calibrate_handeye(session.camera_given, caps, mode="eye-in-hand", config=FAST)
+    assert KINEMATIC not in res.selection["leave_one_out_rms_px"] and res.joint_offsets is None
+    res = calibrate_handeye(session.camera_given, session.captures, mode="eye-in-hand",
+                            config=replace(FAST, joint_offsets=False))
+    assert KINEMATIC not in res.selection["leave_one_out_rms_px"] and res.estimator != KINEMATIC
+
+
+def test_a_fixed_camera_with_the_board_on_an_offset_arm():
+    """Eye-to-hand (board on the flange): the same offsets determined, recovered, and the candidate chosen;
+    the camera's pose error a fraction of the closed forms'. Joint 1's offset turns the arm about the base's
+    z, which the camera's pose absorbs: the truth to compare with is the camera turned with it."""
+    from calib.handeye import Capture, T_cam_board
+    from calib.synthetic import default_handeye_geometry, sample_handeye_configurations
+    from rigtools.robot import load_robot
+
+    robot = load_robot("builtin:franka_panda")
+    rng = np.random.default_rng(5)
+    T, N = default_handeye_geometry(BOARD, "eye-to-hand")
+    q_true, _ = sample_handeye_configurations(BOARD, CAMERA, mode="eye-to-hand", n=11, rng=rng, T=T, T_nuisance=N)
+    offset = np.deg2rad([0.2, -0.25, 0.15, 0.3, -0.2, 0.25, -0.1])
+    q_logged = q_true - offset
+    L_true = robot.fk(q_true, "panda_link8")
+    J = robot.body_jacobian(q_logged, "panda_link8")
+    caps = []
+    for k in range(len(q_true)):
+        p = BOARD.object_points()
+        uv = CAMERA.project((T_cam_board("eye-to-hand", T, N, L_true[k])[:3, :3] @ p.T).T
+                            + T_cam_board("eye-to-hand", T, N, L_true[k])[:3, 3])
+        caps.append(Capture(f"{k:02d}", robot.fk(q_logged[k], "panda_link8"), p, uv + rng.normal(0, 0.1, uv.shape),
+                            J_link_q=J[k]))
+    assert joint_offset_directions(caps).shape == (7, 5)
+    res = calibrate_handeye(CAMERA, caps, mode="eye-to-hand", config=FAST)
+    assert res.estimator == KINEMATIC
+    got = np.array(res.joint_offsets["deg"])
+    assert np.abs(got[1:6] - np.rad2deg(offset[1:6])).max() < 0.03, got
+    # the truth the session determines: the camera turned about the base's z by joint 1's offset
+    # (FK_true(q) = Rz(offset_1) FK(q - offset_1 e_1)) ...
+    Rz = make_transform(matrix_from_rotvec([0, 0, offset[0]]), np.zeros(3))
+    T_id = invert(Rz) @ T
+    meas = [fit_T_cam_board(CAMERA, c.obj, c.uv) for c in caps]
+    fits = diagnose(CAMERA, "eye-to-hand", caps, meas)["fits"]
+    rot, tr = _err_deg_mm(res.T, T_id)
+    assert tr < 0.5 * min(_err_deg_mm(Tc, T_id)[1] for Tc, _ in fits.values()), (rot, tr)
