@@ -44,7 +44,7 @@ that spread exceeds the model's std beyond what the number of folds explains (a 
 The given lens (``intrinsics_bias``): a distortion given wrong biases every capture alike, so no
 jackknife sees it; fx, fy, cx, cy and k1 freed at the logged poses test it (k1's shift against its
 cluster-robust std, Student's t), and when the data reject the given distortion, the shift of the
-hand-eye it causes is added to the reported covariance as a bias, with a warning.
+hand-eye that freeing k1 causes is added to the reported covariance as a bias, with a warning.
 
 The arm's kinematics (``fit_joint_offsets``, candidate ``KINEMATIC``): a real arm's joints sit a few
 tenths of a degree off its nominal model, the same in every capture, so they bias T by an amount that
@@ -1389,22 +1389,32 @@ def _lens(camera: Camera, k: np.ndarray) -> Camera:
     return Camera(camera.width, camera.height, "opencv", K, dist)
 
 
-def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: bool
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Corner reprojection at the logged poses over T and N, with fx fy cx cy k1 free or fixed;
-    returns the estimate (P,) (T's local coordinates about T0, N's, then the lens shift if free), its
-    cluster-robust covariance (P, P) (captures as clusters, ``n / (n - 1)``) and each capture's
-    influence on the estimate (n, P) (``-M J_i^T r_i``; the covariance is their sum of outer products
-    times ``n / (n - 1)``)."""
-    P = 17 if free else 12
+LENS_PARAMS = ("fx", "fy", "cx", "cy", "k1")
+
+
+def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: Sequence[int] = (),
+              joint_directions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Corner reprojection at the logged poses over T and N, with the ``LENS_PARAMS`` of indices ``free`` free, and
+    with ``joint_directions`` (J, r) the joint offsets along them free too (the ``KINEMATIC`` model;
+    ``captures`` then at its estimated offsets); returns the estimate (P,) (T's local coordinates about
+    T0, N's, the freed lens parameters' shifts, the offsets' coordinates), its cluster-robust covariance (P, P)
+    (captures as clusters, ``n / (n - 1)``) and each capture's influence on the estimate (n, P)
+    (``-M J_i^T r_i``; the covariance is their sum of outer products times ``n / (n - 1)``)."""
+    free = list(free)
+    nk = len(free)
+    r_off = 0 if joint_directions is None else joint_directions.shape[1]
+    P = 12 + nk + r_off
     sizes = [len(c.obj) for c in captures]
 
     def fun(x):
-        cam = _lens(camera, x[12:]) if free else camera
-        r = np.concatenate(reprojection(cam, mode, T0 @ se3_exp(x[:6]), N0 @ se3_exp(x[6:12]), captures))
+        k = np.zeros(5)
+        k[free] = x[12:12 + nk]
+        cam = _lens(camera, k) if nk else camera
+        caps = captures if not r_off else with_joint_offsets(captures, joint_directions @ x[12 + nk:])
+        r = np.concatenate(reprojection(cam, mode, T0 @ se3_exp(x[:6]), N0 @ se3_exp(x[6:12]), caps))
         return np.nan_to_num(r.reshape(-1), nan=1e4)
-    res = least_squares(fun, np.zeros(P), method="lm", x_scale=np.r_[[1e-3] * 12, [1.0] * 4, [1e-2]][:P],
-                        xtol=1e-12, ftol=1e-12)
+    scale = np.r_[[1e-3] * 12, [(1.0, 1.0, 1.0, 1.0, 1e-2)[i] for i in free], [1e-3] * r_off]
+    res = least_squares(fun, np.zeros(P), method="lm", x_scale=scale, xtol=1e-12, ftol=1e-12)
     J, r = res.jac, res.fun
     M = np.linalg.inv(J.T @ J)
     edges = np.cumsum([0] + [2 * m for m in sizes])
@@ -1415,7 +1425,8 @@ def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: bool
 
 
 def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray, N0: np.ndarray, *,
-                    level: float = LEVEL, k1_var_given: float = 0.0) -> dict | None:
+                    level: float = LEVEL, k1_var_given: float = 0.0,
+                    joint_directions: np.ndarray | None = None) -> dict | None:
     """Whether the hand-eye data reject the given lens distortion, and the bias it puts on ``T``.
 
     A lens given wrong (a K without distortion, k1 off) is the same in every capture: it biases
@@ -1424,8 +1435,11 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     cx, cy and k1 free; under the given lens the shift of k1 over its cluster-robust standard error
     (captures as clusters) is about Student's t with n - 1 degrees of freedom: above
     ``t.ppf(1 - (1 - level) / 2, n - 1)`` the given distortion is rejected. The shift of ``T``
-    between the free and the fixed fit, ``d`` (gtsam local coordinates about ``T0``), then
-    estimates the bias ``b``, and the reported covariance adds an estimate of ``b b^T`` (mean squared
+    between the fit with k1 alone free and the fixed fit, ``d`` (gtsam local coordinates about
+    ``T0``), then estimates the bias ``b`` of the distortion the test rejects (k1 alone: with fx, fy,
+    cx, cy free too the focal length trades off with the camera's depth, and on simulated sessions
+    with link errors it absorbed them and hid a 3 mm depth bias of a K given without distortion,
+    bench/RESULTS.md, session 14; wrong fx, fy, cx, cy are the intrinsics check's warning), and the reported covariance adds an estimate of ``b b^T`` (mean squared
     error: variance plus squared bias). ``d d^T`` itself would overstate it by the variance of ``d``
     (``E[d_a^2] = b_a^2 + V_aa`` per axis): ``V`` is the cluster-robust covariance of the difference
     (from the two fits' per-capture influences, so it counts their correlation), and per reported
@@ -1438,6 +1452,10 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     calibration) is uncertain too: the shift is then judged against both variances, so a lens
     calibrated from other images is not rejected for its own estimation error.
 
+    For the ``KINEMATIC`` estimator (``joint_directions``, ``captures`` at its offsets) both fits free
+    the joint offsets too: the shift is the one that estimator's T would make (the offsets and the lens
+    trade off).
+
     Returns:
         ``{"statistic", "bound", "rejected", "want": {fx, fy, cx, cy (px), k1}, "shift": AXES ->
         deg / mm, "d_local": (6,) list, "shift_var": AXES -> its variance (deg^2 / mm^2), "shrink":
@@ -1448,15 +1466,16 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
 
     if camera.model == "fisheye":
         return None
-    x_fix, _, inf_fix = _fit_lens(camera, mode, T0, N0, captures, free=False)
-    x_free, C, inf_free = _fit_lens(camera, mode, T0, N0, captures, free=True)
+    x_fix, _, inf_fix = _fit_lens(camera, mode, T0, N0, captures, free=(), joint_directions=joint_directions)
+    x_free, C, _ = _fit_lens(camera, mode, T0, N0, captures, free=range(5), joint_directions=joint_directions)
+    x_k1, _, inf_k1 = _fit_lens(camera, mode, T0, N0, captures, free=(4,), joint_directions=joint_directions)
     n = len(captures)
     stat = float(abs(x_free[16]) / np.sqrt(max(C[16, 16] + max(k1_var_given, 0.0), 1e-300)))
     bound = float(stdtrit(n - 1, 1 - (1 - level) / 2))
-    T_fix, T_free = T0 @ se3_exp(x_fix[:6]), T0 @ se3_exp(x_free[:6])
-    d = x_free[:6] - x_fix[:6]
+    T_fix, T_free = T0 @ se3_exp(x_fix[:6]), T0 @ se3_exp(x_k1[:6])
+    d = x_k1[:6] - x_fix[:6]
     J = _deg_mm_jacobian(T0)
-    g = (inf_free[:, :6] - inf_fix[:, :6]) @ J.T                          # (n, 6) each capture's influence on J d
+    g = (inf_k1[:, :6] - inf_fix[:, :6]) @ J.T                          # (n, 6) each capture's influence on J d
     var = np.sum(g**2, axis=0) * n / max(n - 1, 1)                        # (6,) per reported axis
     dd = (J @ d) ** 2
     shrink = np.clip(1.0 - np.divide(var, dd, out=np.full(6, np.inf), where=dd > 0), 0.0, 1.0)   # 0 where d_a = 0
@@ -1464,13 +1483,14 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound),
             "shift_var": dict(zip(AXES, var.tolist())), "shrink": dict(zip(AXES, shrink.tolist())),
             "b_local": b_local.tolist(),
-            "want": dict(zip(("fx", "fy", "cx", "cy", "k1"), x_free[12:].tolist())),
+            "want": dict(zip(LENS_PARAMS, x_free[12:17].tolist())),
             "shift": dict(zip(AXES, _theta(T_fix, T_free).tolist())), "d_local": d.tolist(),
             "k1_std_given": float(np.sqrt(max(k1_var_given, 0.0))),
             "test": f"fx fy cx cy k1 freed at the logged poses: |k1 shift| / its cluster-robust std "
                     f"(with the given k1's own std, when the intrinsics carry a covariance) above "
                     f"t({1 - (1 - level) / 2:.3f}, {n - 1}) = {bound:.2f} rejects the given distortion; the shift of "
-                    "T is then added to the covariance as a bias, less its own variance per axis (positive part)"}
+                    "T with k1 alone freed is then added to the covariance as a bias, less its own variance per axis "
+                    "(positive part)"}
 
 
 def _given_k1_variance(intrinsics_covariance: tuple[list[str], np.ndarray] | None) -> float:
@@ -1742,7 +1762,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             cov, whole = honest_covariance(cov, Tr, wp)
     bias = None
     if kstd is None and config.check_intrinsics:
-        bias = intrinsics_bias(camera, mode, fit_caps, Tr, Nr, k1_var_given=_given_k1_variance(intrinsics_covariance))
+        bias = intrinsics_bias(camera, mode, fit_caps, Tr, Nr, k1_var_given=_given_k1_variance(intrinsics_covariance),
+                               joint_directions=kin.directions if chosen == KINEMATIC else None)
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
         if bias["rejected"]:
