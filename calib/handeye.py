@@ -1082,7 +1082,8 @@ def select_with_mean(loos: dict[str, dict], spreads: dict[str, float],
                      mean_loo: Callable[[list[str]], dict | None] | None = None, *,
                      fallback: str = "errors-in-variables") -> tuple[str, dict | None]:
     """``auto``'s choice: ``select_candidate``; then, when two or more candidates are tied with the
-    best (its ``ties``), their mean (``TIED_MEAN``; ``mean_loo(members)`` gives its leave-one-out
+    best (its ``ties``; not ``KINEMATIC``, whose T is for the arm with its joint offsets), their mean
+    (``TIED_MEAN``; ``mean_loo(members)`` gives its leave-one-out
     record, computed as every closed form's: ``tied_mean_leave_one_out``) is one more candidate,
     compared with the best the same way (paired per-capture difference of squared px and its SE),
     and chosen when it is itself within that tie; otherwise the spread tie-break's choice stands.
@@ -1099,9 +1100,10 @@ def select_with_mean(loos: dict[str, dict], spreads: dict[str, float],
     the nonlinearity, which the check on its own leave-one-out catches. Without ``mean_loo`` (or with
     fewer than two tied) this is ``select_candidate``."""
     chosen, info = select_candidate(loos, spreads, fallback=fallback)
-    if info is None or mean_loo is None or len(info["ties"]) < 2:
+    # KINEMATIC's T is for the arm with its joint offsets, the others' for the nominal arm: not averaged
+    members = [k for k in info["ties"] if k != KINEMATIC] if info is not None else []
+    if info is None or mean_loo is None or len(members) < 2:
         return chosen, info
-    members = list(info["ties"])
     m = mean_loo(members)
     if m is None:
         return chosen, info

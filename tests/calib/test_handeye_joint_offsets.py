@@ -140,3 +140,31 @@ def test_a_fixed_camera_with_the_board_on_an_offset_arm():
     fits = diagnose(CAMERA, "eye-to-hand", caps, meas)["fits"]
     rot, tr = _err_deg_mm(res.T, T_id)
     assert tr < 0.5 * min(_err_deg_mm(Tc, T_id)[1] for Tc, _ in fits.values()), (rot, tr)
+
+
+def test_the_tied_mean_never_averages_the_offset_arm_with_the_nominal_one():
+    """``KINEMATIC``'s T is for the arm with its joint offsets: in a tie it may win the tie-break, never
+    enter the mean (a small exact case of ``select_with_mean``)."""
+    from calib.handeye import TIED_MEAN, select_with_mean
+
+    names = [f"{k:02d}" for k in range(8)]
+    base = np.array([1.0, 1.2, 0.9, 1.1, 1.0, 0.95, 1.05, 1.0])
+
+    wiggle = np.array([1, -1, 1, -1, 1, -1, 1, -1.0])
+
+    def loo(a):      # the same errors, moved capture by capture: tied with each other (paired mean ~ 0 +- SE)
+        return {"per_capture": {n: {"px": float(v)} for n, v in zip(names, base + a * wiggle + 0.001 * abs(a))}}
+    loos = {KINEMATIC: loo(0.0), "reprojection": loo(0.05), "closed-form tsai": loo(-0.05)}
+    spreads = {KINEMATIC: 0.1, "reprojection": 0.2, "closed-form tsai": 0.3}
+    seen = []
+
+    def mean_loo(members):
+        seen.append(list(members))
+        return loo(0.0)
+    chosen, info = select_with_mean(loos, spreads, mean_loo)
+    assert seen == [["reprojection", "closed-form tsai"]] and info["tied_mean"]["members"] == seen[0]
+    assert chosen == TIED_MEAN
+    # with only one other tied there is nothing to average: the tie-break's choice (the smallest spread)
+    seen.clear()
+    chosen, _ = select_with_mean({k: loos[k] for k in (KINEMATIC, "reprojection")}, spreads, mean_loo)
+    assert seen == [] and chosen == KINEMATIC
