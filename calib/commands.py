@@ -279,9 +279,10 @@ def _handeye_rows(args, rig, images: Path
 def cmd_handeye(args: argparse.Namespace) -> int:
     import datetime as dt
     import sys
+    from dataclasses import replace
 
     from .detect import NotFound, detect
-    from .handeye import (TIED_MEAN, Capture, HandEyeConfig, HandEyeError, calibrate_handeye,
+    from .handeye import (KINEMATIC, TIED_MEAN, Capture, HandEyeConfig, HandEyeError, calibrate_handeye,
                           resolve_symmetric_views)
     from .pipeline import read_gray
     from .report import write_handeye_report
@@ -339,6 +340,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         "method": (f"{res.estimator}, chosen by leave-one-capture-out error" if res.estimator.startswith("closed-form")
                    else "the mean of the candidates tied with the best (" + ", ".join(res.selection["tied_mean"]["members"])
                    + "), chosen by leave-one-capture-out error" if res.estimator == TIED_MEAN
+                   else f"{res.method} closed form, then T, the board pose and the joints' constant offsets refined "
+                   f"(Levenberg-Marquardt, {KINEMATIC})" if res.estimator == KINEMATIC
                    else f"{res.method} closed form, then gtsam joint refinement ({res.estimator})"),
         "mode": args.mode, "link": args.link,
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
@@ -355,6 +358,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         "T_nuisance": {"name": "T_world_board" if args.mode == "eye-in-hand" else "T_link_board",
                        "matrix": res.T_nuisance.tolist()},
     }
+    if res.joint_offsets is not None:
+        calibration["handeye"]["joint_offsets"] = {**res.joint_offsets, "joints": rig.robot().joint_names(args.link)}
     calibration["covariance"] = _merge_covariance(calibration.get("covariance"),
                                                   ["rx", "ry", "rz", "tx", "ty", "tz"], res.covariance)
     if args.mode == "eye-in-hand":
@@ -362,14 +367,20 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     else:
         cam = RigCamera(args.camera, res.camera, T_world_cam=res.T, calibration=calibration)
     new_rig = rig.with_camera(cam)
+    if res.joint_offsets is not None and res.joint_offsets["used"]:
+        # the transform is for the arm with these offsets: the rig's FK adds them from now on (to those the
+        # input rig already had: its FK made these captures' poses)
+        old = dict(rig.joint_offsets_rad or {})
+        new = {n: old.get(n, 0.0) + float(np.deg2rad(v))
+               for n, v in zip(calibration["handeye"]["joint_offsets"]["joints"], res.joint_offsets["deg"])}
+        new_rig = replace(new_rig, joint_offsets_rad={**old, **new})
     if args.poses and rig.urdf is None and (rig.links is not None or args.link not in rig.robot().links):
         # a robot known only by its logged poses (no URDF): the rig records the link names
-        from dataclasses import replace
         new_rig = replace(new_rig, links=tuple(dict.fromkeys([*(rig.links or ()), args.link])))
     report_dir = Path(args.report) if args.report else out.parent / f"{out.stem}_{args.camera}_handeye_report"
     report_dir.mkdir(parents=True, exist_ok=True)
     from .show import handeye_result_scene
-    robot = rig.robot() if joints else None
+    robot = new_rig.robot() if joints else None     # with the joint offsets the result's T is for, if any
     scene = handeye_result_scene(res, captures, camera_name=args.camera, extent=target.extent(), robot=robot,
                                  joints=joints or None, link=args.link)
     page = write_handeye_report(res, report_dir, camera_name=args.camera, skipped=skipped, scene=scene)
@@ -391,10 +402,11 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         print(f"whole procedure refitted on {w['folds']} leave-out subsets: std " + ", ".join(
             f"{k.split('_')[0]} {v:.3g}" for k, v in w["std"].items()) + f" (deg, mm); reported std: {res.std_source}")
     if res.joint_offsets is not None:
-        jo = res.joint_offsets
-        print(("joint offsets estimated and used" if jo["used"] else "joint offsets estimated, not chosen")
+        jo = calibration["handeye"]["joint_offsets"]
+        print(("joint offsets estimated and used (kept in the rig: robot.joint_offsets_rad)" if jo["used"]
+               else "joint offsets estimated, not chosen")
               + f" ({jo['determined']} of {len(jo['deg'])} determined by the session; deg, +- std): " + ", ".join(
-                  f"{k + 1}: {v:+.3f} +- {s:.3f}" for k, (v, s) in enumerate(zip(jo["deg"], jo["std_deg"]))))
+                  f"{n} {v:+.3f} +- {s:.3f}" for n, v, s in zip(jo["joints"], jo["deg"], jo["std_deg"])))
     if res.loo is not None:
         print(f"leave-one-capture-out prediction: rms {res.loo['rms_px']:.3f} px, {res.loo['rms_mm']:.2f} mm at the "
               f"board (worst {res.loo['worst']}: {res.loo['per_capture'][res.loo['worst']]['px']:.2f} px)")

@@ -1783,8 +1783,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             "std_deg": np.rad2deg(kin.delta_std_rad).tolist(), "determined": int(kin.directions.shape[1]),
             "leave_one_out_rms_px": None if kloo is None else kloo["rms_px"],
             "note": "constant offsets of the joints (the columns of the joint log, base first) that make the corners fit, "
-                    "minimum norm over those the session cannot tell from T and the board pose (joint 7 about "
-                    "the flange, joint 1 about the base: 0 there); T is for the arm with them added"}
+                    "minimum norm over those the session cannot tell from T and the board pose (0 there: for "
+                    "the Panda joint 7 about the flange, joint 1 about the base); when used, T is for the arm "
+                    "with them added"}
         if chosen == KINEMATIC:
             big = np.argsort(-np.abs(kin.delta_rad))[:3]
             other = selection["leave_one_out_rms_px"] if selection else {}
@@ -1794,8 +1795,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                 f"left-out captures are predicted at {loo['rms_px']:.2f} px, at the logged joints at best "
                 f"{at_logged:.2f} px; estimated offsets " + ", ".join(
                     f"joint {k + 1} {np.rad2deg(kin.delta_rad[k]):+.3f} deg" for k in sorted(big))
-                + "; the hand-eye transform is for the arm with these offsets added to its joints (add them to the "
-                "joint logs before computing camera poses, or calibrate the arm's kinematics)")
+                + "; the hand-eye transform is for the arm with these offsets added to its joints (the rig file "
+                "written keeps them, robot.joint_offsets_rad, and its FK adds them)")
     if whole is not None and whole["inflated"]:      # (a chosen closed form's "model" is its own jackknife)
         worst = max(whole["inflated"], key=lambda a: whole["std_ratio"][a])
         unit = "deg" if worst.endswith("deg") else "mm"

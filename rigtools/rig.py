@@ -23,7 +23,7 @@ import yaml
 from .camera import Camera
 from .errors import InputError
 from .io import write_text_atomic
-from .robot import BUILTIN_PREFIX, BUILTIN_URDFS, Robot, load_robot
+from .robot import BUILTIN_PREFIX, BUILTIN_URDFS, OffsetRobot, Robot, load_robot
 from .se3 import compose, transform_problem
 
 RIG_VERSION = 1
@@ -100,12 +100,16 @@ class Rig:
         source: the file this rig was read from, if any (for messages).
         links: for a robot known only by the links whose poses were logged (``robot: {links:
             [...]}``, no URDF: a hand-eye calibration from a pose log), those link names; else None.
+        joint_offsets_rad: joint name -> constant offset its FK adds to the logged joint (``robot:
+            {joint_offsets_rad: {...}}``: what a hand-eye calibration found the arm's joints off by,
+            ``calib.handeye.KINEMATIC``); None: the nominal kinematics.
     """
 
     cameras: dict[str, RigCamera]
     urdf: str | None = None
     source: Path | None = None
     links: tuple[str, ...] | None = None
+    joint_offsets_rad: dict[str, float] | None = None
 
     def camera(self, name: str) -> RigCamera:
         """The named camera, or an InputError listing the rig's cameras."""
@@ -124,7 +128,8 @@ class Rig:
             raise InputError(f"the rig's robot is known only by its link names ({', '.join(self.links)}; calibrated "
                              "from a pose log, no URDF): joint positions cannot place its cameras; give poses, or add "
                              "robot: {urdf: PATH}", source=self.source)
-        return load_robot(self.urdf or DEFAULT_ROBOT)
+        robot = load_robot(self.urdf or DEFAULT_ROBOT)
+        return OffsetRobot(robot, self.joint_offsets_rad) if self.joint_offsets_rad else robot
 
     def joint_names(self, name: str) -> list[str]:
         """Joint columns needed to place camera ``name`` (empty for a fixed camera)."""
@@ -202,6 +207,7 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
                          source=src, key="version")
     urdf = None
     links = None
+    joint_offsets = None
     robot = data.get("robot")
     if isinstance(robot, dict) and "urdf" not in robot and "links" in robot:
         if not isinstance(robot["links"], list) or not robot["links"] or \
@@ -220,6 +226,18 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
                              key="robot.urdf")
         if not urdf.startswith(BUILTIN_PREFIX) and not Path(urdf).is_absolute():
             urdf = str(((src.parent if src else Path.cwd()) / urdf).resolve())
+        offsets = robot.get("joint_offsets_rad")
+        if offsets is not None:
+            if not isinstance(offsets, dict) or not all(
+                    isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+                    for k, v in offsets.items()):
+                raise InputError("must map joint names to finite numbers (rad)", source=src,
+                                 key="robot.joint_offsets_rad")
+            try:
+                OffsetRobot(load_robot(urdf), {k: float(v) for k, v in offsets.items()})
+            except ValueError as exc:
+                raise InputError(str(exc), source=src, key="robot.joint_offsets_rad") from None
+            joint_offsets = {k: float(v) for k, v in offsets.items()} or None
     cams = data.get("cameras")
     if not isinstance(cams, dict) or not cams:
         raise InputError("needs a non-empty 'cameras' mapping", source=src, key="cameras")
@@ -288,7 +306,7 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
             raise InputError("must be a mapping", source=src, camera=name, key="calibration")
         cameras[name] = RigCamera(name=name, camera=camera, T_world_cam=poses.get("T_world_cam"), mount=mount,
                                   T_link_cam=poses.get("T_link_cam"), calibration=calibration)
-    return Rig(cameras=cameras, urdf=urdf, source=src, links=links)
+    return Rig(cameras=cameras, urdf=urdf, source=src, links=links, joint_offsets_rad=joint_offsets)
 
 
 def load_rig(path: str | Path) -> Rig:
@@ -339,7 +357,9 @@ def rig_to_dict(rig: Rig, *, relative_to: str | Path | None = None, calibration:
             import os
             urdf = os.path.relpath(urdf, Path(relative_to).resolve())
         out["robot"] = {"urdf": urdf}
-    elif rig.links is not None:
+    if rig.joint_offsets_rad:
+        out.setdefault("robot", {"urdf": DEFAULT_ROBOT})["joint_offsets_rad"] = dict(rig.joint_offsets_rad)
+    elif rig.urdf is None and rig.links is not None:
         out["robot"] = {"links": list(rig.links)}
     cams = {}
     for name, rc in rig.cameras.items():

@@ -214,6 +214,43 @@ class Robot:
         return np.array(self._urdf.get_transform(frame_to=link, frame_from=self.base_link), dtype=np.float64)
 
 
+class OffsetRobot:
+    """A ``Robot`` whose joints read offset from its encoders: every FK adds ``joint_offsets_rad`` to
+    the named joints first (``fk(q) = robot.fk(q + offsets)``), as a rig's hand-eye calibration with the
+    arm's joint offsets found them (``calib.handeye.KINEMATIC``). Everything else is the robot's.
+
+    Args:
+        robot: the nominal robot.
+        joint_offsets_rad: joint name -> offset (rad, or m for a prismatic joint).
+    """
+
+    def __init__(self, robot: Robot, joint_offsets_rad: dict[str, float]):
+        unknown = sorted(set(joint_offsets_rad) - set(robot.joints))
+        if unknown:
+            raise ValueError(f"not joints of {robot.path.name}: {', '.join(unknown)}")
+        self._robot = robot
+        self.joint_offsets_rad = dict(joint_offsets_rad)
+
+    def __getattr__(self, name):
+        return getattr(self._robot, name)
+
+    def _offset(self, q: np.ndarray, link: str) -> np.ndarray:
+        names = self._robot.joint_names(link)
+        return np.asarray(q, dtype=np.float64) + np.array([self.joint_offsets_rad.get(n, 0.0) for n in names])
+
+    def fk(self, q: np.ndarray, link: str) -> np.ndarray:
+        """``Robot.fk`` at the offset joints."""
+        return self._robot.fk(self._offset(q, link), link)
+
+    def body_jacobian(self, q: np.ndarray, link: str) -> np.ndarray:
+        """``Robot.body_jacobian`` at the offset joints."""
+        return self._robot.body_jacobian(self._offset(q, link), link)
+
+    def fk_reference(self, q: np.ndarray, link: str) -> np.ndarray:
+        """``Robot.fk_reference`` at the offset joints."""
+        return self._robot.fk_reference(self._offset(q, link), link)
+
+
 @functools.lru_cache(maxsize=8)
 def load_robot(spec: str = "builtin:franka_panda", base_dir: str | None = None) -> Robot:
     """Load (and cache) a robot from a rig file's ``robot.urdf`` value."""

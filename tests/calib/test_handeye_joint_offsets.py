@@ -168,3 +168,46 @@ def test_the_tied_mean_never_averages_the_offset_arm_with_the_nominal_one():
     seen.clear()
     chosen, _ = select_with_mean({k: loos[k] for k in (KINEMATIC, "reprojection")}, spreads, mean_loo)
     assert seen == [] and chosen == KINEMATIC
+
+
+def test_cli_an_offset_arm_the_rig_keeps_its_offsets_and_places_the_camera_with_them(tmp_path, capsys):
+    """Rendered AprilGrid captures of an arm whose encoders read 0.2-0.3 deg off on joints 2-6: ``calib handeye``
+    chooses the joint offsets, writes them as ``robot.joint_offsets_rad``, and the written rig's camera poses at
+    the logged joints are the true ones (its FK adds the offsets)."""
+    import yaml
+
+    from calib.synthetic import synthetic_handeye_session, write_handeye_session
+    from calib.targets import AprilGrid, target_to_dict
+    from rigtools.rig import Rig, RigCamera, load_rig, save_rig
+    from rigtools.robot import load_robot
+
+    from clitools import run_cli
+    from conftest import TRUE_OPENCV
+
+    grid = AprilGrid(6, 6, 0.04, 0.3)
+    session = synthetic_handeye_session(grid, TRUE_OPENCV, mode="eye-in-hand", n_captures=12, seed=4)
+    images, csv = write_handeye_session(session, tmp_path / "s")
+    offset = np.deg2rad([0.0, 0.25, -0.2, 0.3, -0.25, 0.2, 0.0])      # joints 1 and 7: no session can tell
+    lines = csv.read_text().splitlines()
+    rows = [lines[0]] + [v.name + "," + ",".join(f"{x:.9f}" for x in q - offset)
+                         for v, q in zip(session.views, session.q_true)]
+    csv.write_text("\n".join(rows) + "\n")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(grid)))
+    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    code, out, err = run_cli(
+        ["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode", "eye-in-hand",
+         "--target", str(tmp_path / "t.yaml"), "--captures", str(csv), "--images", str(images),
+         "--out", str(tmp_path / "he.yaml"), "--quiet", "--whole-procedure-folds", "0"], capsys)
+    assert code == 0, err
+    assert "joint offsets estimated and used" in out and "warning: the arm's joints look offset" in err
+    rig = load_rig(tmp_path / "he.yaml")
+    assert rig.cameras["wrist"].calibration["handeye"]["estimator"] == KINEMATIC
+    got = np.array([rig.joint_offsets_rad[f"panda_joint{k}"] for k in range(1, 8)])
+    assert np.abs(np.rad2deg(got - offset)[1:6]).max() < 0.03, np.rad2deg(got)
+    # the camera where it really was, from the logged joints through the rig's FK
+    nominal = load_robot("builtin:franka_panda")
+    q_logged = session.q_true - offset
+    worst_mm = max(1e3 * np.linalg.norm(rig.T_world_cam("wrist", q)[:3, 3]
+                                        - (nominal.fk(qt, "panda_link8") @ session.T_true)[:3, 3])
+                   for q, qt in zip(q_logged, session.q_true))
+    assert worst_mm < 0.5, worst_mm

@@ -126,3 +126,42 @@ def test_session_rig_cameras_without_poses_load(tmp_path):
     placed = again.with_camera(again.cameras["wrist"].with_pose(np.eye(4)))
     assert placed.cameras["wrist"].is_mounted and np.allclose(placed.T_world_cam("wrist", np.zeros(7)),
                                                               rig.robot().fk(np.zeros(7), "panda_hand"))
+
+
+def test_joint_offsets_round_trip_and_every_fk_of_the_rig_adds_them(tmp_path):
+    """``robot.joint_offsets_rad`` (what ``calib handeye`` writes when it finds the arm's joints offset): kept
+    exactly, and the rig's FK (cameras' poses, the robot it hands out) is the nominal FK at the offset joints."""
+    from dataclasses import replace
+
+    from rigtools.robot import load_robot
+
+    offsets = {"panda_joint2": 0.003, "panda_joint5": -0.0045}
+    rig = replace(load_rig(RIG), joint_offsets_rad=offsets)
+    save_rig(rig, tmp_path / "rig.yaml")
+    assert yaml.safe_load((tmp_path / "rig.yaml").read_text())["robot"]["joint_offsets_rad"] == offsets
+    back = load_rig(tmp_path / "rig.yaml")
+    assert back.joint_offsets_rad == offsets and dump_rig(back) == dump_rig(rig)
+    q = np.random.default_rng(0).uniform(-1, 1, (3, 7))
+    shifted = q + np.array([0, 0.003, 0, 0, -0.0045, 0, 0])
+    nominal = load_robot("builtin:franka_panda")
+    assert np.allclose(back.robot().fk(q, "panda_link8"), nominal.fk(shifted, "panda_link8"), atol=1e-15)
+    assert np.allclose(back.robot().body_jacobian(q, "panda_link8"), nominal.body_jacobian(shifted, "panda_link8"))
+    wrist = back.cameras["wrist"]
+    assert np.allclose(back.T_world_cam("wrist", q[0]),
+                       nominal.fk(shifted[0], wrist.mount) @ wrist.T_link_cam, atol=1e-15)
+    assert back.robot().joint_names("panda_link8") == nominal.joint_names("panda_link8")
+    # a rig without offsets hands out the nominal robot itself
+    assert load_rig(RIG).robot() is nominal and load_rig(RIG).joint_offsets_rad is None
+
+
+@pytest.mark.parametrize("value, words", [({"panda_joint9": 0.01}, "not joints of"),
+                                          ({"panda_joint2": "x"}, "finite numbers"),
+                                          ({"panda_joint2": float("nan")}, "finite numbers"),
+                                          ([0.1, 0.2], "finite numbers")])
+def test_bad_joint_offsets_name_the_key(tmp_path, value, words):
+    path = mutate(tmp_path / "bad.yaml", lambda d: d.setdefault("robot", {"urdf": "builtin:franka_panda"})
+                  .__setitem__("joint_offsets_rad", value))
+    with pytest.raises(InputError) as err:
+        load_rig(path)
+    msg = str(err.value)
+    assert "bad.yaml" in msg and "robot.joint_offsets_rad" in msg and words in msg and "\n" not in msg
