@@ -15,6 +15,8 @@ from calib.targets import Checkerboard
 from rigtools.camera import Camera
 from rigtools.se3 import invert, make_transform, matrix_from_rotvec, rotvec_from_matrix, se3_exp
 
+from clitools import run_cli
+
 CAMERA = Camera(640, 480, "opencv", [[615.0, 0, 321.3], [0, 615.5, 238.2], [0, 0, 1]], [-0.04, 0.02, 0.0, 0.0, 0.0])
 BOARD = Checkerboard(9, 6, 0.03, 0.03)
 FAST = HandEyeConfig(whole_procedure_folds=0)
@@ -181,11 +183,8 @@ def test_cli_an_offset_arm_the_rig_keeps_its_offsets_and_places_the_camera_with_
     from rigtools.rig import Rig, RigCamera, load_rig, save_rig
     from rigtools.robot import load_robot
 
-    from clitools import run_cli
-    from conftest import TRUE_OPENCV
-
     grid = AprilGrid(6, 6, 0.04, 0.3)
-    session = synthetic_handeye_session(grid, TRUE_OPENCV, mode="eye-in-hand", n_captures=12, seed=4)
+    session = synthetic_handeye_session(grid, CAMERA, mode="eye-in-hand", n_captures=12, seed=4)
     images, csv = write_handeye_session(session, tmp_path / "s")
     offset = np.deg2rad([0.0, 0.25, -0.2, 0.3, -0.25, 0.2, 0.0])      # joints 1 and 7: no session can tell
     lines = csv.read_text().splitlines()
@@ -193,7 +192,7 @@ def test_cli_an_offset_arm_the_rig_keeps_its_offsets_and_places_the_camera_with_
                          for v, q in zip(session.views, session.q_true)]
     csv.write_text("\n".join(rows) + "\n")
     (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(grid)))
-    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    save_rig(Rig({"wrist": RigCamera("wrist", CAMERA)}), tmp_path / "rig.yaml")
     code, out, err = run_cli(
         ["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode", "eye-in-hand",
          "--target", str(tmp_path / "t.yaml"), "--captures", str(csv), "--images", str(images),

@@ -84,12 +84,20 @@ def _check_calibrate_new_setup(out: Path, stdout: str) -> None:
     # the fixed camera again from a pose log (T_world_panda_link8 per image) instead of the joints:
     # the same session, so the same T_world_cam, std and leave-one-out error
     joints, poses = rig.cameras["fixed"], load_rig(out / "rig_from_poses.yaml").cameras["fixed"]
-    np.testing.assert_allclose(poses.T_world_cam, joints.T_world_cam, atol=1e-6)
     hj, hp = joints.calibration["handeye"], poses.calibration["handeye"]
     assert hp["pose_format"] == "xyzq" and hp["poses"].endswith("poses.csv") and "pose_format" not in hj
-    for k, v in hj["std"].items():
-        assert abs(hp["std"][k] - v) <= 1e-3 * abs(v) + 1e-9, k
-    assert abs(hp["leave_one_out"]["rms_px"] - hj["leave_one_out"]["rms_px"]) < 1e-4
+    # from joints the arm's joint offsets are one more candidate (calib.handeye.KINEMATIC), which can change
+    # which candidates tie with the best: the same T within its reported std; from the pose log the rest is
+    # the same selection as before (every other candidate's leave-one-out the same)
+    assert "reprojection + joint offsets" in hj["estimator_selection"]["leave_one_out_rms_px"]
+    assert "reprojection + joint offsets" not in hp["estimator_selection"]["leave_one_out_rms_px"]
+    for k, v in hp["estimator_selection"]["leave_one_out_rms_px"].items():
+        if k != "tied mean":
+            assert abs(hj["estimator_selection"]["leave_one_out_rms_px"][k] - v) < 1e-4, k
+    D = invert(poses.T_world_cam) @ joints.T_world_cam
+    std = hj["std"]
+    assert np.degrees(rotation_angle(D[:3, :3])) < max(std["rx_deg"], std["ry_deg"], std["rz_deg"])
+    assert 1e3 * np.linalg.norm(D[:3, 3]) < np.linalg.norm([std["tx_mm"], std["ty_mm"], std["tz_mm"]])
     for report in ("rig_3_wrist_wrist_handeye_report", "rig_fixed_handeye_report"):
         assert (out / report / "rig.png").stat().st_size > 20_000
         assert 'src="rig.png"' in (out / report / "index.html").read_text()
