@@ -1098,15 +1098,43 @@ def select_with_mean(loos: dict[str, dict], spreads: dict[str, float],
     nearly affine), so per capture the mean's squared error is at most the members' mean squared
     error less their spread about it (Jensen): it is within the tie whenever the members are, up to
     the nonlinearity, which the check on its own leave-one-out catches. Without ``mean_loo`` (or with
-    fewer than two tied) this is ``select_candidate``."""
-    chosen, info = select_candidate(loos, spreads, fallback=fallback)
-    # KINEMATIC's T is for the arm with its joint offsets, the others' for the nominal arm: not averaged
-    members = [k for k in info["ties"] if k != KINEMATIC] if info is not None else []
-    if info is None or mean_loo is None or len(members) < 2:
+    fewer than two tied) this is ``select_candidate``.
+
+    ``KINEMATIC`` (the arm's joint offsets freed: five more unknowns, and a rig that carries them) is
+    not one of these: the choice above is made among the nominal arm's candidates, and the joint-offset
+    fit replaces it only when it predicts the left-out captures better beyond one paired standard error
+    of the difference from that choice (``joint_offsets_vs_choice``); a tie keeps the nominal arm."""
+    kin = loos.get(KINEMATIC)
+    loos = {k: v for k, v in loos.items() if k != KINEMATIC}
+    chosen, info, chosen_loo = _select_nominal(loos, spreads, mean_loo, fallback=fallback)
+    if kin is None or info is None or chosen_loo is None:
         return chosen, info
+    names = sorted(set(kin["per_capture"]) & set(chosen_loo["per_capture"]))
+    e = np.array([kin["per_capture"][n]["px"] ** 2 for n in names])
+    d = e - np.array([chosen_loo["per_capture"][n]["px"] ** 2 for n in names])
+    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    info["leave_one_out_rms_px"][KINEMATIC] = float(np.sqrt(np.mean(e)))
+    info["joint_offsets_vs_choice"] = {"against": chosen, "mean_diff_px2": float(np.mean(d)), "se_px2": se,
+                                       "rule": "the joint offsets replace the choice when their paired mean "
+                                               "difference of squared px is below minus one standard error"}
+    if float(np.mean(d)) < -se:
+        info["nominal_choice"] = chosen
+        chosen = info["chosen"] = KINEMATIC
+    return chosen, info
+
+
+def _select_nominal(loos, spreads, mean_loo, *, fallback):
+    """``select_with_mean``'s choice among the nominal arm's candidates: (choice, info, its leave-one-out
+    record or None)."""
+    chosen, info = select_candidate(loos, spreads, fallback=fallback)
+    if info is None:
+        return chosen, info, None
+    members = list(info["ties"])
+    if mean_loo is None or len(members) < 2:
+        return chosen, info, loos.get(chosen)
     m = mean_loo(members)
     if m is None:
-        return chosen, info
+        return chosen, info, loos.get(chosen)
     names = sorted(set.intersection(*(set(v["per_capture"]) for v in (*loos.values(), m))))
     best = info["best_leave_one_out"]
     e = np.array([m["per_capture"][n]["px"] ** 2 for n in names])
@@ -1122,7 +1150,7 @@ def select_with_mean(loos: dict[str, dict], spreads: dict[str, float],
     if float(np.mean(d)) <= se:
         info["ties"] = [*info["ties"], TIED_MEAN]
         chosen = info["chosen"] = TIED_MEAN
-    return chosen, info
+    return chosen, info, (m if chosen == TIED_MEAN else loos.get(chosen))
 
 
 def choose(camera: Camera, mode: HandEyeMode, captures, meas, loos: dict[str, tuple[dict, dict]],
@@ -1232,8 +1260,12 @@ def near_tie(selection: dict | None, *, margin_se: float = NESTED_MARGIN_SE) -> 
     if not selection:
         return []
     paired = selection["paired_vs_best"]
-    return sorted(k for k, v in paired.items() if k != selection["chosen"]
-                  and v["mean_diff_px2"] <= margin_se * v["se_px2"])
+    out = {k for k, v in paired.items() if k != selection["chosen"] and v["mean_diff_px2"] <= margin_se * v["se_px2"]}
+    jv = selection.get("joint_offsets_vs_choice")
+    if jv is not None and abs(jv["mean_diff_px2"]) <= margin_se * jv["se_px2"]:
+        # the joint offsets against the nominal choice: a fold may decide that comparison the other way
+        out |= {KINEMATIC, jv["against"]}
+    return sorted(out - {selection["chosen"]})
 
 
 def _restrict(loos: dict[str, dict], names) -> dict[str, dict]:

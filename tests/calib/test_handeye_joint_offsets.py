@@ -145,8 +145,8 @@ def test_a_fixed_camera_with_the_board_on_an_offset_arm():
 
 
 def test_the_tied_mean_never_averages_the_offset_arm_with_the_nominal_one():
-    """``KINEMATIC``'s T is for the arm with its joint offsets: in a tie it may win the tie-break, never
-    enter the mean (a small exact case of ``select_with_mean``)."""
+    """``KINEMATIC``'s T is for the arm with its joint offsets: never in the mean, and adopted only when it
+    predicts better than the nominal arm's choice beyond one paired SE (small exact cases of ``select_with_mean``)."""
     from calib.handeye import TIED_MEAN, select_with_mean
 
     names = [f"{k:02d}" for k in range(8)]
@@ -166,10 +166,14 @@ def test_the_tied_mean_never_averages_the_offset_arm_with_the_nominal_one():
     chosen, info = select_with_mean(loos, spreads, mean_loo)
     assert seen == [["reprojection", "closed-form tsai"]] and info["tied_mean"]["members"] == seen[0]
     assert chosen == TIED_MEAN
-    # with only one other tied there is nothing to average: the tie-break's choice (the smallest spread)
+    # tied with the nominal choice the joint offsets are not adopted, even with the smaller spread ...
     seen.clear()
-    chosen, _ = select_with_mean({k: loos[k] for k in (KINEMATIC, "reprojection")}, spreads, mean_loo)
-    assert seen == [] and chosen == KINEMATIC
+    chosen, info = select_with_mean({k: loos[k] for k in (KINEMATIC, "reprojection")}, spreads, mean_loo)
+    assert seen == [] and chosen == "reprojection" and info["joint_offsets_vs_choice"]["against"] == "reprojection"
+    # ... only beyond one paired standard error of the difference from it
+    better = {"per_capture": {n: {"px": float(v)} for n, v in zip(names, 0.8 * base + 0.01 * wiggle)}}
+    chosen, info = select_with_mean({KINEMATIC: better, "reprojection": loos["reprojection"]}, spreads, mean_loo)
+    assert chosen == KINEMATIC and info["nominal_choice"] == "reprojection"
 
 
 def test_cli_an_offset_arm_the_rig_keeps_its_offsets_and_places_the_camera_with_them(tmp_path, capsys):
