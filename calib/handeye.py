@@ -572,12 +572,17 @@ def _noise_model(sigma_px: float, axis: np.ndarray, weights) -> NoiseModel:
 HUBER_K = 2.5   # corners whose residual norm exceeds this many sigma get weight k / (r / sigma)
 
 
+def _huber_weights(u: np.ndarray) -> np.ndarray:
+    """Huber weights of residual norms ``u`` in units of sigma (NaN: a corner that did not project)."""
+    u = np.nan_to_num(u, nan=1e6)
+    return np.where(u <= HUBER_K, 1.0, HUBER_K / np.maximum(u, 1e-12))
+
+
 def _corner_weights(camera, mode, T, N, links, captures, sigma_px) -> tuple[np.ndarray, ...]:
     out = []
     for c, L in zip(captures, links):
         r = np.linalg.norm(camera.project(transform_points(T_cam_board(mode, T, N, L), c.obj)) - c.uv, axis=1)
-        u = np.nan_to_num(r / sigma_px, nan=1e6)
-        out.append(np.where(u <= HUBER_K, 1.0, HUBER_K / np.maximum(u, 1e-12)))
+        out.append(_huber_weights(r / sigma_px))
     return tuple(out)
 
 
@@ -1647,8 +1652,7 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
         res0 = residuals(T, N, z)
         norm = np.linalg.norm(res0, axis=1)
         sigma = max(float(np.median(norm)) / 1.1774, MIN_SIGMA_PX)
-        u = np.nan_to_num(norm / sigma, nan=1e6)
-        w = np.where(u <= HUBER_K, 1.0, HUBER_K / np.maximum(u, 1e-12)) if robust else np.ones(len(u))
+        w = _huber_weights(norm / sigma) if robust else np.ones(len(norm))
         sw = np.repeat(np.sqrt(w), 2)
 
         def fun(x, T=T, N=N, z=z, sw=sw):
