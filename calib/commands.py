@@ -320,7 +320,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
                          source=source)
     intr = rc.calibration.get("intrinsics", {}) if isinstance(rc.calibration, dict) else {}
     cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics, estimator=args.estimator,
-                        whole_procedure_folds=folds)
+                        whole_procedure_folds=folds, rejected_lens=getattr(args, "rejected_lens", "refit-radial"))
     flipped: list[str] = []
     try:
         if getattr(target, "symmetric", False):
@@ -454,6 +454,10 @@ def _register_handeye(cli) -> None:
                    "the link whose pose is logged, e.g. panda_hand_tcp for libfranka's O_T_EE)")
     p.add_argument("--out", required=True, help="output rig file")
     p.add_argument("--refine-intrinsics", action="store_true", help="also refine fx, fy, cx, cy")
+    p.add_argument("--rejected-lens", choices=("refit-radial", "inflate"), default="refit-radial",
+                   help="when the images reject the camera's given distortion: refit-radial (default) redoes the "
+                        "calibration with k1, k2 where the corners put them (the rig written carries them, the std "
+                        "their uncertainty); inflate keeps the given lens and adds the bias it causes to the std")
     p.add_argument("--estimator", choices=("auto", "errors-in-variables", "reprojection"), default="auto",
                    help="auto (default): the lowest leave-one-capture-out error among both estimators and every "
                         "OpenCV closed form, a tie (within one standard error) going to the one that moves least when "

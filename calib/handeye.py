@@ -43,8 +43,10 @@ that spread exceeds the model's std beyond what the number of folds explains (a 
 
 The given lens (``intrinsics_bias``): a distortion given wrong biases every capture alike, so no
 jackknife sees it; fx, fy, cx, cy and k1 freed at the logged poses test it (k1's shift against its
-cluster-robust std, Student's t), and when the data reject the given distortion, the shift of the
-hand-eye that freeing k1 causes is added to the reported covariance as a bias, with a warning.
+cluster-robust std, Student's t), and when the data reject the given distortion the calibration is
+redone with k1 and k2 where the corners put them, their jackknife covariance propagated
+(``_refit_radial``; ``rejected_lens="inflate"``: the shift of the hand-eye that freeing k1 causes
+is added to the reported covariance as a bias instead), with a warning.
 
 The arm's kinematics (``fit_joint_offsets``, candidate ``KINEMATIC``): a real arm's joints sit a few
 tenths of a degree off its nominal model, the same in every capture, so they bias T by an amount that
@@ -133,8 +135,13 @@ class HandEyeConfig:
         pose_noise: ``isotropic``: one variance component for the rotation axes of the robot-pose
             prior, one for the translation axes; ``per-axis``: one per axis (link frame).
         check_intrinsics: test the given lens distortion against the hand-eye data
-            (``intrinsics_bias``; not when the intrinsics are refined here); when rejected, its bias
-            is added to the reported covariance, with a warning.
+            (``intrinsics_bias``; not when the intrinsics are refined here), with a warning when rejected.
+        rejected_lens: what a rejected lens does. ``refit-radial``: the whole calibration is redone
+            with the lens's k1, k2 where the hand-eye data put them (``_refit_radial``) and their
+            covariance propagated like a given intrinsics covariance; the result's camera carries
+            them (the rig written with it: T and the lens it was fitted with stay one pair). ``inflate``: T stays the given lens's and the bias estimate is added to its
+            covariance (mean squared error; a bias that dominates then sits at about 1 std, so
+            1-std intervals cover about half the time, bench/RESULTS.md session 15).
         joint_offsets: with ``auto`` and captures that carry their FK Jacobian (``Capture.J_link_q``:
             poses from joints), ``KINEMATIC`` (T with the arm's constant joint offsets freed,
             ``fit_joint_offsets``) is one more candidate, chosen like the others by leave-one-out.
@@ -153,6 +160,7 @@ class HandEyeConfig:
     whole_procedure_folds: int = 40
     pose_noise: Literal["isotropic", "per-axis"] = "isotropic"
     check_intrinsics: bool = True
+    rejected_lens: Literal["refit-radial", "inflate"] = "refit-radial"
     joint_offsets: bool = True
 
 
@@ -227,7 +235,10 @@ class HandEyeResult:
             out = "whole-procedure jackknife (a closed form has no noise model)"
         else:
             out = "model, raised to the whole-procedure jackknife on " + ", ".join(a.split("_")[0] for a in w["inflated"])
-        if self.intrinsics_bias is not None and self.intrinsics_bias["rejected"]:
+        b = self.intrinsics_bias
+        if b is not None and b.get("refit"):
+            out += ", with the lens's k1, k2 refitted (the given distortion rejected) and their std propagated"
+        elif b is not None and b["rejected"]:
             out += ", plus the given intrinsics' bias"
         return out
 
@@ -1417,7 +1428,7 @@ def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict) -> tuple[
 # ---- the given intrinsics: a bias no resampling sees ----------------------------------------------
 
 def _lens(camera: Camera, k: np.ndarray) -> Camera:
-    """``camera`` with fx fy cx cy and k1 moved by ``k`` (5,); a pinhole becomes an OpenCV lens."""
+    """``camera`` with fx fy cx cy, k1 (and k2) moved by ``k`` (5,) or (6,); a pinhole becomes an OpenCV lens."""
     K = camera.K.copy()
     K[0, 0] += k[0]
     K[1, 1] += k[1]
@@ -1425,6 +1436,8 @@ def _lens(camera: Camera, k: np.ndarray) -> Camera:
     K[1, 2] += k[3]
     dist = np.zeros(5) if camera.model == "pinhole" else np.array(camera.dist, dtype=np.float64)
     dist[0] += k[4]
+    if len(k) > 5:
+        dist[1] += k[5]
     return Camera(camera.width, camera.height, "opencv", K, dist)
 
 
@@ -1433,7 +1446,7 @@ LENS_PARAMS = ("fx", "fy", "cx", "cy", "k1")
 
 def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: Sequence[int] = (),
               joint_directions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Corner reprojection at the logged poses over T and N, with the ``LENS_PARAMS`` of indices ``free`` free, and
+    """Corner reprojection at the logged poses over T and N, with the ``LENS_PARAMS`` of indices ``free`` free (5: k2), and
     with ``joint_directions`` (J, r) the joint offsets along them free too (the ``KINEMATIC`` model;
     ``captures`` then at its estimated offsets); returns the estimate (P,) (T's local coordinates about
     T0, N's, the freed lens parameters' shifts, the offsets' coordinates), its cluster-robust covariance (P, P)
@@ -1446,13 +1459,13 @@ def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: Sequenc
     sizes = [len(c.obj) for c in captures]
 
     def fun(x):
-        k = np.zeros(5)
+        k = np.zeros(6)
         k[free] = x[12:12 + nk]
         cam = _lens(camera, k) if nk else camera
         caps = captures if not r_off else with_joint_offsets(captures, joint_directions @ x[12 + nk:])
         r = np.concatenate(reprojection(cam, mode, T0 @ se3_exp(x[:6]), N0 @ se3_exp(x[6:12]), caps))
         return np.nan_to_num(r.reshape(-1), nan=1e4)
-    scale = np.r_[[1e-3] * 12, [(1.0, 1.0, 1.0, 1.0, 1e-2)[i] for i in free], [1e-3] * r_off]
+    scale = np.r_[[1e-3] * 12, [(1.0, 1.0, 1.0, 1.0, 1e-2, 1e-2)[i] for i in free], [1e-3] * r_off]
     res = least_squares(fun, np.zeros(P), method="lm", x_scale=scale, xtol=1e-12, ftol=1e-12)
     J, r = res.jac, res.fun
     M = np.linalg.inv(J.T @ J)
@@ -1496,7 +1509,8 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     trade off).
 
     Returns:
-        ``{"statistic", "bound", "rejected", "want": {fx, fy, cx, cy (px), k1}, "shift": AXES ->
+        ``{"statistic", "bound", "rejected", "want": {fx, fy, cx, cy (px), k1}, "radial" (when rejected: the shifts
+        of k1, k2 with those two freed, ``shift`` (2,), and their jackknife covariance ``cov`` (2, 2)), "shift": AXES ->
         deg / mm, "d_local": (6,) list, "shift_var": AXES -> its variance (deg^2 / mm^2), "shrink":
         AXES -> s_a^2, "b_local": (6,) the bias estimate (local coordinates), "test"}``.
     """
@@ -1519,7 +1533,18 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     dd = (J @ d) ** 2
     shrink = np.clip(1.0 - np.divide(var, dd, out=np.full(6, np.inf), where=dd > 0), 0.0, 1.0)   # 0 where d_a = 0
     b_local = np.linalg.solve(J, np.sqrt(shrink) * (J @ d))              # the bias estimate, local coordinates
-    return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound),
+    radial = None
+    if stat > bound:
+        # what a refit would use (``_refit_radial``): k1 and k2 together, a K given without distortion lacks both
+        # their covariance from the jackknife over captures: the cluster sandwich is about half its std with
+        # 8-15 captures and 14 or more parameters (bench/RESULTS.md, session 15)
+        x_r = _fit_lens(camera, mode, T0, N0, captures, free=(4, 5), joint_directions=joint_directions)[0]
+        x_i = np.array([_fit_lens(camera, mode, T0, N0, captures[:i] + captures[i + 1:], free=(4, 5),
+                                  joint_directions=joint_directions)[0][12:14] for i in range(n)])   # (n, 2)
+        dev = x_i - x_i.mean(axis=0)
+        radial = {"shift": x_r[12:14].tolist(), "cov": (dev.T @ dev * (n - 1) / n).tolist(),
+                  "cov_from": "jackknife over captures"}
+    return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound), "radial": radial,
             "shift_var": dict(zip(AXES, var.tolist())), "shrink": dict(zip(AXES, shrink.tolist())),
             "b_local": b_local.tolist(),
             "want": dict(zip(LENS_PARAMS, x_free[12:17].tolist())),
@@ -1684,6 +1709,58 @@ def _joint_offset_leave_one_out(camera, mode, T, N, captures, meas, robust: bool
 
 # ---- the whole procedure ---------------------------------------------------------------------
 
+def _with_radial_covariance(intrinsics_covariance: tuple[list[str], np.ndarray] | None,
+                            cov_k1_k2: np.ndarray) -> tuple[list[str], np.ndarray]:
+    """An intrinsics covariance (names, (P, P)) whose ``dist0``, ``dist1`` (k1, k2) have the (2, 2)
+    ``cov_k1_k2`` and no correlation with the rest (re-estimated from other data); appended when absent."""
+    names, C = (list(intrinsics_covariance[0]), np.asarray(intrinsics_covariance[1], dtype=float)) \
+        if intrinsics_covariance is not None else ([], np.zeros((0, 0)))
+    for n in ("dist0", "dist1"):
+        if n not in names:
+            names, C = names + [n], np.pad(C, ((0, 1), (0, 1)))
+    i = [names.index("dist0"), names.index("dist1")]
+    C = C.copy()
+    C[i, :] = 0.0
+    C[:, i] = 0.0
+    C[np.ix_(i, i)] = cov_k1_k2
+    return names, C
+
+
+def _refit_radial(camera: Camera, captures, *, mode: HandEyeMode, config: HandEyeConfig, poses_from_log: bool,
+                  intrinsics_covariance, bias: dict) -> HandEyeResult:
+    """The calibration redone with k1, k2 at the values the hand-eye data want (``rejected_lens="refit-radial"``).
+
+    A lens given wrong biases T by about the shift that freeing its distortion makes
+    (``intrinsics_bias``); an interval about the given lens's T (std and bias added in quadrature) then
+    covers the truth about half the time once the bias dominates (bench/RESULTS.md, session 15). Redone
+    from scratch with k1 and k2 where the corners at the logged poses put them (both: a K given without
+    distortion lacks both, and k1 alone absorbs k2 and stays biased), everything else as before (outlier
+    captures, closed forms, the choice, the whole-procedure jackknife) and their covariance (jackknife
+    over captures) propagated like a given intrinsics covariance, T is centred where the data put it and its
+    std counts the lens's estimation. The first pass's test is kept (``intrinsics_bias``, with ``refit``:
+    the k1, k2 used and their std; ``after_refit``: the second pass's own test)."""
+    shift = np.asarray(bias["radial"]["shift"], dtype=float)
+    C = np.asarray(bias["radial"]["cov"], dtype=float)
+    cam = _lens(camera, np.r_[0.0, 0.0, 0.0, 0.0, shift])
+    res = calibrate_handeye(cam, captures, mode=mode, config=replace(config, rejected_lens="inflate"),
+                            poses_from_log=poses_from_log,
+                            intrinsics_covariance=_with_radial_covariance(intrinsics_covariance, C))
+    given = np.zeros(2) if camera.model == "pinhole" else np.array(camera.dist[:2], dtype=float)
+    refit = {"k1": float(cam.dist[0]), "k2": float(cam.dist[1]), "k1_given": float(given[0]),
+             "k2_given": float(given[1]), "k1_std": float(np.sqrt(max(C[0, 0], 0.0))),
+             "k2_std": float(np.sqrt(max(C[1, 1], 0.0)))}
+    out = {**bias, "refit": refit, "after_refit": res.intrinsics_bias}
+    sh = bias["shift"]
+    warning = (f"the images reject the given lens distortion (freed at the logged poses they want k1 "
+               f"{bias['want']['k1']:+.4f}, {bias['statistic']:.1f} std from the given, more than {bias['bound']:.1f}): "
+               f"with the given lens the hand-eye is off by about {np.linalg.norm([sh[a] for a in AXES[:3]]):.2f} deg / "
+               f"{np.linalg.norm([sh[a] for a in AXES[3:]]):.1f} mm, so it was redone with k1 {refit['k1']:+.4f} +- "
+               f"{refit['k1_std']:.4f}, k2 {refit['k2']:+.4f} +- {refit['k2_std']:.4f} (given {given[0]:+.4f}, "
+               f"{given[1]:+.4f}; the result's camera carries them and its std their uncertainty); recalibrate the "
+               "intrinsics (with distortion) or pass --refine-intrinsics")
+    return replace(res, warnings=[warning, *res.warnings], intrinsics_bias=out)
+
+
 def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeMode,
                       config: HandEyeConfig = HandEyeConfig(), intrinsics_rms_px: float | None = None,
                       poses_from_log: bool = False,
@@ -1804,6 +1881,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                                joint_directions=kin.directions if chosen == KINEMATIC else None)
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
+        if bias["rejected"] and config.rejected_lens == "refit-radial":
+            return _refit_radial(camera, captures_all, mode=mode, config=config, poses_from_log=poses_from_log,
+                                  intrinsics_covariance=intrinsics_covariance, bias=bias)
         if bias["rejected"]:
             b = np.asarray(bias["b_local"])
             cov = cov + np.outer(b, b)

@@ -1,6 +1,8 @@
 """Issue 22 item 3: a small Monte Carlo of the reported std on simulated Franka sessions with real
 sessions' errors (the long one: bench/bench_handeye_coverage.py, bench/RESULTS.md)."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -27,14 +29,15 @@ def _shift_deg_mm(b: dict, T) -> dict:
 
 
 def test_a_lens_given_without_distortion_is_caught_and_its_bias_reported():
-    """A K without distortion for a lens with k1 = -0.04 (one real session's rig): the hand-eye's
-    depth is biased by several of the model's std in every session; the lens test rejects it and
-    the reported std covers the error."""
+    """A K without distortion for a lens with k1 = -0.04 (one real session's rig), ``rejected_lens="inflate"``:
+    the hand-eye's depth is biased by several of the model's std in every session; the lens test
+    rejects it and the reported std covers the error."""
     e = SessionErrors(given_distortion="none", captures=(8, 9))
     z_before, z_after = [], []
     for seed in (1, 2, 3):
         s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=seed)
-        res = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand", config=FAST)
+        res = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand",
+                                config=replace(FAST, rejected_lens="inflate"))
         b = res.intrinsics_bias
         assert b["rejected"] and b["statistic"] > 3 * b["bound"]
         assert any("reject the given lens distortion" in w for w in res.warnings)
@@ -54,6 +57,36 @@ def test_a_lens_given_without_distortion_is_caught_and_its_bias_reported():
     # so one of the 18 may stand beyond 3; the 360-session Monte Carlo, bench/RESULTS.md, is the check
     # of the rate)
     assert np.mean(z_after < 2) >= 0.8 and np.mean(z_after < 3) >= 17 / 18, z_after
+
+
+def test_a_rejected_lens_is_refitted_and_the_transform_centred_on_the_truth():
+    """The default, ``rejected_lens="refit-radial"``: the same lens given without distortion is rejected and the
+    calibration redone with k1, k2 where the corners put them. The transform then lies within its std of the
+    truth (the inflated std of the given lens's transform, centred on the biased estimate, sits at the
+    error's own size: about half its 1-std intervals miss), the depth error is a fraction of the given
+    lens's, and the result's camera carries the refitted k1 within 3 of its std of the true -0.04; the
+    k1, k2 covariance (a jackknife over captures) is propagated into the reported std."""
+    e = SessionErrors(given_distortion="none", captures=(9, 10))
+    z, tz_ratio = [], []
+    for seed in (1, 2):
+        s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=seed)
+        res = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand", config=FAST)
+        b = res.intrinsics_bias
+        assert b["rejected"] and b["radial"]["cov_from"] == "jackknife over captures"
+        refit = b["refit"]
+        assert res.camera.dist[0] == pytest.approx(refit["k1"]) and res.camera.dist[1] == pytest.approx(refit["k2"])
+        assert refit["k1_given"] == 0.0 and abs(refit["k1"] + 0.04) < 3 * refit["k1_std"], refit
+        assert "dist0" in res.noise["intrinsics_uncertainty_included"]
+        assert "refitted" in res.std_source and any("so it was redone with k1" in w for w in res.warnings)
+        assert b["after_refit"] is not None and not b["after_refit"]["rejected"]
+        inflated = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand",
+                                     config=replace(FAST, rejected_lens="inflate"))
+        tz = lambda r: abs(r.T[2, 3] - s.T_link_cam_identifiable[2, 3])   # noqa: E731
+        tz_ratio.append(tz(res) / tz(inflated))
+        z.append(_z(res, s, res.std_deg_mm))
+    z = np.array(z)
+    assert max(tz_ratio) < 0.5, tz_ratio
+    assert z.max() < 3 and np.mean(z < 2) >= 10 / 12, z
 
 
 def test_the_lens_test_keeps_quiet_on_a_right_lens():
