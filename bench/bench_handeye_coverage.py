@@ -18,7 +18,8 @@ Per session and axis (rx ry rz in deg about the camera's axes, tx ty tz in mm in
 the true error of ours and whether it lies within 1 and 2 std of: the model (gtsam marginal or
 sandwich; a chosen closed form has none), the internal jackknife (warm-started leave-one-out),
 the whole-procedure jackknife, the std after the whole-procedure test (``before_lens_test``: what
-``calibrate_handeye`` reported before the lens test, ``calib.handeye.intrinsics_bias``), and the
+``calibrate_handeye`` reported before the lens test, ``calib.handeye.intrinsics_bias``; where the lens
+is rejected and refitted, the first pass's, with the given lens, beside the refitted T's error), and the
 reported std. Baseline on the same sessions: the OpenCV
 closed form that ``calibrate_handeye`` scores best (lowest corner rms after fitting the board
 pose, truth-free), and every closed form's error.
