@@ -4,6 +4,7 @@ real sessions' errors (issue 22 item 3).
 Run:  python bench/bench_handeye_coverage.py run --scenario clean joints all --seeds 0-59 --out DIR [--folds N]
       python bench/bench_handeye_coverage.py table --out DIR [DIR ...]
       python bench/bench_handeye_coverage.py complete --runs OLD_DIR --out DIR
+      python bench/bench_handeye_coverage.py retruth --runs OLD_DIR --out DIR
 
 ``run`` appends one JSON line per session to ``DIR/<scenario>.jsonl``, seed by seed over the scenarios
 given, and skips the (scenario, seed) pairs already there (resumable; processes may split the seeds). ``table`` prints
@@ -104,6 +105,21 @@ def complete_with_lens_test(row: dict) -> dict:
     return {**row, "std": std, "lens_rejected": b["rejected"], "lens_test": "applied to the saved estimate"}
 
 
+def retruth(row: dict) -> dict:
+    """A record's errors against the identifiable truth recomputed from its errors against the nominal
+    one (``error``, ``closed_form_error``), with the session rebuilt from its seed: session 15 found the
+    truth missing the last joint's origin error along its axis (``franka_session_with_errors``)."""
+    s = franka_session_with_errors(TARGET, CAMERA, errors=SCENARIOS[row["scenario"]], seed=row["seed"])
+
+    def again(e):
+        e = np.asarray(e)
+        T = make_transform(s.T_link_cam[:3, :3] @ matrix_from_rotvec(np.deg2rad(e[:3])), s.T_link_cam[:3, 3] + e[3:] / 1e3)
+        return axis_errors(T, s.T_link_cam_identifiable).tolist()
+    return {**row, "error_identifiable": again(row["error"]),
+            "closed_form_error_identifiable": {m: again(e) for m, e in row["closed_form_error"].items()},
+            "truth": "identifiable, session 15"}
+
+
 def _seeds(spec: str) -> list[int]:
     a, _, b = spec.partition("-")
     return list(range(int(a), int(b or a) + 1))
@@ -190,7 +206,16 @@ def main(argv=None) -> None:
     c = sub.add_parser("complete", help="complete the records of a run made before the lens test with it")
     c.add_argument("--runs", type=Path, required=True)
     c.add_argument("--out", type=Path, required=True)
+    rt = sub.add_parser("retruth", help="recompute a run's errors against the identifiable truth (session 15's)")
+    rt.add_argument("--runs", type=Path, required=True)
+    rt.add_argument("--out", type=Path, required=True)
     a = ap.parse_args(argv)
+    if a.cmd == "retruth":
+        a.out.mkdir(parents=True, exist_ok=True)
+        for row in _load(a.runs):
+            with (a.out / f"{row['scenario']}.jsonl").open("a") as fh:
+                fh.write(json.dumps(retruth(row)) + "\n")
+        return
     if a.cmd == "complete":
         a.out.mkdir(parents=True, exist_ok=True)
         for row in _load(a.runs):

@@ -289,9 +289,10 @@ class FrankaSession:
         q_logged: (N, 7) the joints the calibration is given.
         q_true: (N, 7) the joints of the real arm (logged + offsets + encoder noise).
         joint_offset_rad: (7,) the session's fixed offsets.
+        origin_offsets_m: (J, 3) the real arm's joint-origin errors (``fk_with_errors``, base first).
         T_link_cam_identifiable: the hand-eye transform the data determine: the part of the arm's
-            error that is a constant transform of the link (the last joint's offset, the origin
-            error of the fixed joints after it) moves the camera exactly as ``T_link_cam`` would, so
+            error that is a constant transform of the link (the last joint's offset, its origin's
+            error along its axis, the origin error of the fixed joints after it) moves the camera exactly as ``T_link_cam`` would, so
             ``E @ T_link_cam`` with ``E = inv(FK_nominal(q)) FK_real(q)`` (the same for every q) predicts
             every capture through the nominal FK; no session can tell it from ``T_link_cam``.
     """
@@ -305,6 +306,7 @@ class FrankaSession:
     q_true: np.ndarray
     joint_offset_rad: np.ndarray
     T_link_cam_identifiable: np.ndarray
+    origin_offsets_m: np.ndarray
 
 
 def fk_with_errors(robot, q: np.ndarray, link: str, *, origin_offsets_m: np.ndarray) -> np.ndarray:
@@ -391,10 +393,12 @@ def franka_session_with_errors(target: Target, camera: Camera, *, errors: Sessio
         dist = np.zeros_like(dist)
     elif errors.given_distortion == "k1-off":
         dist[0] += errors.k1_error
-    # the constant part of the arm's error: after the last movable joint (its offset, the fixed origins)
+    # the constant part of the arm's error: the last movable joint's offset and its origin's error along
+    # its axis (a translation along the axis commutes with the rotation about it), the fixed origins after it
     last = max(j for j, joint in enumerate(chain) if joint.movable)
-    E = Rotation.from_rotvec(offset[-1] * chain[last].axis).as_matrix()
-    E = make_transform(E, np.zeros(3))
+    a = np.asarray(chain[last].axis, dtype=np.float64)
+    along = float((chain[last].T_parent_child0[:3, :3].T @ origins[last]) @ a)     # in the joint's own frame
+    E = make_transform(Rotation.from_rotvec(offset[-1] * a).as_matrix(), along * a)
     nominal_tail, real_tail = np.eye(4), np.eye(4)
     for j, joint in enumerate(chain[last + 1:], start=last + 1):
         O = joint.T_parent_child0.copy()
@@ -403,7 +407,7 @@ def franka_session_with_errors(target: Target, camera: Camera, *, errors: Sessio
         real_tail = real_tail @ O
     E = compose(invert(nominal_tail), E, real_tail)
     return FrankaSession(camera, camera.with_intrinsics(dist=dist), captures, T, N, q_logged, q_true, offset,
-                         compose(E, T))
+                         compose(E, T), origins)
 
 
 # ---- whole-rig sessions (anyview calib rig) -------------------------------------------------------

@@ -96,3 +96,26 @@ def test_the_identifiable_hand_eye_predicts_every_capture_through_the_nominal_ar
     for k, c in enumerate(s.captures):
         np.testing.assert_allclose(compose(c.T_world_link, s.T_link_cam_identifiable), compose(L_real[k], s.T_link_cam),
                                    atol=1e-12)
+
+
+def test_the_identifiable_hand_eye_absorbs_the_last_joint_origin_error_along_its_axis():
+    """A translation of the last joint's origin along its axis commutes with the rotation about it: the
+    real arm with only that error (and the fixed origins after it) is the nominal arm times a constant
+    flange transform, which ``T_link_cam_identifiable`` absorbs exactly (session 15 found the truth
+    without it: up to 0.8 mm of tz on the ``links`` sessions, that no estimator could see)."""
+    from calib.synthetic import fk_with_errors
+
+    e = SessionErrors(link_length_mm=0.5, corner_noise_px=0.0, encoder_noise_rad=0.0, captures=(8, 8))
+    s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=91)
+    chain = ROBOT.chain("panda_link8")
+    last = max(j for j, joint in enumerate(chain) if joint.movable)
+    R = chain[last].T_parent_child0[:3, :3]
+    a = R @ np.asarray(chain[last].axis, dtype=float)                # the axis in the parent's frame
+    kept = np.zeros_like(s.origin_offsets_m)
+    kept[last] = (s.origin_offsets_m[last] @ a) * a
+    kept[last + 1:] = s.origin_offsets_m[last + 1:]
+    assert 1e3 * abs(s.origin_offsets_m[last] @ a) > 0.3              # a sizeable error along the axis
+    L_real = fk_with_errors(ROBOT, s.q_logged, "panda_link8", origin_offsets_m=kept)
+    for k, c in enumerate(s.captures):
+        np.testing.assert_allclose(compose(c.T_world_link, s.T_link_cam_identifiable), compose(L_real[k], s.T_link_cam),
+                                   atol=1e-12)
