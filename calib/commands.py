@@ -312,7 +312,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
             skipped[name] = f"no target: {det.reason}"
             continue
         captures.append(Capture(name, T_world_link, target.object_points()[det.ids], det.uv,
-                                J_link_q=None if q is None else robot.body_jacobian(q, args.link)))
+                                J_link_q=None if q is None else robot.body_jacobian(q, args.link),
+                                J_link_origins=None if q is None else robot.origin_jacobian(q, args.link)))
         if q is not None:
             joints[name] = q
     if not captures:

@@ -145,6 +145,11 @@ class HandEyeConfig:
         joint_offsets: with ``auto`` and captures that carry their FK Jacobian (``Capture.J_link_q``:
             poses from joints), ``KINEMATIC`` (T with the arm's constant joint offsets freed,
             ``fit_joint_offsets``) is one more candidate, chosen like the others by leave-one-out.
+        link_origins: that candidate fits the joint origins' translation errors too (captures with
+            ``Capture.J_link_origins``), under a prior estimated from the session, and reports the
+            jackknife of its leave-one-out. Off by default: the rig file does not carry origin errors
+            yet, so the toolkit's FK would not apply what the transform was fitted with
+            (bench/RESULTS.md, session 15: its accuracy and coverage on simulated link errors).
     """
 
     prior_rot_rad: float = 1.5e-4
@@ -162,6 +167,7 @@ class HandEyeConfig:
     check_intrinsics: bool = True
     rejected_lens: Literal["refit-radial", "inflate"] = "refit-radial"
     joint_offsets: bool = True
+    link_origins: bool = False
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,6 +180,8 @@ class Capture:
     uv: np.ndarray               # (M, 2) pixels
     J_link_q: np.ndarray | None = None   # (6, J) FK's Jacobian at the logged joints (``Robot.body_jacobian``):
                                          # lets joint offsets be estimated (``KINEMATIC``); None from a pose log
+    J_link_origins: np.ndarray | None = None   # (6, 3 J) FK's Jacobian wrt the joint origins' translations
+                                               # (``Robot.origin_jacobian``): lets link errors be estimated
 
 
 @dataclass(eq=False)
@@ -1225,7 +1233,8 @@ def _fit_candidates(camera: Camera, mode: HandEyeMode, captures, config: HandEye
         for m, (Tm, Nm) in d["fits"].items():
             out[CLOSED_FORM + m] = (Tm, Nm, camera, None, None, None, None)
     if config.estimator == "auto" and config.joint_offsets and can_fit_joint_offsets(captures):
-        f = fit_joint_offsets(camera, mode, *out["reprojection"][:2], captures, robust=config.robust)
+        f = fit_joint_offsets(camera, mode, *out["reprojection"][:2], captures, robust=config.robust,
+                              link_origins=config.link_origins)
         out[KINEMATIC] = (f.T, f.T_nuisance, camera, f.covariance, None, [c.T_world_link for c in f.captures], None)
         if extras is not None:
             extras[KINEMATIC] = f
@@ -1245,7 +1254,7 @@ def candidate_leave_one_out(camera: Camera, mode: HandEyeMode, captures, meas, c
             loos[name] = _leave_one_out(camera, mode, Tc, Nc, links_c, captures, meas, config, noise_c)
     if config.estimator == "auto" and KINEMATIC in cands:
         loos[KINEMATIC] = _joint_offset_leave_one_out(camera, mode, *cands[KINEMATIC][:2], captures, meas,
-                                                      robust=config.robust)
+                                                      robust=config.robust, link_origins=config.link_origins)
     if config.estimator == "auto":
         loos.update((CLOSED_FORM + m, v) for m, v in _closed_form_leave_one_out(
             camera, mode, {m: c[0] for k, c in cands.items() if k.startswith(CLOSED_FORM)
@@ -1370,7 +1379,8 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
             if pick.startswith(CLOSED_FORM):
                 return d["fits"][pick[len(CLOSED_FORM):]][0]
             if pick == KINEMATIC:
-                return fit_joint_offsets(camera, mode, d["best"][2], d["best"][3], sub, robust=config.robust).T
+                return fit_joint_offsets(camera, mode, d["best"][2], d["best"][3], sub, robust=config.robust,
+                                         link_origins=config.link_origins).T
             if pick == "reprojection":
                 # from the logged link poses, not errors-in-variables' (its priors pin them there): the
                 # same T to 4e-10 deg / mm on the KUKA and Doosan sessions, without the noise-model fit
@@ -1607,11 +1617,15 @@ def joint_offset_directions(captures, *, rtol: float = 1e-6) -> np.ndarray:
     return Vt[sp > rtol * max(np.linalg.norm(A, 2), 1e-300)].T
 
 
-def with_joint_offsets(captures, delta: np.ndarray) -> list[Capture]:
+def with_joint_offsets(captures, delta: np.ndarray, origin_offsets_m: np.ndarray | None = None) -> list[Capture]:
     """The captures with each link pose moved by constant joint offsets ``delta`` (J,) (radians / metres),
     to first order (``L_i @ se3_exp(J_i @ delta)``: off by the square of the offsets times the reach, 0.03 mm
-    at the Panda's flange for offsets of 0.3 deg on five joints)."""
-    return [replace(c, T_world_link=c.T_world_link @ se3_exp(c.J_link_q @ delta)) for c in captures]
+    at the Panda's flange for offsets of 0.3 deg on five joints), and by joint-origin translation errors
+    ``origin_offsets_m`` (3 J,) through ``Capture.J_link_origins`` when given."""
+    if origin_offsets_m is None:
+        return [replace(c, T_world_link=c.T_world_link @ se3_exp(c.J_link_q @ delta)) for c in captures]
+    return [replace(c, T_world_link=c.T_world_link @ se3_exp(c.J_link_q @ delta + c.J_link_origins @ origin_offsets_m))
+            for c in captures]
 
 
 def can_fit_joint_offsets(captures) -> bool:
@@ -1629,9 +1643,13 @@ class JointOffsetFit:
         T, T_nuisance: the hand-eye transform and the board pose under the corrected kinematics.
         delta_rad: (J,) the joint offsets, minimum norm over the confounded directions (zero there).
         directions: (J, r) the offsets the session determines (``joint_offset_directions``).
-        covariance: (6, 6) cluster-robust covariance of T (captures as clusters, gtsam local coordinates).
+        covariance: (6, 6) cluster-robust covariance of T (captures as clusters, gtsam local coordinates;
+            with the link origins, plus their prior's term).
         delta_std_rad: (J,) std of ``delta_rad`` from the same sandwich.
         captures: the captures with the corrected link poses.
+        origin_offsets_m: (3 J,) the joint origins' translation errors (x y z per joint, ``J_link_origins``'s
+            columns), their posterior mean under the prior; None when the link origins are not fitted.
+        origin_prior_std_m: the prior's std per component, estimated from the session (empirical Bayes).
     """
 
     T: np.ndarray
@@ -1641,10 +1659,52 @@ class JointOffsetFit:
     covariance: np.ndarray
     delta_std_rad: np.ndarray
     captures: list
+    origin_offsets_m: np.ndarray | None = None
+    origin_prior_std_m: float | None = None
+
+    def correct(self, captures) -> list[Capture]:
+        """``captures`` (with their Jacobians) moved by this fit's joint offsets and origin errors."""
+        return with_joint_offsets(captures, self.delta_rad, self.origin_offsets_m)
+
+
+ORIGIN_PRIOR_START_M = 5e-4      # the link origins' prior std where its estimation starts (0.5 mm)
+ORIGIN_PRIOR_FLOOR_M = 1e-6      # ... and its floor (1 um: no link error left)
+
+
+def _origin_prior_em(Jd: np.ndarray, rd: np.ndarray, z_o: np.ndarray, r: int, s_o: float, sigma: float,
+                     iterations: int = 100) -> float:
+    """The link origins' prior std by EM on the fit linearised at its solution: data rows ``Jd`` (R, 12 + r + K)
+    with residuals ``rd`` (R,), the origins' current estimate ``z_o`` (K,) under the prior ``s_o``, pixel noise
+    ``sigma``. Each step solves the linear problem under the prior ``s`` (posterior mean ``m``, covariance
+    ``S``) and sets ``s^2 = (|m|^2 + tr S) / K``; EM creeps toward zero when the session shows no link error,
+    so it runs many steps (cheap: one linear solve each) rather than one per nonlinear refit."""
+    K = len(z_o)
+    P = Jd.shape[1]
+    H = Jd.T @ Jd
+    g = Jd.T @ rd
+    o = slice(P - K, P)
+    s = s_o
+    for _ in range(iterations):
+        A = H.copy()
+        A[o, o] += np.eye(K) * sigma**2 / s**2
+        b = -g.copy()
+        b[o] -= z_o * sigma**2 / s**2                   # the prior pulls z_o + dz_o toward zero
+        Ainv = np.linalg.pinv(A)
+        m = z_o + (Ainv @ b)[o]
+        s_new = float(np.sqrt(max((m @ m + sigma**2 * np.trace(Ainv[o, o])) / K, ORIGIN_PRIOR_FLOOR_M**2)))
+        if abs(s_new - s) < 1e-3 * s:
+            return s_new
+        s = s_new
+    return s
+
+
+def can_fit_link_origins(captures) -> bool:
+    """Every capture carries its FK Jacobian with respect to the joint origins (``Capture.J_link_origins``)."""
+    return bool(captures) and all(c.J_link_origins is not None for c in captures)
 
 
 def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.ndarray, captures, *,
-                      robust: bool = True) -> JointOffsetFit:
+                      robust: bool = True, link_origins: bool = False) -> JointOffsetFit:
     """The ``KINEMATIC`` estimator: corner reprojection over T, the board pose and constant joint offsets.
 
     A real arm's joints are offset from its nominal kinematics by a few tenths of a degree (the
@@ -1653,14 +1713,28 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     Jacobian the offsets the session can determine (``joint_offset_directions``) are estimated with
     T and the board pose (Levenberg-Marquardt from ``T0``, ``N0``; Huber weights per corner from the
     start's residuals, once refreshed). Covariance: the cluster-robust sandwich, captures as clusters.
+
+    ``link_origins`` (captures with ``J_link_origins``): the translation errors of every movable joint's
+    origin are fitted too, under a Gaussian prior of one std per component estimated from the session
+    (empirical Bayes: the EM update ``s^2 = (|d|^2 + tr(posterior cov)) / K`` at each refresh, from
+    ``ORIGIN_PRIOR_START_M``). Link errors of half a millimetre bias T by up to a millimetre in the
+    direction the session's wrist motion leaves weakly determined (tz on the Panda), and a fit at the
+    nominal arm cannot see it; the prior lets the weak directions stay at zero (they are then T's) while
+    the determined ones are fitted. Its covariance adds the prior's term, but with 30 and more unknowns
+    over 8-15 captures the sandwich is several times too small (bench/RESULTS.md, session 15): the
+    jackknife of its leave-one-out is what ``calibrate_handeye`` reports for it.
     """
     V = joint_offset_directions(captures)
     r = V.shape[1]
+    use_o = link_origins and can_fit_link_origins(captures)
+    K = captures[0].J_link_origins.shape[1] if use_o else 0
     sizes = [len(c.obj) for c in captures]
     edges = np.cumsum([0] + [2 * m for m in sizes])
     # one batched residual for the whole session (LM evaluates it ~100 times): every corner with its capture
     L = np.stack([c.T_world_link for c in captures])                            # (n, 4, 4)
     JL = np.stack([c.J_link_q for c in captures]) @ V                            # (n, 6, r)
+    if use_o:
+        JL = np.concatenate([JL, np.stack([c.J_link_origins for c in captures])], axis=2)   # (n, 6, r + K)
     idx = np.repeat(np.arange(len(captures)), sizes)
     obj = np.concatenate([c.obj for c in captures])                              # (M, 3)
     uv = np.concatenate([c.uv for c in captures])
@@ -1672,37 +1746,47 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
         p = np.einsum("mij,mj->mi", A[idx, :3, :3], obj) + A[idx, :3, 3]
         return camera.project(p) - uv
 
-    T, N, z = T0, N0, np.zeros(r)
-    for _ in range(2):
+    T, N, z = T0, N0, np.zeros(r + K)
+    s_o = ORIGIN_PRIOR_START_M
+    for _ in range(4 if use_o else 2):
         res0 = residuals(T, N, z)
         norm = np.linalg.norm(res0, axis=1)
         sigma = max(float(np.median(norm)) / 1.1774, MIN_SIGMA_PX)
         w = _huber_weights(norm / sigma) if robust else np.ones(len(norm))
         sw = np.repeat(np.sqrt(w), 2)
 
-        def fun(x, T=T, N=N, z=z, sw=sw):
-            res = residuals(T @ se3_exp(x[:6]), N @ se3_exp(x[6:12]), z + x[12:])
-            return np.nan_to_num(res.reshape(-1), nan=1e4) * sw
-        sol = least_squares(fun, np.zeros(12 + r), method="lm", x_scale=1e-3, xtol=1e-12, ftol=1e-12)
+        def fun(x, T=T, N=N, z=z, sw=sw, s_o=s_o, sigma=sigma):
+            zz = z + x[12:]
+            res = np.nan_to_num(residuals(T @ se3_exp(x[:6]), N @ se3_exp(x[6:12]), zz).reshape(-1), nan=1e4) * sw
+            return np.r_[res, sigma * zz[r:] / s_o] if K else res                # the prior, in pixels
+        sol = least_squares(fun, np.zeros(12 + r + K), method="lm", x_scale=1e-3, xtol=1e-12, ftol=1e-12)
         T, N, z = T @ se3_exp(sol.x[:6]), N @ se3_exp(sol.x[6:12]), z + sol.x[12:]
+        if K:
+            s_o = _origin_prior_em(sol.jac[:-K], sol.fun[:-K], z[r:], r, s_o, sigma)
     Jac, res = sol.jac, sol.fun
     M = np.linalg.pinv(Jac.T @ Jac)
-    S = np.stack([Jac[a:b].T @ res[a:b] for a, b in zip(edges[:-1], edges[1:])])      # (n, 12 + r)
     n = len(captures)
-    inf = -S @ M
-    C = inf.T @ inf * n / max(n - 1, 1)
-    Cd = V @ C[12:, 12:] @ V.T
-    return JointOffsetFit(T, N, V @ z, V, C[:6, :6], np.sqrt(np.clip(np.diag(Cd), 0, None)),
-                          with_joint_offsets(captures, V @ z))
+    Jd, rd = (Jac[:-K], res[:-K]) if K else (Jac, res)
+    S = np.stack([Jd[a:b].T @ rd[a:b] for a, b in zip(edges[:-1], edges[1:])])      # (n, 12 + r + K)
+    meat = S.T @ S * n / max(n - 1, 1)
+    if K:                       # the prior's own term: the origins drawn from it move the estimate by M J_p^T e
+        meat = meat + sigma**2 * Jac[-K:].T @ Jac[-K:]
+    C = M @ meat @ M
+    Cd = V @ C[12:12 + r, 12:12 + r] @ V.T
+    delta, origins = V @ z[:r], (z[r:] if K else None)
+    return JointOffsetFit(T, N, delta, V, C[:6, :6], np.sqrt(np.clip(np.diag(Cd), 0, None)),
+                          with_joint_offsets(captures, delta, origins), origins, s_o if K else None)
 
 
-def _joint_offset_leave_one_out(camera, mode, T, N, captures, meas, robust: bool = True) -> tuple[dict, dict]:
+def _joint_offset_leave_one_out(camera, mode, T, N, captures, meas, robust: bool = True,
+                                link_origins: bool = False) -> tuple[dict, dict]:
     """``KINEMATIC`` refitted without each capture (warm start, the offsets' directions of the fold),
-    the left-out capture predicted from its logged joints through the fold's offsets."""
+    the left-out capture predicted from its logged joints through the fold's offsets (and origin errors)."""
     per, thetas = {}, []
     for i, c in enumerate(captures):
-        f = fit_joint_offsets(camera, mode, T, N, captures[:i] + captures[i + 1:], robust=robust)
-        per[c.name] = _predict(camera, mode, f.T, f.T_nuisance, with_joint_offsets([c], f.delta_rad)[0], meas[i])
+        f = fit_joint_offsets(camera, mode, T, N, captures[:i] + captures[i + 1:], robust=robust,
+                              link_origins=link_origins)
+        per[c.name] = _predict(camera, mode, f.T, f.T_nuisance, f.correct([c])[0], meas[i])
         thetas.append(_theta(T, f.T))
     return _loo_summary(per, thetas)
 
@@ -1852,7 +1936,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     kin = extras.get(KINEMATIC)
     # the captures as the chosen fit sees them: with the estimated joint offsets when KINEMATIC is chosen
     fit_caps = kin.captures if chosen == KINEMATIC else captures
-    if cov is None and loo is not None:       # a closed form: no noise model, its own jackknife
+    # a closed form has no noise model, and the joint-offset fit with the link origins a sandwich several
+    # times too small (30 and more unknowns over 8-15 captures): their own jackknife
+    if loo is not None and (cov is None or (chosen == KINEMATIC and kin.origin_offsets_m is not None)):
         J = _deg_mm_jacobian(Tr)
         cov = np.linalg.inv(J) @ jackknife_cov(loo["thetas"]) @ np.linalg.inv(J).T
     propagated = []
@@ -1898,6 +1984,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             "used": chosen == KINEMATIC, "deg": np.rad2deg(kin.delta_rad).tolist(),
             "std_deg": np.rad2deg(kin.delta_std_rad).tolist(), "determined": int(kin.directions.shape[1]),
             "leave_one_out_rms_px": None if kloo is None else kloo["rms_px"],
+            **({} if kin.origin_offsets_m is None else {
+                "origin_offsets_mm": (1e3 * kin.origin_offsets_m).tolist(),
+                "origin_prior_std_mm": 1e3 * kin.origin_prior_std_m}),
             "note": "constant offsets of the joints (the columns of the joint log, base first) that make the corners fit, "
                     "minimum norm over those the session cannot tell from T and the board pose (0 there: for "
                     "the Panda joint 7 about the flange, joint 1 about the base); when used, T is for the arm "

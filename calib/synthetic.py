@@ -377,6 +377,7 @@ def franka_session_with_errors(target: Target, camera: Camera, *, errors: Sessio
     L_true = fk_with_errors(robot, q_true, link, origin_offsets_m=origins)
     L_logged = robot.fk(q_logged, link)
     J_logged = robot.body_jacobian(q_logged, link)
+    A_logged = robot.origin_jacobian(q_logged, link)
     p_board = sagged_board_points(target, 1e-3 * errors.board_sag_mm)
     flat = target.object_points()
     captures = []
@@ -387,7 +388,7 @@ def franka_session_with_errors(target: Target, camera: Camera, *, errors: Sessio
             & (uv[:, 0] <= camera.width - 0.5) & (uv[:, 1] <= camera.height - 0.5)
         captures.append(Capture(f"{k:02d}", L_logged[k], flat[ok],
                                 uv[ok] + rng.normal(0.0, errors.corner_noise_px, (int(ok.sum()), 2)),
-                                J_link_q=J_logged[k]))
+                                J_link_q=J_logged[k], J_link_origins=A_logged[k]))
     dist = np.array(camera.dist, dtype=np.float64)
     if errors.given_distortion == "none":
         dist = np.zeros_like(dist)

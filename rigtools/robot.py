@@ -198,6 +198,48 @@ class Robot:
         J = np.concatenate([Rt @ J_world[:, 3:], Rt @ J_world[:, :3]], axis=1)          # (B, 6, n): w then v, link
         return J.reshape(batch + (6, len(names)))
 
+    def origin_jacobian(self, q: np.ndarray, link: str) -> np.ndarray:
+        """Batched Jacobian of ``T_world_link`` in the link's own frame with respect to a translation of each
+        movable joint's origin on the chain (in that origin's parent frame, the URDF's ``origin xyz``).
+
+        Moving joint j's origin by ``d`` moves the link by the pure translation ``R_j^T d`` in its own frame,
+        ``R_j`` the rotation from the origin's parent frame to the link (at ``q``): ``fk'(q) ~=
+        fk(q) @ se3_exp(J @ d)``, exact for a translation (gtsam's order: rotation rows zero).
+
+        Args:
+            q: (..., n) joint positions for ``joint_names(link)``.
+            link: the link whose pose is differentiated.
+
+        Returns:
+            J_link_origins: (..., 6, 3 n), the origins of ``joint_names(link)`` in order, x y z each.
+        """
+        names = self.joint_names(link)
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape[-1:] != (len(names),):
+            raise ValueError(f"the origin Jacobian of {link} needs {len(names)} joint values, got shape {q.shape}")
+        batch = q.shape[:-1]
+        flat = q.reshape(-1, len(names))
+        B = len(flat)
+        T = np.broadcast_to(np.eye(4), (B, 4, 4)).copy()
+        R_parent, k = [], 0
+        for joint in self.chain(link):
+            if joint.movable:
+                R_parent.append(T[:, :3, :3].copy())
+            T = T @ joint.T_parent_child0
+            if joint.movable:
+                M = np.broadcast_to(np.eye(4), (B, 4, 4)).copy()
+                if joint.type == "prismatic":
+                    M[:, :3, 3] = flat[:, k, None] * joint.axis
+                else:
+                    M[:, :3, :3] = _rotation_about(joint.axis, flat[:, k])
+                T = T @ M
+                k += 1
+        R_link_t = np.transpose(T[:, :3, :3], (0, 2, 1))
+        J = np.zeros((B, 6, 3 * len(names)))
+        for j, Rp in enumerate(R_parent):
+            J[:, 3:, 3 * j:3 * j + 3] = R_link_t @ Rp                  # R_j^T = R_link^T R_parent (world axes)
+        return J.reshape(batch + (6, 3 * len(names)))
+
     def fk_reference(self, q: np.ndarray, link: str) -> np.ndarray:
         """FK of one configuration through yourdfpy (the reference implementation).
 
@@ -246,9 +288,21 @@ class OffsetRobot:
         """``Robot.body_jacobian`` at the offset joints."""
         return self._robot.body_jacobian(self._offset(q, link), link)
 
+    def origin_jacobian(self, q: np.ndarray, link: str) -> np.ndarray:
+        """``Robot.origin_jacobian`` at the offset joints."""
+        return self._robot.origin_jacobian(self._offset(q, link), link)
+
     def fk_reference(self, q: np.ndarray, link: str) -> np.ndarray:
         """``Robot.fk_reference`` at the offset joints."""
         return self._robot.fk_reference(self._offset(q, link), link)
+
+
+def _rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:
+    """(B, 3, 3) rotations by ``angle`` (B,) about the unit ``axis`` (3,) (Rodrigues)."""
+    a = np.asarray(axis, dtype=np.float64)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    s, c = np.sin(angle)[:, None, None], np.cos(angle)[:, None, None]
+    return np.eye(3) + s * K + (1 - c) * (K @ K)
 
 
 @functools.lru_cache(maxsize=8)

@@ -214,3 +214,37 @@ def test_cli_an_offset_arm_the_rig_keeps_its_offsets_and_places_the_camera_with_
                                         - (nominal.fk(qt, "panda_link8") @ session.T_true)[:3, 3])
                    for q, qt in zip(q_logged, session.q_true))
     assert worst_mm < 0.5, worst_mm
+
+
+def _start(s):
+    meas = [fit_T_cam_board(s.camera_given, c.obj, c.uv) for c in s.captures]
+    d = diagnose(s.camera_given, "eye-in-hand", s.captures, meas)
+    return d["best"][2], d["best"][3]
+
+
+def test_link_origin_errors_are_fitted_under_a_prior_the_session_estimates():
+    """Joint origins 0.5 mm off (0.29 mm per component): at the nominal arm even noise-free corners put T
+    0.2-1.4 mm from the identifiable truth (mostly tz, the direction the wrist's motion leaves weak,
+    bench/RESULTS.md session 15); with the origins freed under the prior the session estimates, T is
+    within 0.05 mm of it, and the prior's std within a factor 1.6 of the true 0.29 mm. On a session
+    without link errors (encoder noise only) the prior is about a third of that and T within 0.15 mm of
+    the joint-offset fit's."""
+    e = SessionErrors(link_length_mm=0.5, corner_noise_px=0.0, encoder_noise_rad=0.0, captures=(12, 12))
+    s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=91)
+    T0, N0 = _start(s)
+    nominal = fit_joint_offsets(s.camera_given, "eye-in-hand", T0, N0, s.captures)
+    f = fit_joint_offsets(s.camera_given, "eye-in-hand", T0, N0, s.captures, link_origins=True)
+    assert _err_deg_mm(nominal.T, s.T_link_cam_identifiable)[1] > 0.2
+    assert _err_deg_mm(f.T, s.T_link_cam_identifiable)[1] < 0.05
+    assert f.origin_offsets_m.shape == (21,) and 0.29e-3 / 1.6 < f.origin_prior_std_m < 0.29e-3 * 1.6
+    # the corrected captures are what the fit saw: the corners fit to the (zero) noise
+    from calib.handeye import reprojection
+    r = np.concatenate(reprojection(s.camera_given, "eye-in-hand", f.T, f.T_nuisance, f.captures))
+    assert np.sqrt(np.mean(r ** 2)) < 0.02
+    clean = franka_session_with_errors(BOARD, CAMERA, errors=SessionErrors(captures=(12, 12)), seed=91)
+    T0, N0 = _start(clean)
+    g = fit_joint_offsets(clean.camera_given, "eye-in-hand", T0, N0, clean.captures, link_origins=True)
+    h = fit_joint_offsets(clean.camera_given, "eye-in-hand", T0, N0, clean.captures)
+    assert g.origin_prior_std_m < 0.15e-3          # the encoder noise (1e-4 rad a joint) reads as about 0.1 mm
+    assert _err_deg_mm(g.T, h.T)[1] < 0.15
+    assert h.origin_offsets_m is None and h.origin_prior_std_m is None

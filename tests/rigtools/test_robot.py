@@ -143,3 +143,26 @@ def test_body_jacobian_is_the_derivative_of_fk_in_the_link_frame(panda):
     assert panda.body_jacobian(q.reshape(5, 1, 7), "panda_link8").shape == (5, 1, 6, 7)
     with pytest.raises(ValueError, match="7 joint values"):
         panda.body_jacobian(np.zeros(6), "panda_link8")
+
+
+def test_origin_jacobian_is_what_moving_a_joint_origin_does():
+    """Each movable joint's origin moved by 1e-6 m along x, y, z (``calib.synthetic.fk_with_errors``): the
+    link's body twist is the Jacobian's column, no rotation, to the finite difference's precision."""
+    from calib.synthetic import fk_with_errors
+    from rigtools.se3 import invert, rotvec_from_matrix
+
+    robot = load_robot("builtin:franka_panda")
+    q = np.array([[0.1, -0.4, 0.2, -2.0, 0.3, 1.8, 0.7], [-0.5, 0.3, -0.1, -1.5, -0.4, 2.2, -0.3]])
+    J = robot.origin_jacobian(q, "panda_link8")
+    assert J.shape == (2, 6, 21)
+    chain = robot.chain("panda_link8")
+    movable = [j for j, joint in enumerate(chain) if joint.movable]
+    L0 = robot.fk(q, "panda_link8")
+    for col, (j, c) in enumerate((j, c) for j in movable for c in range(3)):
+        o = np.zeros((len(chain), 3))
+        o[j, c] = 1e-6
+        L1 = fk_with_errors(robot, q, "panda_link8", origin_offsets_m=o)
+        for b in range(2):
+            D = invert(L0[b]) @ L1[b]                                  # small: its log is (rotvec, translation)
+            np.testing.assert_allclose(np.r_[rotvec_from_matrix(D[:3, :3]), D[:3, 3]] / 1e-6, J[b, :, col],
+                                       atol=1e-6)
