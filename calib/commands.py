@@ -321,7 +321,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
                          source=source)
     intr = rc.calibration.get("intrinsics", {}) if isinstance(rc.calibration, dict) else {}
     cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics, estimator=args.estimator,
-                        whole_procedure_folds=folds, rejected_lens=getattr(args, "rejected_lens", "refit-radial"))
+                        whole_procedure_folds=folds, rejected_lens=getattr(args, "rejected_lens", "refit-radial"),
+                        link_origins=getattr(args, "link_origins", False))
     flipped: list[str] = []
     try:
         if getattr(target, "symmetric", False):
@@ -375,6 +376,13 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         new = {n: old.get(n, 0.0) + float(np.deg2rad(v))
                for n, v in zip(calibration["handeye"]["joint_offsets"]["joints"], res.joint_offsets["deg"])}
         new_rig = replace(new_rig, joint_offsets_rad={**old, **new})
+        if "origin_offsets_mm" in res.joint_offsets:
+            # the joint origins' errors, x y z per joint of the log, added to those the input rig had
+            o_old = dict(rig.origin_offsets_m or {})
+            o = np.asarray(res.joint_offsets["origin_offsets_mm"]).reshape(-1, 3) / 1e3
+            o_new = {n: tuple(np.add(o_old.get(n, (0.0, 0.0, 0.0)), v).tolist())
+                     for n, v in zip(calibration["handeye"]["joint_offsets"]["joints"], o)}
+            new_rig = replace(new_rig, origin_offsets_m={**o_old, **o_new})
     if args.poses and rig.urdf is None and (rig.links is not None or args.link not in rig.robot().links):
         # a robot known only by its logged poses (no URDF): the rig records the link names
         new_rig = replace(new_rig, links=tuple(dict.fromkeys([*(rig.links or ()), args.link])))
@@ -408,6 +416,11 @@ def cmd_handeye(args: argparse.Namespace) -> int:
                else "joint offsets estimated, not chosen")
               + f" ({jo['determined']} of {len(jo['deg'])} determined by the session; deg, +- std): " + ", ".join(
                   f"{n} {v:+.3f} +- {s:.3f}" for n, v, s in zip(jo["joints"], jo["deg"], jo["std_deg"])))
+        if "origin_offsets_mm" in jo:
+            o = np.asarray(jo["origin_offsets_mm"]).reshape(-1, 3)
+            print(f"joint origins' errors estimated (prior std {jo['origin_prior_std_mm']:.3f} mm from the session"
+                  + ("; kept in the rig: robot.origin_offsets_m" if jo["used"] else "") + "; mm): " + ", ".join(
+                      f"{n} [{v[0]:+.2f} {v[1]:+.2f} {v[2]:+.2f}]" for n, v in zip(jo["joints"], o)))
     if res.loo is not None:
         print(f"leave-one-capture-out prediction: rms {res.loo['rms_px']:.3f} px, {res.loo['rms_mm']:.2f} mm at the "
               f"board (worst {res.loo['worst']}: {res.loo['per_capture'][res.loo['worst']]['px']:.2f} px)")
@@ -459,6 +472,10 @@ def _register_handeye(cli) -> None:
                    help="when the images reject the camera's given distortion: refit-radial (default) redoes the "
                         "calibration with k1, k2 where the corners put them (the rig written carries them, the std "
                         "their uncertainty); inflate keeps the given lens and adds the bias it causes to the std")
+    p.add_argument("--link-origins", action="store_true",
+                   help="with joints (--captures): the joint-offset candidate frees the joint origins' translation "
+                        "errors too, under a prior the session estimates (the rig written keeps them when chosen: "
+                        "robot.origin_offsets_m)")
     p.add_argument("--estimator", choices=("auto", "errors-in-variables", "reprojection"), default="auto",
                    help="auto (default): the lowest leave-one-capture-out error among both estimators and every "
                         "OpenCV closed form, a tie (within one standard error) going to the one that moves least when "

@@ -310,7 +310,8 @@ class FrankaSession:
 
 
 def fk_with_errors(robot, q: np.ndarray, link: str, *, origin_offsets_m: np.ndarray) -> np.ndarray:
-    """Forward kinematics of ``robot`` with each joint origin on the chain to ``link`` moved.
+    """Forward kinematics of ``robot`` with each joint origin on the chain to ``link`` moved
+    (``Robot.fk_with_origin_offsets``).
 
     Args:
         q: (B, n) joint positions for ``robot.joint_names(link)``.
@@ -320,23 +321,7 @@ def fk_with_errors(robot, q: np.ndarray, link: str, *, origin_offsets_m: np.ndar
     Returns:
         T_world_link: (B, 4, 4).
     """
-    q = np.atleast_2d(np.asarray(q, dtype=np.float64))
-    T = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
-    k = 0
-    for j, joint in enumerate(robot.chain(link)):
-        O = joint.T_parent_child0.copy()
-        O[:3, 3] += origin_offsets_m[j]
-        T = T @ O
-        if joint.movable:
-            if joint.type == "prismatic":
-                M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
-                M[:, :3, 3] = q[:, k, None] * joint.axis
-            else:
-                M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
-                M[:, :3, :3] = Rotation.from_rotvec(q[:, k, None] * joint.axis).as_matrix()
-            T = T @ M
-            k += 1
-    return T
+    return robot.fk_with_origin_offsets(q, link, origin_offsets_m)
 
 
 def sagged_board_points(target: Target, sag_m: float) -> np.ndarray:

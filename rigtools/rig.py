@@ -103,6 +103,9 @@ class Rig:
         joint_offsets_rad: joint name -> constant offset its FK adds to the logged joint (``robot:
             {joint_offsets_rad: {...}}``: what a hand-eye calibration found the arm's joints off by,
             ``calib.handeye.KINEMATIC``); None: the nominal kinematics.
+        origin_offsets_m: joint name -> (3,) translation its origin is moved by (``robot:
+            {origin_offsets_m: {...}}``, m, the origin's parent frame: the arm's link errors a hand-eye
+            calibration with the link origins freed found); None: the nominal origins.
     """
 
     cameras: dict[str, RigCamera]
@@ -110,6 +113,7 @@ class Rig:
     source: Path | None = None
     links: tuple[str, ...] | None = None
     joint_offsets_rad: dict[str, float] | None = None
+    origin_offsets_m: dict[str, tuple[float, float, float]] | None = None
 
     def camera(self, name: str) -> RigCamera:
         """The named camera, or an InputError listing the rig's cameras."""
@@ -129,7 +133,9 @@ class Rig:
                              "from a pose log, no URDF): joint positions cannot place its cameras; give poses, or add "
                              "robot: {urdf: PATH}", source=self.source)
         robot = load_robot(self.urdf or DEFAULT_ROBOT)
-        return OffsetRobot(robot, self.joint_offsets_rad) if self.joint_offsets_rad else robot
+        if self.joint_offsets_rad or self.origin_offsets_m:
+            return OffsetRobot(robot, self.joint_offsets_rad, self.origin_offsets_m)
+        return robot
 
     def joint_names(self, name: str) -> list[str]:
         """Joint columns needed to place camera ``name`` (empty for a fixed camera)."""
@@ -208,6 +214,7 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
     urdf = None
     links = None
     joint_offsets = None
+    origin_offsets = None
     robot = data.get("robot")
     if isinstance(robot, dict) and "urdf" not in robot and "links" in robot:
         if not isinstance(robot["links"], list) or not robot["links"] or \
@@ -238,6 +245,20 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
             except ValueError as exc:
                 raise InputError(str(exc), source=src, key="robot.joint_offsets_rad") from None
             joint_offsets = {k: float(v) for k, v in offsets.items()} or None
+        origins = robot.get("origin_offsets_m")
+        if origins is not None:
+            def number(v):
+                return isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v)
+            if not isinstance(origins, dict) or not all(
+                    isinstance(k, str) and isinstance(v, list) and len(v) == 3 and all(map(number, v))
+                    for k, v in origins.items()):
+                raise InputError("must map joint names to [x, y, z] (finite numbers, m)", source=src,
+                                 key="robot.origin_offsets_m")
+            try:
+                OffsetRobot(load_robot(urdf), None, {k: v for k, v in origins.items()})
+            except ValueError as exc:
+                raise InputError(str(exc), source=src, key="robot.origin_offsets_m") from None
+            origin_offsets = {k: tuple(float(x) for x in v) for k, v in origins.items()} or None
     cams = data.get("cameras")
     if not isinstance(cams, dict) or not cams:
         raise InputError("needs a non-empty 'cameras' mapping", source=src, key="cameras")
@@ -306,7 +327,8 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
             raise InputError("must be a mapping", source=src, camera=name, key="calibration")
         cameras[name] = RigCamera(name=name, camera=camera, T_world_cam=poses.get("T_world_cam"), mount=mount,
                                   T_link_cam=poses.get("T_link_cam"), calibration=calibration)
-    return Rig(cameras=cameras, urdf=urdf, source=src, links=links, joint_offsets_rad=joint_offsets)
+    return Rig(cameras=cameras, urdf=urdf, source=src, links=links, joint_offsets_rad=joint_offsets,
+               origin_offsets_m=origin_offsets)
 
 
 def load_rig(path: str | Path) -> Rig:
@@ -359,7 +381,10 @@ def rig_to_dict(rig: Rig, *, relative_to: str | Path | None = None, calibration:
         out["robot"] = {"urdf": urdf}
     if rig.joint_offsets_rad:
         out.setdefault("robot", {"urdf": DEFAULT_ROBOT})["joint_offsets_rad"] = dict(rig.joint_offsets_rad)
-    elif rig.urdf is None and rig.links is not None:
+    if rig.origin_offsets_m:
+        out.setdefault("robot", {"urdf": DEFAULT_ROBOT})["origin_offsets_m"] = {
+            k: [float(x) for x in v] for k, v in rig.origin_offsets_m.items()}
+    if not (rig.joint_offsets_rad or rig.origin_offsets_m) and rig.urdf is None and rig.links is not None:
         out["robot"] = {"links": list(rig.links)}
     cams = {}
     for name, rc in rig.cameras.items():

@@ -198,6 +198,35 @@ class Robot:
         J = np.concatenate([Rt @ J_world[:, 3:], Rt @ J_world[:, :3]], axis=1)          # (B, 6, n): w then v, link
         return J.reshape(batch + (6, len(names)))
 
+    def fk_with_origin_offsets(self, q: np.ndarray, link: str, origin_offsets_m: np.ndarray) -> np.ndarray:
+        """FK (numpy, float64) with each joint origin on the chain to ``link`` moved: a real arm's link
+        lengths against its nominal model.
+
+        Args:
+            q: (B, n) or (n,) joint positions for ``joint_names(link)``.
+            origin_offsets_m: (J, 3) added to the translation of each joint origin of ``chain(link)``
+                (fixed joints included), base first, in the origin's parent frame.
+
+        Returns:
+            T_world_link: (B, 4, 4).
+        """
+        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
+        chain = self.chain(link)
+        offsets = np.asarray(origin_offsets_m, dtype=np.float64)
+        if offsets.shape != (len(chain), 3):
+            raise ValueError(f"{link}'s chain has {len(chain)} joints: origin offsets must be ({len(chain)}, 3), "
+                             f"got {offsets.shape}")
+        T = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
+        k = 0
+        for joint, d in zip(chain, offsets):
+            O = joint.T_parent_child0.copy()
+            O[:3, 3] += d
+            T = T @ O
+            if joint.movable:
+                T = T @ _joint_motion(joint, q[:, k])
+                k += 1
+        return T
+
     def origin_jacobian(self, q: np.ndarray, link: str) -> np.ndarray:
         """Batched Jacobian of ``T_world_link`` in the link's own frame with respect to a translation of each
         movable joint's origin on the chain (in that origin's parent frame, the URDF's ``origin xyz``).
@@ -227,12 +256,7 @@ class Robot:
                 R_parent.append(T[:, :3, :3].copy())
             T = T @ joint.T_parent_child0
             if joint.movable:
-                M = np.broadcast_to(np.eye(4), (B, 4, 4)).copy()
-                if joint.type == "prismatic":
-                    M[:, :3, 3] = flat[:, k, None] * joint.axis
-                else:
-                    M[:, :3, :3] = _rotation_about(joint.axis, flat[:, k])
-                T = T @ M
+                T = T @ _joint_motion(joint, flat[:, k])
                 k += 1
         R_link_t = np.transpose(T[:, :3, :3], (0, 2, 1))
         J = np.zeros((B, 6, 3 * len(names)))
@@ -257,21 +281,30 @@ class Robot:
 
 
 class OffsetRobot:
-    """A ``Robot`` whose joints read offset from its encoders: every FK adds ``joint_offsets_rad`` to
-    the named joints first (``fk(q) = robot.fk(q + offsets)``), as a rig's hand-eye calibration with the
-    arm's joint offsets found them (``calib.handeye.KINEMATIC``). Everything else is the robot's.
+    """A ``Robot`` whose joints read offset from its encoders and whose joint origins sit off the nominal
+    model: every FK adds ``joint_offsets_rad`` to the named joints first (``fk(q) = robot.fk(q + offsets)``)
+    and moves the named joints' origins by ``origin_offsets_m``, as a rig's hand-eye calibration with the
+    arm's kinematics found them (``calib.handeye.KINEMATIC``). Everything else is the robot's (the
+    Jacobians at the offset joints of the nominal model: first order).
 
     Args:
         robot: the nominal robot.
         joint_offsets_rad: joint name -> offset (rad, or m for a prismatic joint).
+        origin_offsets_m: joint name -> (3,) translation of its origin (m, the origin's parent frame).
     """
 
-    def __init__(self, robot: Robot, joint_offsets_rad: dict[str, float]):
-        unknown = sorted(set(joint_offsets_rad) - set(robot.joints))
+    def __init__(self, robot: Robot, joint_offsets_rad: dict[str, float] | None = None,
+                 origin_offsets_m: dict[str, tuple[float, float, float]] | None = None):
+        joint_offsets_rad, origin_offsets_m = dict(joint_offsets_rad or {}), dict(origin_offsets_m or {})
+        unknown = sorted((set(joint_offsets_rad) | set(origin_offsets_m)) - set(robot.joints))
         if unknown:
             raise ValueError(f"not joints of {robot.path.name}: {', '.join(unknown)}")
+        bad = [k for k, v in origin_offsets_m.items() if np.shape(v) != (3,)]
+        if bad:
+            raise ValueError(f"origin offsets need 3 numbers (x y z, m): {', '.join(sorted(bad))}")
         self._robot = robot
-        self.joint_offsets_rad = dict(joint_offsets_rad)
+        self.joint_offsets_rad = joint_offsets_rad
+        self.origin_offsets_m = {k: tuple(float(x) for x in v) for k, v in origin_offsets_m.items()}
 
     def __getattr__(self, name):
         return getattr(self._robot, name)
@@ -280,9 +313,19 @@ class OffsetRobot:
         names = self._robot.joint_names(link)
         return np.asarray(q, dtype=np.float64) + np.array([self.joint_offsets_rad.get(n, 0.0) for n in names])
 
+    def _origins(self, link: str) -> np.ndarray | None:
+        if not self.origin_offsets_m:
+            return None
+        return np.array([self.origin_offsets_m.get(j.name, (0.0, 0.0, 0.0)) for j in self._robot.chain(link)])
+
     def fk(self, q: np.ndarray, link: str) -> np.ndarray:
-        """``Robot.fk`` at the offset joints."""
-        return self._robot.fk(self._offset(q, link), link)
+        """``Robot.fk`` at the offset joints, through the moved origins."""
+        o = self._origins(link)
+        if o is None:
+            return self._robot.fk(self._offset(q, link), link)
+        q = np.asarray(q, dtype=np.float64)
+        out = self._robot.fk_with_origin_offsets(self._offset(q, link).reshape(-1, q.shape[-1]), link, o)
+        return out.reshape(q.shape[:-1] + (4, 4))
 
     def body_jacobian(self, q: np.ndarray, link: str) -> np.ndarray:
         """``Robot.body_jacobian`` at the offset joints."""
@@ -293,8 +336,21 @@ class OffsetRobot:
         return self._robot.origin_jacobian(self._offset(q, link), link)
 
     def fk_reference(self, q: np.ndarray, link: str) -> np.ndarray:
-        """``Robot.fk_reference`` at the offset joints."""
-        return self._robot.fk_reference(self._offset(q, link), link)
+        """``Robot.fk_reference`` at the offset joints (through the moved origins: this class's numpy FK)."""
+        if self._origins(link) is None:
+            return self._robot.fk_reference(self._offset(q, link), link)
+        return self.fk(np.asarray(q, dtype=np.float64)[None], link)[0]
+
+
+def _joint_motion(joint: JointInfo, q: np.ndarray) -> np.ndarray:
+    """(B, 4, 4) the motion of a movable joint at positions ``q`` (B,): a rotation about its axis, or a
+    translation along it (prismatic)."""
+    M = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
+    if joint.type == "prismatic":
+        M[:, :3, 3] = q[:, None] * joint.axis
+    else:
+        M[:, :3, :3] = _rotation_about(joint.axis, q)
+    return M
 
 
 def _rotation_about(axis: np.ndarray, angle: np.ndarray) -> np.ndarray:

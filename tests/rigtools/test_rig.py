@@ -154,14 +154,51 @@ def test_joint_offsets_round_trip_and_every_fk_of_the_rig_adds_them(tmp_path):
     assert load_rig(RIG).robot() is nominal and load_rig(RIG).joint_offsets_rad is None
 
 
-@pytest.mark.parametrize("value, words", [({"panda_joint9": 0.01}, "not joints of"),
-                                          ({"panda_joint2": "x"}, "finite numbers"),
-                                          ({"panda_joint2": float("nan")}, "finite numbers"),
-                                          ([0.1, 0.2], "finite numbers")])
-def test_bad_joint_offsets_name_the_key(tmp_path, value, words):
+def test_origin_offsets_round_trip_and_every_fk_of_the_rig_moves_them(tmp_path):
+    """``robot.origin_offsets_m`` (the joint origins' errors a hand-eye calibration with the link origins freed
+    found): kept exactly, with joint offsets beside them, and the rig's FK is the arm with the origins moved
+    at the offset joints (``Robot.fk_with_origin_offsets``; its reference FK the same)."""
+    from dataclasses import replace
+
+    from rigtools.robot import load_robot
+
+    origins = {"panda_joint4": (0.0003, -0.0002, 0.0001), "panda_joint6": (0.0, 0.0004, -0.0003)}
+    rig = replace(load_rig(RIG), joint_offsets_rad={"panda_joint2": 0.003}, origin_offsets_m=origins)
+    save_rig(rig, tmp_path / "rig.yaml")
+    assert yaml.safe_load((tmp_path / "rig.yaml").read_text())["robot"]["origin_offsets_m"] == {
+        k: list(v) for k, v in origins.items()}
+    back = load_rig(tmp_path / "rig.yaml")
+    assert back.origin_offsets_m == origins and dump_rig(back) == dump_rig(rig)
+    nominal = load_robot("builtin:franka_panda")
+    chain = nominal.chain("panda_link8")
+    O = np.array([origins.get(j.name, (0.0, 0.0, 0.0)) for j in chain])
+    q = np.random.default_rng(1).uniform(-1, 1, (3, 7))
+    shifted = q + np.array([0, 0.003, 0, 0, 0, 0, 0])
+    want = nominal.fk_with_origin_offsets(shifted, "panda_link8", O)
+    assert np.allclose(back.robot().fk(q, "panda_link8"), want, atol=1e-15)
+    assert np.allclose(back.robot().fk_reference(q[0], "panda_link8"), want[0], atol=1e-15)
+    assert np.abs(want - nominal.fk(shifted, "panda_link8"))[:, :3, 3].max() > 2e-4     # the origins do move it
+    # to first order the move is the origin Jacobian's
+    from rigtools.se3 import se3_exp
+    J = nominal.origin_jacobian(shifted, "panda_link8")
+    d = np.concatenate([origins.get(n, (0.0, 0.0, 0.0)) for n in nominal.joint_names("panda_link8")])
+    lin = nominal.fk(shifted, "panda_link8") @ se3_exp(J @ d)
+    assert np.abs(lin - want)[:, :3, 3].max() < 1e-8
+
+
+@pytest.mark.parametrize("key, value, words", [
+    ("joint_offsets_rad", {"panda_joint9": 0.01}, "not joints of"),
+    ("joint_offsets_rad", {"panda_joint2": "x"}, "finite numbers"),
+    ("joint_offsets_rad", {"panda_joint2": float("nan")}, "finite numbers"),
+    ("joint_offsets_rad", [0.1, 0.2], "finite numbers"),
+    ("origin_offsets_m", {"panda_joint9": [0, 0, 0]}, "not joints of"),
+    ("origin_offsets_m", {"panda_joint2": [0.1, 0.2]}, "[x, y, z]"),
+    ("origin_offsets_m", {"panda_joint2": 0.1}, "[x, y, z]"),
+    ("origin_offsets_m", {"panda_joint2": [0, float("inf"), 0]}, "[x, y, z]")])
+def test_bad_joint_or_origin_offsets_name_the_key(tmp_path, key, value, words):
     path = mutate(tmp_path / "bad.yaml", lambda d: d.setdefault("robot", {"urdf": "builtin:franka_panda"})
-                  .__setitem__("joint_offsets_rad", value))
+                  .__setitem__(key, value))
     with pytest.raises(InputError) as err:
         load_rig(path)
     msg = str(err.value)
-    assert "bad.yaml" in msg and "robot.joint_offsets_rad" in msg and words in msg and "\n" not in msg
+    assert "bad.yaml" in msg and f"robot.{key}" in msg and words in msg and "\n" not in msg
