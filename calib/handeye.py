@@ -147,9 +147,9 @@ class HandEyeConfig:
             ``fit_joint_offsets``) is one more candidate, chosen like the others by leave-one-out.
         link_origins: that candidate fits the joint origins' translation errors too (captures with
             ``Capture.J_link_origins``), under a prior estimated from the session, and reports the
-            jackknife of its leave-one-out. Off by default: the rig file does not carry origin errors
-            yet, so the toolkit's FK would not apply what the transform was fitted with
-            (bench/RESULTS.md, session 15: its accuracy and coverage on simulated link errors).
+            jackknife of its leave-one-out; when chosen, the rig written keeps them
+            (``robot.origin_offsets_m``). Off by default until its coverage is measured on every
+            simulated scenario, not only those with link errors (bench/RESULTS.md, session 15).
     """
 
     prior_rot_rad: float = 1.5e-4
