@@ -362,6 +362,12 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     }
     if res.joint_offsets is not None:
         calibration["handeye"]["joint_offsets"] = {**res.joint_offsets, "joints": rig.robot().joint_names(args.link)}
+    refit = (res.intrinsics_bias or {}).get("refit")
+    if refit:
+        # the lens's k1, k2 were refitted from these captures: the rig's covariance carries theirs, and says so
+        calibration["covariance"] = _merge_covariance(calibration.get("covariance"), ["dist0", "dist1"],
+                                                      np.asarray(res.intrinsics_bias["radial"]["cov"]))
+        calibration["handeye"]["distortion_refitted"] = refit
     calibration["covariance"] = _merge_covariance(calibration.get("covariance"),
                                                   ["rx", "ry", "rz", "tx", "ty", "tz"], res.covariance)
     if args.mode == "eye-in-hand":

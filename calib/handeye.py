@@ -246,6 +246,8 @@ class HandEyeResult:
         b = self.intrinsics_bias
         if b is not None and b.get("refit"):
             out += ", with the lens's k1, k2 refitted (the given distortion rejected) and their std propagated"
+            if b["after_refit"] is not None and b["after_refit"]["rejected"]:
+                out += ", plus the refitted intrinsics' bias"
         elif b is not None and b["rejected"]:
             out += ", plus the given intrinsics' bias"
         return out
@@ -1488,7 +1490,7 @@ def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: Sequenc
 
 def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray, N0: np.ndarray, *,
                     level: float = LEVEL, k1_var_given: float = 0.0,
-                    joint_directions: np.ndarray | None = None) -> dict | None:
+                    joint_directions: np.ndarray | None = None, radial: bool = True) -> dict | None:
     """Whether the hand-eye data reject the given lens distortion, and the bias it puts on ``T``.
 
     A lens given wrong (a K without distortion, k1 off) is the same in every capture: it biases
@@ -1501,7 +1503,8 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     ``T0``), then estimates the bias ``b`` of the distortion the test rejects (k1 alone: with fx, fy,
     cx, cy free too the focal length trades off with the camera's depth, and on simulated sessions
     with link errors it absorbed them and hid a 3 mm depth bias of a K given without distortion,
-    bench/RESULTS.md, session 14; wrong fx, fy, cx, cy are the intrinsics check's warning), and the reported covariance adds an estimate of ``b b^T`` (mean squared
+    bench/RESULTS.md, session 14; wrong fx, fy, cx, cy are the intrinsics check's warning); with
+    ``rejected_lens="inflate"`` the reported covariance adds an estimate of ``b b^T`` (mean squared
     error: variance plus squared bias). ``d d^T`` itself would overstate it by the variance of ``d``
     (``E[d_a^2] = b_a^2 + V_aa`` per axis): ``V`` is the cluster-robust covariance of the difference
     (from the two fits' per-capture influences, so it counts their correlation), and per reported
@@ -1517,6 +1520,9 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     For the ``KINEMATIC`` estimator (``joint_directions``, ``captures`` at its offsets) both fits free
     the joint offsets too: the shift is the one that estimator's T would make (the offsets and the lens
     trade off).
+
+    ``radial`` (when rejected): k1 and k2 fitted together with their jackknife covariance over captures,
+    what ``_refit_radial`` redoes the calibration with (the default ``rejected_lens``).
 
     Returns:
         ``{"statistic", "bound", "rejected", "want": {fx, fy, cx, cy (px), k1}, "radial" (when rejected: the shifts
@@ -1543,8 +1549,8 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
     dd = (J @ d) ** 2
     shrink = np.clip(1.0 - np.divide(var, dd, out=np.full(6, np.inf), where=dd > 0), 0.0, 1.0)   # 0 where d_a = 0
     b_local = np.linalg.solve(J, np.sqrt(shrink) * (J @ d))              # the bias estimate, local coordinates
-    radial = None
-    if stat > bound:
+    radial_fit = None
+    if stat > bound and radial:
         # what a refit would use (``_refit_radial``): k1 and k2 together, a K given without distortion lacks both
         # their covariance from the jackknife over captures: the cluster sandwich is about half its std with
         # 8-15 captures and 14 or more parameters (bench/RESULTS.md, session 15)
@@ -1552,9 +1558,9 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
         x_i = np.array([_fit_lens(camera, mode, T0, N0, captures[:i] + captures[i + 1:], free=(4, 5),
                                   joint_directions=joint_directions)[0][12:14] for i in range(n)])   # (n, 2)
         dev = x_i - x_i.mean(axis=0)
-        radial = {"shift": x_r[12:14].tolist(), "cov": (dev.T @ dev * (n - 1) / n).tolist(),
-                  "cov_from": "jackknife over captures"}
-    return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound), "radial": radial,
+        radial_fit = {"shift": x_r[12:14].tolist(), "cov": (dev.T @ dev * (n - 1) / n).tolist(),
+                      "cov_from": "jackknife over captures"}
+    return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound), "radial": radial_fit,
             "shift_var": dict(zip(AXES, var.tolist())), "shrink": dict(zip(AXES, shrink.tolist())),
             "b_local": b_local.tolist(),
             "want": dict(zip(LENS_PARAMS, x_free[12:17].tolist())),
@@ -1649,7 +1655,8 @@ class JointOffsetFit:
         captures: the captures with the corrected link poses.
         origin_offsets_m: (3 J,) the joint origins' translation errors (x y z per joint, ``J_link_origins``'s
             columns), their posterior mean under the prior; None when the link origins are not fitted.
-        origin_prior_std_m: the prior's std per component, estimated from the session (empirical Bayes).
+        origin_prior_std_m: the prior's std per component the last solve used, estimated from the session
+            (empirical Bayes).
     """
 
     T: np.ndarray
@@ -1761,6 +1768,7 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
             return np.r_[res, sigma * zz[r:] / s_o] if K else res                # the prior, in pixels
         sol = least_squares(fun, np.zeros(12 + r + K), method="lm", x_scale=1e-3, xtol=1e-12, ftol=1e-12)
         T, N, z = T @ se3_exp(sol.x[:6]), N @ se3_exp(sol.x[6:12]), z + sol.x[12:]
+        s_used = s_o                # the prior of this solve (the offsets and the covariance below are its)
         if K:
             s_o = _origin_prior_em(sol.jac[:-K], sol.fun[:-K], z[r:], r, s_o, sigma)
     Jac, res = sol.jac, sol.fun
@@ -1775,7 +1783,7 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     Cd = V @ C[12:12 + r, 12:12 + r] @ V.T
     delta, origins = V @ z[:r], (z[r:] if K else None)
     return JointOffsetFit(T, N, delta, V, C[:6, :6], np.sqrt(np.clip(np.diag(Cd), 0, None)),
-                          with_joint_offsets(captures, delta, origins), origins, s_o if K else None)
+                          with_joint_offsets(captures, delta, origins), origins, s_used if K else None)
 
 
 def _joint_offset_leave_one_out(camera, mode, T, N, captures, meas, robust: bool = True,
@@ -1826,9 +1834,14 @@ def _refit_radial(camera: Camera, captures, *, mode: HandEyeMode, config: HandEy
     shift = np.asarray(bias["radial"]["shift"], dtype=float)
     C = np.asarray(bias["radial"]["cov"], dtype=float)
     cam = _lens(camera, np.r_[0.0, 0.0, 0.0, 0.0, shift])
-    res = calibrate_handeye(cam, captures, mode=mode, config=replace(config, rejected_lens="inflate"),
-                            poses_from_log=poses_from_log,
-                            intrinsics_covariance=_with_radial_covariance(intrinsics_covariance, C))
+    if not (np.isfinite(shift).all() and np.isfinite(C).all() and _radial_monotonic(cam)):
+        return None                         # the caller keeps the given lens (inflate) and says why
+    try:
+        res = calibrate_handeye(cam, captures, mode=mode, config=replace(config, rejected_lens="inflate"),
+                                poses_from_log=poses_from_log,
+                                intrinsics_covariance=_with_radial_covariance(intrinsics_covariance, C))
+    except HandEyeError:
+        return None
     given = np.zeros(2) if camera.model == "pinhole" else np.array(camera.dist[:2], dtype=float)
     refit = {"k1": float(cam.dist[0]), "k2": float(cam.dist[1]), "k1_given": float(given[0]),
              "k2_given": float(given[1]), "k1_std": float(np.sqrt(max(C[0, 0], 0.0))),
@@ -1843,6 +1856,18 @@ def _refit_radial(camera: Camera, captures, *, mode: HandEyeMode, config: HandEy
                f"{given[1]:+.4f}; the result's camera carries them and its std their uncertainty); recalibrate the "
                "intrinsics (with distortion) or pass --refine-intrinsics")
     return replace(res, warnings=[warning, *res.warnings], intrinsics_bias=out)
+
+
+def _radial_monotonic(camera: Camera) -> bool:
+    """The lens's radial map ``r (1 + k1 r^2 + k2 r^4 + k3 r^6)`` grows out to the image's farthest corner
+    (normalised radius): a refitted k1, k2 that fold it back would put corners on two radii."""
+    d = np.array(camera.dist, dtype=float)
+    k1, k2 = d[0], d[1]
+    k3 = d[4] if len(d) > 4 else 0.0
+    corners = np.array([[0, 0], [camera.width, 0], [0, camera.height], [camera.width, camera.height]], float)
+    r_max = float(np.max(np.hypot((corners[:, 0] - camera.cx) / camera.fx, (corners[:, 1] - camera.cy) / camera.fy)))
+    r = np.linspace(0.0, r_max, 200)
+    return bool(np.all(1 + 3 * k1 * r**2 + 5 * k2 * r**4 + 7 * k3 * r**6 > 0))
 
 
 def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeMode,
@@ -1872,6 +1897,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     del intrinsics_rms_px
     if mode not in ("eye-in-hand", "eye-to-hand"):
         raise ValueError(f"mode must be eye-in-hand or eye-to-hand, got {mode!r}")
+    if config.rejected_lens not in ("refit-radial", "inflate"):
+        raise ValueError(f"rejected_lens must be refit-radial or inflate, got {config.rejected_lens!r}")
     captures = list(captures)
     rejected: dict[str, str] = {}
     check_motion([c.T_world_link for c in captures], min_rotation_deg=config.min_rotation_deg)
@@ -1950,6 +1977,19 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         cov_k, propagated = _intrinsics_term(camera, mode, Tr, Nr, fit_caps, config, k_noise, k_links,
                                              *intrinsics_covariance)
         cov = cov + cov_k
+    bias = None
+    if kstd is None and config.check_intrinsics:
+        # before the whole-procedure jackknife: a refit redoes everything, that jackknife included
+        bias = intrinsics_bias(camera, mode, fit_caps, Tr, Nr, k1_var_given=_given_k1_variance(intrinsics_covariance),
+                               joint_directions=kin.directions if chosen == KINEMATIC else None,
+                               radial=config.rejected_lens == "refit-radial")
+    if bias is not None and bias["rejected"] and config.rejected_lens == "refit-radial":
+        bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
+        refit = _refit_radial(camera, captures_all, mode=mode, config=config, poses_from_log=poses_from_log,
+                              intrinsics_covariance=intrinsics_covariance, bias=bias)
+        if refit is not None:
+            return refit
+        bias["refit_failed"] = True
     whole = None
     # a near tie: the folds choose from their own nested leave-one-out, as the tool would on them; not
     # when the tied mean is chosen: it does not flip between its members (``select_with_mean``), its
@@ -1961,15 +2001,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                                        nested=[chosen, *rivals] if rivals else ())
         if wp is not None:
             cov, whole = honest_covariance(cov, Tr, wp)
-    bias = None
-    if kstd is None and config.check_intrinsics:
-        bias = intrinsics_bias(camera, mode, fit_caps, Tr, Nr, k1_var_given=_given_k1_variance(intrinsics_covariance),
-                               joint_directions=kin.directions if chosen == KINEMATIC else None)
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
-        if bias["rejected"] and config.rejected_lens == "refit-radial":
-            return _refit_radial(camera, captures_all, mode=mode, config=config, poses_from_log=poses_from_log,
-                                  intrinsics_covariance=intrinsics_covariance, bias=bias)
         if bias["rejected"]:
             b = np.asarray(bias["b_local"])
             cov = cov + np.outer(b, b)
@@ -1985,7 +2018,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             "std_deg": np.rad2deg(kin.delta_std_rad).tolist(), "determined": int(kin.directions.shape[1]),
             "leave_one_out_rms_px": None if kloo is None else kloo["rms_px"],
             **({} if kin.origin_offsets_m is None else {
-                "origin_offsets_mm": (1e3 * kin.origin_offsets_m).tolist(),
+                "origin_offsets_mm": (1e3 * kin.origin_offsets_m).tolist(),     # x y z per joint of ``joints``
                 "origin_prior_std_mm": 1e3 * kin.origin_prior_std_m}),
             "note": "constant offsets of the joints (the columns of the joint log, base first) that make the corners fit, "
                     "minimum norm over those the session cannot tell from T and the board pose (0 there: for "
@@ -2000,8 +2033,10 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                 f"left-out captures are predicted at {loo['rms_px']:.2f} px, at the logged joints at best "
                 f"{at_logged:.2f} px; estimated offsets " + ", ".join(
                     f"joint {k + 1} {np.rad2deg(kin.delta_rad[k]):+.3f} deg" for k in sorted(big))
-                + "; the hand-eye transform is for the arm with these offsets added to its joints (the rig file "
-                "written keeps them, robot.joint_offsets_rad, and its FK adds them)")
+                + "; the hand-eye transform is for the arm with these offsets added to its joints"
+                + (" and its joint origins moved by the errors estimated" if kin.origin_offsets_m is not None else "")
+                + " (the rig file written keeps them, robot.joint_offsets_rad"
+                + (", robot.origin_offsets_m" if kin.origin_offsets_m is not None else "") + ", and its FK applies them)")
     if whole is not None and whole["inflated"]:      # (a chosen closed form's "model" is its own jackknife)
         worst = max(whole["inflated"], key=lambda a: whole["std_ratio"][a])
         unit = "deg" if worst.endswith("deg") else "mm"
@@ -2019,8 +2054,10 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             f"the images reject the given lens distortion (freed at the logged poses they want k1 "
             f"{bias['want']['k1']:+.4f}, {bias['statistic']:.1f} std from the given, more than {bias['bound']:.1f}): a lens given wrong biases the "
             f"hand-eye by about {np.linalg.norm([sh[a] for a in AXES[:3]]):.2f} deg / "
-            f"{np.linalg.norm([sh[a] for a in AXES[3:]]):.1f} mm, which the reported std now includes; "
-            "recalibrate the intrinsics (with distortion) or pass --refine-intrinsics")
+            f"{np.linalg.norm([sh[a] for a in AXES[3:]]):.1f} mm, which the reported std now includes"
+            + ("; redoing it with k1, k2 where the corners put them failed (a radial map that folds back inside the "
+               "image, or a session no model fits with it), so the given lens is kept" if bias.get("refit_failed")
+               else "") + "; recalibrate the intrinsics (with distortion) or pass --refine-intrinsics")
     noisy = (noise.sigma_px > NOISY_SIGMA_PX or noise.prior_trans_m > NOISY_PRIOR_FACTOR * config.prior_trans_m
              or noise.prior_rot_rad > NOISY_PRIOR_FACTOR * config.prior_rot_rad)
     if noisy:

@@ -196,7 +196,9 @@ def load_link_meshes(robot: Robot, *, kind: MeshKind = "visual", cell_m: float =
             q = rng.uniform(lim[:, 0], lim[:, 1]) if len(names) else np.zeros(0)
             urdf.update_cfg({n: float(v) for n, v in zip(names, q)})
             T_mesh = np.asarray(urdf.get_transform(frame_to=link, frame_from=base))
-            if np.abs(T_mesh - robot.fk_reference(q, link)).max() > FRAME_TOL_M:
+            # the mesh files' frames against the nominal model (a rig's joint or origin offsets move the links,
+            # not the files' frames)
+            if np.abs(T_mesh - getattr(robot, "nominal", robot).fk_reference(q, link)).max() > FRAME_TOL_M:
                 return (), [f"{source}: link {link} is not where {robot.path.name} puts it; meshes not used"]
         urdf.update_cfg({n: 0.0 for n in urdf.actuated_joint_names})
     parent_of = {j.child: j.parent for j in urdf.robot.joints}

@@ -309,6 +309,11 @@ class OffsetRobot:
     def __getattr__(self, name):
         return getattr(self._robot, name)
 
+    @property
+    def nominal(self) -> Robot:
+        """The nominal robot (its URDF's model, without the offsets)."""
+        return self._robot
+
     def _offset(self, q: np.ndarray, link: str) -> np.ndarray:
         names = self._robot.joint_names(link)
         return np.asarray(q, dtype=np.float64) + np.array([self.joint_offsets_rad.get(n, 0.0) for n in names])
@@ -316,7 +321,8 @@ class OffsetRobot:
     def _origins(self, link: str) -> np.ndarray | None:
         if not self.origin_offsets_m:
             return None
-        return np.array([self.origin_offsets_m.get(j.name, (0.0, 0.0, 0.0)) for j in self._robot.chain(link)])
+        return np.array([self.origin_offsets_m.get(j.name, (0.0, 0.0, 0.0)) for j in self._robot.chain(link)],
+                        dtype=np.float64).reshape(-1, 3)
 
     def fk(self, q: np.ndarray, link: str) -> np.ndarray:
         """``Robot.fk`` at the offset joints, through the moved origins."""
@@ -324,8 +330,9 @@ class OffsetRobot:
         if o is None:
             return self._robot.fk(self._offset(q, link), link)
         q = np.asarray(q, dtype=np.float64)
-        out = self._robot.fk_with_origin_offsets(self._offset(q, link).reshape(-1, q.shape[-1]), link, o)
-        return out.reshape(q.shape[:-1] + (4, 4))
+        batch = q.shape[:-1]
+        flat = self._offset(q, link).reshape(int(np.prod(batch, dtype=int)), q.shape[-1])   # (B, n), n may be 0
+        return self._robot.fk_with_origin_offsets(flat, link, o).reshape(batch + (4, 4))
 
     def body_jacobian(self, q: np.ndarray, link: str) -> np.ndarray:
         """``Robot.body_jacobian`` at the offset joints."""

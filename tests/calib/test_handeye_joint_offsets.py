@@ -214,6 +214,25 @@ def test_cli_an_offset_arm_the_rig_keeps_its_offsets_and_places_the_camera_with_
                                         - (nominal.fk(qt, "panda_link8") @ session.T_true)[:3, 3])
                    for q, qt in zip(q_logged, session.q_true))
     assert worst_mm < 0.5, worst_mm
+    # with the joint origins freed too (--link-origins): the same choice, origin errors within their small prior
+    # kept beside the offsets, and the rig (drawn in the report from the base link up) places the camera within
+    # 1 mm (21 more unknowns on an arm without link errors cost some precision: 0.56 mm at worst here)
+    code, out, err = run_cli(
+        ["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode", "eye-in-hand",
+         "--target", str(tmp_path / "t.yaml"), "--captures", str(csv), "--images", str(images),
+         "--out", str(tmp_path / "he_o.yaml"), "--quiet", "--whole-procedure-folds", "0", "--link-origins"], capsys)
+    assert code == 0, err
+    assert "joint origins' errors estimated" in out and "robot.origin_offsets_m" in out
+    rig = load_rig(tmp_path / "he_o.yaml")
+    jo = rig.cameras["wrist"].calibration["handeye"]["joint_offsets"]
+    assert rig.cameras["wrist"].calibration["handeye"]["estimator"] == KINEMATIC and jo["used"]
+    assert set(rig.origin_offsets_m) == {f"panda_joint{k}" for k in range(1, 8)}
+    assert max(np.abs(v).max() for v in rig.origin_offsets_m.values()) < 1e-3     # an arm without link errors
+    assert len(jo["origin_offsets_mm"]) == 21 and jo["origin_prior_std_mm"] < 0.5
+    worst_mm = max(1e3 * np.linalg.norm(rig.T_world_cam("wrist", q)[:3, 3]
+                                        - (nominal.fk(qt, "panda_link8") @ session.T_true)[:3, 3])
+                   for q, qt in zip(q_logged, session.q_true))
+    assert worst_mm < 1.0, worst_mm
 
 
 def _start(s):

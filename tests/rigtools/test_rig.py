@@ -202,3 +202,19 @@ def test_bad_joint_or_origin_offsets_name_the_key(tmp_path, key, value, words):
         load_rig(path)
     msg = str(err.value)
     assert "bad.yaml" in msg and f"robot.{key}" in msg and words in msg and "\n" not in msg
+
+
+def test_a_rig_with_origin_offsets_draws_its_chain_from_the_base(tmp_path):
+    """``rig show``'s chain starts at the base link, which no joint moves: the moved origins' FK takes
+    (B, 0) joint arrays (a reshape of an empty batch failed there)."""
+    from dataclasses import replace
+
+    from rigtools.draw import chain_points
+
+    rig = replace(load_rig(RIG), origin_offsets_m={"panda_joint2": (0.001, 0.0, 0.0)})
+    robot = rig.robot()
+    pts = chain_points(robot, np.zeros((3, 7)), end_link="panda_link8")
+    assert np.isfinite(pts).all()
+    assert robot.fk(np.zeros((3, 0)), robot.base_link).shape == (3, 4, 4)
+    assert robot.fk(np.zeros(0), robot.base_link).shape == (4, 4)
+    assert robot.nominal.fk(np.zeros(7), "panda_link8").shape == (4, 4)
