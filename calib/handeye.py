@@ -1031,6 +1031,11 @@ def _drifting(candidate: str) -> bool:
     return candidate.startswith(CLOSED_FORM) and candidate[len(CLOSED_FORM):] not in CONSISTENT_FORMS
 
 
+def _paired_se(d: np.ndarray) -> float:
+    """The standard error of the mean of paired differences ``d`` (per capture), 0 with one."""
+    return float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+
+
 def select_candidate(loos: dict[str, dict], spreads: dict[str, float], *, fallback: str = "errors-in-variables"
                      ) -> tuple[str, dict | None]:
     """``auto``: the candidate (the two estimators and the closed forms) with the lowest
@@ -1049,7 +1054,7 @@ def select_candidate(loos: dict[str, dict], spreads: dict[str, float], *, fallba
     paired = {}
     for k in e:
         d = e[k] - e[best]
-        se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+        se = _paired_se(d)
         paired[k] = {"mean_diff_px2": float(np.mean(d)), "se_px2": se}
     tied = [k for k in e if paired[k]["mean_diff_px2"] <= paired[k]["se_px2"]]
     # a drifting closed form (Andreff's and Li's linear translation) may win on error, never on spread:
@@ -1066,7 +1071,7 @@ def select_candidate(loos: dict[str, dict], spreads: dict[str, float], *, fallba
             "paired_vs_best": paired, "spread_at_board_mm": {k: float(spreads[k]) for k in e if k in spreads}}
     if set(ESTIMATORS) <= set(e):       # the previous rule's statistic, kept for old readers
         d = e["errors-in-variables"] - e["reprojection"]
-        se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+        se = _paired_se(d)
         info["z"] = float(np.mean(d) / se) if se > 0 else 0.0
     return chosen, info
 
@@ -1138,7 +1143,7 @@ def select_with_mean(loos: dict[str, dict], spreads: dict[str, float],
     names = sorted(set(kin["per_capture"]) & set(chosen_loo["per_capture"]))
     e = np.array([kin["per_capture"][n]["px"] ** 2 for n in names])
     d = e - np.array([chosen_loo["per_capture"][n]["px"] ** 2 for n in names])
-    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    se = _paired_se(d)
     info["leave_one_out_rms_px"][KINEMATIC] = float(np.sqrt(np.mean(e)))
     info["joint_offsets_vs_choice"] = {"against": chosen, "mean_diff_px2": float(np.mean(d)), "se_px2": se,
                                        "rule": "the joint offsets replace the choice when their paired mean "
@@ -1165,7 +1170,7 @@ def _select_nominal(loos, spreads, mean_loo, *, fallback):
     best = info["best_leave_one_out"]
     e = np.array([m["per_capture"][n]["px"] ** 2 for n in names])
     d = e - np.array([loos[best]["per_capture"][n]["px"] ** 2 for n in names])
-    se = float(np.std(d, ddof=1) / np.sqrt(len(d))) if len(d) > 1 else 0.0
+    se = _paired_se(d)
     info["paired_vs_best"][TIED_MEAN] = {"mean_diff_px2": float(np.mean(d)), "se_px2": se}
     info["leave_one_out_rms_px"][TIED_MEAN] = float(np.sqrt(np.mean(e)))
     info["tied_mean"] = {"members": members, "tie_break_choice": chosen}
@@ -1847,15 +1852,25 @@ def _refit_radial(camera: Camera, captures, *, mode: HandEyeMode, config: HandEy
              "k2_given": float(given[1]), "k1_std": float(np.sqrt(max(C[0, 0], 0.0))),
              "k2_std": float(np.sqrt(max(C[1, 1], 0.0)))}
     out = {**bias, "refit": refit, "after_refit": res.intrinsics_bias}
-    sh = bias["shift"]
-    warning = (f"the images reject the given lens distortion (freed at the logged poses they want k1 "
-               f"{bias['want']['k1']:+.4f}, {bias['statistic']:.1f} std from the given, more than {bias['bound']:.1f}): "
-               f"with the given lens the hand-eye is off by about {np.linalg.norm([sh[a] for a in AXES[:3]]):.2f} deg / "
-               f"{np.linalg.norm([sh[a] for a in AXES[3:]]):.1f} mm, so it was redone with k1 {refit['k1']:+.4f} +- "
+    warning = (f"{_lens_rejection(bias)}: with the given lens the hand-eye is off by about {_lens_shift(bias)}, "
+               f"so it was redone with k1 {refit['k1']:+.4f} +- "
                f"{refit['k1_std']:.4f}, k2 {refit['k2']:+.4f} +- {refit['k2_std']:.4f} (given {given[0]:+.4f}, "
                f"{given[1]:+.4f}; the result's camera carries them and its std their uncertainty); recalibrate the "
                "intrinsics (with distortion) or pass --refine-intrinsics")
     return replace(res, warnings=[warning, *res.warnings], intrinsics_bias=out)
+
+
+def _lens_rejection(bias: dict) -> str:
+    """The warnings' statement of the lens test's rejection (``intrinsics_bias``)."""
+    return (f"the images reject the given lens distortion (freed at the logged poses they want k1 "
+            f"{bias['want']['k1']:+.4f}, {bias['statistic']:.1f} std from the given, more than {bias['bound']:.1f})")
+
+
+def _lens_shift(bias: dict) -> str:
+    """The size of the lens test's shift of T, ``A deg / B mm``."""
+    sh = bias["shift"]
+    return (f"{np.linalg.norm([sh[a] for a in AXES[:3]]):.2f} deg / "
+            f"{np.linalg.norm([sh[a] for a in AXES[3:]]):.1f} mm")
 
 
 def _radial_monotonic(camera: Camera) -> bool:
@@ -2049,12 +2064,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             + "): the session's errors are not the model's (kinematics, intrinsics, board), the larger std is "
             "reported")
     if bias is not None and bias["rejected"]:
-        sh = bias["shift"]
         warnings.append(
-            f"the images reject the given lens distortion (freed at the logged poses they want k1 "
-            f"{bias['want']['k1']:+.4f}, {bias['statistic']:.1f} std from the given, more than {bias['bound']:.1f}): a lens given wrong biases the "
-            f"hand-eye by about {np.linalg.norm([sh[a] for a in AXES[:3]]):.2f} deg / "
-            f"{np.linalg.norm([sh[a] for a in AXES[3:]]):.1f} mm, which the reported std now includes"
+            f"{_lens_rejection(bias)}: a lens given wrong biases the hand-eye by about {_lens_shift(bias)}, "
+            "which the reported std now includes"
             + ("; redoing it with k1, k2 where the corners put them failed (a radial map that folds back inside the "
                "image, or a session no model fits with it), so the given lens is kept" if bias.get("refit_failed")
                else "") + "; recalibrate the intrinsics (with distortion) or pass --refine-intrinsics")

@@ -185,12 +185,7 @@ class Robot:
         """
         import torch
 
-        names = self.joint_names(link)
-        q = np.asarray(q, dtype=np.float64)
-        if q.shape[-1:] != (len(names),):
-            raise ValueError(f"the Jacobian of {link} needs {len(names)} joint values, got shape {q.shape}")
-        batch = q.shape[:-1]
-        flat = q.reshape(-1, len(names))
+        names, batch, flat = self._joint_batch(q, link, "the Jacobian")
         with torch.no_grad():
             J_world = self._pk_chain(link).jacobian(torch.from_numpy(flat)).numpy()    # (B, 6, n): v then w, world
         R = self.fk(flat, link)[:, :3, :3]
@@ -210,22 +205,40 @@ class Robot:
         Returns:
             T_world_link: (B, 4, 4).
         """
-        q = np.atleast_2d(np.asarray(q, dtype=np.float64))
         chain = self.chain(link)
         offsets = np.asarray(origin_offsets_m, dtype=np.float64)
         if offsets.shape != (len(chain), 3):
             raise ValueError(f"{link}'s chain has {len(chain)} joints: origin offsets must be ({len(chain)}, 3), "
                              f"got {offsets.shape}")
-        T = np.broadcast_to(np.eye(4), (len(q), 4, 4)).copy()
-        k = 0
-        for joint, d in zip(chain, offsets):
-            O = joint.T_parent_child0.copy()
-            O[:3, 3] += d
+        return self._walk(np.atleast_2d(np.asarray(q, dtype=np.float64)), link, offsets)[0]
+
+    def _walk(self, flat: np.ndarray, link: str, offsets: np.ndarray | None = None) -> tuple[np.ndarray, list]:
+        """FK (numpy) of ``flat`` (B, n) along ``chain(link)``, each origin's translation moved by ``offsets``
+        (J, 3) if given: ``T_world_link`` (B, 4, 4) and, per movable joint, the world rotation (B, 3, 3) of its
+        origin's parent frame."""
+        T = np.broadcast_to(np.eye(4), (len(flat), 4, 4)).copy()
+        R_parent, k = [], 0
+        for j, joint in enumerate(self.chain(link)):
+            if joint.movable:
+                R_parent.append(T[:, :3, :3].copy())
+            O = joint.T_parent_child0
+            if offsets is not None:
+                O = O.copy()
+                O[:3, 3] += offsets[j]
             T = T @ O
             if joint.movable:
-                T = T @ _joint_motion(joint, q[:, k])
+                T = T @ _joint_motion(joint, flat[:, k])
                 k += 1
-        return T
+        return T, R_parent
+
+    def _joint_batch(self, q: np.ndarray, link: str, what: str) -> tuple[list[str], tuple, np.ndarray]:
+        """``joint_names(link)``, the batch shape of ``q`` (..., n) and ``q`` as (B, n) float64; a ValueError
+        naming ``what`` needs them when the last axis is not n."""
+        names = self.joint_names(link)
+        q = np.asarray(q, dtype=np.float64)
+        if q.shape[-1:] != (len(names),):
+            raise ValueError(f"{what} of {link} needs {len(names)} joint values, got shape {q.shape}")
+        return names, q.shape[:-1], q.reshape(-1, len(names))
 
     def origin_jacobian(self, q: np.ndarray, link: str) -> np.ndarray:
         """Batched Jacobian of ``T_world_link`` in the link's own frame with respect to a translation of each
@@ -242,24 +255,10 @@ class Robot:
         Returns:
             J_link_origins: (..., 6, 3 n), the origins of ``joint_names(link)`` in order, x y z each.
         """
-        names = self.joint_names(link)
-        q = np.asarray(q, dtype=np.float64)
-        if q.shape[-1:] != (len(names),):
-            raise ValueError(f"the origin Jacobian of {link} needs {len(names)} joint values, got shape {q.shape}")
-        batch = q.shape[:-1]
-        flat = q.reshape(-1, len(names))
-        B = len(flat)
-        T = np.broadcast_to(np.eye(4), (B, 4, 4)).copy()
-        R_parent, k = [], 0
-        for joint in self.chain(link):
-            if joint.movable:
-                R_parent.append(T[:, :3, :3].copy())
-            T = T @ joint.T_parent_child0
-            if joint.movable:
-                T = T @ _joint_motion(joint, flat[:, k])
-                k += 1
+        names, batch, flat = self._joint_batch(q, link, "the origin Jacobian")
+        T, R_parent = self._walk(flat, link)
         R_link_t = np.transpose(T[:, :3, :3], (0, 2, 1))
-        J = np.zeros((B, 6, 3 * len(names)))
+        J = np.zeros((len(flat), 6, 3 * len(names)))
         for j, Rp in enumerate(R_parent):
             J[:, 3:, 3 * j:3 * j + 3] = R_link_t @ Rp                  # R_j^T = R_link^T R_parent (world axes)
         return J.reshape(batch + (6, 3 * len(names)))
