@@ -301,6 +301,9 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     rows, skipped, source, timed = _handeye_rows(args, rig, images)
     captures, joints = [], {}
     robot = rig.robot() if any(r[3] is not None for r in rows) else None   # poses from joints: FK's Jacobian too
+    if getattr(args, "link_origins", False) and robot is None:
+        raise InputError("--link-origins frees the arm's joint origins, which needs joint angles (--captures with "
+                         "q1..q7); these poses come without them", source=source)
     for name, _, T_world_link, q in (rows if args.quiet else __import__("tqdm").tqdm(rows, desc="detecting",
                                                                                   unit="image", leave=False)):
         img = read_gray(images / name)

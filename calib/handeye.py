@@ -43,8 +43,8 @@ that spread exceeds the model's std beyond what the number of folds explains (a 
 
 The given lens (``intrinsics_bias``): a distortion given wrong biases every capture alike, so no
 jackknife sees it; fx, fy, cx, cy and k1 freed at the logged poses test it (k1's shift against its
-cluster-robust std, Student's t), and when the data reject the given distortion the calibration is
-redone with k1 and k2 where the corners put them, their jackknife covariance propagated
+bias-reduced cluster-robust std, Student's t), and when the data reject the given distortion the
+calibration is redone with k1 and k2 where the corners put them, their jackknife covariance propagated
 (``_refit_radial``; ``rejected_lens="inflate"``: the shift of the hand-eye that freeing k1 causes
 is added to the reported covariance as a bias instead), with a warning.
 
@@ -79,7 +79,8 @@ from rigtools.se3 import (compose, invert, make_transform, matrix_from_rotvec, r
                           rotvec_from_matrix, se3_exp, transform_points)
 
 from .intrinsics import fit_pose, fit_T_cam_board
-from .uncertainty import LEVEL, jackknife_cov, larger_where_beyond, leave_out_groups, variance_ratio_bound
+from .uncertainty import (LEVEL, cluster_cov_cr2, jackknife_cov, larger_where_beyond, leave_out_groups,
+                          variance_ratio_bound)
 
 HandEyeMode = Literal["eye-in-hand", "eye-to-hand"]
 HAND_EYE_METHODS = {"tsai": cv2.CALIB_HAND_EYE_TSAI, "park": cv2.CALIB_HAND_EYE_PARK,
@@ -593,6 +594,12 @@ def _noise_model(sigma_px: float, axis: np.ndarray, weights) -> NoiseModel:
 HUBER_K = 2.5   # corners whose residual norm exceeds this many sigma get weight k / (r / sigma)
 
 
+def _corner_sigma_px(uv_residuals: np.ndarray) -> float:
+    """Per-coordinate corner noise from (M, 2) residuals: the median residual norm over 1.1774 (a 2-D
+    Gaussian's median radius in sigmas), at least ``MIN_SIGMA_PX``."""
+    return max(float(np.median(np.linalg.norm(uv_residuals, axis=1))) / 1.1774, MIN_SIGMA_PX)
+
+
 def _huber_weights(u: np.ndarray) -> np.ndarray:
     """Huber weights of residual norms ``u`` in units of sigma (NaN: a corner that did not project)."""
     u = np.nan_to_num(u, nan=1e6)
@@ -683,8 +690,7 @@ def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cf
     noise = None
     for _ in range(3):
         r = np.concatenate(reprojection(camera, mode, T, N, captures))
-        # per-coordinate sigma from the median corner residual norm (for a 2-D Gaussian: 1.1774 sigma)
-        sigma = max(float(np.median(np.linalg.norm(r, axis=1))) / 1.1774, MIN_SIGMA_PX)
+        sigma = _corner_sigma_px(r)
         w = _corner_weights(camera, mode, T, N, [c.T_world_link for c in captures], captures, sigma) \
             if cfg.robust else tuple(np.ones(len(c.obj)) for c in captures)
         noise = NoiseModel(sigma, cfg.prior_rot_rad, cfg.prior_trans_m, w)
@@ -1462,47 +1468,67 @@ LENS_PARAMS = ("fx", "fy", "cx", "cy", "k1")
 
 
 def _fit_lens(camera: Camera, mode: HandEyeMode, T0, N0, captures, free: Sequence[int] = (),
-              joint_directions: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+              joint_directions: np.ndarray | None = None, origins: tuple[np.ndarray, float] | None = None
+              ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Corner reprojection at the logged poses over T and N, with the ``LENS_PARAMS`` of indices ``free`` free (5: k2), and
     with ``joint_directions`` (J, r) the joint offsets along them free too (the ``KINEMATIC`` model;
     ``captures`` then at its estimated offsets); returns the estimate (P,) (T's local coordinates about
     T0, N's, the freed lens parameters' shifts, the offsets' coordinates), its cluster-robust covariance (P, P)
-    (captures as clusters, ``n / (n - 1)``) and each capture's influence on the estimate (n, P)
-    (``-M J_i^T r_i``; the covariance is their sum of outer products times ``n / (n - 1)``)."""
+    (captures as clusters, bias-reduced: ``cluster_cov_cr2``) and each capture's influence on the estimate
+    (n, P) (``-M J_i^T r_i``: the plain sandwich is their sum of outer products times ``n / (n - 1)``).
+
+    ``origins`` (with ``joint_directions``, for ``KINEMATIC`` with the link origins): ``(z_o, s_o)``, the
+    joint origins' errors that fit estimated (``captures`` carry them) and its prior's std; the origins are
+    then freed too, about ``z_o``, under that prior (rows ``sigma (z_o + dz) / s_o`` in pixels, ``sigma``
+    the corners' noise at the start), so the lens and the origins trade off as in that fit. Their shifts
+    follow the offsets' in the estimate."""
     free = list(free)
     nk = len(free)
     r_off = 0 if joint_directions is None else joint_directions.shape[1]
-    P = 12 + nk + r_off
+    z_o, s_o = origins if origins is not None and r_off else (np.zeros(0), 1.0)
+    K = len(z_o)
+    P = 12 + nk + r_off + K
     sizes = [len(c.obj) for c in captures]
+    sigma = 1.0
 
     def fun(x):
         k = np.zeros(6)
         k[free] = x[12:12 + nk]
         cam = _lens(camera, k) if nk else camera
-        caps = captures if not r_off else with_joint_offsets(captures, joint_directions @ x[12 + nk:])
-        r = np.concatenate(reprojection(cam, mode, T0 @ se3_exp(x[:6]), N0 @ se3_exp(x[6:12]), caps))
-        return np.nan_to_num(r.reshape(-1), nan=1e4)
-    scale = np.r_[[1e-3] * 12, [(1.0, 1.0, 1.0, 1.0, 1e-2, 1e-2)[i] for i in free], [1e-3] * r_off]
+        caps = captures if not r_off else with_joint_offsets(captures, joint_directions @ x[12 + nk:12 + nk + r_off],
+                                                             x[P - K:] if K else None)
+        r = np.nan_to_num(np.concatenate(reprojection(cam, mode, T0 @ se3_exp(x[:6]), N0 @ se3_exp(x[6:12]),
+                                                      caps)).reshape(-1), nan=1e4)
+        return np.r_[r, sigma * (z_o + x[P - K:]) / s_o] if K else r
+    if K:
+        sigma = _corner_sigma_px(fun(np.zeros(P))[:-K].reshape(-1, 2))
+    scale = np.r_[[1e-3] * 12, [(1.0, 1.0, 1.0, 1.0, 1e-2, 1e-2)[i] for i in free], [1e-3] * (r_off + K)]
     res = least_squares(fun, np.zeros(P), method="lm", x_scale=scale, xtol=1e-12, ftol=1e-12)
     J, r = res.jac, res.fun
     M = np.linalg.inv(J.T @ J)
     edges = np.cumsum([0] + [2 * m for m in sizes])
-    S = np.stack([J[a:b].T @ r[a:b] for a, b in zip(edges[:-1], edges[1:])])     # (n, P)
-    n = len(captures)
+    S = np.stack([J[a:b].T @ r[a:b] for a, b in zip(edges[:-1], edges[1:])])     # (n, P), data rows only
     influence = -S @ M                                                            # (n, P)
-    return res.x, influence.T @ influence * n / max(n - 1, 1), influence
+    # CR2, not the plain sandwich: with 8-15 captures and 17 or more parameters the sandwich rejected a
+    # right lens in 14 of 160 simulated sessions at the 5 % level (CR2: 4; bench/RESULTS.md, session 16)
+    C = cluster_cov_cr2(J, r, edges, M)
+    if K:                       # the origins drawn from their prior move the estimate too
+        C = C + M @ (sigma**2 * J[-K:].T @ J[-K:]) @ M
+    return res.x, C, influence
 
 
 def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray, N0: np.ndarray, *,
                     level: float = LEVEL, k1_var_given: float = 0.0,
-                    joint_directions: np.ndarray | None = None, radial: bool = True) -> dict | None:
+                    joint_directions: np.ndarray | None = None, origins: tuple[np.ndarray, float] | None = None,
+                    radial: bool = True) -> dict | None:
     """Whether the hand-eye data reject the given lens distortion, and the bias it puts on ``T``.
 
     A lens given wrong (a K without distortion, k1 off) is the same in every capture: it biases
     ``T`` and no jackknife sees it, but it leaves corner residuals that grow with the radius. Test:
     the corner reprojection at the logged poses (T, N; start ``T0``, ``N0``) refitted with fx, fy,
     cx, cy and k1 free; under the given lens the shift of k1 over its cluster-robust standard error
-    (captures as clusters) is about Student's t with n - 1 degrees of freedom: above
+    (captures as clusters, bias-reduced: ``cluster_cov_cr2``) is about Student's t with n - 1 degrees
+    of freedom: above
     ``t.ppf(1 - (1 - level) / 2, n - 1)`` the given distortion is rejected. The shift of ``T``
     between the fit with k1 alone free and the fixed fit, ``d`` (gtsam local coordinates about
     ``T0``), then estimates the bias ``b`` of the distortion the test rejects (k1 alone: with fx, fy,
@@ -1524,7 +1550,7 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
 
     For the ``KINEMATIC`` estimator (``joint_directions``, ``captures`` at its offsets) both fits free
     the joint offsets too: the shift is the one that estimator's T would make (the offsets and the lens
-    trade off).
+    trade off); ``origins`` (``(z_o, s_o)``, ``_fit_lens``'s) frees its link origins too, under its prior.
 
     ``radial`` (when rejected): k1 and k2 fitted together with their jackknife covariance over captures,
     what ``_refit_radial`` redoes the calibration with (the default ``rejected_lens``).
@@ -1540,9 +1566,12 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
 
     if camera.model == "fisheye":
         return None
-    x_fix, _, inf_fix = _fit_lens(camera, mode, T0, N0, captures, free=(), joint_directions=joint_directions)
-    x_free, C, _ = _fit_lens(camera, mode, T0, N0, captures, free=range(5), joint_directions=joint_directions)
-    x_k1, _, inf_k1 = _fit_lens(camera, mode, T0, N0, captures, free=(4,), joint_directions=joint_directions)
+
+    def fit(caps, free):
+        return _fit_lens(camera, mode, T0, N0, caps, free=free, joint_directions=joint_directions, origins=origins)
+    x_fix, _, inf_fix = fit(captures, ())
+    x_free, C, _ = fit(captures, range(5))
+    x_k1, _, inf_k1 = fit(captures, (4,))
     n = len(captures)
     stat = float(abs(x_free[16]) / np.sqrt(max(C[16, 16] + max(k1_var_given, 0.0), 1e-300)))
     bound = float(stdtrit(n - 1, 1 - (1 - level) / 2))
@@ -1559,11 +1588,9 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
         # what a refit would use (``_refit_radial``): k1 and k2 together, a K given without distortion lacks both
         # their covariance from the jackknife over captures: the cluster sandwich is about half its std with
         # 8-15 captures and 14 or more parameters (bench/RESULTS.md, session 15)
-        x_r = _fit_lens(camera, mode, T0, N0, captures, free=(4, 5), joint_directions=joint_directions)[0]
-        x_i = np.array([_fit_lens(camera, mode, T0, N0, captures[:i] + captures[i + 1:], free=(4, 5),
-                                  joint_directions=joint_directions)[0][12:14] for i in range(n)])   # (n, 2)
-        dev = x_i - x_i.mean(axis=0)
-        radial_fit = {"shift": x_r[12:14].tolist(), "cov": (dev.T @ dev * (n - 1) / n).tolist(),
+        x_r = fit(captures, (4, 5))[0]
+        x_i = np.array([fit(captures[:i] + captures[i + 1:], (4, 5))[0][12:14] for i in range(n)])   # (n, 2)
+        radial_fit = {"shift": x_r[12:14].tolist(), "cov": jackknife_cov(x_i).tolist(),
                       "cov_from": "jackknife over captures"}
     return {"statistic": stat, "bound": bound, "rejected": bool(stat > bound), "radial": radial_fit,
             "shift_var": dict(zip(AXES, var.tolist())), "shrink": dict(zip(AXES, shrink.tolist())),
@@ -1571,7 +1598,7 @@ def intrinsics_bias(camera: Camera, mode: HandEyeMode, captures, T0: np.ndarray,
             "want": dict(zip(LENS_PARAMS, x_free[12:17].tolist())),
             "shift": dict(zip(AXES, _theta(T_fix, T_free).tolist())), "d_local": d.tolist(),
             "k1_std_given": float(np.sqrt(max(k1_var_given, 0.0))),
-            "test": f"fx fy cx cy k1 freed at the logged poses: |k1 shift| / its cluster-robust std "
+            "test": f"fx fy cx cy k1 freed at the logged poses: |k1 shift| / its cluster-robust std (CR2) "
                     f"(with the given k1's own std, when the intrinsics carry a covariance) above "
                     f"t({1 - (1 - level) / 2:.3f}, {n - 1}) = {bound:.2f} rejects the given distortion; the shift of "
                     "T with k1 alone freed is then added to the covariance as a bias, less its own variance per axis "
@@ -1763,7 +1790,7 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     for _ in range(4 if use_o else 2):
         res0 = residuals(T, N, z)
         norm = np.linalg.norm(res0, axis=1)
-        sigma = max(float(np.median(norm)) / 1.1774, MIN_SIGMA_PX)
+        sigma = _corner_sigma_px(res0)
         w = _huber_weights(norm / sigma) if robust else np.ones(len(norm))
         sw = np.repeat(np.sqrt(w), 2)
 
@@ -1997,6 +2024,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         # before the whole-procedure jackknife: a refit redoes everything, that jackknife included
         bias = intrinsics_bias(camera, mode, fit_caps, Tr, Nr, k1_var_given=_given_k1_variance(intrinsics_covariance),
                                joint_directions=kin.directions if chosen == KINEMATIC else None,
+                               origins=(kin.origin_offsets_m, kin.origin_prior_std_m)
+                               if chosen == KINEMATIC and kin.origin_offsets_m is not None else None,
                                radial=config.rejected_lens == "refit-radial")
     if bias is not None and bias["rejected"] and config.rejected_lens == "refit-radial":
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)

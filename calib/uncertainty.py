@@ -26,6 +26,39 @@ def jackknife_cov(estimates: np.ndarray) -> np.ndarray:
     return (len(th) - 1) / len(th) * d.T @ d
 
 
+def cluster_cov_cr2(J: np.ndarray, r: np.ndarray, edges: np.ndarray, M: np.ndarray | None = None) -> np.ndarray:
+    """Cluster-robust covariance with Bell and McCaffrey's bias-reduced correction (CR2).
+
+    A least-squares fit (linearised at its solution) whose residuals are correlated within clusters and
+    independent between them. The plain sandwich ``M (sum_g J_g^T r_g r_g^T J_g) M`` is biased low
+    with few clusters, because each cluster's residual is shrunk by its own leverage
+    (``r_g = (I - H_gg) e_g``, ``H_gg = J_g M J_g^T``). CR2 undoes that shrinkage in expectation:
+    ``r_g <- (I - H_gg)^(-1/2) r_g`` (exactly unbiased for a linear model with independent homoskedastic
+    errors); the jackknife's ``(I - H_gg)^(-1)`` overcorrects.
+
+    Args:
+        J: (R, P) Jacobian of the residuals; rows past ``edges[-1]`` (a prior's) belong to no cluster but
+            count in ``M``.
+        r: (R,) residuals at the solution.
+        edges: (G + 1,) row offsets of the G clusters (``edges[0] = 0``).
+        M: (P, P) ``(J^T J)^-1`` when already computed.
+
+    Returns:
+        (P, P) covariance.
+    """
+    M = np.linalg.inv(J.T @ J) if M is None else M
+    w, V = np.linalg.eigh((M + M.T) / 2)
+    L = V * np.sqrt(np.clip(w, 0.0, None))                              # L L^T = M (robust where ill-conditioned)
+    S = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        Jg, rg = J[a:b], r[a:b]
+        U, sv, _ = np.linalg.svd(Jg @ L, full_matrices=False)          # H_gg = U diag(sv^2) U^T
+        lam = np.clip(sv**2, 0.0, 1.0 - 1e-9)
+        S.append(Jg.T @ (rg + U @ ((1.0 / np.sqrt(1.0 - lam) - 1.0) * (U.T @ rg))))
+    S = np.stack(S)                                                      # (G, P) adjusted scores
+    return M @ (S.T @ S) @ M
+
+
 def variance_ratio_bound(folds: int, n_params: int, *, level: float = LEVEL) -> float:
     """The largest jackknife / model variance ratio that ``folds`` folds explain when the model's
     variance is right: under it ``(G - 1) v_jk / v_model`` is about chi-square with G - 1 degrees

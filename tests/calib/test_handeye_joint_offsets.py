@@ -267,3 +267,25 @@ def test_link_origin_errors_are_fitted_under_a_prior_the_session_estimates():
     assert g.origin_prior_std_m < 0.15e-3          # the encoder noise (1e-4 rad a joint) reads as about 0.1 mm
     assert _err_deg_mm(g.T, h.T)[1] < 0.15
     assert h.origin_offsets_m is None and h.origin_prior_std_m is None
+
+
+def test_the_lens_test_frees_the_link_origins_of_a_fit_that_freed_them():
+    """``intrinsics_bias`` for the joint-offset fit with the link origins: its lens fits free the origins too,
+    under that fit's prior (the lens and the origins trade off there as in the fit). On an arm with 0.5 mm
+    link errors, a lens given right is not rejected; the same corners with K given without distortion are,
+    and the k1 and k2 the refit would use are the true lens's within 0.01 and 0.02 (with the origins held at
+    the fit's, which absorbed part of the missing distortion: -0.022 and -0.011 for the true -0.04 and 0.02)."""
+    from calib.handeye import intrinsics_bias
+
+    for given, rejected in (("true", False), ("none", True)):
+        e = SessionErrors(link_length_mm=0.5, given_distortion=given, captures=(12, 12))
+        s = franka_session_with_errors(BOARD, CAMERA, errors=e, seed=91)
+        T0, N0 = _start(s)
+        f = fit_joint_offsets(s.camera_given, "eye-in-hand", T0, N0, s.captures, link_origins=True)
+        bias = intrinsics_bias(s.camera_given, "eye-in-hand", f.captures, f.T, f.T_nuisance,
+                               joint_directions=f.directions, origins=(f.origin_offsets_m, f.origin_prior_std_m))
+        assert bias["rejected"] is rejected, (given, bias["statistic"], bias["bound"])
+        if rejected:
+            k_true = np.asarray(CAMERA.dist, float)
+            k1, k2 = bias["radial"]["shift"]
+            assert abs(k1 - k_true[0]) < 0.01 and abs(k2 - k_true[1]) < 0.02, (k1, k2)

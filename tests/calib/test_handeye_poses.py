@@ -150,6 +150,11 @@ def test_joints_and_equivalent_poses_give_the_same_answer(tmp_path, capsys):
     code, _, err = run(base + ["--poses", str(tmp_path / "o_t_ee.csv"), "--pose-format", "libfranka",
                                "--out", str(tmp_path / "p.yaml")], capsys)
     assert code == 0, err
+    # a pose log has no joints to free the arm's origins with: refused by name, not silently ignored
+    code, _, err = run(base + ["--poses", str(tmp_path / "o_t_ee.csv"), "--pose-format", "libfranka",
+                               "--link-origins", "--out", str(tmp_path / "o.yaml")], capsys)
+    assert code == 2 and len(err) == 1 and "o_t_ee.csv" in err[0] and "joint angles" in err[0], err
+    assert not (tmp_path / "o.yaml").exists()
     a, b = load_rig(tmp_path / "j.yaml").cameras["wrist"], load_rig(tmp_path / "p.yaml").cameras["wrist"]
     assert a.mount == b.mount == "panda_hand_tcp"
     np.testing.assert_allclose(a.T_link_cam, b.T_link_cam, atol=1e-7)

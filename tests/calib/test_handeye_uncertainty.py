@@ -69,6 +69,31 @@ def test_spread_at_board_combines_rotation_and_translation():
     assert spread_at_board_mm(cov, 800.0) == pytest.approx(expect)
 
 
+def test_cr2_is_hc2_for_singleton_clusters_and_unbiased_where_the_sandwich_is_low():
+    """``cluster_cov_cr2``: with one row per cluster it is MacKinnon and White's HC2 exactly; with 6 clusters
+    of 5 rows and 3 parameters its mean over draws of iid noise is the true covariance (Bell and
+    McCaffrey: exactly unbiased for a linear model), where the plain cluster sandwich is 20-30 % low."""
+    from calib.uncertainty import cluster_cov_cr2
+
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(30, 3))
+    M = np.linalg.inv(X.T @ X)
+    e = rng.normal(size=30)
+    r = e - X @ (M @ X.T @ e)
+    h = np.einsum("ij,jk,ik->i", X, M, X)
+    hc2 = M @ (X.T * (r**2 / (1 - h))) @ X @ M
+    np.testing.assert_allclose(cluster_cov_cr2(X, r, np.arange(31)), hc2, rtol=1e-10, atol=1e-14)
+    edges = np.arange(0, 31, 5)
+    E = rng.normal(size=(3000, 30))
+    R = E - E @ (X @ M @ X.T)                                   # the residuals of each draw's fit
+    cr2 = np.mean([cluster_cov_cr2(X, rr, edges, M) for rr in R], axis=0)
+    sw = np.mean([M @ sum(np.outer(X[a:b].T @ rr[a:b], X[a:b].T @ rr[a:b]) for a, b in zip(edges[:-1], edges[1:])) @ M
+                  for rr in R], axis=0)
+    ratio_cr2, ratio_sw = np.diag(cr2) / np.diag(M), np.diag(sw) / np.diag(M)
+    assert np.all(np.abs(ratio_cr2 - 1) < 0.06), ratio_cr2                # MC error about 3 % at 3000 draws
+    assert np.all(ratio_sw < 0.92), ratio_sw
+
+
 def test_honest_covariance_raises_only_the_axes_beyond_the_bound():
     T = make_transform(matrix_from_rotvec(np.array([0.3, -0.2, 1.0])), np.array([0.05, -0.02, 0.1]))
     # model covariance in gtsam local coordinates: 0.01 rad-ish rotation, 1 mm translation, correlated
