@@ -36,10 +36,17 @@ def bin_weights(train_targets: torch.Tensor, centres: torch.Tensor, *, max_weigh
 
 
 def objective_terms(objective: str, bin_weight: torch.Tensor | None) -> dict:
-    """``progress_loss`` keyword weights of a named objective: ``paper`` (CE + 0.5 MSE, bin weights)
-    or ``mse`` (the squared error of the expected progress alone, unweighted)."""
+    """``progress_loss`` keyword weights of a named objective: ``paper`` (CE + 0.5 MSE, bin weights),
+    ``mse`` (the squared error of the expected progress alone, unweighted) or ``ce`` (CE + 0.5 MSE
+    without the bin weights: on single frames from random weights it read progress 9-18 % better than
+    ``mse`` at the same CPU, where ``paper``'s weights of up to 10x had stalled it; bench/RESULTS.md,
+    "Why the first tiny-base learned nothing" and session 16)."""
     if objective == "mse":
         return dict(bin_weight=None, ce_weight=0.0, mse_weight=1.0)
+    if objective == "ce":
+        return dict(bin_weight=None, ce_weight=1.0, mse_weight=0.5)
+    if objective != "paper":
+        raise ValueError(f"objective must be paper, mse or ce, got {objective!r}")
     return dict(bin_weight=bin_weight, ce_weight=1.0, mse_weight=0.5)
 
 

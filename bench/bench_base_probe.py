@@ -21,10 +21,14 @@ experiments.baselines). Predictors:
   frames only, the model's token stride set to 128 px while it runs); ``tower-quad``: four tokens
   per frame (16 px patches merged 4 x 4, stride 64 px); ``tower-bare``: the full path with a
   one-byte prompt instead of the task's ~50 bytes; ``NAME-bare`` any full-path probe with it;
-  ``tower-heads8``: the language model with 8 attention heads of 32 instead of 4 of 64;
+  ``tower-heads8``: the language model with 8 attention heads of 32 instead of 4 of 64; ``tower-deep``:
+  8 decoder layers instead of 4;
   ``tower-flat-binned``: tower-flat's grid-order read into the product's binned progress head
   (``tower-flat-binned0``: that head without its dropout).
-- ``NAME@LR``: any of these with its learning rate replaced (e.g. ``tower@1e-3``).
+- ``NAME@LR``: any of these with its learning rate replaced (e.g. ``tower@1e-3``); ``NAME~ce``: a
+  full-path probe trained with the paper's objective (two-bin cross-entropy + 0.5 MSE) instead of MSE;
+  ``NAME+clockbins``: a full-path probe told the frame's index in its bins (the clock's two-bin label
+  added to the head's log-probabilities; composable with ``~ce``, e.g. ``tower-bare+clockbins~ce``).
 - ``cnn``: a reference probe, not the product: a 5-layer CNN from scratch on the same frames
   (does 128 px hold the information at all?).
 - ``NAME+clock``: any probe told the frame's index: its output is a correction to the clock's
@@ -115,6 +119,27 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
         name, lr = probe.split("@")
         model, predict, size, _ = build(name, task=task, seed=seed, work=work, clock=clock)
         return model, predict, size, float(lr)
+    if probe.endswith("+clockbins"):
+        # the clock told to a full-path probe in its own bins: the head's log-probabilities plus those of the
+        # clock's two-bin label at the frame's index (adapter.loss.soft_targets), so it starts about the
+        # clock and the image's read is a correction of its distribution (trainable with ~ce, unlike +clock)
+        from adapter.loss import soft_targets
+        model, predict_inner, size, lr = build(probe[:-len("+clockbins")], task=task, seed=seed, work=work, bare=bare)
+        centres = predict_inner.centres
+        log_q = torch.log(soft_targets(torch.as_tensor(clock, dtype=torch.float32), centres) + 1e-3)   # (F, K)
+
+        def predict_cb(x, idx):
+            predict_inner(x)
+            probs = torch.softmax(torch.log(predict_inner.probs.clamp_min(1e-12)) + log_q[torch.as_tensor(idx)], -1)
+            predict_cb.probs = probs
+            return probs @ centres
+        predict_cb.centres = centres
+        return model, predict_cb, size, lr
+    if probe.endswith("~ce"):
+        # the paper's objective (two-bin cross-entropy + 0.5 MSE of the expected value, adapter.loss) in place
+        # of plain MSE, for the full-path probes: the head's bins get a classification gradient
+        model, predict, size, lr = build(probe[:-len("~ce")], task=task, seed=seed, work=work, clock=clock, bare=bare)
+        return model, predict, size, lr
     if probe.endswith("+clock"):
         # the probe's output read as a correction to the clock's logit at the frame's index:
         # sigmoid(logit(clock[k]) + a logit(p) + b[k]), a = 0.1 and b = 0 at the start (about the clock)
@@ -167,6 +192,11 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
             "rope_parameters": {"rope_type": "default", "rope_theta": 10000.0, "mrope_section": [6, 5, 5],
                                 "mrope_interleaved": True}}))
         return build("tower", task=task, seed=seed, work=work, backbone=backbone, bare=bare)
+    if probe == "tower-deep":
+        # the language model 8 layers deep instead of 4 (the same width): can the frame's tokens, attending
+        # to each other through more layers, hand the progress token a position-selective read?
+        backbone = str(init_random_base(work / "init-deep", vision={}, seed=seed, text={"num_hidden_layers": 8}))
+        return build("tower", task=task, seed=seed, work=work, backbone=backbone, bare=bare)
     preset = (probe.split("-", 1)[1] if probe.startswith("tower-") and probe not in ("tower-256", "tower-direct", "tower-flat", "tower-flat-binned", "tower-flat-binned0", "tower-frame", "tower-quad", "tower-bare")
               else None)
     if preset:
@@ -209,7 +239,10 @@ def build(probe: str, *, task: str, seed: int, work: Path, backbone: str = "tiny
         return model, predict, size, 3e-4
 
     def predict(x, idx=None):
-        return model(x[:, None, None], [prompt] * x.shape[0])["progress"][:, 0]
+        out = model(x[:, None, None], [prompt] * x.shape[0])
+        predict.probs = out["readout_probs"][:, 0]                              # (n, K), for the ~ce objective
+        return out["progress"][:, 0]
+    predict.centres = model.centres
     return model, predict, size, 3e-4
 
 
@@ -228,7 +261,12 @@ def run_probe(probe: str, *, train, val, task: str, budget_s: float, batch: int,
         for g in opt.param_groups:                       # 20-step warm-up, then constant
             g["lr"] = lr * min(1.0, (step + 1) / 20)
         i = rng.integers(len(frames), size=batch)
-        loss = torch.nn.functional.mse_loss(predict(as_input(frames[i], size), train[2][i]), labels[i])
+        y_hat = predict(as_input(frames[i], size), train[2][i])
+        loss = torch.nn.functional.mse_loss(y_hat, labels[i])
+        if "~ce" in probe:
+            from adapter.loss import progress_loss
+            loss = progress_loss(predict.probs[:, None], y_hat[:, None], labels[i][:, None],
+                                 torch.ones(len(i), 1, dtype=torch.bool), predict.centres)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         torch.nn.utils.clip_grad_norm_(params, 1.0)

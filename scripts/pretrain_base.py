@@ -307,7 +307,7 @@ def pretrain(datasets: list[Path], *, steps: int, lr: float, seed: int, frames_p
     pretraining data 24), empty for whole executions.
     ``vision``: a ``VISION_PRESETS`` tower (the base then carries it in its config.json). ``objective``: ``mse`` regresses the expected progress (it learns image
     features from random weights on CPU where the paper's CE + MSE with bin weights did not, see
-    bench/RESULTS.md); ``paper`` is that CE + MSE objective. With ``state_dir`` the run saves its
+    bench/RESULTS.md); ``paper`` is that CE + MSE objective; ``ce`` the same without the bin weights. With ``state_dir`` the run saves its
     state there every ``save_every`` steps and resumes from it (the recipe must match), and
     validates every ``val_every`` steps on the first ``val_episodes`` val executions of each task
     (whole clips, and normal clips of each of ``val_lengths`` frames: ``short_normal_val``)
@@ -512,7 +512,8 @@ def main() -> None:
     ap.add_argument("--frame-batch", type=int, default=32, help="single frames per odd step")
     ap.add_argument("--frames-per-step", type=int, default=8, help="frames of each augmented clip (even steps)")
     ap.add_argument("--clips-per-step", type=int, default=4, help="augmented clips per even step (0: frames only)")
-    ap.add_argument("--objective", choices=("mse", "paper"), default="mse")
+    ap.add_argument("--objective", choices=("mse", "paper", "ce"), default="mse",
+                    help="ce: the paper's CE + 0.5 MSE without its bin weights (adapter.loss.objective_terms)")
     ap.add_argument("--freeze-vision", action="store_true", help="train the language model and head only")
     ap.add_argument("--backbone-lr-scale", type=float, default=1.0, help="backbone LR = --lr x this (head: --lr)")
     ap.add_argument("--p-shuffle", type=float, default=0.25, help="probability that a clip's frame order is shuffled")

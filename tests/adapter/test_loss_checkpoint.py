@@ -2,7 +2,7 @@ import pytest
 import torch
 
 from adapter.checkpoint import load_checkpoint, save_checkpoint
-from adapter.loss import bin_weights, progress_loss, soft_targets
+from adapter.loss import bin_weights, objective_terms, progress_loss, soft_targets
 from adapter.model import AdapterConfig, AnyviewMeter, bin_centres
 from rigtools.errors import InputError
 
@@ -35,6 +35,15 @@ def test_loss_ignores_unlabeled_and_weights_rare_bins():
     assert none.item() == 0.0 and none.requires_grad
     mse = progress_loss(probs, pred, target, labeled, C, ce_weight=0.0, mse_weight=1.0)   # plain regression
     assert torch.allclose(mse, ((0.5 - target[0]) ** 2).mean())
+
+
+def test_named_objectives_weight_the_two_terms():
+    w = torch.tensor([2.0, 0.5])
+    assert objective_terms("paper", w) == dict(bin_weight=w, ce_weight=1.0, mse_weight=0.5)
+    assert objective_terms("ce", w) == dict(bin_weight=None, ce_weight=1.0, mse_weight=0.5)   # paper's, unweighted
+    assert objective_terms("mse", w) == dict(bin_weight=None, ce_weight=0.0, mse_weight=1.0)
+    with pytest.raises(ValueError, match="paper, mse or ce"):
+        objective_terms("huber", w)
 
 
 def test_checkpoint_round_trip(tmp_path):
