@@ -61,7 +61,7 @@ SCENARIOS = {"clean": SessionErrors(), "joints": SessionErrors(**JOINTS), "links
 STDS = ("model", "internal_jackknife", "whole_procedure", "before_lens_test", "reported")
 
 
-def run_one(scenario: str, seed: int, folds: int, link_origins: bool = False) -> dict:
+def run_one(scenario: str, seed: int, folds: int, link_origins: bool | str = "auto") -> dict:
     s = franka_session_with_errors(TARGET, CAMERA, errors=SCENARIOS[scenario], seed=seed)
     t0 = time.process_time()
     res = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand",
@@ -73,6 +73,7 @@ def run_one(scenario: str, seed: int, folds: int, link_origins: bool = False) ->
     vec = lambda dct: None if dct is None else [dct[a] for a in AXES]   # noqa: E731
     return {"scenario": scenario, "seed": seed, "captures": len(s.captures), "folds": folds, "cpu_s": cpu,
             "link_origins": link_origins,
+            "link_error_test": (res.joint_offsets or {}).get("link_error_test"),
             "estimator": res.estimator, "rms_px": res.rms_px, "warnings": res.warnings,
             "error": axis_errors(res.T, s.T_link_cam).tolist(),
             "error_identifiable": axis_errors(res.T, s.T_link_cam_identifiable).tolist(),
@@ -202,7 +203,8 @@ def main(argv=None) -> None:
     r.add_argument("--folds", type=int, default=HandEyeConfig.whole_procedure_folds,
                    help="whole-procedure folds (default: HandEyeConfig's)")
     r.add_argument("--out", type=Path, required=True)
-    r.add_argument("--link-origins", action="store_true", help="HandEyeConfig(link_origins=True)")
+    r.add_argument("--link-origins", choices=("auto", "always", "never"), default="auto",
+                   help="HandEyeConfig(link_origins=auto / True / False)")
     t = sub.add_parser("table")
     t.add_argument("--out", type=Path, nargs="+", required=True, help="folders of run (their records pooled)")
     c = sub.add_parser("complete", help="complete the records of a run made before the lens test with it")
@@ -238,7 +240,7 @@ def main(argv=None) -> None:
         for sc in a.scenario:
             if (sc, seed) in done:
                 continue
-            row = run_one(sc, seed, a.folds, a.link_origins)
+            row = run_one(sc, seed, a.folds, {"always": True, "never": False}.get(a.link_origins, "auto"))
             with (a.out / f"{sc}.jsonl").open("a") as fh:
                 fh.write(json.dumps(row) + "\n")
             print(f"{sc} seed {seed}: {row['estimator']}, {row['cpu_s']:.1f} s", file=sys.stderr, flush=True)

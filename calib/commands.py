@@ -301,7 +301,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     rows, skipped, source, timed = _handeye_rows(args, rig, images)
     captures, joints = [], {}
     robot = rig.robot() if any(r[3] is not None for r in rows) else None   # poses from joints: FK's Jacobian too
-    if getattr(args, "link_origins", False) and robot is None:
+    if getattr(args, "link_origins", "auto") == "always" and robot is None:
         raise InputError("--link-origins frees the arm's joint origins, which needs joint angles (--captures with "
                          "q1..q7); these poses come without them", source=source)
     for name, _, T_world_link, q in (rows if args.quiet else __import__("tqdm").tqdm(rows, desc="detecting",
@@ -325,7 +325,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     intr = rc.calibration.get("intrinsics", {}) if isinstance(rc.calibration, dict) else {}
     cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics, estimator=args.estimator,
                         whole_procedure_folds=folds, rejected_lens=getattr(args, "rejected_lens", "refit-radial"),
-                        link_origins=getattr(args, "link_origins", False))
+                        link_origins={"always": True, "never": False}.get(getattr(args, "link_origins", "auto"), "auto"))
     flipped: list[str] = []
     try:
         if getattr(target, "symmetric", False):
@@ -481,10 +481,11 @@ def _register_handeye(cli) -> None:
                    help="when the images reject the camera's given distortion: refit-radial (default) redoes the "
                         "calibration with k1, k2 where the corners put them (the rig written carries them, the std "
                         "their uncertainty); inflate keeps the given lens and adds the bias it causes to the std")
-    p.add_argument("--link-origins", action="store_true",
-                   help="with joints (--captures): the joint-offset candidate frees the joint origins' translation "
-                        "errors too, under a prior the session estimates (the rig written keeps them when chosen: "
-                        "robot.origin_offsets_m)")
+    p.add_argument("--link-origins", nargs="?", const="always", default="auto", choices=("auto", "always", "never"),
+                   help="with joints (--captures): whether the joint-offset candidate frees the joint origins' "
+                        "translation errors too, under a prior the session estimates (the rig written keeps them "
+                        "when chosen: robot.origin_offsets_m); auto (default): where the corners show link errors "
+                        "(a likelihood-ratio test, 95 %%); the bare flag: always")
     p.add_argument("--estimator", choices=("auto", "errors-in-variables", "reprojection"), default="auto",
                    help="auto (default): the lowest leave-one-capture-out error among both estimators and every "
                         "OpenCV closed form, a tie (within one standard error) going to the one that moves least when "

@@ -80,7 +80,7 @@ from rigtools.se3 import (compose, invert, make_transform, matrix_from_rotvec, r
 
 from .intrinsics import fit_pose, fit_T_cam_board
 from .uncertainty import (LEVEL, cluster_cov_cr2, jackknife_cov, larger_where_beyond, leave_out_groups,
-                          variance_ratio_bound)
+                          variance_component_bound, variance_component_lr, variance_ratio_bound)
 
 HandEyeMode = Literal["eye-in-hand", "eye-to-hand"]
 HAND_EYE_METHODS = {"tsai": cv2.CALIB_HAND_EYE_TSAI, "park": cv2.CALIB_HAND_EYE_PARK,
@@ -146,11 +146,13 @@ class HandEyeConfig:
         joint_offsets: with ``auto`` and captures that carry their FK Jacobian (``Capture.J_link_q``:
             poses from joints), ``KINEMATIC`` (T with the arm's constant joint offsets freed,
             ``fit_joint_offsets``) is one more candidate, chosen like the others by leave-one-out.
-        link_origins: that candidate fits the joint origins' translation errors too (captures with
-            ``Capture.J_link_origins``), under a prior estimated from the session, and reports the
-            jackknife of its leave-one-out; when chosen, the rig written keeps them
-            (``robot.origin_offsets_m``). Off by default until its coverage is measured on every
-            simulated scenario, not only those with link errors (bench/RESULTS.md, session 15).
+        link_origins: whether that candidate fits the joint origins' translation errors too (captures
+            with ``Capture.J_link_origins``), under a prior estimated from the session; when chosen, the
+            rig written keeps them (``robot.origin_offsets_m``). ``auto`` (default): where the corners
+            show link errors, by the likelihood-ratio test of their variance against none with each
+            capture's pose noise in both (``fit_joint_offsets``'s ``origin_lr`` above
+            ``variance_component_bound``, 95 %; its result is the rig's ``joint_offsets.link_error_test``);
+            ``True``: always; ``False``: never.
     """
 
     prior_rot_rad: float = 1.5e-4
@@ -168,7 +170,7 @@ class HandEyeConfig:
     check_intrinsics: bool = True
     rejected_lens: Literal["refit-radial", "inflate"] = "refit-radial"
     joint_offsets: bool = True
-    link_origins: bool = False
+    link_origins: bool | Literal["auto"] = "auto"
 
 
 @dataclass(frozen=True, eq=False)
@@ -1247,7 +1249,7 @@ def _fit_candidates(camera: Camera, mode: HandEyeMode, captures, config: HandEye
             out[CLOSED_FORM + m] = (Tm, Nm, camera, None, None, None, None)
     if config.estimator == "auto" and config.joint_offsets and can_fit_joint_offsets(captures):
         f = fit_joint_offsets(camera, mode, *out["reprojection"][:2], captures, robust=config.robust,
-                              link_origins=config.link_origins)
+                              link_origins=config.link_origins is True)
         out[KINEMATIC] = (f.T, f.T_nuisance, camera, f.covariance, None, [c.T_world_link for c in f.captures], None)
         if extras is not None:
             extras[KINEMATIC] = f
@@ -1267,7 +1269,7 @@ def candidate_leave_one_out(camera: Camera, mode: HandEyeMode, captures, meas, c
             loos[name] = _leave_one_out(camera, mode, Tc, Nc, links_c, captures, meas, config, noise_c)
     if config.estimator == "auto" and KINEMATIC in cands:
         loos[KINEMATIC] = _joint_offset_leave_one_out(camera, mode, *cands[KINEMATIC][:2], captures, meas,
-                                                      robust=config.robust, link_origins=config.link_origins)
+                                                      robust=config.robust, link_origins=config.link_origins is True)
     if config.estimator == "auto":
         loos.update((CLOSED_FORM + m, v) for m, v in _closed_form_leave_one_out(
             camera, mode, {m: c[0] for k, c in cands.items() if k.startswith(CLOSED_FORM)
@@ -1393,7 +1395,7 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
                 return d["fits"][pick[len(CLOSED_FORM):]][0]
             if pick == KINEMATIC:
                 return fit_joint_offsets(camera, mode, d["best"][2], d["best"][3], sub, robust=config.robust,
-                                         link_origins=config.link_origins).T
+                                         link_origins=config.link_origins is True).T
             if pick == "reprojection":
                 # from the logged link poses, not errors-in-variables' (its priors pin them there): the
                 # same T to 4e-10 deg / mm on the KUKA and Doosan sessions, without the noise-model fit
@@ -1681,14 +1683,17 @@ class JointOffsetFit:
         T, T_nuisance: the hand-eye transform and the board pose under the corrected kinematics.
         delta_rad: (J,) the joint offsets, minimum norm over the confounded directions (zero there).
         directions: (J, r) the offsets the session determines (``joint_offset_directions``).
-        covariance: (6, 6) cluster-robust covariance of T (captures as clusters, gtsam local coordinates;
-            with the link origins, plus their prior's term).
+        covariance: (6, 6) covariance of T (gtsam local coordinates): cluster-robust (captures as clusters);
+            with the link origins, the model's (each capture's pose noise a random effect) plus the prior's term.
         delta_std_rad: (J,) std of ``delta_rad`` from the same sandwich.
         captures: the captures with the corrected link poses.
         origin_offsets_m: (3 J,) the joint origins' translation errors (x y z per joint, ``J_link_origins``'s
             columns), their posterior mean under the prior; None when the link origins are not fitted.
         origin_prior_std_m: the prior's std per component the last solve used, estimated from the session
             (empirical Bayes).
+        origin_lr: the likelihood-ratio statistic of link errors against none (``variance_component_lr``
+            on the last solve, linearised: the origins a random effect, T, the board pose and the offsets
+            fixed); above ``variance_component_bound()`` the corners show link errors.
     """
 
     T: np.ndarray
@@ -1700,6 +1705,7 @@ class JointOffsetFit:
     captures: list
     origin_offsets_m: np.ndarray | None = None
     origin_prior_std_m: float | None = None
+    origin_lr: float | None = None
 
     def correct(self, captures) -> list[Capture]:
         """``captures`` (with their Jacobians) moved by this fit's joint offsets and origin errors."""
@@ -1759,9 +1765,11 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     ``ORIGIN_PRIOR_START_M``). Link errors of half a millimetre bias T by up to a millimetre in the
     direction the session's wrist motion leaves weakly determined (tz on the Panda), and a fit at the
     nominal arm cannot see it; the prior lets the weak directions stay at zero (they are then T's) while
-    the determined ones are fitted. Its covariance adds the prior's term, but with 30 and more unknowns
-    over 8-15 captures the sandwich is several times too small (bench/RESULTS.md, session 15): the
-    jackknife of its leave-one-out is what ``calibrate_handeye`` reports for it.
+    the determined ones are fitted. With 30 and more unknowns over 8-15 captures the cluster sandwich
+    is several times too small (bench/RESULTS.md, session 15), so the covariance is the model's: the
+    corners' noise and each capture's link-pose noise (one variance for its rotations, one for its
+    translations) as random effects, their variances by REML (``variance_component_lr``, which also
+    tests link errors against none: ``origin_lr``), plus the prior's term.
     """
     V = joint_offset_directions(captures)
     r = V.shape[1]
@@ -1778,8 +1786,10 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     obj = np.concatenate([c.obj for c in captures])                              # (M, 3)
     uv = np.concatenate([c.uv for c in captures])
 
-    def residuals(T, N, z):                                                     # (M, 2)
+    def residuals(T, N, z, xi=None):                                            # (M, 2)
         Lz = L @ se3_exp(JL @ z)                                                 # (n, 4, 4)
+        if xi is not None:                                                       # (n, 6) each capture's pose moved
+            Lz = Lz @ se3_exp(xi)
         inner = invert(Lz) if mode == "eye-in-hand" else Lz
         A = invert(T)[None] @ inner @ N[None]                                    # (n, 4, 4) T_cam_board
         p = np.einsum("mij,mj->mi", A[idx, :3, :3], obj) + A[idx, :3, 3]
@@ -1806,16 +1816,41 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     Jac, res = sol.jac, sol.fun
     M = np.linalg.pinv(Jac.T @ Jac)
     n = len(captures)
-    Jd, rd = (Jac[:-K], res[:-K]) if K else (Jac, res)
-    S = np.stack([Jd[a:b].T @ rd[a:b] for a, b in zip(edges[:-1], edges[1:])])      # (n, 12 + r + K)
-    meat = S.T @ S * n / max(n - 1, 1)
-    if K:                       # the prior's own term: the origins drawn from it move the estimate by M J_p^T e
-        meat = meat + sigma**2 * Jac[-K:].T @ Jac[-K:]
-    C = M @ meat @ M
-    Cd = V @ C[12:12 + r, 12:12 + r] @ V.T
     delta, origins = V @ z[:r], (z[r:] if K else None)
+    lr = None
+    if not K:                   # the cluster-robust sandwich, captures as clusters
+        S = np.stack([Jac[a:b].T @ res[a:b] for a, b in zip(edges[:-1], edges[1:])])    # (n, 12 + r)
+        C = M @ (S.T @ S * n / max(n - 1, 1)) @ M
+    else:
+        # each capture's own pose error (encoder noise: one variance for its rotations, one for its
+        # translations) as a random effect beside the corners' noise: corners a capture's pose moves together
+        # are not independent. Its Jacobian: each capture's link pose moved in its body frame (central differences)
+        Jd, rd = Jac[:-K], res[:-K]
+        h = 1e-6
+        G = np.zeros((len(obj), 2, 6))
+        for k in range(6):
+            e = np.zeros((n, 6))
+            e[:, k] = h
+            G[:, :, k] = (residuals(T, N, z, e) - residuals(T, N, z, -e)) / (2 * h)
+        Jp = np.zeros((2 * len(obj), 6 * n))                                        # (R, 6 n)
+        cols = 6 * np.repeat(idx, 2)
+        for k in range(6):
+            Jp[np.arange(2 * len(obj)), cols + k] = G[:, :, k].reshape(-1)
+        Jp *= sw[:, None]
+        # the test of link errors against none, under that noise model (on simulated sessions without link errors
+        # and the corners taken as independent, LR 14-725: every session rejected; with it 1 in 20)
+        lr, _, var = variance_component_lr(Jd[:, :12 + r], Jd[:, 12 + r:], rd, z[r:], sigma, J_nuisance=Jp,
+                                           nuisance_groups=np.tile([0, 0, 0, 1, 1, 1], n))
+        # the covariance under the same noise model, its variances from the same REML fit, plus the prior's term
+        # (the origins drawn from it move the estimate by M J_p^T e): the cluster sandwich, with 30 and more
+        # unknowns over 8-15 captures, covered 41 % of true errors at 1 std, the jackknife of the leave-one-out
+        # 87 %, this one 70 % (bench/RESULTS.md, session 17)
+        D = np.tile(np.r_[[var[2]] * 3, [var[3]] * 3], n)                           # (6 n,) each pose's variances
+        JtJp = Jd.T @ Jp
+        C = M @ (var[0] * Jd.T @ Jd + (JtJp * D) @ JtJp.T + sigma**2 * Jac[-K:].T @ Jac[-K:]) @ M
+    Cd = V @ C[12:12 + r, 12:12 + r] @ V.T
     return JointOffsetFit(T, N, delta, V, C[:6, :6], np.sqrt(np.clip(np.diag(Cd), 0, None)),
-                          with_joint_offsets(captures, delta, origins), origins, s_used if K else None)
+                          with_joint_offsets(captures, delta, origins), origins, s_used if K else None, lr)
 
 
 def _joint_offset_leave_one_out(camera, mode, T, N, captures, meas, robust: bool = True,
@@ -1912,6 +1947,28 @@ def _radial_monotonic(camera: Camera) -> bool:
     return bool(np.all(1 + 3 * k1 * r**2 + 5 * k2 * r**4 + 7 * k3 * r**6 > 0))
 
 
+def _resolve_link_origins(camera: Camera, mode: HandEyeMode, captures, config: HandEyeConfig, T0: np.ndarray,
+                          N0: np.ndarray) -> tuple[HandEyeConfig, dict | None]:
+    """``config`` with ``link_origins="auto"`` decided (True where the corners show link errors) and the
+    test's record (None where it was not run: not ``auto``, no candidate with the joint offsets, or
+    captures without ``J_link_origins``). The joint-offset fit with the link origins from ``T0``,
+    ``N0``; its ``origin_lr`` against ``variance_component_bound()``."""
+    if config.link_origins != "auto":
+        return config, None
+    if not (config.estimator == "auto" and config.joint_offsets and can_fit_joint_offsets(captures)
+            and can_fit_link_origins(captures)):
+        return replace(config, link_origins=False), None
+    f = fit_joint_offsets(camera, mode, T0, N0, captures, robust=config.robust, link_origins=True)
+    bound = variance_component_bound()
+    test = {"statistic": float(f.origin_lr), "bound": bound, "rejected": bool(f.origin_lr > bound),
+            "origin_prior_std_mm": 1e3 * f.origin_prior_std_m,
+            "test": "REML likelihood ratio of the joint origins' translation errors (one variance, x y z of every "
+                    "joint) against none, each capture's link-pose noise a random effect in both; above "
+                    f"{bound:.2f} (a 50:50 mixture of chi-square 0 and 1, 95 %) the joint-offset candidate fits "
+                    "the link origins too"}
+    return replace(config, link_origins=test["rejected"]), test
+
+
 def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeMode,
                       config: HandEyeConfig = HandEyeConfig(), intrinsics_rms_px: float | None = None,
                       poses_from_log: bool = False,
@@ -1991,6 +2048,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     _, method, T, N = best
     table = d["table"]
     meas = meas_for(captures)
+    config, link_test = _resolve_link_origins(camera, mode, captures, config, T, N)
     extras: dict = {}
     cands = _fit_candidates(camera, mode, captures, config, d, marginals=True, extras=extras)
     T_eiv, N_eiv, _, _, _, links_eiv, noise = cands["errors-in-variables"]   # the session's noise (for the checks)
@@ -2005,9 +2063,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     kin = extras.get(KINEMATIC)
     # the captures as the chosen fit sees them: with the estimated joint offsets when KINEMATIC is chosen
     fit_caps = kin.captures if chosen == KINEMATIC else captures
-    # a closed form has no noise model, and the joint-offset fit with the link origins a sandwich several
-    # times too small (30 and more unknowns over 8-15 captures): their own jackknife
-    if loo is not None and (cov is None or (chosen == KINEMATIC and kin.origin_offsets_m is not None)):
+    # a closed form has no noise model: its own jackknife
+    if loo is not None and cov is None:
         J = _deg_mm_jacobian(Tr)
         cov = np.linalg.inv(J) @ jackknife_cov(loo["thetas"]) @ np.linalg.inv(J).T
     propagated = []
@@ -2064,6 +2121,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             **({} if kin.origin_offsets_m is None else {
                 "origin_offsets_mm": (1e3 * kin.origin_offsets_m).tolist(),     # x y z per joint of ``joints``
                 "origin_prior_std_mm": 1e3 * kin.origin_prior_std_m}),
+            **({} if link_test is None else {"link_error_test": link_test}),
             "note": "constant offsets of the joints (the columns of the joint log, base first) that make the corners fit, "
                     "minimum norm over those the session cannot tell from T and the board pose (0 there: for "
                     "the Panda joint 7 about the flange, joint 1 about the base); when used, T is for the arm "

@@ -59,6 +59,92 @@ def cluster_cov_cr2(J: np.ndarray, r: np.ndarray, edges: np.ndarray, M: np.ndarr
     return M @ (S.T @ S) @ M
 
 
+def variance_component_lr(J_fixed: np.ndarray, J_random: np.ndarray, r: np.ndarray, u: np.ndarray, sigma: float, *,
+                          J_nuisance: np.ndarray | None = None, nuisance_groups: np.ndarray | None = None
+                          ) -> tuple[float, float, np.ndarray]:
+    """Likelihood-ratio test that a block of random effects has zero variance (REML, linearised).
+
+    The model about a penalised least-squares solution: residuals ``e = J_fixed b + J_random u +
+    J_nuisance v + eps``, ``b`` free, ``u ~ N(0, s^2 I)`` (the effects tested), ``v`` other random effects
+    with one variance per group of columns (``nuisance_groups``: e.g. each capture's pose noise, one
+    variance for its rotations and one for its translations), ``eps ~ N(0, sigma^2 I)``. Residuals that
+    share a random effect are correlated: without ``J_nuisance`` a per-capture error would read as
+    evidence for ``u``. With ``b`` projected out (``Q``, the residual maker of ``J_fixed``; REML) the
+    residual at ``u = 0`` (``v`` at 0 in the solution) is ``y = r - Q J_random u`` (``r`` the solution's
+    residuals, orthogonal to ``J_fixed``), ``y ~ N(0, sigma^2 Q + Q Z D Z^T Q)`` with ``Z = [J_random,
+    J_nuisance]``, ``D`` the variances. The restricted log-likelihood is maximised over every variance with
+    ``s`` free and with ``s = 0`` (Woodbury: only matrices of Z's width are factored). ``s = 0`` lies on the
+    boundary, so the statistic (twice the difference) is a 50:50 mixture of chi-square with 0 and 1
+    degrees of freedom under ``s = 0`` (Self and Liang 1987; the other variances inside their range):
+    ``variance_component_bound``.
+
+    Args:
+        J_fixed: (R, F) Jacobian of the residuals with respect to the free parameters.
+        J_random: (R, K) ... with respect to the random effects tested.
+        r: (R,) residuals at the solution.
+        u: (K,) the tested random effects at the solution.
+        sigma: the residuals' noise std where the search starts.
+        J_nuisance: (R, P) ... with respect to the other random effects (zero at the solution).
+        nuisance_groups: (P,) integer group of each of J_nuisance's columns (one variance each group).
+
+    Returns:
+        (the statistic; the maximising ``s``; (1 + G,) the variances that maximise it with ``s`` free:
+        ``sigma^2``, ``s^2``, then one per nuisance group).
+    """
+    from scipy.optimize import minimize
+
+    Qf, _ = np.linalg.qr(J_fixed)
+
+    def proj(A):
+        return A - Qf @ (Qf.T @ A)
+    B_u = proj(J_random)
+    y = r - B_u @ u
+    if J_nuisance is None:
+        J_nuisance, nuisance_groups = np.zeros((len(r), 0)), np.zeros(0, int)
+    B = np.concatenate([B_u, proj(J_nuisance)], axis=1)                # (R, K + P)
+    groups = np.r_[np.zeros(B_u.shape[1], int), np.asarray(nuisance_groups, int) + 1]   # 0: the tested effects
+    G = int(groups.max()) + 1 if groups.size else 1
+    BtB, Bty, yty = B.T @ B, B.T @ y, float(y @ y)
+    dof = len(r) - J_fixed.shape[1]
+    # each group's variance at which its effects would add sigma^2 to a row: where the search starts
+    unit = np.array([len(r) * sigma**2 / max(float(np.trace(BtB[np.ix_(groups == g, groups == g)])), 1e-300)
+                     for g in range(G)])
+
+    def nll(theta, tested: bool):
+        # theta: log sigma^2, then log(variance / unit) per group (the tested one only if ``tested``)
+        s2 = np.exp(theta[0])
+        v = unit * np.exp(np.r_[theta[1:] if tested else np.r_[-np.inf, theta[1:]]])
+        c = np.sqrt(v[groups])                                           # (K + P,) D^(1/2)
+        H = np.eye(len(c)) + (c[:, None] * BtB * c[None, :]) / s2
+        try:
+            L = np.linalg.cholesky(H)
+        except np.linalg.LinAlgError:       # a variance so large that H lost its conditioning: not the maximum
+            return np.inf
+        w = np.linalg.solve(L, c * Bty)
+        return 0.5 * (dof * np.log(s2) + 2 * np.sum(np.log(np.diag(L))) + (yty - float(w @ w) / s2) / s2)
+
+    def fit(tested: bool, start):
+        best = None
+        for x0 in start:
+            res = minimize(nll, x0, args=(tested,), method="Nelder-Mead",
+                           options=dict(xatol=1e-6, fatol=1e-9, maxiter=4000, maxfev=8000))
+            if best is None or res.fun < best.fun:
+                best = res
+        return best
+    ls2 = np.log(sigma**2)
+    h0 = fit(False, [np.r_[ls2, np.full(G - 1, k)] for k in (-6.0, 0.0)])
+    h1 = fit(True, [np.r_[h0.x[0], k, h0.x[1:]] for k in (-6.0, 0.0, 3.0)])
+    stat = float(max(2.0 * (h0.fun - h1.fun), 0.0))
+    return stat, float(np.sqrt(unit[0] * np.exp(h1.x[1]))), np.r_[np.exp(h1.x[0]), unit * np.exp(h1.x[1:])]
+
+
+def variance_component_bound(*, level: float = LEVEL) -> float:
+    """``variance_component_lr``'s critical value at ``level``: ``chi2.ppf(2 level - 1, 1)``."""
+    from scipy.special import chdtri      # chi2.isf(q, df) = chdtri(df, q), without importing scipy.stats
+
+    return float(chdtri(1, 2 * (1 - level)))
+
+
 def variance_ratio_bound(folds: int, n_params: int, *, level: float = LEVEL) -> float:
     """The largest jackknife / model variance ratio that ``folds`` folds explain when the model's
     variance is right: under it ``(G - 1) v_jk / v_model`` is about chi-square with G - 1 degrees

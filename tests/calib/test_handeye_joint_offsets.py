@@ -269,6 +269,36 @@ def test_link_origin_errors_are_fitted_under_a_prior_the_session_estimates():
     assert h.origin_offsets_m is None and h.origin_prior_std_m is None
 
 
+def test_link_errors_are_told_from_each_captures_pose_noise_and_fitted_only_where_shown():
+    """``link_origins="auto"`` (the default): the joint origins are freed only where the corners show link
+    errors, by ``fit_joint_offsets``'s likelihood ratio (each capture's pose noise in the null too). An arm
+    0.5 mm off (with the default corner and encoder noise) is detected and the rig's transform is then within
+    3 reported std of the identifiable truth on every axis; of six arms without link errors at most one is
+    "detected" (a 5 % test: two or more in six has probability 3 %), and one that is not keeps the nominal
+    origins; ``False`` runs no test."""
+    from calib.handeye import AXES, _theta
+    from calib.uncertainty import variance_component_bound
+
+    bound = variance_component_bound()
+    lr = []
+    for seed in range(85, 91):
+        s = franka_session_with_errors(BOARD, CAMERA, errors=SessionErrors(captures=(12, 12)), seed=seed)
+        lr.append(fit_joint_offsets(s.camera_given, "eye-in-hand", *_start(s), s.captures, link_origins=True).origin_lr)
+    assert sum(x > bound for x in lr) <= 1, lr
+    for link_mm, seed, shown in ((0.5, 91, True), (0.0, 92, False)):
+        s = franka_session_with_errors(BOARD, CAMERA, errors=SessionErrors(link_length_mm=link_mm, captures=(12, 12)),
+                                       seed=seed)
+        res = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand", config=FAST)
+        test = res.joint_offsets["link_error_test"]
+        assert test["rejected"] is shown and test["bound"] == bound, test
+        assert ("origin_offsets_mm" in res.joint_offsets) is shown
+        if shown:
+            err = np.abs(_theta(s.T_link_cam_identifiable, res.T))   # deg about the camera's axes, mm
+            assert np.all(err < 3 * np.array([res.std_deg_mm[a] for a in AXES])), (res.estimator, err, res.std_deg_mm)
+    off = calibrate_handeye(s.camera_given, s.captures, mode="eye-in-hand", config=replace(FAST, link_origins=False))
+    assert "link_error_test" not in off.joint_offsets
+
+
 def test_the_lens_test_frees_the_link_origins_of_a_fit_that_freed_them():
     """``intrinsics_bias`` for the joint-offset fit with the link origins: its lens fits free the origins too,
     under that fit's prior (the lens and the origins trade off there as in the fit). On an arm with 0.5 mm

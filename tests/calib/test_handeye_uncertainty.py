@@ -94,6 +94,56 @@ def test_cr2_is_hc2_for_singleton_clusters_and_unbiased_where_the_sandwich_is_lo
     assert np.all(ratio_sw < 0.92), ratio_sw
 
 
+def _clustered_draw(rng, Jf, Jr, Jn, s_random: float, tau: float, sigma: float, s_fit: float = 0.5):
+    """Residuals and random effects of a penalised fit (prior ``s_fit`` on the tested effects) to data with
+    tested effects of std ``s_random``, per-group effects of std ``tau`` and noise ``sigma``."""
+    F, K = Jf.shape[1], Jr.shape[1]
+    y = (Jf @ rng.normal(size=F) + Jr @ (s_random * rng.normal(size=K)) + Jn @ (tau * rng.normal(size=Jn.shape[1]))
+         + sigma * rng.normal(size=len(Jf)))
+    A = np.c_[Jf, Jr]
+    Aa = np.r_[A, np.c_[np.zeros((K, F)), np.eye(K) * sigma / s_fit]]
+    x = np.linalg.lstsq(Aa, np.r_[y, np.zeros(K)], rcond=None)[0]
+    return A @ x - y, x[F:]                                     # residuals as least_squares has them: model - data
+
+
+def test_variance_component_lr_holds_its_level_only_with_the_correlated_errors_modelled():
+    """``variance_component_lr``: 12 clusters of 10 rows, each cluster with its own 2 random effects (the
+    captures' pose noise), 6 tested effects shared by all rows (link errors), two of them confounded with
+    the fixed effects. With none of the tested effects present it rejects at about its 5 % level when the
+    clusters' effects are in the model, and almost always when they are left out (what made every simulated
+    session without link errors "show" them); with them present it rejects and estimates their std."""
+    from calib.uncertainty import variance_component_bound, variance_component_lr
+
+    rng = np.random.default_rng(1)
+    R, F, K, n = 120, 5, 6, 12
+    Jf = rng.normal(size=(R, F))
+    Jn = np.zeros((R, 2 * n))
+    Jr = np.zeros((R, K))
+    for g in range(n):          # a cluster's own effects move its rows as the tested ones do (both: the link's pose)
+        Jn[10 * g:10 * g + 10, 2 * g:2 * g + 2] = rng.normal(size=(10, 2))
+        Jr[10 * g:10 * g + 10] = Jn[10 * g:10 * g + 10, 2 * g:2 * g + 2] @ rng.normal(size=(2, K))
+    Jr[:, :2] = Jf[:, :2]                                        # confounded: the fixed effects absorb these
+    groups = np.zeros(2 * n, int)
+    bound = variance_component_bound()
+    assert abs(bound - chi2.ppf(0.90, 1)) < 1e-9
+    with_, without = [], []
+    for _ in range(100):
+        r, u = _clustered_draw(rng, Jf, Jr, Jn, 0.0, 0.5, 0.3)
+        with_.append(variance_component_lr(Jf, Jr, r, u, 0.3, J_nuisance=Jn, nuisance_groups=groups)[0] > bound)
+        without.append(variance_component_lr(Jf, Jr, r, u, 0.3)[0] > bound)
+    assert np.mean(with_) < 0.12, np.mean(with_)                 # 5 % (2-4 % seen at 400 draws): SE 2.2 % at 100
+    assert np.mean(without) > 0.5, np.mean(without)
+    hits, s_hat = [], []
+    for _ in range(40):
+        r, u = _clustered_draw(rng, Jf, Jr, Jn, 1.0, 0.5, 0.3)
+        stat, s, var = variance_component_lr(Jf, Jr, r, u, 0.3, J_nuisance=Jn, nuisance_groups=groups)
+        hits.append(stat > bound)
+        s_hat.append(s)
+        assert var.shape == (3,) and np.isclose(var[1], s**2)
+    assert np.mean(hits) > 0.8, np.mean(hits)
+    assert 0.6 < np.median(s_hat) < 1.5, np.median(s_hat)      # four effects identifiable: a rough estimate
+
+
 def test_honest_covariance_raises_only_the_axes_beyond_the_bound():
     T = make_transform(matrix_from_rotvec(np.array([0.3, -0.2, 1.0])), np.array([0.05, -0.02, 0.1]))
     # model covariance in gtsam local coordinates: 0.01 rad-ish rotation, 1 mm translation, correlated
