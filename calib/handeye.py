@@ -2089,6 +2089,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         refit = _refit_radial(camera, captures_all, mode=mode, config=config, poses_from_log=poses_from_log,
                               intrinsics_covariance=intrinsics_covariance, bias=bias)
         if refit is not None:
+            if link_test is not None and refit.joint_offsets is not None:   # the refit keeps this test's decision
+                refit.joint_offsets["link_error_test"] = link_test
             return refit
         bias["refit_failed"] = True
     whole = None
