@@ -2048,6 +2048,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     _, method, T, N = best
     table = d["table"]
     meas = meas_for(captures)
+    link_origins_asked = config.link_origins
     config, link_test = _resolve_link_origins(camera, mode, captures, config, T, N)
     extras: dict = {}
     cands = _fit_candidates(camera, mode, captures, config, d, marginals=True, extras=extras)
@@ -2086,11 +2087,11 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                                radial=config.rejected_lens == "refit-radial")
     if bias is not None and bias["rejected"] and config.rejected_lens == "refit-radial":
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
-        refit = _refit_radial(camera, captures_all, mode=mode, config=config, poses_from_log=poses_from_log,
-                              intrinsics_covariance=intrinsics_covariance, bias=bias)
+        # the refit decides the link origins again, under its own lens: a missing distortion's residuals hid the link
+        # errors of 8 in 9 simulated sessions with both (bench/RESULTS.md, session 17)
+        refit = _refit_radial(camera, captures_all, mode=mode, config=replace(config, link_origins=link_origins_asked),
+                              poses_from_log=poses_from_log, intrinsics_covariance=intrinsics_covariance, bias=bias)
         if refit is not None:
-            if link_test is not None and refit.joint_offsets is not None:   # the refit keeps this test's decision
-                refit.joint_offsets["link_error_test"] = link_test
             return refit
         bias["refit_failed"] = True
     whole = None

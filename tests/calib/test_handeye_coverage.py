@@ -79,7 +79,7 @@ def test_a_rejected_lens_is_refitted_and_the_transform_centred_on_the_truth():
         assert "dist0" in res.noise["intrinsics_uncertainty_included"]
         assert "refitted" in res.std_source and any("so it was redone with k1" in w for w in res.warnings)
         assert b["after_refit"] is not None and not b["after_refit"]["rejected"]
-        assert "link_error_test" in res.joint_offsets        # the first pass's test, whose decision the refit kept
+        assert "link_error_test" in res.joint_offsets        # the refit's own test, under the refitted lens
         # the given lens's transform is off by about the shift that freeing k1 makes (its bias estimate)
         tz_ratio.append(1e3 * abs(res.T[2, 3] - s.T_link_cam_identifiable[2, 3]) / abs(b["shift"]["tz_mm"]))
         z.append(_z(res, s, res.std_deg_mm))
