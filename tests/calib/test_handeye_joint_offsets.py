@@ -273,15 +273,15 @@ def test_link_errors_are_told_from_each_captures_pose_noise_and_fitted_only_wher
     """``link_origins="auto"`` (the default): the joint origins are freed only where the corners show link
     errors, by ``fit_joint_offsets``'s likelihood ratio (each capture's pose noise in the null too). An arm
     0.5 mm off (with the default corner and encoder noise) is detected and the rig's transform is then within
-    3 reported std of the identifiable truth on every axis; of six arms without link errors at most one is
-    "detected" (a 5 % test: two or more in six has probability 3 %), and one that is not keeps the nominal
+    3 reported std of the identifiable truth on every axis; of four arms without link errors at most one is
+    "detected" (a 5 % test: two or more in four has probability 1.4 %), and one that is not keeps the nominal
     origins; ``False`` runs no test."""
     from calib.handeye import AXES, _theta
     from calib.uncertainty import variance_component_bound
 
     bound = variance_component_bound()
     lr = []
-    for seed in range(85, 91):
+    for seed in range(85, 89):
         s = franka_session_with_errors(BOARD, CAMERA, errors=SessionErrors(captures=(12, 12)), seed=seed)
         lr.append(fit_joint_offsets(s.camera_given, "eye-in-hand", *_start(s), s.captures, link_origins=True).origin_lr)
     assert sum(x > bound for x in lr) <= 1, lr

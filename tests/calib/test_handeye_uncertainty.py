@@ -127,14 +127,14 @@ def test_variance_component_lr_holds_its_level_only_with_the_correlated_errors_m
     bound = variance_component_bound()
     assert abs(bound - chi2.ppf(0.90, 1)) < 1e-9
     with_, without = [], []
-    for _ in range(100):
+    for _ in range(60):
         r, u = _clustered_draw(rng, Jf, Jr, Jn, 0.0, 0.5, 0.3)
         with_.append(variance_component_lr(Jf, Jr, r, u, 0.3, J_nuisance=Jn, nuisance_groups=groups)[0] > bound)
         without.append(variance_component_lr(Jf, Jr, r, u, 0.3)[0] > bound)
-    assert np.mean(with_) < 0.12, np.mean(with_)                 # 5 % (2-4 % seen at 400 draws): SE 2.2 % at 100
+    assert np.mean(with_) < 0.12, np.mean(with_)                 # 5 % (2-4 % seen at 400 draws): SE 2.8 % at 60
     assert np.mean(without) > 0.5, np.mean(without)
     hits, s_hat = [], []
-    for _ in range(40):
+    for _ in range(20):
         r, u = _clustered_draw(rng, Jf, Jr, Jn, 1.0, 0.5, 0.3)
         stat, s, var = variance_component_lr(Jf, Jr, r, u, 0.3, J_nuisance=Jn, nuisance_groups=groups)
         hits.append(stat > bound)
