@@ -1395,7 +1395,7 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
                 return d["fits"][pick[len(CLOSED_FORM):]][0]
             if pick == KINEMATIC:
                 return fit_joint_offsets(camera, mode, d["best"][2], d["best"][3], sub, robust=config.robust,
-                                         link_origins=config.link_origins is True).T
+                                         link_origins=config.link_origins is True, uncertainty=False).T
             if pick == "reprojection":
                 # from the logged link poses, not errors-in-variables' (its priors pin them there): the
                 # same T to 4e-10 deg / mm on the KUKA and Doosan sessions, without the noise-model fit
@@ -1749,7 +1749,7 @@ def can_fit_link_origins(captures) -> bool:
 
 
 def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.ndarray, captures, *,
-                      robust: bool = True, link_origins: bool = False) -> JointOffsetFit:
+                      robust: bool = True, link_origins: bool = False, uncertainty: bool = True) -> JointOffsetFit:
     """The ``KINEMATIC`` estimator: corner reprojection over T, the board pose and constant joint offsets.
 
     A real arm's joints are offset from its nominal kinematics by a few tenths of a degree (the
@@ -1770,6 +1770,9 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     corners' noise and each capture's link-pose noise (one variance for its rotations, one for its
     translations) as random effects, their variances by REML (``variance_component_lr``, which also
     tests link errors against none: ``origin_lr``), plus the prior's term.
+
+    ``uncertainty=False`` (a leave-out fold's refit, which needs only the estimate): with the link origins, the
+    test and that covariance are not computed (``origin_lr`` None, ``covariance`` and ``delta_std_rad`` NaN).
     """
     V = joint_offset_directions(captures)
     r = V.shape[1]
@@ -1818,7 +1821,9 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     n = len(captures)
     delta, origins = V @ z[:r], (z[r:] if K else None)
     lr = None
-    if not K:                   # the cluster-robust sandwich, captures as clusters
+    if K and not uncertainty:
+        C = np.full((12 + r + K, 12 + r + K), np.nan)
+    elif not K:                 # the cluster-robust sandwich, captures as clusters
         S = np.stack([Jac[a:b].T @ res[a:b] for a, b in zip(edges[:-1], edges[1:])])    # (n, 12 + r)
         C = M @ (S.T @ S * n / max(n - 1, 1)) @ M
     else:
@@ -1860,7 +1865,7 @@ def _joint_offset_leave_one_out(camera, mode, T, N, captures, meas, robust: bool
     per, thetas = {}, []
     for i, c in enumerate(captures):
         f = fit_joint_offsets(camera, mode, T, N, captures[:i] + captures[i + 1:], robust=robust,
-                              link_origins=link_origins)
+                              link_origins=link_origins, uncertainty=False)
         per[c.name] = _predict(camera, mode, f.T, f.T_nuisance, f.correct([c])[0], meas[i])
         thetas.append(_theta(T, f.T))
     return _loo_summary(per, thetas)
