@@ -38,8 +38,13 @@ Uncertainty of the whole procedure (``whole_procedure_jackknife``): the session 
 scratch (closed-form start, noise model, estimator choice: from the fold's own nested leave-one-out
 when the session's choice is a near tie, ``near_tie``, unless the tied mean is chosen: then the
 fold's mean of its tied members refitted on it) without each capture (or group); where
-that spread exceeds the model's std beyond what the number of folds explains (a chi-square bound,
-``honest_covariance``), the larger is reported, with a warning.
+that spread exceeds the model's std beyond what the folds explain, the larger is reported, with a
+warning (``honest_covariance``). Where the chosen fit has a noise model of its own (errors-in-variables,
+reprojection, the joint offsets with the link origins) the bound is the jackknife's own distribution
+under that model, linearised capture by capture (``gtsam_capture_scores``, ``JointOffsetFit.scores``,
+``calib.uncertainty.jackknife_null``): with few captures and many unknowns the jackknife is biased
+upward, so it is compared with its expectation, not with the model's variance; otherwise a chi-square
+bound.
 
 The given lens (``intrinsics_bias``): a distortion given wrong biases every capture alike, so no
 jackknife sees it; fx, fy, cx, cy and k1 freed at the logged poses test it (k1's shift against its
@@ -79,8 +84,8 @@ from rigtools.se3 import (compose, invert, make_transform, matrix_from_rotvec, r
                           rotvec_from_matrix, se3_exp, transform_points)
 
 from .intrinsics import fit_pose, fit_T_cam_board
-from .uncertainty import (LEVEL, cluster_cov_cr2, jackknife_cov, larger_where_beyond, leave_out_groups,
-                          variance_component_bound, variance_component_lr, variance_ratio_bound)
+from .uncertainty import (LEVEL, CaptureScores, cluster_cov_cr2, jackknife_cov, jackknife_null, larger_where_beyond,
+                          leave_out_groups, variance_component_bound, variance_component_lr, variance_ratio_bound)
 
 HandEyeMode = Literal["eye-in-hand", "eye-to-hand"]
 HAND_EYE_METHODS = {"tsai": cv2.CALIB_HAND_EYE_TSAI, "park": cv2.CALIB_HAND_EYE_PARK,
@@ -673,6 +678,51 @@ def _refine_gtsam(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: Hand
     return T, N, cam, cov, kstd, links, noise
 
 
+def _linearized(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, noise: NoiseModel, T, N, links,
+                cam: Camera) -> tuple[np.ndarray, np.ndarray]:
+    """``_graph``'s whitened Jacobian (R, 12 + 6 n [+ 4]) and residual (R,) at T, N, the link poses and
+    ``cam``'s intrinsics; columns x, y, then each capture's link pose, then the intrinsics (if refined)."""
+    import gtsam
+
+    graph = _graph(camera, mode, captures, cfg, noise)
+    values = _values(T, N, links, camera, cfg)
+    if cfg.refine_intrinsics:
+        values.update(gtsam.symbol("k", 0), np.array([cam.fx, cam.fy, cam.cx, cam.cy]))
+    ordering = gtsam.Ordering()
+    keys = [gtsam.symbol("x", 0), gtsam.symbol("y", 0)] + [gtsam.symbol("l", i) for i in range(len(captures))]
+    keys += [gtsam.symbol("k", 0)] if cfg.refine_intrinsics else []
+    for k in keys:
+        ordering.push_back(k)
+    return graph.linearize(values).jacobian(ordering)
+
+
+def _capture_rows(captures) -> list[tuple[int, int]]:
+    """Each capture's rows of ``_graph`` (its pose prior, 6 rows, then its corners, 2 M)."""
+    edges = np.cumsum([0] + [6 + 2 * len(c.obj) for c in captures])
+    return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
+
+
+def gtsam_capture_scores(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, fit: tuple
+                         ) -> CaptureScores:
+    """``CaptureScores`` of a fit of ``_graph`` (``fit``: ``_fit_candidates``' tuple of errors-in-variables or
+    reprojection: T, N, camera, ..., link poses, noise model), each capture's link pose profiled out (it
+    touches only that capture's rows: its Schur complement); parameters T, the board pose (and the
+    intrinsics). Rows whitened by the fit's noise model, so each score's covariance is its ``H``."""
+    T, N, cam, _, _, links, noise = fit
+    A, _ = _linearized(camera, mode, captures, cfg, noise, T, N, links, cam)
+    n = len(captures)
+    shared = np.r_[np.arange(12), np.arange(12 + 6 * n, A.shape[1])]
+    H = []
+    for i, (a, b) in enumerate(_capture_rows(captures)):
+        As, Al = A[a:b][:, shared], A[a:b, 12 + 6 * i:18 + 6 * i]
+        W = As.T @ Al
+        H.append(As.T @ As - W @ np.linalg.solve(Al.T @ Al, W.T))
+    end = _capture_rows(captures)[-1][1]
+    Hp = A[end:][:, shared].T @ A[end:][:, shared]
+    H = np.stack(H)
+    return CaptureScores(H, H, Hp, Hp)
+
+
 def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: HandEyeConfig,
                          learned: NoiseModel, init_links):
     """The ``reprojection`` estimator: corner reprojection at the logged poses (the link-pose priors
@@ -686,8 +736,6 @@ def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cf
 
     ``learned`` is kept for the callers (the noise model reported is the session's)."""
     del learned
-    import gtsam
-
     T, N, links = T0, N0, init_links
     noise = None
     for _ in range(3):
@@ -698,25 +746,13 @@ def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cf
         noise = NoiseModel(sigma, cfg.prior_rot_rad, cfg.prior_trans_m, w)
         T, N, cam, _, _, links, _ = _refine_gtsam(camera, mode, T, N, captures, cfg, sigma, estimate_noise=False,
                                                   noise=noise, init_links=links, marginals=False)
-    graph = _graph(camera, mode, captures, cfg, noise)
-    values = _values(T, N, links, camera, cfg)
-    if cfg.refine_intrinsics:
-        values.update(gtsam.symbol("k", 0), np.array([cam.fx, cam.fy, cam.cx, cam.cy]))
-    ordering = gtsam.Ordering()
-    keys = [gtsam.symbol("x", 0), gtsam.symbol("y", 0)] + [gtsam.symbol("l", i) for i in range(len(captures))]
-    keys += [gtsam.symbol("k", 0)] if cfg.refine_intrinsics else []
-    for k in keys:
-        ordering.push_back(k)
-    A, b = graph.linearize(values).jacobian(ordering)
+    A, b = _linearized(camera, mode, captures, cfg, noise, T, N, links, cam)
     from scipy.sparse import csr_matrix
     As = csr_matrix(A)
     Minv = np.linalg.inv((As.T @ As).toarray())
     S = np.zeros((len(captures), A.shape[1]))
-    row = 0
-    for i, c in enumerate(captures):                # factor order: prior (6 rows), pixels (2M rows)
-        end = row + 6 + 2 * len(c.obj)
+    for i, (row, end) in enumerate(_capture_rows(captures)):
         S[i] = As[row:end].T @ b[row:end]
-        row = end
     n = len(captures)
     C = Minv @ (S.T @ S) @ Minv * n / max(n - 1, 1)
     kstd = None
@@ -1339,7 +1375,8 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
     Returns:
         None when fewer than three folds could be fitted, else ``{"cov_deg_mm": (6, 6) over AXES,
         "folds": G, "folds_refused": k, "chosen": {candidate: folds}, "nested": [candidates] (those
-        the folds chose among from their own leave-one-out; empty: the session's errors)}``.
+        the folds chose among from their own leave-one-out; empty: the session's errors), "groups":
+        [[capture indices] left out by each fold fitted]}``.
     """
     n = len(captures)
     nests = config.estimator == "auto" and bool(nested)
@@ -1347,7 +1384,7 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
                               else config.whole_procedure_folds)
     if len(groups) < 3 or n - max(len(g) for g in groups) < MIN_CAPTURES:
         return None
-    thetas, chosen, refused = [], {}, 0
+    thetas, chosen, refused, fitted = [], {}, 0, []
     for g in groups:
         sub = [c for k, c in enumerate(captures) if k not in g]
         msub = [m for k, m in enumerate(meas) if k not in g]
@@ -1370,6 +1407,7 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
             pick, _ = choose(camera, mode, sub, msub, floos, fspreads, cands)
             chosen[pick] = chosen.get(pick, 0) + 1
             thetas.append(_theta(T_ref, cands[pick][0]))
+            fitted.append(list(g))
             continue
         members = None
         if config.estimator == "auto":
@@ -1406,10 +1444,11 @@ def whole_procedure_jackknife(camera: Camera, mode: HandEyeMode, captures, meas,
 
         T_pick = mean_transform(fold_fit(m) for m in members) if members else fold_fit(pick)
         thetas.append(_theta(T_ref, T_pick))
+        fitted.append(list(g))
     if len(thetas) < 3:
         return None
     return {"cov_deg_mm": jackknife_cov(np.array(thetas)), "folds": len(thetas), "folds_refused": refused,
-            "chosen": chosen, "nested": sorted(nested) if config.estimator == "auto" else []}
+            "chosen": chosen, "nested": sorted(nested) if config.estimator == "auto" else [], "groups": fitted}
 
 
 def _deg_mm_jacobian(T: np.ndarray) -> np.ndarray:
@@ -1420,33 +1459,51 @@ def _deg_mm_jacobian(T: np.ndarray) -> np.ndarray:
     return J
 
 
-def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict) -> tuple[np.ndarray, dict]:
+def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict, *,
+                      scores: CaptureScores | None = None,
+                      reported: Literal["model", "cluster"] = "model") -> tuple[np.ndarray, dict]:
     """The reported covariance: the model's ``cov`` (gtsam local coordinates of ``T``) unless the
     whole-procedure jackknife ``wp`` disagrees with it beyond what G folds explain, axis by axis.
 
-    Test: under the model, ``(G - 1) v_jk / v_model`` is about chi-square with G - 1 degrees of
-    freedom (``v``: the variances per axis of ``AXES``); an axis fails when the ratio
-    ``v_jk / v_model`` exceeds ``chi2.ppf(1 - 0.05 / 6, G - 1) / (G - 1)`` (95 % family-wise over
-    the six axes, Bonferroni). A failed axis is scaled to the jackknife's std (the larger); the
-    model's correlations are kept. Without a model covariance (a closed form) the jackknife's is
-    reported. Returns the covariance and the record (model std, jackknife std, ratios, bound,
-    inflated axes)."""
+    Test: per axis of ``AXES``, the ratio ``v_jk / v_model`` against its ``1 - 0.05 / 6`` quantile under
+    the model (95 % family-wise over the six axes, Bonferroni). With ``scores`` (the fit linearised,
+    capture by capture; its first six parameters T's local coordinates) that quantile is the jackknife's
+    own under the model (``jackknife_null`` over ``wp["groups"]``: with many unknowns over few captures the
+    jackknife is biased upward), and a failed axis gets the jackknife's variance over its expectation under
+    the model; ``reported="cluster"``: ``cov`` is the cluster sandwich of the same fit, biased low, and the
+    ratio of the two is what the null simulates; without ``scores`` the
+    jackknife is taken as unbiased (``(G - 1) v_jk / v_model ~ chi2(G - 1)``) and a failed axis gets its
+    std. The model's correlations are kept. Without a model covariance (a closed form) the jackknife's is
+    reported. Returns the covariance and the record (model std, jackknife std, ratios, bounds, inflated
+    axes)."""
     J = _deg_mm_jacobian(T)
     Jinv = np.linalg.inv(J)
     C_jk = wp["cov_deg_mm"]
     G = wp["folds"]
+    null = None
+    if cov is not None and scores is not None and wp.get("groups"):
+        P = scores.H.shape[1]
+        null = jackknife_null(scores, wp["groups"], np.concatenate([J, np.zeros((6, P - 6))], axis=1),
+                              reported=reported)
     rec = {"std": _std_dict(C_jk), "folds": G, "folds_refused": wp["folds_refused"], "chosen": wp["chosen"],
            "nested_choice": wp.get("nested", []),
-           "test": f"per axis, jackknife / model variance above chi2({1 - (1 - LEVEL) / 6:.4f}, {G - 1}) / {G - 1} "
-                   f"({100 * LEVEL:.0f} % over the six axes): the larger std is reported"}
+           "test": (f"per axis, jackknife / model variance above its {1 - (1 - LEVEL) / 6:.4f} quantile under the "
+                    "model, the captures' leverage in it (the jackknife of the fit linearised, from its scores): the "
+                    "jackknife's variance over its expectation under the model is reported"
+                    if null is not None else
+                    f"per axis, jackknife / model variance above chi2({1 - (1 - LEVEL) / 6:.4f}, {G - 1}) / {G - 1} "
+                    f"({100 * LEVEL:.0f} % over the six axes): the larger std is reported")}
     if cov is None:
         rec.update(model_std=None, std_ratio=None, inflated=list(AXES),
                    bound_std_ratio=float(np.sqrt(variance_ratio_bound(G, 6))))
         return Jinv @ C_jk @ Jinv.T, rec
     C = J @ cov @ J.T
-    C_new, ratio, fail, bound = larger_where_beyond(C, C_jk, G)
+    C_new, ratio, fail, bound = larger_where_beyond(C, C_jk, G, null=null)
     rec.update(model_std=_std_dict(C), std_ratio=dict(zip(AXES, ratio.tolist())),
-               inflated=[a for a, f in zip(AXES, fail) if f], bound_std_ratio=bound)
+               inflated=[a for a, f in zip(AXES, fail) if f], bound_std_ratio=float(np.min(bound)),
+               bound_std_ratio_per_axis=dict(zip(AXES, bound.tolist())))
+    if null is not None:
+        rec["expected_std_ratio"] = dict(zip(AXES, np.sqrt(null["mean_ratio"]).tolist()))
     return (Jinv @ C_new @ Jinv.T if fail.any() else cov), rec
 
 
@@ -1694,6 +1751,9 @@ class JointOffsetFit:
         origin_lr: the likelihood-ratio statistic of link errors against none (``variance_component_lr``
             on the last solve, linearised: the origins a random effect, T, the board pose and the offsets
             fixed); above ``variance_component_bound()`` the corners show link errors.
+        scores: with the link origins, the fit linearised capture by capture under the covariance's noise model
+            (parameters: T's and the board pose's local coordinates, the offsets, the origins), for the
+            whole-procedure test (``honest_covariance``); None otherwise.
     """
 
     T: np.ndarray
@@ -1706,6 +1766,7 @@ class JointOffsetFit:
     origin_offsets_m: np.ndarray | None = None
     origin_prior_std_m: float | None = None
     origin_lr: float | None = None
+    scores: CaptureScores | None = None
 
     def correct(self, captures) -> list[Capture]:
         """``captures`` (with their Jacobians) moved by this fit's joint offsets and origin errors."""
@@ -1820,7 +1881,7 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     M = np.linalg.pinv(Jac.T @ Jac)
     n = len(captures)
     delta, origins = V @ z[:r], (z[r:] if K else None)
-    lr = None
+    lr, scores = None, None
     if K and not uncertainty:
         C = np.full((12 + r + K, 12 + r + K), np.nan)
     elif not K:                 # the cluster-robust sandwich, captures as clusters
@@ -1853,9 +1914,15 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
         D = np.tile(np.r_[[var[2]] * 3, [var[3]] * 3], n)                           # (6 n,) each pose's variances
         JtJp = Jd.T @ Jp
         C = M @ (var[0] * Jd.T @ Jd + (JtJp * D) @ JtJp.T + sigma**2 * Jac[-K:].T @ Jac[-K:]) @ M
+        # the same, capture by capture (C = M (sum_i B_i + B_prior) M): the whole-procedure test's null
+        Hc = np.stack([Jd[a:b].T @ Jd[a:b] for a, b in zip(edges[:-1], edges[1:])])          # (n, P, P)
+        Gc = np.stack([JtJp[:, 6 * i:6 * i + 6] for i in range(n)])                           # (n, P, 6)
+        Dc = np.r_[[var[2]] * 3, [var[3]] * 3]
+        Hp = Jac[-K:].T @ Jac[-K:]
+        scores = CaptureScores(Hc, var[0] * Hc + np.einsum("ipk,k,iqk->ipq", Gc, Dc, Gc), Hp, sigma**2 * Hp)
     Cd = V @ C[12:12 + r, 12:12 + r] @ V.T
     return JointOffsetFit(T, N, delta, V, C[:6, :6], np.sqrt(np.clip(np.diag(Cd), 0, None)),
-                          with_joint_offsets(captures, delta, origins), origins, s_used if K else None, lr)
+                          with_joint_offsets(captures, delta, origins), origins, s_used if K else None, lr, scores)
 
 
 def _joint_offset_leave_one_out(camera, mode, T, N, captures, meas, robust: bool = True,
@@ -2109,7 +2176,14 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                                        loos={k: v[0] for k, v in loos.items()}, spreads=spreads, noise=noise,
                                        nested=[chosen, *rivals] if rivals else ())
         if wp is not None:
-            cov, whole = honest_covariance(cov, Tr, wp)
+            # the chosen fit linearised capture by capture, where it has a noise model of its own: the test's null
+            scores, reported = None, "model"
+            if chosen == KINEMATIC:
+                scores = kin.scores
+            elif chosen in ESTIMATORS:
+                scores = gtsam_capture_scores(camera, mode, captures, config, cands[chosen])
+                reported = "cluster" if chosen == "reprojection" else "model"
+            cov, whole = honest_covariance(cov, Tr, wp, scores=scores, reported=reported)
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
         if bias["rejected"]:

@@ -719,7 +719,7 @@ def whole_procedure_intrinsics(views: Sequence[View], cov: np.ndarray, *, width:
     names = INTRINSICS_COMPARED
     rec = {"std": dict(zip(names, np.sqrt(np.diag(C_jk)).tolist())),
            "model_std": dict(zip(names, np.sqrt(np.diag(cov[:4, :4])).tolist())),
-           "std_ratio": dict(zip(names, ratio.tolist())), "bound_std_ratio": bound,
+           "std_ratio": dict(zip(names, ratio.tolist())), "bound_std_ratio": float(bound[0]),
            "inflated": [n for n, f in zip(names, fail) if f], "folds": len(estimates), "folds_refused": refused,
            "test": "per parameter, jackknife / model variance above the chi-square bound with folds - 1 degrees of "
                    "freedom (95 % over fx fy cx cy): the larger std is reported"}

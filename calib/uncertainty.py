@@ -6,6 +6,9 @@ Pure functions (no IO), shared by ``calib.handeye`` and ``calib.intrinsics``.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import numpy as np
 
 LEVEL = 0.95   # family-wise level of the test over the parameters compared
@@ -156,16 +159,127 @@ def variance_ratio_bound(folds: int, n_params: int, *, level: float = LEVEL) -> 
     return float(2 * gammaincinv((folds - 1) / 2, 1 - (1 - level) / n_params) / (folds - 1))
 
 
-def larger_where_beyond(C_model: np.ndarray, C_jk: np.ndarray, folds: int, *, level: float = LEVEL
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+@dataclass(frozen=True)
+class CaptureScores:
+    """A least-squares fit linearised at its solution, capture by capture: what the distribution of its
+    leave-out jackknife under the fit's own noise model needs (``jackknife_null``). The fit solves
+    ``min |A x - y|^2`` (``A`` the weighted Jacobian, P parameters: capture-local ones profiled out), so
+    ``x_hat - x = (sum_i H_i + H_prior)^-1 (sum_i s_i + s_prior)`` with capture i's score ``s_i = A_i^T e_i``;
+    without capture i, ``H_i`` and ``s_i`` drop out.
+
+    Attributes:
+        H: (n, P, P) each capture's ``A_i^T A_i``.
+        B: (n, P, P) the covariance of each capture's score under the model (``A_i^T Cov(e_i) A_i``; ``H``
+            itself for whitened rows); scores of different captures independent.
+        H_prior, B_prior: (P, P) the same for rows no leave-out removes (priors).
+    """
+
+    H: np.ndarray
+    B: np.ndarray
+    H_prior: np.ndarray
+    B_prior: np.ndarray
+
+
+def jackknife_null(scores: CaptureScores, groups: list[list[int]], J: np.ndarray, *,
+                   reported: Literal["model", "cluster"] = "model", draws: int = 4000, seed: int = 0,
+                   level: float = LEVEL) -> dict[str, np.ndarray]:
+    """The distribution of the delete-a-group jackknife variance when the model is right, for a fit whose
+    captures differ in leverage.
+
+    ``variance_ratio_bound`` takes the jackknife as unbiased, ``(G - 1) v_jk / v_model ~ chi2(G - 1)``. With
+    few captures and many unknowns it is not: leaving out a capture that determines a direction moves the
+    estimate by more than its share (its score is divided by the information left, ``(H - H_g)^-1``, not
+    ``H^-1``), so ``E v_jk`` exceeds the model variance (for least squares exactly the leverage factor of
+    MacKinnon and White's HC3 over HC0; Efron and Stein: the jackknife variance is biased upward). Here the
+    fold estimates are the linear model's, ``x_g - x = (H - H_g)^-1 (S - s_g)``, ``S = sum_i s_i + s_prior``:
+    the mean exactly, the upper quantile by ``draws`` draws of the scores (``s_i ~ N(0, B_i)``; fixed
+    ``seed``: the same answer every call).
+
+    Args:
+        scores: the fit's ``CaptureScores`` (n captures, P parameters).
+        groups: the captures left out per fold (the folds the jackknife fitted).
+        J: (Q, P) the reported coordinates' Jacobian with respect to the parameters.
+        reported: the variance the jackknife is compared with: ``model`` (fixed: ``model_var``) or ``cluster``
+            (the cluster-robust sandwich ``n / (n - 1) M (sum_i r_i r_i^T) M``, ``r_i = s_i - H_i M S`` each
+            capture's score at the estimate: random, and biased low as the jackknife is biased high; the
+            ratio of the two is what is simulated).
+        draws, seed: the Monte Carlo of the quantile.
+        level: family-wise over the Q coordinates (Bonferroni).
+
+    Returns:
+        ``{"model_var": (Q,) the model's variances (J M (sum B) M^T J^T, M = H^-1), "reported_mean": (Q,)
+        E v_reported / model_var (1 for ``model``), "mean_ratio": (Q,) E v_jk / E v_reported, "bound_ratio":
+        (Q,) the (1 - (1 - level) / Q) quantile of v_jk / v_reported}``.
+    """
+    H, B = np.asarray(scores.H, float), np.asarray(scores.B, float)
+    Htot = H.sum(0) + scores.H_prior
+    Btot = B.sum(0) + scores.B_prior
+    M = np.linalg.pinv(Htot)
+    model_var = np.einsum("qp,pr,qr->q", J @ M, Btot, J @ M)
+    G = len(groups)
+    Hg = np.stack([H[g].sum(0) for g in groups])                          # (G, P, P)
+    Bg = np.stack([B[g].sum(0) for g in groups])
+    K = np.stack([J @ np.linalg.pinv(Htot - h) for h in Hg])              # (G, Q, P) fold g: x_g = M_g (S - s_g)
+    # E v_jk = (G - 1) / G [sum_g E t_g^2 - (1 / G) E (sum_g t_g)^2], t_g = K_g (S - s_g), groups disjoint:
+    # E (S - s_g)(S - s_h)^T = Btot - B_g - B_h (+ B_g when g = h)
+    Ks = K.sum(0)
+    quad = lambda X, Bm, Y: np.einsum("qp,pr,qr->q", X, Bm, Y)           # noqa: E731
+    own = sum(quad(K[g], Btot - Bg[g], K[g]) for g in range(G))
+    cross = (quad(Ks, Btot, Ks) - 2 * sum(quad(K[g], Bg[g], Ks) for g in range(G))
+             + sum(quad(K[g], Bg[g], K[g]) for g in range(G)))
+    mean = (G - 1) / G * (own - cross / G)
+    # the quantile: draws of every capture's score (a factor of each B_i), the fold estimates, their jackknife
+    rng = np.random.default_rng(seed)
+
+    def factor(Bm):
+        w, V = np.linalg.eigh((Bm + Bm.T) / 2)
+        return V * np.sqrt(np.clip(w, 0.0, None))
+    n, P = H.shape[0], H.shape[1]
+    s = np.einsum("ipk,dik->dip", np.stack([factor(b) for b in B]), rng.standard_normal((draws, n, P)))
+    S = s.sum(1) + rng.standard_normal((draws, P)) @ factor(scores.B_prior).T      # (D, P)
+    t_sum = np.zeros((draws, len(J)))
+    t_sq = np.zeros((draws, len(J)))
+    for g, idx in enumerate(groups):
+        t = (S - s[:, idx].sum(1)) @ K[g].T                                # (D, Q)
+        t_sum += t
+        t_sq += t**2
+    v = (G - 1) / G * (t_sq - t_sum**2 / G)                                # (D, Q) the jackknife variances
+    mv = np.clip(model_var, 1e-300, None)
+    if reported == "cluster":
+        JM = J @ M
+        HM = H @ M                                                         # (n, P, P)
+        # E r_i r_i^T = B_i - B_i M H_i - H_i M B_i + H_i M Btot M H_i
+        Er = B - B @ np.swapaxes(HM, 1, 2) - HM @ B + HM @ Btot @ np.swapaxes(HM, 1, 2)
+        rep_mean = n / (n - 1) * sum(quad(JM, e, JM) for e in Er)
+        r = s - np.einsum("ipq,dq->dip", H, S @ M.T)                     # (D, n, P) scores at the estimate
+        v_rep = n / (n - 1) * np.sum((r @ JM.T) ** 2, axis=1)             # (D, Q)
+    else:
+        rep_mean, v_rep = mv, mv
+    q = 1 - (1 - level) / len(J)
+    return {"model_var": model_var, "reported_mean": rep_mean / mv, "mean_ratio": mean / rep_mean,
+            "bound_ratio": np.quantile(v / v_rep, q, axis=0)}
+
+
+def larger_where_beyond(C_model: np.ndarray, C_jk: np.ndarray, folds: int, *, level: float = LEVEL,
+                        null: dict[str, np.ndarray] | None = None
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The reported covariance from a model's ``C_model`` and a whole-procedure jackknife ``C_jk``
     (both (P, P), same coordinates): each parameter whose variance ratio ``v_jk / v_model`` exceeds
-    ``variance_ratio_bound`` is scaled to the jackknife's std (the larger), the model's correlations
-    kept; the others stay. Returns the covariance, the std ratios (P,), the failed mask (P,) and
-    the bound on the std ratio."""
+    the bound is scaled up (the model's correlations kept); the others stay.
+
+    Without ``null`` the bound is ``variance_ratio_bound`` (the jackknife taken as unbiased) and a failed
+    parameter gets the jackknife's std. With ``null`` (``jackknife_null``: the jackknife's distribution
+    under the model, the captures' leverage in it) the bound is its ``bound_ratio`` and a failed parameter
+    gets the jackknife's variance over its expectation under the model (``mean_ratio``): the jackknife
+    without its known upward bias. Returns the covariance, the std ratios ``sqrt(v_jk / v_model)`` (P,),
+    the failed mask (P,) and the bound on the std ratio (P,)."""
     P = len(C_model)
-    bound = variance_ratio_bound(folds, P, level=level)
+    if null is None:
+        bound = np.full(P, variance_ratio_bound(folds, P, level=level))
+        mean = np.ones(P)
+    else:
+        bound, mean = np.asarray(null["bound_ratio"], float), np.asarray(null["mean_ratio"], float)
     F = np.diag(C_jk) / np.clip(np.diag(C_model), 1e-300, None)
     fail = F > bound
-    S = np.diag(np.where(fail, np.sqrt(F), 1.0))
-    return (S @ C_model @ S if fail.any() else C_model), np.sqrt(F), fail, float(np.sqrt(bound))
+    S = np.diag(np.where(fail, np.sqrt(np.maximum(F / mean, 1.0)), 1.0))
+    return (S @ C_model @ S if fail.any() else C_model), np.sqrt(F), fail, np.sqrt(bound)

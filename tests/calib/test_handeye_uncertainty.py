@@ -144,6 +144,99 @@ def test_variance_component_lr_holds_its_level_only_with_the_correlated_errors_m
     assert 0.6 < np.median(s_hat) < 1.5, np.median(s_hat)      # four effects identifiable: a rough estimate
 
 
+def _leverage_session(rng, n=9, m=6, P=8):
+    """n captures of m rows over P parameters, capture 0 alone determining the last one; within a capture the
+    rows share two random effects (a capture's pose error), so its score's covariance is not its H."""
+    A = [rng.standard_normal((m, P)) for _ in range(n)]
+    for a in A[1:]:
+        a[:, -1] *= 0.15
+    Z = [rng.standard_normal((m, 2)) for _ in range(n)]
+    Sig = [0.3 * np.eye(m) + 0.5 * z @ z.T for z in Z]
+    return A, Sig
+
+
+def test_jackknife_null_is_the_jackknife_of_the_linear_fit_under_its_noise_model():
+    """``jackknife_null``: the leave-one-out jackknife of a least-squares fit with one high-leverage capture
+    and correlated rows within captures, simulated fit by fit (each fold solved), has the null's mean and
+    upper quantile, both for the ratio to the model variance and to the cluster sandwich; its mean is well
+    above 1 (the jackknife's upward bias that the chi-square bound ignores)."""
+    from calib.uncertainty import CaptureScores, jackknife_cov, jackknife_null, leave_out_groups
+
+    rng = np.random.default_rng(1)
+    A, Sig = _leverage_session(rng)
+    n, P = len(A), A[0].shape[1]
+    H = np.stack([a.T @ a for a in A])
+    Hp = 0.5 * np.eye(P)
+    scores = CaptureScores(H, np.stack([a.T @ S @ a for a, S in zip(A, Sig)]), Hp, Hp)
+    groups = leave_out_groups(n, 40)
+    Jq = np.eye(P)[[0, P - 1]]
+    null = jackknife_null(scores, groups, Jq)
+    null_c = jackknife_null(scores, groups, Jq, reported="cluster")
+    Htot = H.sum(0) + Hp
+    M = np.linalg.inv(Htot)
+    R = np.linalg.cholesky(Hp).T
+    est, vj, vr = [], [], []
+    for _ in range(6000):
+        e = [np.linalg.cholesky(S) @ rng.standard_normal(len(S)) for S in Sig]
+        s = [a.T @ x for a, x in zip(A, e)]
+        S = sum(s) + R.T @ rng.standard_normal(P)
+        th = M @ S
+        folds = np.array([np.linalg.solve(Htot - H[g[0]], S - s[g[0]]) for g in groups])
+        r = [a.T @ (x - a @ th) for a, x in zip(A, e)]
+        est.append(Jq @ th)
+        vj.append(np.diag(Jq @ jackknife_cov(folds) @ Jq.T))
+        vr.append(np.diag(Jq @ M @ sum(np.outer(x, x) for x in r) @ M @ Jq.T) * n / (n - 1))
+    est, vj, vr = map(np.array, (est, vj, vr))
+    np.testing.assert_allclose(est.var(0), null["model_var"], rtol=0.06)
+    np.testing.assert_allclose(vj.mean(0) / null["model_var"], null["mean_ratio"], rtol=0.05)
+    assert null["mean_ratio"][1] > 1.4 and null["mean_ratio"][0] > 1.15            # biased upward
+    np.testing.assert_allclose(vr.mean(0) / null["model_var"], null_c["reported_mean"], rtol=0.05)
+    np.testing.assert_allclose(vj.mean(0) / vr.mean(0), null_c["mean_ratio"], rtol=0.06)
+    # the bound: about 0.05 / 2 of the simulated ratios above it, per coordinate (binomial SE 0.002)
+    for ratio, b in ((vj / null["model_var"], null["bound_ratio"]), (vj / vr, null_c["bound_ratio"])):
+        assert np.all(np.abs(np.mean(ratio > b, axis=0) - 0.025) < 0.01), np.mean(ratio > b, axis=0)
+    # equal leverage and iid rows: the mean tends to 1 and the bound to the chi-square's (G - 1 = 29)
+    Ae = [rng.standard_normal((40, 3)) for _ in range(30)]
+    He = np.stack([a.T @ a for a in Ae])
+    flat = jackknife_null(CaptureScores(He, He, np.zeros((3, 3)), np.zeros((3, 3))), leave_out_groups(30, 40),
+                          np.eye(3), draws=20000)
+    np.testing.assert_allclose(flat["mean_ratio"], 1.0, atol=0.06)
+    np.testing.assert_allclose(flat["bound_ratio"], chi2.ppf(1 - 0.05 / 3, 29) / 29, rtol=0.08)
+
+
+def test_honest_covariance_with_the_fits_scores_takes_the_jackknife_without_its_bias():
+    """With ``scores``, an axis fails only beyond the null's bound, and a failed axis gets the jackknife's
+    variance over the null's mean ratio, the model's correlations kept."""
+    from calib.uncertainty import CaptureScores, jackknife_null
+
+    rng = np.random.default_rng(4)
+    A, Sig = _leverage_session(rng, n=10, m=8, P=12)
+    H = np.stack([a.T @ a for a in A])
+    scores = CaptureScores(H, np.stack([a.T @ S @ a for a, S in zip(A, Sig)]), 1e-3 * np.eye(12), 1e-3 * np.eye(12))
+    T = make_transform(matrix_from_rotvec(np.array([0.3, -0.2, 1.0])), np.array([0.05, -0.02, 0.1]))
+    J = np.zeros((6, 6))
+    J[:3, :3] = np.rad2deg(1.0) * np.eye(3)
+    J[3:, 3:] = 1e3 * T[:3, :3]
+    groups = [[k] for k in range(10)]
+    null = jackknife_null(scores, groups, np.concatenate([J, np.zeros((6, 6))], axis=1))
+    M = np.linalg.inv(H.sum(0) + 1e-3 * np.eye(12))
+    cov = (M @ (scores.B.sum(0) + scores.B_prior) @ M)[:6, :6]
+    C = J @ cov @ J.T
+    np.testing.assert_allclose(np.diag(C), null["model_var"], rtol=1e-6)
+    factors = null["bound_ratio"] * np.array([0.9, 1.1, 0.5, 2.0, 0.99, 1.5])
+    C_jk = np.diag(np.diag(C) * factors)
+    new, rec = honest_covariance(cov, T, {"cov_deg_mm": C_jk, "folds": 10, "folds_refused": 0, "chosen": {},
+                                          "groups": groups}, scores=scores)
+    assert rec["inflated"] == ["ry_deg", "tx_mm", "tz_mm"]
+    v_new = np.diag(J @ new @ J.T)
+    expect = np.where(np.isin(AXES, rec["inflated"]), np.diag(C_jk) / null["mean_ratio"], np.diag(C))
+    np.testing.assert_allclose(v_new, expect, rtol=1e-9)
+    assert np.all(v_new >= np.diag(C) * (1 - 1e-12))
+    corr = lambda M: M / np.sqrt(np.outer(np.diag(M), np.diag(M)))   # noqa: E731
+    np.testing.assert_allclose(corr(J @ new @ J.T), corr(C), atol=1e-12)
+    np.testing.assert_allclose(list(rec["expected_std_ratio"].values()), np.sqrt(null["mean_ratio"]), rtol=1e-12)
+
+
 def test_honest_covariance_raises_only_the_axes_beyond_the_bound():
     T = make_transform(matrix_from_rotvec(np.array([0.3, -0.2, 1.0])), np.array([0.05, -0.02, 0.1]))
     # model covariance in gtsam local coordinates: 0.01 rad-ish rotation, 1 mm translation, correlated
