@@ -1460,8 +1460,8 @@ def _deg_mm_jacobian(T: np.ndarray) -> np.ndarray:
 
 
 def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict, *,
-                      scores: CaptureScores | None = None,
-                      reported: Literal["model", "cluster"] = "model") -> tuple[np.ndarray, dict]:
+                      scores: CaptureScores | None = None, reported: Literal["model", "cluster"] = "model",
+                      cov_extra: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
     """The reported covariance: the model's ``cov`` (gtsam local coordinates of ``T``) unless the
     whole-procedure jackknife ``wp`` disagrees with it beyond what G folds explain, axis by axis.
 
@@ -1474,8 +1474,18 @@ def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict, *,
     ratio of the two is what the null simulates; without ``scores`` the
     jackknife is taken as unbiased (``(G - 1) v_jk / v_model ~ chi2(G - 1)``) and a failed axis gets its
     std. The model's correlations are kept. Without a model covariance (a closed form) the jackknife's is
-    reported. Returns the covariance and the record (model std, jackknife std, ratios, bounds, inflated
-    axes)."""
+    reported. ``cov_extra`` (the given intrinsics' propagated term, which no fold sees: every fold uses the
+    same intrinsics) is added to the result, not tested. Returns the covariance and the record (model std,
+    jackknife std, ratios, bounds, inflated axes)."""
+    out, rec = _tested_covariance(cov, T, wp, scores=scores, reported=reported)
+    if cov_extra is None:
+        return out, rec
+    rec["given_intrinsics_std"] = _std_dict(_deg_mm_jacobian(T) @ cov_extra @ _deg_mm_jacobian(T).T)
+    return out + cov_extra, rec
+
+
+def _tested_covariance(cov, T, wp, *, scores, reported) -> tuple[np.ndarray, dict]:
+    """``honest_covariance`` without ``cov_extra``."""
     J = _deg_mm_jacobian(T)
     Jinv = np.linalg.inv(J)
     C_jk = wp["cov_deg_mm"]
@@ -2145,6 +2155,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     # taken as the maximum-likelihood fit's at that T, under the session's errors-in-variables noise model
     k_noise, k_links = (fit_noise, links_ref) if fit_noise is not None else \
         (noise, links_ref if chosen == KINEMATIC else links_eiv)
+    cov_k = None
     if intrinsics_covariance is not None and kstd is None and k_noise is not None:
         cov_k, propagated = _intrinsics_term(camera, mode, Tr, Nr, fit_caps, config, k_noise, k_links,
                                              *intrinsics_covariance)
@@ -2183,7 +2194,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             elif chosen in ESTIMATORS:
                 scores = gtsam_capture_scores(camera, mode, captures, config, cands[chosen])
                 reported = "cluster" if chosen == "reprojection" else "model"
-            cov, whole = honest_covariance(cov, Tr, wp, scores=scores, reported=reported)
+            # the given intrinsics' term apart: every fold uses the same intrinsics, so no fold sees it
+            cov, whole = honest_covariance(cov if cov_k is None else cov - cov_k, Tr, wp, scores=scores,
+                                           reported=reported, cov_extra=cov_k)
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
         if bias["rejected"]:
@@ -2228,10 +2241,12 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             f"the whole procedure refitted from scratch on {whole['folds']} leave-out subsets spreads "
             f"{', '.join(a.split('_')[0] for a in whole['inflated'])} beyond the noise model's std (worst "
             f"{worst.split('_')[0]}: {whole['std'][worst]:.3g} {unit}, {whole['std_ratio'][worst]:.1f}x; "
-            f"{whole['folds']} folds explain up to {whole['bound_std_ratio']:.2f}x; folds chose "
+            f"{whole['folds']} folds explain up to "
+            f"{whole.get('bound_std_ratio_per_axis', {}).get(worst, whole['bound_std_ratio']):.2f}x; folds chose "
             + ", ".join(f"{v} {k}" for k, v in sorted(whole["chosen"].items()))
-            + "): the session's errors are not the model's (kinematics, intrinsics, board), the larger std is "
-            "reported")
+            + "): the session's errors are not the model's (kinematics, intrinsics, board), "
+            + ("the jackknife's std less its expected excess under the model is reported"
+               if "expected_std_ratio" in whole else "the larger std is reported"))
     if bias is not None and bias["rejected"]:
         warnings.append(
             f"{_lens_rejection(bias)}: a lens given wrong biases the hand-eye by about {_lens_shift(bias)}, "

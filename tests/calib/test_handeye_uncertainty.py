@@ -235,6 +235,12 @@ def test_honest_covariance_with_the_fits_scores_takes_the_jackknife_without_its_
     corr = lambda M: M / np.sqrt(np.outer(np.diag(M), np.diag(M)))   # noqa: E731
     np.testing.assert_allclose(corr(J @ new @ J.T), corr(C), atol=1e-12)
     np.testing.assert_allclose(list(rec["expected_std_ratio"].values()), np.sqrt(null["mean_ratio"]), rtol=1e-12)
+    # the given intrinsics' term: no fold sees it, so it is added after the test, not tested
+    extra = 0.5 * cov
+    with_extra, rec_x = honest_covariance(cov, T, {"cov_deg_mm": C_jk, "folds": 10, "folds_refused": 0, "chosen": {},
+                                                   "groups": groups}, scores=scores, cov_extra=extra)
+    assert rec_x["inflated"] == rec["inflated"]
+    np.testing.assert_allclose(with_extra, new + extra, rtol=1e-12)
 
 
 def test_honest_covariance_raises_only_the_axes_beyond_the_bound():
