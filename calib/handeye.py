@@ -1021,11 +1021,21 @@ def _closed_form_leave_one_out(camera, mode, T_ref: dict, captures, meas) -> dic
 
 
 def _intrinsics_term(camera: Camera, mode: HandEyeMode, T, N, captures, cfg: HandEyeConfig, noise: NoiseModel,
-                     links, names: list[str], matrix: np.ndarray) -> tuple[np.ndarray, list[str]]:
+                     links, names: list[str], matrix: np.ndarray,
+                     refit: Callable[[Camera], np.ndarray] | None = None) -> tuple[np.ndarray, list[str]]:
     """(6, 6) covariance of ``T`` (gtsam local coordinates) from the intrinsics' own uncertainty,
     ``G S G^T`` with ``G = dT / d(intrinsics)`` by central differences of warm-started refits at
-    +-1 sigma of each parameter (noise model fixed), and the parameter names used."""
+    +-1 sigma of each parameter (noise model fixed), and the parameter names used. ``refit``: the chosen
+    fit's own T at a camera (default: the errors-in-variables graph at ``noise``, ``links``); the joint-offset
+    fit passes its own, whose offsets and link origins absorb part of a lens change that the nominal arm's
+    graph puts into T (on simulated sessions with every error the graph's term made the reported std cover
+    82 % at 1 std, the fit's own alone 62 %; bench/RESULTS.md, session 18)."""
     import gtsam
+
+    if refit is None:
+        def refit(cam):
+            return _refine_gtsam(cam, mode, T, N, captures, cfg, noise.sigma_px, estimate_noise=False, noise=noise,
+                                 init_links=links, marginals=False)[0]
 
     S = np.asarray(matrix, dtype=np.float64)
     idx, cols = [], []
@@ -1051,10 +1061,7 @@ def _intrinsics_term(camera: Camera, mode: HandEyeMode, T, N, captures, cfg: Han
                 K[r, c] += sign * h
             else:
                 dist[int(n[4:])] += sign * h
-            cam = camera.with_intrinsics(K=K, dist=dist)
-            Ti = _refine_gtsam(cam, mode, T, N, captures, cfg, noise.sigma_px, estimate_noise=False, noise=noise,
-                               init_links=links, marginals=False)[0]
-            xi.append(gtsam.Pose3.Logmap(base.between(gtsam.Pose3(Ti))))
+            xi.append(gtsam.Pose3.Logmap(base.between(gtsam.Pose3(refit(camera.with_intrinsics(K=K, dist=dist))))))
         G[:, j] = (xi[0] - xi[1]) / (2 * h)
     return G @ S @ G.T, cols
 
@@ -2157,8 +2164,12 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         (noise, links_ref if chosen == KINEMATIC else links_eiv)
     cov_k = None
     if intrinsics_covariance is not None and kstd is None and k_noise is not None:
+        # the joint-offset fit: its own T at each perturbed lens (from the logged joints, as it was fitted)
+        k_refit = None if chosen != KINEMATIC else (
+            lambda cam: fit_joint_offsets(cam, mode, Tr, Nr, captures, robust=config.robust,
+                                          link_origins=config.link_origins is True, uncertainty=False).T)
         cov_k, propagated = _intrinsics_term(camera, mode, Tr, Nr, fit_caps, config, k_noise, k_links,
-                                             *intrinsics_covariance)
+                                             *intrinsics_covariance, refit=k_refit)
         cov = cov + cov_k
     bias = None
     if kstd is None and config.check_intrinsics:

@@ -396,8 +396,12 @@ def _offset_hook(start_step: int, offset: np.ndarray, stop_after: int | None = N
     return hook, st
 
 
-def plan_execution(spec: TaskSpec, env, *, kind: Kind, rng: np.random.Generator, max_tries: int = 8) -> Execution:
+def plan_execution(spec: TaskSpec, env, *, kind: Kind, rng: np.random.Generator, max_tries: int = 32) -> Execution:
     """Plan one execution of ``kind`` (retrying with new env seeds until it is what it claims).
+
+    PegInsertionSide's screw planner fails often enough that 8 seeds in a row all failed on one of 100
+    varied-camera episodes (the v9 base's data, session 18); the seeds are drawn in order, so a larger
+    ``max_tries`` changes no execution that a smaller one found.
 
     Raises:
         RuntimeError: when ``max_tries`` seeds in a row did not give the wanted kind.
