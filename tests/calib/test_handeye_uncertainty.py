@@ -422,3 +422,29 @@ def test_simulated_session_with_a_tie_of_closed_forms_reports_their_mean():
     assert w["nested_choice"] == [] and w["folds"] == 10 and w["chosen"].get(TIED_MEAN, 0) >= 1
     own = res.jackknife_std
     assert all(res.std_deg_mm[a] >= own[a] * (1 - 1e-9) for a in AXES)
+
+
+def test_gtsam_capture_scores_give_back_the_errors_in_variables_marginal():
+    """``gtsam_capture_scores``: each capture's link pose profiled out by its Schur complement, the per-capture
+    information sums to the graph's, so its inverse's T block is gtsam's marginal covariance of T (the
+    covariance errors-in-variables reports); and the leave-one-out of a capture drops exactly its rows."""
+    from calib.handeye import _fit_candidates, diagnose, gtsam_capture_scores
+
+    _, caps = exact_captures(GRID, TRUE_OPENCV, "eye-in-hand", 8, 7, link_noise=(0.1, 0.001))
+    meas = [fit_T_cam_board(TRUE_OPENCV, c.obj, c.uv) for c in caps]
+    cfg = HandEyeConfig(estimator="errors-in-variables")
+    d = diagnose(TRUE_OPENCV, "eye-in-hand", caps, meas)
+    fit = _fit_candidates(TRUE_OPENCV, "eye-in-hand", caps, cfg, d, marginals=True)["errors-in-variables"]
+    sc = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", caps, cfg, fit)
+    assert sc.H.shape == (8, 12, 12) and np.array_equal(sc.H, sc.B)
+    C = np.linalg.inv(sc.H.sum(0) + sc.H_prior)[:6, :6]
+    np.testing.assert_allclose(C, fit[3], rtol=1e-5, atol=1e-14)
+    # without capture 3: the same graph over the other captures, at the same values
+    sub = caps[:3] + caps[4:]
+    noise = fit[6]
+    from calib.handeye import NoiseModel
+    nz = NoiseModel(noise.sigma_px, noise.prior_rot_rad, noise.prior_trans_m,
+                    tuple(w for k, w in enumerate(noise.corner_weights) if k != 3), noise.prior_axis)
+    sub_fit = (fit[0], fit[1], fit[2], None, None, fit[5][:3] + fit[5][4:], nz)
+    sc_sub = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", sub, cfg, sub_fit)
+    np.testing.assert_allclose(sc_sub.H, np.delete(sc.H, 3, axis=0), rtol=1e-9, atol=1e-9)
