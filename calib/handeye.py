@@ -250,7 +250,9 @@ class HandEyeResult:
         elif w["model_std"] is None:
             out = "whole-procedure jackknife (a closed form has no noise model)"
         else:
-            out = "model, raised to the whole-procedure jackknife on " + ", ".join(a.split("_")[0] for a in w["inflated"])
+            out = ("model, raised to the whole-procedure jackknife"
+                   + (" (less its expected excess under the model)" if "expected_std_ratio" in w else "")
+                   + " on " + ", ".join(a.split("_")[0] for a in w["inflated"]))
         b = self.intrinsics_bias
         if b is not None and b.get("refit"):
             out += ", with the lens's k1, k2 refitted (the given distortion rejected) and their std propagated"
