@@ -1030,8 +1030,8 @@ def _intrinsics_term(camera: Camera, mode: HandEyeMode, T, N, captures, cfg: Han
     +-1 sigma of each parameter (noise model fixed), and the parameter names used. ``refit``: the chosen
     fit's own T at a camera (default: the errors-in-variables graph at ``noise``, ``links``); the joint-offset
     fit passes its own, whose offsets and link origins absorb part of a lens change that the nominal arm's
-    graph puts into T (on simulated sessions with every error the graph's term made the reported std cover
-    82 % at 1 std, the fit's own alone 62 %; bench/RESULTS.md, session 18)."""
+    graph puts into T (on 20 simulated sessions with every error the reported std covered 82 % of true errors at
+    1 std with the graph's term, 72 % with the fit's own; bench/RESULTS.md, session 18)."""
     import gtsam
 
     if refit is None:
