@@ -236,14 +236,14 @@ def jackknife_null(scores: CaptureScores, groups: list[list[int]], J: np.ndarray
         return V * np.sqrt(np.clip(w, 0.0, None))
     n, P = H.shape[0], H.shape[1]
     s = np.einsum("ipk,dik->dip", np.stack([factor(b) for b in B]), rng.standard_normal((draws, n, P)))
-    S = s.sum(1) + rng.standard_normal((draws, P)) @ factor(scores.B_prior).T      # (D, P)
+    S = s.sum(1) + rng.standard_normal((draws, P)) @ factor(scores.B_prior).T      # (draws, P)
     t_sum = np.zeros((draws, len(J)))
     t_sq = np.zeros((draws, len(J)))
     for g, idx in enumerate(groups):
-        t = (S - s[:, idx].sum(1)) @ K[g].T                                # (D, Q)
+        t = (S - s[:, idx].sum(1)) @ K[g].T                                # (draws, Q)
         t_sum += t
         t_sq += t**2
-    v = (G - 1) / G * (t_sq - t_sum**2 / G)                                # (D, Q) the jackknife variances
+    v = (G - 1) / G * (t_sq - t_sum**2 / G)                                # (draws, Q) the jackknife variances
     mv = np.clip(model_var, 1e-300, None)
     if reported == "cluster":
         JM = J @ M
@@ -251,8 +251,8 @@ def jackknife_null(scores: CaptureScores, groups: list[list[int]], J: np.ndarray
         # E r_i r_i^T = B_i - B_i M H_i - H_i M B_i + H_i M Btot M H_i
         Er = B - B @ np.swapaxes(HM, 1, 2) - HM @ B + HM @ Btot @ np.swapaxes(HM, 1, 2)
         rep_mean = n / (n - 1) * sum(quad(JM, e, JM) for e in Er)
-        r = s - np.einsum("ipq,dq->dip", H, S @ M.T)                     # (D, n, P) scores at the estimate
-        v_rep = n / (n - 1) * np.sum((r @ JM.T) ** 2, axis=1)             # (D, Q)
+        r = s - np.einsum("ipq,dq->dip", H, S @ M.T)                     # (draws, n, P) scores at the estimate
+        v_rep = n / (n - 1) * np.sum((r @ JM.T) ** 2, axis=1)             # (draws, Q)
     else:
         rep_mean, v_rep = mv, mv
     q = 1 - (1 - level) / len(J)
