@@ -1478,9 +1478,10 @@ def honest_covariance(cov: np.ndarray | None, T: np.ndarray, wp: dict, *,
     the model (95 % family-wise over the six axes, Bonferroni). With ``scores`` (the fit linearised,
     capture by capture; its first six parameters T's local coordinates) that quantile is the jackknife's
     own under the model (``jackknife_null`` over ``wp["groups"]``: with many unknowns over few captures the
-    jackknife is biased upward), and a failed axis gets the jackknife's variance over its expectation under
-    the model; ``reported="cluster"``: ``cov`` is the cluster sandwich of the same fit, biased low, and the
-    ratio of the two is what the null simulates; without ``scores`` the
+    jackknife is biased upward), and a failed axis gets the jackknife's variance over its expected excess
+    over the model's variance; ``reported="cluster"``: ``cov`` is the cluster sandwich of the same fit, biased
+    low, the ratio of the two is what the bound is a quantile of, and a failed axis still gets the jackknife over
+    its excess over the model's variance (not over the sandwich's); without ``scores`` the
     jackknife is taken as unbiased (``(G - 1) v_jk / v_model ~ chi2(G - 1)``) and a failed axis gets its
     std. The model's correlations are kept. Without a model covariance (a closed form) the jackknife's is
     reported. ``cov_extra`` (the given intrinsics' propagated term, which no fold sees: every fold uses the
@@ -1522,7 +1523,7 @@ def _tested_covariance(cov, T, wp, *, scores, reported) -> tuple[np.ndarray, dic
                inflated=[a for a, f in zip(AXES, fail) if f], bound_std_ratio=float(np.min(bound)),
                bound_std_ratio_per_axis=dict(zip(AXES, bound.tolist())))
     if null is not None:
-        rec["expected_std_ratio"] = dict(zip(AXES, np.sqrt(null["mean_ratio"]).tolist()))
+        rec["expected_std_ratio"] = dict(zip(AXES, np.sqrt(null["excess"]).tolist()))
     return (Jinv @ C_new @ Jinv.T if fail.any() else cov), rec
 
 

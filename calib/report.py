@@ -638,7 +638,9 @@ def write_handeye_report(result, out_dir: str | Path, *, camera_name: str, skipp
                    num_cols=(1, 2, 3, 4)),
             (f"<p>Whole-procedure jackknife: everything refitted from scratch on {wp['folds']} leave-out subsets "
              f"(the estimator chosen inside each); reported std: {_e(result.std_source)} (a ratio above "
-             f"{wp['bound_std_ratio']:.2f}x is beyond what {wp['folds']} folds explain).</p>" if wp else ""),
+             + (", ".join(f"{a.split('_')[0]} {b:.2f}x" for a, b in wp["bound_std_ratio_per_axis"].items())
+                if wp.get("bound_std_ratio_per_axis") else f"{wp['bound_std_ratio']:.2f}x")
+             + f" is beyond what {wp['folds']} folds explain).</p>" if wp else ""),
             _joint_offsets_html(result.joint_offsets),
             "<h2>Noise model and consistency</h2>", _table(["quantity", "value"], noise_rows, num_cols=(1,)),
             "<h2>Captures: fitted and left-out prediction</h2>"

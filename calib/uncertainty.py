@@ -208,9 +208,13 @@ def jackknife_null(scores: CaptureScores, groups: list[list[int]], J: np.ndarray
 
     Returns:
         ``{"model_var": (Q,) the model's variances (J M (sum B) M^T J^T, M = H^-1), "reported_mean": (Q,)
-        E v_reported / model_var (1 for ``model``), "mean_ratio": (Q,) E v_jk / E v_reported, "bound_ratio":
-        (Q,) the (1 - (1 - level) / Q) quantile of v_jk / v_reported}``.
+        E v_reported / model_var (1 for ``model``), "mean_ratio": (Q,) E v_jk / E v_reported, "excess": (Q,)
+        E v_jk / model_var (the jackknife's expected excess over the true variance), "bound_ratio": (Q,) the
+        (1 - (1 - level) / Q) quantile of v_jk / v_reported}``.
     """
+    flat = [i for g in groups for i in g]
+    if len(flat) != len(set(flat)):
+        raise ValueError("jackknife_null: the groups must be disjoint (each capture left out by one fold at most)")
     H, B = np.asarray(scores.H, float), np.asarray(scores.B, float)
     Htot = H.sum(0) + scores.H_prior
     Btot = B.sum(0) + scores.B_prior
@@ -257,7 +261,7 @@ def jackknife_null(scores: CaptureScores, groups: list[list[int]], J: np.ndarray
         rep_mean, v_rep = mv, mv
     q = 1 - (1 - level) / len(J)
     return {"model_var": model_var, "reported_mean": rep_mean / mv, "mean_ratio": mean / rep_mean,
-            "bound_ratio": np.quantile(v / v_rep, q, axis=0)}
+            "excess": mean / mv, "bound_ratio": np.quantile(v / v_rep, q, axis=0)}
 
 
 def larger_where_beyond(C_model: np.ndarray, C_jk: np.ndarray, folds: int, *, level: float = LEVEL,
@@ -270,16 +274,19 @@ def larger_where_beyond(C_model: np.ndarray, C_jk: np.ndarray, folds: int, *, le
     Without ``null`` the bound is ``variance_ratio_bound`` (the jackknife taken as unbiased) and a failed
     parameter gets the jackknife's std. With ``null`` (``jackknife_null``: the jackknife's distribution
     under the model, the captures' leverage in it) the bound is its ``bound_ratio`` and a failed parameter
-    gets the jackknife's variance over its expectation under the model (``mean_ratio``): the jackknife
-    without its known upward bias. Returns the covariance, the std ratios ``sqrt(v_jk / v_model)`` (P,),
-    the failed mask (P,) and the bound on the std ratio (P,)."""
+    gets the jackknife's variance over its expected excess over the true variance (``excess``): the jackknife
+    without its known upward bias (whether ``C_model`` is the model's variance or a sandwich biased low).
+    Returns the covariance, the std ratios ``sqrt(v_jk / v_model)`` (P,), the failed mask (P,) and the bound
+    on the std ratio (P,)."""
     P = len(C_model)
     if null is None:
         bound = np.full(P, variance_ratio_bound(folds, P, level=level))
-        mean = np.ones(P)
+        excess = np.ones(P)
     else:
-        bound, mean = np.asarray(null["bound_ratio"], float), np.asarray(null["mean_ratio"], float)
+        bound, excess = np.asarray(null["bound_ratio"], float), np.asarray(null["excess"], float)
     F = np.diag(C_jk) / np.clip(np.diag(C_model), 1e-300, None)
     fail = F > bound
-    S = np.diag(np.where(fail, np.sqrt(np.maximum(F / mean, 1.0)), 1.0))
+    # the failed parameter's variance v_jk / excess, never below the reported one
+    S = np.diag(np.where(fail, np.sqrt(np.maximum(np.diag(C_jk) / excess
+                                                  / np.clip(np.diag(C_model), 1e-300, None), 1.0)), 1.0))
     return (S @ C_model @ S if fail.any() else C_model), np.sqrt(F), fail, np.sqrt(bound)

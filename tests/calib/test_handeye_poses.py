@@ -68,10 +68,11 @@ def test_kuka_real_session_accepted_and_honest(kuka):
     block = res.summary()
     assert {"noise_model", "leave_one_out", "jackknife_std", "consistency"} <= set(block)
     # issue 22: the whole procedure refitted on 10 groups spreads within what 10 folds explain on this
-    # session (measured 0.9-1.4x the model's std per axis, bound 1.57x): the model's std is reported
+    # session (measured 0.9-1.4x the model's std per axis, each below its own axis's bound): the model's std
     w = res.whole_procedure
     assert w["folds"] == 10 and w["folds_refused"] == 0 and res.std_source == "model"
-    assert all(0.5 < r < w["bound_std_ratio"] for r in w["std_ratio"].values()), w["std_ratio"]
+    bounds = w.get("bound_std_ratio_per_axis") or dict.fromkeys(w["std_ratio"], w["bound_std_ratio"])
+    assert all(0.5 < r < bounds[a] for a, r in w["std_ratio"].items()), (w["std_ratio"], bounds)
 
 
 def test_kuka_inverted_poses_refused_naming_the_inversion(kuka):

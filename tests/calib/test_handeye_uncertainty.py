@@ -192,6 +192,9 @@ def test_jackknife_null_is_the_jackknife_of_the_linear_fit_under_its_noise_model
     assert null["mean_ratio"][1] > 1.4 and null["mean_ratio"][0] > 1.15            # biased upward
     np.testing.assert_allclose(vr.mean(0) / null["model_var"], null_c["reported_mean"], rtol=0.05)
     np.testing.assert_allclose(vj.mean(0) / vr.mean(0), null_c["mean_ratio"], rtol=0.06)
+    np.testing.assert_allclose(null_c["excess"], null["mean_ratio"], rtol=1e-12)   # E v_jk / v_model, either way
+    with pytest.raises(ValueError, match="disjoint"):
+        jackknife_null(scores, [[0, 1], [1, 2], [3]], Jq)
     # the bound: about 0.05 / 2 of the simulated ratios above it, per coordinate (binomial SE 0.002)
     for ratio, b in ((vj / null["model_var"], null["bound_ratio"]), (vj / vr, null_c["bound_ratio"])):
         assert np.all(np.abs(np.mean(ratio > b, axis=0) - 0.025) < 0.01), np.mean(ratio > b, axis=0)
@@ -229,12 +232,12 @@ def test_honest_covariance_with_the_fits_scores_takes_the_jackknife_without_its_
                                           "groups": groups}, scores=scores)
     assert rec["inflated"] == ["ry_deg", "tx_mm", "tz_mm"]
     v_new = np.diag(J @ new @ J.T)
-    expect = np.where(np.isin(AXES, rec["inflated"]), np.diag(C_jk) / null["mean_ratio"], np.diag(C))
+    expect = np.where(np.isin(AXES, rec["inflated"]), np.diag(C_jk) / null["excess"], np.diag(C))
     np.testing.assert_allclose(v_new, expect, rtol=1e-9)
     assert np.all(v_new >= np.diag(C) * (1 - 1e-12))
     corr = lambda M: M / np.sqrt(np.outer(np.diag(M), np.diag(M)))   # noqa: E731
     np.testing.assert_allclose(corr(J @ new @ J.T), corr(C), atol=1e-12)
-    np.testing.assert_allclose(list(rec["expected_std_ratio"].values()), np.sqrt(null["mean_ratio"]), rtol=1e-12)
+    np.testing.assert_allclose(list(rec["expected_std_ratio"].values()), np.sqrt(null["excess"]), rtol=1e-12)
     # the given intrinsics' term: no fold sees it, so it is added after the test, not tested
     extra = 0.5 * cov
     with_extra, rec_x = honest_covariance(cov, T, {"cov_deg_mm": C_jk, "folds": 10, "folds_refused": 0, "chosen": {},
