@@ -714,12 +714,13 @@ def gtsam_capture_scores(camera: Camera, mode: HandEyeMode, captures, cfg: HandE
     A, _ = _linearized(camera, mode, captures, cfg, noise, T, N, links, cam)
     n = len(captures)
     shared = np.r_[np.arange(12), np.arange(12 + 6 * n, A.shape[1])]
+    rows = _capture_rows(captures)
     H = []
-    for i, (a, b) in enumerate(_capture_rows(captures)):
+    for i, (a, b) in enumerate(rows):
         As, Al = A[a:b][:, shared], A[a:b, 12 + 6 * i:18 + 6 * i]
         W = As.T @ Al
         H.append(As.T @ As - W @ np.linalg.solve(Al.T @ Al, W.T))
-    end = _capture_rows(captures)[-1][1]
+    end = rows[-1][1]
     Hp = A[end:][:, shared].T @ A[end:][:, shared]
     H = np.stack(H)
     return CaptureScores(H, H, Hp, Hp)
@@ -1931,15 +1932,14 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
         # (the origins drawn from it move the estimate by M J_p^T e): the cluster sandwich, with 30 and more
         # unknowns over 8-15 captures, covered 41 % of true errors at 1 std, the jackknife of the leave-one-out
         # 87 %, this one 70 % (bench/RESULTS.md, session 17)
-        D = np.tile(np.r_[[var[2]] * 3, [var[3]] * 3], n)                           # (6 n,) each pose's variances
+        # capture by capture (C = M (sum_i B_i + B_prior) M), which the whole-procedure test's null needs too
         JtJp = Jd.T @ Jp
-        C = M @ (var[0] * Jd.T @ Jd + (JtJp * D) @ JtJp.T + sigma**2 * Jac[-K:].T @ Jac[-K:]) @ M
-        # the same, capture by capture (C = M (sum_i B_i + B_prior) M): the whole-procedure test's null
         Hc = np.stack([Jd[a:b].T @ Jd[a:b] for a, b in zip(edges[:-1], edges[1:])])          # (n, P, P)
         Gc = np.stack([JtJp[:, 6 * i:6 * i + 6] for i in range(n)])                           # (n, P, 6)
-        Dc = np.r_[[var[2]] * 3, [var[3]] * 3]
+        Dc = np.r_[[var[2]] * 3, [var[3]] * 3]                                                # each pose's variances
         Hp = Jac[-K:].T @ Jac[-K:]
         scores = CaptureScores(Hc, var[0] * Hc + np.einsum("ipk,k,iqk->ipq", Gc, Dc, Gc), Hp, sigma**2 * Hp)
+        C = M @ (scores.B.sum(0) + scores.B_prior) @ M
     Cd = V @ C[12:12 + r, 12:12 + r] @ V.T
     return JointOffsetFit(T, N, delta, V, C[:6, :6], np.sqrt(np.clip(np.diag(Cd), 0, None)),
                           with_joint_offsets(captures, delta, origins), origins, s_used if K else None, lr, scores)
@@ -2165,7 +2165,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     # taken as the maximum-likelihood fit's at that T, under the session's errors-in-variables noise model
     k_noise, k_links = (fit_noise, links_ref) if fit_noise is not None else \
         (noise, links_ref if chosen == KINEMATIC else links_eiv)
-    cov_k = None
+    cov_fit, cov_k = cov, None        # the fit's own, and the given intrinsics' term (no fold sees it)
     if intrinsics_covariance is not None and kstd is None and k_noise is not None:
         # the joint-offset fit: its own T at each perturbed lens (from the logged joints, as it was fitted)
         k_refit = None if chosen != KINEMATIC else (
@@ -2208,9 +2208,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             elif chosen in ESTIMATORS:
                 scores = gtsam_capture_scores(camera, mode, captures, config, cands[chosen])
                 reported = "cluster" if chosen == "reprojection" else "model"
-            # the given intrinsics' term apart: every fold uses the same intrinsics, so no fold sees it
-            cov, whole = honest_covariance(cov if cov_k is None else cov - cov_k, Tr, wp, scores=scores,
-                                           reported=reported, cov_extra=cov_k)
+            cov, whole = honest_covariance(cov_fit, Tr, wp, scores=scores, reported=reported, cov_extra=cov_k)
     if bias is not None:
         bias["std_before"] = _std_dict(_deg_mm_jacobian(Tr) @ cov @ _deg_mm_jacobian(Tr).T)
         if bias["rejected"]:

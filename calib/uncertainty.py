@@ -219,7 +219,8 @@ def jackknife_null(scores: CaptureScores, groups: list[list[int]], J: np.ndarray
     Htot = H.sum(0) + scores.H_prior
     Btot = B.sum(0) + scores.B_prior
     M = np.linalg.pinv(Htot)
-    model_var = np.einsum("qp,pr,qr->q", J @ M, Btot, J @ M)
+    quad = lambda X, Bm, Y: np.einsum("qp,pr,qr->q", X, Bm, Y)           # noqa: E731  diag(X Bm Y^T)
+    model_var = quad(J @ M, Btot, J @ M)
     G = len(groups)
     Hg = np.stack([H[g].sum(0) for g in groups])                          # (G, P, P)
     Bg = np.stack([B[g].sum(0) for g in groups])
@@ -227,7 +228,6 @@ def jackknife_null(scores: CaptureScores, groups: list[list[int]], J: np.ndarray
     # E v_jk = (G - 1) / G [sum_g E t_g^2 - (1 / G) E (sum_g t_g)^2], t_g = K_g (S - s_g), groups disjoint:
     # E (S - s_g)(S - s_h)^T = Btot - B_g - B_h (+ B_g when g = h)
     Ks = K.sum(0)
-    quad = lambda X, Bm, Y: np.einsum("qp,pr,qr->q", X, Bm, Y)           # noqa: E731
     own = sum(quad(K[g], Btot - Bg[g], K[g]) for g in range(G))
     cross = (quad(Ks, Btot, Ks) - 2 * sum(quad(K[g], Bg[g], Ks) for g in range(G))
              + sum(quad(K[g], Bg[g], K[g]) for g in range(G)))
@@ -287,6 +287,5 @@ def larger_where_beyond(C_model: np.ndarray, C_jk: np.ndarray, folds: int, *, le
     F = np.diag(C_jk) / np.clip(np.diag(C_model), 1e-300, None)
     fail = F > bound
     # the failed parameter's variance v_jk / excess, never below the reported one
-    S = np.diag(np.where(fail, np.sqrt(np.maximum(np.diag(C_jk) / excess
-                                                  / np.clip(np.diag(C_model), 1e-300, None), 1.0)), 1.0))
+    S = np.diag(np.where(fail, np.sqrt(np.maximum(F / excess, 1.0)), 1.0))
     return (S @ C_model @ S if fail.any() else C_model), np.sqrt(F), fail, np.sqrt(bound)
