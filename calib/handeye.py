@@ -40,7 +40,7 @@ when the session's choice is a near tie, ``near_tie``, unless the tied mean is c
 fold's mean of its tied members refitted on it) without each capture (or group); where
 that spread exceeds the model's std beyond what the folds explain, the larger is reported, with a
 warning (``honest_covariance``). Where the chosen fit has a noise model of its own (errors-in-variables,
-reprojection, the joint offsets with the link origins) the bound is the jackknife's own distribution
+reprojection, the joint offsets with or without the link origins) the bound is the jackknife's own distribution
 under that model, linearised capture by capture (``gtsam_capture_scores``, ``JointOffsetFit.scores``,
 ``calib.uncertainty.jackknife_null``): with few captures and many unknowns the jackknife is biased
 upward, so it is compared with its expectation, not with the model's variance; otherwise a chi-square
@@ -85,7 +85,8 @@ from rigtools.se3 import (compose, invert, make_transform, matrix_from_rotvec, r
 
 from .intrinsics import fit_pose, fit_T_cam_board
 from .uncertainty import (LEVEL, CaptureScores, cluster_cov_cr2, jackknife_cov, jackknife_null, larger_where_beyond,
-                          leave_out_groups, variance_component_bound, variance_component_lr, variance_ratio_bound)
+                          leave_out_groups, variance_component_bound, variance_component_lr, variance_components,
+                          variance_ratio_bound)
 
 HandEyeMode = Literal["eye-in-hand", "eye-to-hand"]
 HAND_EYE_METHODS = {"tsai": cv2.CALIB_HAND_EYE_TSAI, "park": cv2.CALIB_HAND_EYE_PARK,
@@ -704,26 +705,38 @@ def _capture_rows(captures) -> list[tuple[int, int]]:
     return list(zip(edges[:-1].tolist(), edges[1:].tolist()))
 
 
-def gtsam_capture_scores(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, fit: tuple
-                         ) -> CaptureScores:
+def gtsam_capture_scores(camera: Camera, mode: HandEyeMode, captures, cfg: HandEyeConfig, fit: tuple, *,
+                         noise_of_data: NoiseModel | None = None) -> CaptureScores:
     """``CaptureScores`` of a fit of ``_graph`` (``fit``: ``_fit_candidates``' tuple of errors-in-variables or
     reprojection: T, N, camera, ..., link poses, noise model), each capture's link pose profiled out (it
     touches only that capture's rows: its Schur complement); parameters T, the board pose (and the
-    intrinsics). Rows whitened by the fit's noise model, so each score's covariance is its ``H``."""
+    intrinsics). Rows whitened by the fit's noise model, so under it each score's covariance is its ``H``.
+
+    ``noise_of_data``: the scores' covariance under another noise model of the data than the fit's own (the
+    session's learned one, for reprojection, whose link-pose priors sit at the encoder floors): each capture's
+    profiled score is ``P_i e_i`` (``P_i = A_s^T - W (A_l^T A_l)^-1 A_l^T``, ``e_i`` its whitened rows), and
+    under it the prior rows' variance is the ratio of the two models' pose variances per axis (the link pose's
+    deviation from the logged one is the data's pose noise), the corner rows' the ratio of their corner
+    variances; ``P_i P_i^T = H_i`` when the two models agree."""
     T, N, cam, _, _, links, noise = fit
     A, _ = _linearized(camera, mode, captures, cfg, noise, T, N, links, cam)
     n = len(captures)
     shared = np.r_[np.arange(12), np.arange(12 + 6 * n, A.shape[1])]
     rows = _capture_rows(captures)
-    H = []
+    H, B = [], []
     for i, (a, b) in enumerate(rows):
         As, Al = A[a:b][:, shared], A[a:b, 12 + 6 * i:18 + 6 * i]
         W = As.T @ Al
         H.append(As.T @ As - W @ np.linalg.solve(Al.T @ Al, W.T))
+        if noise_of_data is not None:
+            Pi = As.T - W @ np.linalg.solve(Al.T @ Al, Al.T)                         # (P, rows of capture i)
+            v = np.r_[(noise_of_data.prior_sigmas / noise.prior_sigmas) ** 2,
+                      np.full(b - a - 6, (noise_of_data.sigma_px / noise.sigma_px) ** 2)]
+            B.append((Pi * v) @ Pi.T)
     end = rows[-1][1]
     Hp = A[end:][:, shared].T @ A[end:][:, shared]
     H = np.stack(H)
-    return CaptureScores(H, H, Hp, Hp)
+    return CaptureScores(H, np.stack(B) if B else H, Hp, Hp)
 
 
 def _fit_at_logged_poses(camera: Camera, mode: HandEyeMode, T0, N0, captures, cfg: HandEyeConfig,
@@ -1761,8 +1774,8 @@ class JointOffsetFit:
         T, T_nuisance: the hand-eye transform and the board pose under the corrected kinematics.
         delta_rad: (J,) the joint offsets, minimum norm over the confounded directions (zero there).
         directions: (J, r) the offsets the session determines (``joint_offset_directions``).
-        covariance: (6, 6) covariance of T (gtsam local coordinates): cluster-robust (captures as clusters);
-            with the link origins, the model's (each capture's pose noise a random effect) plus the prior's term.
+        covariance: (6, 6) covariance of T (gtsam local coordinates): the model's (the corners' noise and each
+            capture's pose noise as random effects); with the link origins plus the prior's term.
         delta_std_rad: (J,) std of ``delta_rad`` from the same sandwich.
         captures: the captures with the corrected link poses.
         origin_offsets_m: (3 J,) the joint origins' translation errors (x y z per joint, ``J_link_origins``'s
@@ -1772,9 +1785,9 @@ class JointOffsetFit:
         origin_lr: the likelihood-ratio statistic of link errors against none (``variance_component_lr``
             on the last solve, linearised: the origins a random effect, T, the board pose and the offsets
             fixed); above ``variance_component_bound()`` the corners show link errors.
-        scores: with the link origins, the fit linearised capture by capture under the covariance's noise model
-            (parameters: T's and the board pose's local coordinates, the offsets, the origins), for the
-            whole-procedure test (``honest_covariance``); None otherwise.
+        scores: the fit linearised capture by capture (parameters: T's and the board pose's local coordinates,
+            the offsets, the origins when fitted) under the covariance's noise model, for the whole-procedure
+            test (``honest_covariance``); None with ``uncertainty=False``.
     """
 
     T: np.ndarray
@@ -1839,7 +1852,10 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     depends on the configurations, which no resampling of the captures sees. With each capture's FK
     Jacobian the offsets the session can determine (``joint_offset_directions``) are estimated with
     T and the board pose (Levenberg-Marquardt from ``T0``, ``N0``; Huber weights per corner from the
-    start's residuals, once refreshed). Covariance: the cluster-robust sandwich, captures as clusters.
+    start's residuals, once refreshed). Covariance: the model's, the corners' noise and each capture's link-pose
+    noise (one variance for its rotations, one for its translations) as random effects, their variances by REML
+    (``variance_components``): corners one capture's pose error moves together are not independent, and the
+    cluster-robust sandwich over 8-15 captures and 17 unknowns is biased low (its expectation 0.3-0.5x).
 
     ``link_origins`` (captures with ``J_link_origins``): the translation errors of every movable joint's
     origin are fitted too, under a Gaussian prior of one std per component estimated from the session
@@ -1848,13 +1864,12 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     direction the session's wrist motion leaves weakly determined (tz on the Panda), and a fit at the
     nominal arm cannot see it; the prior lets the weak directions stay at zero (they are then T's) while
     the determined ones are fitted. With 30 and more unknowns over 8-15 captures the cluster sandwich
-    is several times too small (bench/RESULTS.md, session 15), so the covariance is the model's: the
-    corners' noise and each capture's link-pose noise (one variance for its rotations, one for its
-    translations) as random effects, their variances by REML (``variance_component_lr``, which also
-    tests link errors against none: ``origin_lr``), plus the prior's term.
+    is several times too small (bench/RESULTS.md, session 15); the covariance's noise model is the same, its
+    variances by REML with the origins (``variance_component_lr``, which also tests link errors against none:
+    ``origin_lr``), plus the prior's term.
 
-    ``uncertainty=False`` (a leave-out fold's refit, which needs only the estimate): with the link origins, the
-    test and that covariance are not computed (``origin_lr`` None, ``covariance`` and ``delta_std_rad`` NaN).
+    ``uncertainty=False`` (a leave-out fold's refit, which needs only the estimate): no ``scores``, no covariance
+    (``covariance`` and ``delta_std_rad`` NaN) and, with the link origins, no test (``origin_lr`` None).
     """
     V = joint_offset_directions(captures)
     r = V.shape[1]
@@ -1903,16 +1918,12 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
     n = len(captures)
     delta, origins = V @ z[:r], (z[r:] if K else None)
     lr, scores = None, None
-    if K and not uncertainty:
-        C = np.full((12 + r + K, 12 + r + K), np.nan)
-    elif not K:                 # the cluster-robust sandwich, captures as clusters
-        S = np.stack([Jac[a:b].T @ res[a:b] for a, b in zip(edges[:-1], edges[1:])])    # (n, 12 + r)
-        C = M @ (S.T @ S * n / max(n - 1, 1)) @ M
-    else:
+    C = np.full((12 + r + K, 12 + r + K), np.nan)
+    if uncertainty:
         # each capture's own pose error (encoder noise: one variance for its rotations, one for its
         # translations) as a random effect beside the corners' noise: corners a capture's pose moves together
         # are not independent. Its Jacobian: each capture's link pose moved in its body frame (central differences)
-        Jd, rd = Jac[:-K], res[:-K]
+        Jd, rd = (Jac[:-K], res[:-K]) if K else (Jac, res)
         h = 1e-6
         G = np.zeros((len(obj), 2, 6))
         for k in range(6):
@@ -1924,21 +1935,28 @@ def fit_joint_offsets(camera: Camera, mode: HandEyeMode, T0: np.ndarray, N0: np.
         for k in range(6):
             Jp[np.arange(2 * len(obj)), cols + k] = G[:, :, k].reshape(-1)
         Jp *= sw[:, None]
-        # the test of link errors against none, under that noise model (on simulated sessions without link errors
-        # and the corners taken as independent, LR 14-725: every session rejected; with it 1 in 20)
-        lr, _, var = variance_component_lr(Jd[:, :12 + r], Jd[:, 12 + r:], rd, z[r:], sigma, J_nuisance=Jp,
-                                           nuisance_groups=np.tile([0, 0, 0, 1, 1, 1], n))
-        # the covariance under the same noise model, its variances from the same REML fit, plus the prior's term
-        # (the origins drawn from it move the estimate by M J_p^T e): the cluster sandwich, with 30 and more
-        # unknowns over 8-15 captures, covered 41 % of true errors at 1 std, the jackknife of the leave-one-out
-        # 87 %, this one 70 % (bench/RESULTS.md, session 17)
-        # capture by capture (C = M (sum_i B_i + B_prior) M), which the whole-procedure test's null needs too
+        pose_groups = np.tile([0, 0, 0, 1, 1, 1], n)
+        if K:
+            # the test of link errors against none, under that noise model (on simulated sessions without link
+            # errors and the corners taken as independent, LR 14-725: every session rejected; with it 1 in 20)
+            lr, _, var = variance_component_lr(Jd[:, :12 + r], Jd[:, 12 + r:], rd, z[r:], sigma, J_nuisance=Jp,
+                                               nuisance_groups=pose_groups)
+        else:
+            var = variance_components(Jd, rd, sigma, J_nuisance=Jp, nuisance_groups=pose_groups)
+            var = np.r_[var[0], 0.0, var[1:]]                                          # no origins' variance
+        # the covariance under the same noise model, its variances from the same REML fit (with the link origins
+        # plus the prior's term: the origins drawn from it move the estimate by M J_p^T e), capture by capture
+        # (C = M (sum_i B_i + B_prior) M), which the whole-procedure test's null needs too. The cluster sandwich
+        # is biased low with 17-40 unknowns over 8-15 captures: with the origins it covered 41 % of true errors
+        # at 1 std, the jackknife of the leave-one-out 87 %, this one 70 % (bench/RESULTS.md, session 17); the
+        # offsets alone: its expectation 0.3-0.5x this variance on a 10-capture Franka session (session 19)
         JtJp = Jd.T @ Jp
         Hc = np.stack([Jd[a:b].T @ Jd[a:b] for a, b in zip(edges[:-1], edges[1:])])          # (n, P, P)
         Gc = np.stack([JtJp[:, 6 * i:6 * i + 6] for i in range(n)])                           # (n, P, 6)
         Dc = np.r_[[var[2]] * 3, [var[3]] * 3]                                                # each pose's variances
-        Hp = Jac[-K:].T @ Jac[-K:]
-        scores = CaptureScores(Hc, var[0] * Hc + np.einsum("ipk,k,iqk->ipq", Gc, Dc, Gc), Hp, sigma**2 * Hp)
+        Bc = var[0] * Hc + np.einsum("ipk,k,iqk->ipq", Gc, Dc, Gc)
+        Hp = Jac[-K:].T @ Jac[-K:] if K else np.zeros((len(M), len(M)))
+        scores = CaptureScores(Hc, Bc, Hp, sigma**2 * Hp)
         C = M @ (scores.B.sum(0) + scores.B_prior) @ M
     Cd = V @ C[12:12 + r, 12:12 + r] @ V.T
     return JointOffsetFit(T, N, delta, V, C[:6, :6], np.sqrt(np.clip(np.diag(Cd), 0, None)),
@@ -2206,7 +2224,10 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             if chosen == KINEMATIC:
                 scores = kin.scores
             elif chosen in ESTIMATORS:
-                scores = gtsam_capture_scores(camera, mode, captures, config, cands[chosen])
+                # reprojection's own noise model pins the link poses at the encoder floors, which the session's
+                # learned one (errors-in-variables') says is too little: its null draws the data from the latter
+                scores = gtsam_capture_scores(camera, mode, captures, config, cands[chosen],
+                                              noise_of_data=noise if chosen == "reprojection" else None)
                 reported = "cluster" if chosen == "reprojection" else "model"
             cov, whole = honest_covariance(cov_fit, Tr, wp, scores=scores, reported=reported, cov_extra=cov_k)
     if bias is not None:

@@ -94,51 +94,79 @@ def variance_component_lr(J_fixed: np.ndarray, J_random: np.ndarray, r: np.ndarr
         (the statistic; the maximising ``s``; (1 + G,) the variances that maximise it with ``s`` free:
         ``sigma^2``, ``s^2``, then one per nuisance group).
     """
-    from scipy.optimize import minimize
+    lik = _RestrictedLikelihood(J_fixed, J_random, r, u, sigma, J_nuisance, nuisance_groups)
+    h0 = lik.fit(False, [np.r_[lik.ls2, np.full(lik.G - 1, k)] for k in (-6.0, 0.0)])
+    h1 = lik.fit(True, [np.r_[h0.x[0], k, h0.x[1:]] for k in (-6.0, 0.0, 3.0)])
+    stat = float(max(2.0 * (h0.fun - h1.fun), 0.0))
+    return stat, float(np.sqrt(lik.unit[0] * np.exp(h1.x[1]))), np.r_[np.exp(h1.x[0]), lik.unit * np.exp(h1.x[1:])]
 
-    Qf, _ = np.linalg.qr(J_fixed)
 
-    def proj(A):
-        return A - Qf @ (Qf.T @ A)
-    B_u = proj(J_random)
-    y = r - B_u @ u
-    if J_nuisance is None:
-        J_nuisance, nuisance_groups = np.zeros((len(r), 0)), np.zeros(0, int)
-    B = np.concatenate([B_u, proj(J_nuisance)], axis=1)                # (R, K + P)
-    groups = np.r_[np.zeros(B_u.shape[1], int), np.asarray(nuisance_groups, int) + 1]   # 0: the tested effects
-    G = int(groups.max()) + 1 if groups.size else 1
-    BtB, Bty, yty = B.T @ B, B.T @ y, float(y @ y)
-    dof = len(r) - J_fixed.shape[1]
-    # each group's variance at which its effects would add sigma^2 to a row: where the search starts
-    unit = np.array([len(r) * sigma**2 / max(float(np.trace(BtB[np.ix_(groups == g, groups == g)])), 1e-300)
-                     for g in range(G)])
+def variance_components(J_fixed: np.ndarray, r: np.ndarray, sigma: float, *, J_nuisance: np.ndarray,
+                        nuisance_groups: np.ndarray) -> np.ndarray:
+    """The REML variances of a least-squares fit's residuals with random effects (linearised): the model of
+    ``variance_component_lr`` without the tested block, ``e = J_fixed b + J_nuisance v + eps``, ``v`` one
+    variance per group of columns, ``eps ~ N(0, sigma^2 I)``.
 
-    def nll(theta, tested: bool):
+    Args:
+        J_fixed: (R, F) Jacobian of the residuals with respect to the free parameters.
+        r: (R,) residuals at the solution.
+        sigma: the residuals' noise std where the search starts.
+        J_nuisance: (R, P) ... with respect to the random effects (zero at the solution).
+        nuisance_groups: (P,) integer group of each of J_nuisance's columns.
+
+    Returns:
+        (1 + G,) ``sigma^2``, then one variance per group.
+    """
+    lik = _RestrictedLikelihood(J_fixed, np.zeros((len(r), 0)), r, np.zeros(0), sigma, J_nuisance, nuisance_groups)
+    h0 = lik.fit(False, [np.r_[lik.ls2, np.full(lik.G - 1, k)] for k in (-6.0, 0.0)])
+    return np.r_[np.exp(h0.x[0]), lik.unit[1:] * np.exp(h0.x[1:])]
+
+
+class _RestrictedLikelihood:
+    """The restricted (REML) likelihood of ``variance_component_lr``'s model, variances as free parameters
+    (group 0: the tested effects, then one group per nuisance group)."""
+
+    def __init__(self, J_fixed, J_random, r, u, sigma, J_nuisance, nuisance_groups):
+        Qf, _ = np.linalg.qr(J_fixed)
+
+        def proj(A):
+            return A - Qf @ (Qf.T @ A)
+        B_u = proj(J_random)
+        y = r - B_u @ u
+        if J_nuisance is None:
+            J_nuisance, nuisance_groups = np.zeros((len(r), 0)), np.zeros(0, int)
+        B = np.concatenate([B_u, proj(J_nuisance)], axis=1)                # (R, K + P)
+        self.groups = np.r_[np.zeros(B_u.shape[1], int), np.asarray(nuisance_groups, int) + 1]   # 0: the tested
+        self.G = int(self.groups.max()) + 1 if self.groups.size else 1
+        self.BtB, self.Bty, self.yty = B.T @ B, B.T @ y, float(y @ y)
+        self.dof = len(r) - J_fixed.shape[1]
+        # each group's variance at which its effects would add sigma^2 to a row: where the search starts
+        self.unit = np.array([len(r) * sigma**2 / max(float(np.trace(self.BtB[np.ix_(self.groups == g, self.groups == g)])),
+                                                      1e-300) for g in range(self.G)])
+        self.ls2 = np.log(sigma**2)
+
+    def nll(self, theta, tested: bool):
         # theta: log sigma^2, then log(variance / unit) per group (the tested one only if ``tested``)
         s2 = np.exp(theta[0])
-        v = unit * np.exp(np.r_[theta[1:] if tested else np.r_[-np.inf, theta[1:]]])
-        c = np.sqrt(v[groups])                                           # (K + P,) D^(1/2)
-        H = np.eye(len(c)) + (c[:, None] * BtB * c[None, :]) / s2
+        v = self.unit * np.exp(np.r_[theta[1:] if tested else np.r_[-np.inf, theta[1:]]])
+        c = np.sqrt(v[self.groups])                                      # (K + P,) D^(1/2)
+        H = np.eye(len(c)) + (c[:, None] * self.BtB * c[None, :]) / s2
         try:
             L = np.linalg.cholesky(H)
         except np.linalg.LinAlgError:       # a variance so large that H lost its conditioning: not the maximum
             return np.inf
-        w = np.linalg.solve(L, c * Bty)
-        return 0.5 * (dof * np.log(s2) + 2 * np.sum(np.log(np.diag(L))) + (yty - float(w @ w) / s2) / s2)
+        w = np.linalg.solve(L, c * self.Bty)
+        return 0.5 * (self.dof * np.log(s2) + 2 * np.sum(np.log(np.diag(L))) + (self.yty - float(w @ w) / s2) / s2)
 
-    def fit(tested: bool, start):
+    def fit(self, tested: bool, start):
+        from scipy.optimize import minimize
         best = None
         for x0 in start:
-            res = minimize(nll, x0, args=(tested,), method="Nelder-Mead",
+            res = minimize(self.nll, x0, args=(tested,), method="Nelder-Mead",
                            options=dict(xatol=1e-6, fatol=1e-9, maxiter=4000, maxfev=8000))
             if best is None or res.fun < best.fun:
                 best = res
         return best
-    ls2 = np.log(sigma**2)
-    h0 = fit(False, [np.r_[ls2, np.full(G - 1, k)] for k in (-6.0, 0.0)])
-    h1 = fit(True, [np.r_[h0.x[0], k, h0.x[1:]] for k in (-6.0, 0.0, 3.0)])
-    stat = float(max(2.0 * (h0.fun - h1.fun), 0.0))
-    return stat, float(np.sqrt(unit[0] * np.exp(h1.x[1]))), np.r_[np.exp(h1.x[0]), unit * np.exp(h1.x[1:])]
 
 
 def variance_component_bound(*, level: float = LEVEL) -> float:

@@ -81,6 +81,31 @@ def test_the_offsets_are_recovered_and_the_hand_eye_with_them(session):
     assert rot < rot_cf / 3 and tr < tr_cf / 2, (rot, rot_cf, tr, tr_cf)
 
 
+def test_the_offsets_alone_report_the_models_covariance_from_their_scores(session):
+    """Without the link origins the fit's covariance is the model's too (the corners' and each capture's pose
+    noise, variances by REML): the sum of its capture scores, each symmetric and semi-definite, which the
+    whole-procedure test's null uses; the cluster sandwich of the same fit is biased low by the 17 unknowns over
+    10 captures (its expectation under the model below one on every axis). A fold's refit carries neither."""
+    from calib.uncertainty import jackknife_null, leave_out_groups
+
+    cam, caps = session.camera_given, session.captures
+    meas = [fit_T_cam_board(cam, c.obj, c.uv) for c in caps]
+    d = diagnose(cam, "eye-in-hand", caps, meas)
+    f = fit_joint_offsets(cam, "eye-in-hand", d["best"][2], d["best"][3], caps)
+    P = 12 + f.directions.shape[1]
+    assert f.origin_offsets_m is None and f.scores.H.shape == (len(caps), P, P) and not np.any(f.scores.H_prior)
+    for B in f.scores.B:
+        assert np.allclose(B, B.T) and np.linalg.eigvalsh(B).min() > -1e-9 * np.abs(B).max()
+    M = np.linalg.pinv(f.scores.H.sum(0))
+    np.testing.assert_allclose(f.covariance, (M @ f.scores.B.sum(0) @ M)[:6, :6], rtol=1e-6, atol=1e-18)
+    J = np.c_[np.eye(6), np.zeros((6, P - 6))]
+    null = jackknife_null(f.scores, leave_out_groups(len(caps), 40), J, reported="cluster")
+    np.testing.assert_allclose(null["model_var"], np.diag(f.covariance), rtol=1e-6)
+    assert np.all(null["reported_mean"] < 1.0) and np.all(null["excess"] > 1.0)
+    fold = fit_joint_offsets(cam, "eye-in-hand", f.T, f.T_nuisance, caps[1:], uncertainty=False)
+    assert fold.scores is None and np.all(np.isnan(fold.covariance))
+
+
 def test_calibrate_handeye_chooses_the_offsets_when_the_arm_has_them(session):
     res = calibrate_handeye(session.camera_given, session.captures, mode="eye-in-hand", config=FAST)
     assert res.estimator == KINEMATIC

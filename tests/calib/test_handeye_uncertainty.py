@@ -144,6 +144,32 @@ def test_variance_component_lr_holds_its_level_only_with_the_correlated_errors_m
     assert 0.6 < np.median(s_hat) < 1.5, np.median(s_hat)      # four effects identifiable: a rough estimate
 
 
+def test_variance_components_recover_the_noise_and_each_clusters_effect_variance():
+    """``variance_components`` (REML, no tested block): 30 clusters of 12 rows, each with its own 3 effects in
+    two groups of different variance; over 20 draws the median estimates are within 15 % of the truth, and
+    leaving the clusters' effects out of the model would put their variance into the noise."""
+    from calib.uncertainty import variance_components
+
+    rng = np.random.default_rng(4)
+    n, m, F = 30, 12, 6
+    R = n * m
+    Jf = rng.normal(size=(R, F))
+    Jn = np.zeros((R, 3 * n))
+    for g in range(n):
+        Jn[m * g:m * g + m, 3 * g:3 * g + 3] = rng.normal(size=(m, 3))
+    groups = np.tile([0, 0, 1], n)
+    taus = np.tile([0.6, 0.6, 0.2], n)
+    est = []
+    for _ in range(20):
+        y = Jf @ rng.normal(size=F) + Jn @ (taus * rng.normal(size=3 * n)) + 0.3 * rng.normal(size=R)
+        r = Jf @ np.linalg.lstsq(Jf, y, rcond=None)[0] - y
+        v = variance_components(Jf, r, 0.5, J_nuisance=Jn, nuisance_groups=groups)
+        assert v.shape == (3,)
+        est.append(v)
+    med = np.median(est, axis=0)
+    np.testing.assert_allclose(med, [0.09, 0.36, 0.04], rtol=0.15)
+
+
 def _leverage_session(rng, n=9, m=6, P=8):
     """n captures of m rows over P parameters, capture 0 alone determining the last one; within a capture the
     rows share two random effects (a capture's pose error), so its score's covariance is not its H."""
@@ -451,3 +477,35 @@ def test_gtsam_capture_scores_give_back_the_errors_in_variables_marginal():
     sub_fit = (fit[0], fit[1], fit[2], None, None, fit[5][:3] + fit[5][4:], nz)
     sc_sub = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", sub, cfg, sub_fit)
     np.testing.assert_allclose(sc_sub.H, np.delete(sc.H, 3, axis=0), rtol=1e-9, atol=1e-9)
+
+
+def test_gtsam_capture_scores_under_another_noise_model_of_the_data():
+    """``noise_of_data``: each profiled score's covariance under the data's own noise model. The fit's own model
+    gives back ``H``; scaling every corner and pose sigma of the data by c scales it by c^2; and data whose
+    link poses are noisier than the fit's encoder-floor priors (reprojection's) give scores the pose rows
+    dominate, far above ``H``."""
+    from dataclasses import replace
+
+    from calib.handeye import _fit_candidates, diagnose, gtsam_capture_scores
+
+    _, caps = exact_captures(GRID, TRUE_OPENCV, "eye-in-hand", 8, 7, link_noise=(0.1, 0.001))
+    meas = [fit_T_cam_board(TRUE_OPENCV, c.obj, c.uv) for c in caps]
+    cfg = HandEyeConfig()
+    d = diagnose(TRUE_OPENCV, "eye-in-hand", caps, meas)
+    cands = _fit_candidates(TRUE_OPENCV, "eye-in-hand", caps, cfg, d, marginals=True)
+    for name in ("errors-in-variables", "reprojection"):
+        fit = cands[name]
+        own = fit[6]
+        sc = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", caps, cfg, fit)
+        same = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", caps, cfg, fit, noise_of_data=own)
+        np.testing.assert_allclose(same.B, sc.H, rtol=1e-6, atol=1e-9 * np.abs(sc.H).max())
+        np.testing.assert_array_equal(same.H, sc.H)
+        c = 1.7
+        scaled = replace(own, sigma_px=c * own.sigma_px, prior_rot_rad=c * own.prior_rot_rad,
+                         prior_trans_m=c * own.prior_trans_m,
+                         prior_axis=None if own.prior_axis is None else tuple(c * np.asarray(own.prior_axis)))
+        big = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", caps, cfg, fit, noise_of_data=scaled)
+        np.testing.assert_allclose(big.B, c**2 * sc.H, rtol=1e-6, atol=1e-9 * np.abs(sc.H).max())
+    learned = cands["errors-in-variables"][6]
+    rep = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", caps, cfg, cands["reprojection"], noise_of_data=learned)
+    assert np.all(np.trace(rep.B, axis1=1, axis2=2) > 3 * np.trace(rep.H, axis1=1, axis2=2))
