@@ -717,7 +717,8 @@ def gtsam_capture_scores(camera: Camera, mode: HandEyeMode, captures, cfg: HandE
     profiled score is ``P_i e_i`` (``P_i = A_s^T - W (A_l^T A_l)^-1 A_l^T``, ``e_i`` its whitened rows), and
     under it the prior rows' variance is the ratio of the two models' pose variances per axis (the link pose's
     deviation from the logged one is the data's pose noise), the corner rows' the ratio of their corner
-    variances; ``P_i P_i^T = H_i`` when the two models agree."""
+    variances (the fit's Huber weights kept on both: a corner the two models weight differently is treated as the
+    fit weights it); ``P_i P_i^T = H_i`` when the two models agree."""
     T, N, cam, _, _, links, noise = fit
     A, _ = _linearized(camera, mode, captures, cfg, noise, T, N, links, cam)
     n = len(captures)
@@ -1288,7 +1289,8 @@ def _fit_candidates(camera: Camera, mode: HandEyeMode, captures, config: HandEye
     closed form (``CLOSED_FORM + method``, no covariance of its own), and ``KINEMATIC`` where the
     captures allow it (``can_fit_joint_offsets``; its link poses: the corrected ones; its
     ``JointOffsetFit`` in ``extras``). ``noise0``: where the noise model's estimation starts
-    (default: the configured priors and the closed form's residuals)."""
+    (default: the configured priors and the closed form's residuals). ``marginals=False`` (a fold's refit,
+    which needs only the estimates): no covariances (errors-in-variables' None, the joint offsets' NaN)."""
     _, _, T, N = d["best"]
     r0 = np.concatenate(reprojection(camera, mode, T, N, captures))
     sigma_px = max(1.4826 * float(np.median(np.abs(r0))), MIN_SIGMA_PX)
@@ -1308,7 +1310,7 @@ def _fit_candidates(camera: Camera, mode: HandEyeMode, captures, config: HandEye
             out[CLOSED_FORM + m] = (Tm, Nm, camera, None, None, None, None)
     if config.estimator == "auto" and config.joint_offsets and can_fit_joint_offsets(captures):
         f = fit_joint_offsets(camera, mode, *out["reprojection"][:2], captures, robust=config.robust,
-                              link_origins=config.link_origins is True)
+                              link_origins=config.link_origins is True, uncertainty=marginals)
         out[KINEMATIC] = (f.T, f.T_nuisance, camera, f.covariance, None, [c.T_world_link for c in f.captures], None)
         if extras is not None:
             extras[KINEMATIC] = f
@@ -1776,7 +1778,7 @@ class JointOffsetFit:
         directions: (J, r) the offsets the session determines (``joint_offset_directions``).
         covariance: (6, 6) covariance of T (gtsam local coordinates): the model's (the corners' noise and each
             capture's pose noise as random effects); with the link origins plus the prior's term.
-        delta_std_rad: (J,) std of ``delta_rad`` from the same sandwich.
+        delta_std_rad: (J,) std of ``delta_rad`` from the same covariance.
         captures: the captures with the corrected link poses.
         origin_offsets_m: (3 J,) the joint origins' translation errors (x y z per joint, ``J_link_origins``'s
             columns), their posterior mean under the prior; None when the link origins are not fitted.
@@ -2226,8 +2228,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             elif chosen in ESTIMATORS:
                 # reprojection's own noise model pins the link poses at the encoder floors, which the session's
                 # learned one (errors-in-variables') says is too little: its null draws the data from the latter
-                scores = gtsam_capture_scores(camera, mode, captures, config, cands[chosen],
-                                              noise_of_data=noise if chosen == "reprojection" else None)
+                learned = noise if chosen == "reprojection" and config.estimate_noise else None
+                scores = gtsam_capture_scores(camera, mode, captures, config, cands[chosen], noise_of_data=learned)
                 reported = "cluster" if chosen == "reprojection" else "model"
             cov, whole = honest_covariance(cov_fit, Tr, wp, scores=scores, reported=reported, cov_extra=cov_k)
     if bias is not None:

@@ -141,8 +141,8 @@ class _RestrictedLikelihood:
         self.BtB, self.Bty, self.yty = B.T @ B, B.T @ y, float(y @ y)
         self.dof = len(r) - J_fixed.shape[1]
         # each group's variance at which its effects would add sigma^2 to a row: where the search starts
-        self.unit = np.array([len(r) * sigma**2 / max(float(np.trace(self.BtB[np.ix_(self.groups == g, self.groups == g)])),
-                                                      1e-300) for g in range(self.G)])
+        tr = [float(np.trace(self.BtB[np.ix_(self.groups == g, self.groups == g)])) for g in range(self.G)]
+        self.unit = np.array([len(r) * sigma**2 / t if t > 0 else 1.0 for t in tr])   # 1.0: a group without columns
         self.ls2 = np.log(sigma**2)
 
     def nll(self, theta, tested: bool):

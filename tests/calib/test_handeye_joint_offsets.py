@@ -98,6 +98,10 @@ def test_the_offsets_alone_report_the_models_covariance_from_their_scores(sessio
         assert np.allclose(B, B.T) and np.linalg.eigvalsh(B).min() > -1e-9 * np.abs(B).max()
     M = np.linalg.pinv(f.scores.H.sum(0))
     np.testing.assert_allclose(f.covariance, (M @ f.scores.B.sum(0) @ M)[:6, :6], rtol=1e-6, atol=1e-18)
+    # the poses' noise is in it: with the corners' 0.10 px alone (Huber-weighted rows, so M's variance is an upper
+    # bound of theirs) every axis of T would be several times tighter (encoder noise of 1e-4 rad moves a capture's
+    # corners together by about 0.1-0.2 px)
+    assert np.all(np.diag(f.covariance) > 3 * 0.10**2 * np.diag(M)[:6]), np.diag(f.covariance) / np.diag(M)[:6]
     J = np.c_[np.eye(6), np.zeros((6, P - 6))]
     null = jackknife_null(f.scores, leave_out_groups(len(caps), 40), J, reported="cluster")
     np.testing.assert_allclose(null["model_var"], np.diag(f.covariance), rtol=1e-6)

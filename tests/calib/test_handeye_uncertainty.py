@@ -166,6 +166,9 @@ def test_variance_components_recover_the_noise_and_each_clusters_effect_variance
         v = variance_components(Jf, r, 0.5, J_nuisance=Jn, nuisance_groups=groups)
         assert v.shape == (3,)
         est.append(v)
+        if len(est) == 1:       # the clusters' effects left out of the model: their variance read as the noise's
+            alone = variance_components(Jf, r, 0.5, J_nuisance=np.zeros((R, 0)), nuisance_groups=np.zeros(0, int))
+            assert alone.shape == (1,) and alone[0] > 3 * 0.09
     med = np.median(est, axis=0)
     np.testing.assert_allclose(med, [0.09, 0.36, 0.04], rtol=0.15)
 
@@ -509,3 +512,28 @@ def test_gtsam_capture_scores_under_another_noise_model_of_the_data():
     learned = cands["errors-in-variables"][6]
     rep = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", caps, cfg, cands["reprojection"], noise_of_data=learned)
     assert np.all(np.trace(rep.B, axis1=1, axis2=2) > 3 * np.trace(rep.H, axis1=1, axis2=2))
+    # the ratios meet their own rows: each capture's 6 prior rows come first (``_capture_rows``), rotation then
+    # translation in ``prior_sigmas``' order (whitened: the link block of its prior rows is diag(1 / sigma)) ...
+    from calib.handeye import _capture_rows, _linearized
+    T, N, cam, _, _, links, own = cands["reprojection"]
+    per_axis = replace(own, prior_axis=(1e-4, 2e-4, 3e-4, 1e-5, 2e-5, 3e-5))
+    A, _ = _linearized(TRUE_OPENCV, "eye-in-hand", caps, cfg, per_axis, T, N, links, cam)
+    for i, (a, b) in enumerate(_capture_rows(caps)):
+        # (the prior's Jacobian at the link pose, off the logged one by the fit: diagonal to 1e-3)
+        np.testing.assert_allclose(np.abs(A[a:a + 6, 12 + 6 * i:18 + 6 * i]),
+                                   np.diag(1 / np.asarray(per_axis.prior_axis)), rtol=1e-3, atol=1e-3 * 1e5)
+        assert not np.any(A[a:a + 6, :12])
+    # ... so data noisier on one axis of the pose alone (rx by c) add to each score's covariance one rank-one term,
+    # the profiled score of that row: (c^2 - 1) p p^T
+    fit = (T, N, cam, None, None, links, per_axis)
+    base = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", caps, cfg, fit)
+    for axis in (0, 4):
+        sig = np.asarray(per_axis.prior_axis).copy()
+        sig[axis] *= c
+        one = gtsam_capture_scores(TRUE_OPENCV, "eye-in-hand", caps, cfg, fit,
+                                   noise_of_data=replace(per_axis, prior_axis=tuple(sig)))
+        for i, ((a, b), H, B) in enumerate(zip(_capture_rows(caps), base.H, one.B)):
+            As, Al = A[a:b][:, :12], A[a:b, 12 + 6 * i:18 + 6 * i]
+            W = As.T @ Al
+            p = As[axis] - W @ np.linalg.solve(Al.T @ Al, Al[axis])                       # that row's profiled score
+            np.testing.assert_allclose(B - H, (c**2 - 1) * np.outer(p, p), rtol=1e-6, atol=1e-9 * np.abs(H).max())
