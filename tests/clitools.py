@@ -91,3 +91,12 @@ def realdata_set(name: str):
         if (cand / "target.yaml").is_file():
             return cand
     return None
+
+
+def sigint_deliverable():
+    """``preexec_fn`` of a child a test will Ctrl-C: SIGINT back to its default. A runner started as a
+    background job of a non-interactive shell (``cmd &`` in a script, nohup) has SIGINT ignored, a child
+    inherits that, and its Python then never raises KeyboardInterrupt: the Ctrl-C would do nothing."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

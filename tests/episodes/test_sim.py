@@ -258,10 +258,12 @@ def test_ctrl_c_stops_the_worker_pool_with_one_line(sim_rig, tmp_path):
     import time
     from pathlib import Path
 
+    from clitools import sigint_deliverable
+
     proc = subprocess.Popen([sys.executable, "-m", "rigtools.cli", "data", "sim", "--task", "PickCube-v1",
                              "--cameras", str(sim_rig), "--episodes", "4", "--frames", "4", "--workers", "2",
                              "--out", str(tmp_path / "pick")], stderr=subprocess.PIPE, text=True,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=sigint_deliverable)
     children_file = Path(f"/proc/{proc.pid}/task/{proc.pid}/children")
     deadline = time.time() + 120
     while time.time() < deadline and proc.poll() is None:

@@ -10,6 +10,7 @@ import time
 from pathlib import Path
 
 import pytest
+from clitools import sigint_deliverable
 
 pytest.importorskip("mani_skill")
 
@@ -18,7 +19,7 @@ ROOT = Path(__file__).resolve().parents[2]
 
 def _start(out: Path) -> subprocess.Popen:
     return subprocess.Popen([sys.executable, "-m", "rigtools.cli", "demo", "--quick", "--out", str(out)], cwd=ROOT,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=sigint_deliverable)
 
 
 def _interrupt_during(proc: subprocess.Popen, stage: str, signum: int, *, after_s: float = 2.0) -> tuple[str, str]:
