@@ -95,7 +95,7 @@ def variance_component_lr(J_fixed: np.ndarray, J_random: np.ndarray, r: np.ndarr
         ``sigma^2``, ``s^2``, then one per nuisance group).
     """
     lik = _RestrictedLikelihood(J_fixed, J_random, r, u, sigma, J_nuisance, nuisance_groups)
-    h0 = lik.fit(False, [np.r_[lik.ls2, np.full(lik.G - 1, k)] for k in (-6.0, 0.0)])
+    h0 = lik.fit_without_tested()
     h1 = lik.fit(True, [np.r_[h0.x[0], k, h0.x[1:]] for k in (-6.0, 0.0, 3.0)])
     stat = float(max(2.0 * (h0.fun - h1.fun), 0.0))
     return stat, float(np.sqrt(lik.unit[0] * np.exp(h1.x[1]))), np.r_[np.exp(h1.x[0]), lik.unit * np.exp(h1.x[1:])]
@@ -118,7 +118,7 @@ def variance_components(J_fixed: np.ndarray, r: np.ndarray, sigma: float, *, J_n
         (1 + G,) ``sigma^2``, then one variance per group.
     """
     lik = _RestrictedLikelihood(J_fixed, np.zeros((len(r), 0)), r, np.zeros(0), sigma, J_nuisance, nuisance_groups)
-    h0 = lik.fit(False, [np.r_[lik.ls2, np.full(lik.G - 1, k)] for k in (-6.0, 0.0)])
+    h0 = lik.fit_without_tested()
     return np.r_[np.exp(h0.x[0]), lik.unit[1:] * np.exp(h0.x[1:])]
 
 
@@ -157,6 +157,10 @@ class _RestrictedLikelihood:
             return np.inf
         w = np.linalg.solve(L, c * self.Bty)
         return 0.5 * (self.dof * np.log(s2) + 2 * np.sum(np.log(np.diag(L))) + (self.yty - float(w @ w) / s2) / s2)
+
+    def fit_without_tested(self):
+        """The maximum with the tested effects' variance at zero (from two starts of the nuisance variances)."""
+        return self.fit(False, [np.r_[self.ls2, np.full(self.G - 1, k)] for k in (-6.0, 0.0)])
 
     def fit(self, tested: bool, start):
         from scipy.optimize import minimize
