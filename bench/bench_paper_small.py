@@ -14,7 +14,7 @@ battery (bench/RESULTS.md, "datasets"; at the model's 128 px input)::
 Then::
 
     python bench/bench_paper_small.py --data pick --battery pick_battery --out paper_small \\
-        [--steps 400] [--seeds 3] [--arms r1,p1-single,p1,rays-none,rays-patch,rays-qk] [--eval-episodes 0]
+        [--steps 400] [--seeds 3] [--ray-offset-scale 0.1] [--arms r1,p1-single,p1,rays-none,rays-patch,rays-qk] [--eval-episodes 0]
 
 Arms (all from the same base, the paper's presets with ``--steps`` scaled down; joint arms get
 twice the steps, as in the paper): R1 and P1-single (one view), P1 (= Table IV's patch + Q/K),
@@ -120,6 +120,8 @@ def main() -> None:
     ap.add_argument("--frames-per-step", type=int, default=16, help="frames of each training clip")
     ap.add_argument("--augment", choices=("none", "real"), default="real", help="training-clip augmentations")
     ap.add_argument("--objective", choices=("paper", "mse"), default="mse")
+    ap.add_argument("--ray-offset-scale", type=float, default=0.1,
+                    help="AdapterConfig.ray_offset_scale of every arm (0.1: what anyview demo trains with; 1: v3's runs)")
     ap.add_argument("--eval-every", type=int, default=100)
     ap.add_argument("--val-clips", type=int, default=60)
     ap.add_argument("--eval-episodes", type=int, default=0, help="first N test executions (0: all)")
@@ -145,7 +147,8 @@ def main() -> None:
         cfg.write_text(f"image_size: {args.image_size}\neval_every: {args.eval_every}\nsave_every: 100\n"
                        f"val_clips: {args.val_clips}\nlr_lora_head: {args.lr_lora_head}\n"
                        f"lr_geometry: {args.lr_geometry}\nclips_per_step: 1\naugment: {args.augment}\n"
-                       f"objective: {args.objective}\nframes_per_step: {args.frames_per_step}\nseed: {seed}\n")
+                       f"objective: {args.objective}\nframes_per_step: {args.frames_per_step}\nseed: {seed}\n"
+                       f"ray_offset_scale: {args.ray_offset_scale}\n")
         for arm in arms:
             steps = args.steps * (2 if arm in JOINT else 1)
             run = out / "runs" / arm / f"s{seed}"
