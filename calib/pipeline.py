@@ -10,6 +10,7 @@ import cv2
 import numpy as np
 
 from rigtools.errors import InputError
+from rigtools.io import read_image
 
 from .detect import Detection, NotFound, detect
 from .intrinsics import IntrinsicsConfig, IntrinsicsResult, calibrate_intrinsics, views_from_detections
@@ -31,10 +32,7 @@ def list_images(folder: str | Path) -> list[Path]:
 
 def read_gray(path: str | Path) -> np.ndarray:
     """An 8-bit grey image, or InputError naming the file."""
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
-    if img is None:
-        raise InputError("cannot read the image (corrupt or not an image)", source=path)
-    return img
+    return read_image(path, cv2.IMREAD_GRAYSCALE)
 
 
 def detect_images(target: Target, paths: Iterable[Path], *, progress: bool = True

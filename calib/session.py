@@ -33,6 +33,7 @@ import numpy as np
 import yaml
 
 from rigtools.errors import InputError
+from rigtools.io import load_yaml
 from rigtools.logs import (TIMESTAMP_NAME, JointTable, absolute_time_text, first_outside_span, joints_at,
                            read_joint_log, relative_time_s)
 from rigtools.rig import Rig, load_rig
@@ -152,7 +153,7 @@ def _read_session_yaml(path: Path) -> dict:
         raise InputError("session.yaml not found (a session folder holds session.yaml, joints.csv and one folder "
                          "per camera)", source=path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise InputError(f"invalid YAML: {str(exc).splitlines()[0]}", source=path) from None
     if not isinstance(data, dict):

@@ -27,6 +27,7 @@ import numpy as np
 import yaml
 
 from rigtools.errors import InputError
+from rigtools.io import load_yaml
 
 
 @dataclass(frozen=True)
@@ -282,7 +283,7 @@ def load_target(path: str | Path) -> Target:
     if not path.is_file():
         raise InputError("target file not found", source=path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text())
     except (yaml.YAMLError, UnicodeDecodeError) as exc:
         raise InputError(f"invalid YAML: {str(exc).splitlines()[0]}", source=path) from None
     return target_from_dict(data, source=path)

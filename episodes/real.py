@@ -33,7 +33,7 @@ import numpy as np
 
 from rigtools.errors import InputError
 from rigtools.logs import POSE_COLUMNS, POSE_FORMATS, PoseFormat, poses_from_values
-from rigtools.io import check_new_folder, staged_folder, write_text_atomic
+from rigtools.io import check_new_folder, decode_image, read_image, staged_folder, write_text_atomic
 from rigtools.rig import Rig, load_rig
 
 from .clips import split_of, time_linear_progress
@@ -405,8 +405,8 @@ def _image_frames(cells: list, *, root: Path, source: Path, key: str) -> np.ndar
             if not f.is_file():
                 raise InputError(f"frame {k}: '{key}' names {cell['path']}, which is missing", source=source)
             data = f.read_bytes()
-        img = None if not data else cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR)
-        if img is None:
+        img, said = (None, "") if not data else decode_image(data, cv2.IMREAD_COLOR)
+        if img is None or "premature end" in said.lower():
             raise InputError(f"frame {k}: '{key}' holds no decodable image", source=source, key=key)
         out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
     shapes = {im.shape for im in out}
@@ -654,9 +654,7 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
                 files = sorted(p for p in (ep / v).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
                 imgs = []
                 for f in files:
-                    img = cv2.imread(str(f), cv2.IMREAD_COLOR)
-                    if img is None:
-                        raise InputError("cannot read the image", source=f)
+                    img = read_image(f, cv2.IMREAD_COLOR)
                     imgs.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
                 if not imgs:
                     raise InputError("has no frames", source=ep / v)

@@ -22,6 +22,7 @@ from typing import Literal
 import yaml
 
 from rigtools.errors import InputError
+from rigtools.io import load_yaml
 
 
 @dataclass(frozen=True)
@@ -174,7 +175,7 @@ def load_config(preset_name: str, path: str | Path | None = None, **cli: object)
         if not p.is_file():
             raise InputError("file not found", source=p)
         try:
-            data = yaml.safe_load(p.read_text()) or {}
+            data = load_yaml(p.read_text()) or {}
         except yaml.YAMLError as exc:
             raise InputError(f"invalid YAML: {str(exc).splitlines()[0]}", source=p) from None
         if not isinstance(data, dict):

@@ -69,6 +69,8 @@ def cmd_rays(args: argparse.Namespace) -> int:
 
 
 def cmd_perturb(args: argparse.Namespace) -> int:
+    if args.seed < 0:
+        raise InputError(f"--seed must be a non-negative integer, got {args.seed}")
     rig = load_rig(args.rig)
     out = check_output(args.out, args.rig)
     cameras = None if args.camera is None else [rig.camera(args.camera).name]

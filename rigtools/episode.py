@@ -14,6 +14,7 @@ import numpy as np
 
 from .camera import Camera
 from .errors import InputError
+from .io import read_image
 from .se3 import transform_problem
 
 OUTCOMES = ("success", "recovery", "failure", "demo")
@@ -56,9 +57,7 @@ class Episode:
                 raise InputError(f"view '{view}' has {len(files)} frames, episode.json has {self.T} timestamps",
                                  source=folder)
             for f in files:
-                img = cv2.imread(str(f), cv2.IMREAD_COLOR)
-                if img is None:
-                    raise InputError("cannot read the frame", source=f)
+                img = read_image(f, cv2.IMREAD_COLOR, what="frame")
                 out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
         elif video.is_file():
             cap = cv2.VideoCapture(str(video))

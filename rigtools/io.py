@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Iterator
@@ -163,3 +165,74 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
         t.append(vals[0])
         rows.append(vals[1:])
     return np.array(t), np.array(rows).reshape(-1, 7)
+
+
+# the decoders' own messages that mean the pixels are not all there (libjpeg fills the rest with grey)
+_TRUNCATED = ("premature end", "truncated")
+
+
+def decode_image(data: bytes | np.ndarray, flags: int) -> tuple[np.ndarray | None, str]:
+    """``cv2.imdecode`` with what libpng / libjpeg print on the process's stderr captured, not shown.
+
+    OpenCV's decoders write to file descriptor 2 directly ("libpng error: Read Error", "Premature end
+    of JPEG file"): a command's one-line error would get a second line, and a truncated JPEG still
+    decodes (its missing rows grey), so a bad file would pass as an image without the target.
+
+    Returns:
+        (image or None, the decoder's messages, stripped; "" when it said nothing).
+    """
+    import cv2
+
+    buf = np.frombuffer(data, np.uint8) if isinstance(data, (bytes, bytearray)) else data
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as tmp:
+        os.dup2(tmp.fileno(), 2)
+        try:
+            img = cv2.imdecode(buf, flags)
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        tmp.seek(0)
+        said = tmp.read().decode("utf-8", "replace")
+    # OpenCV's own log lines ("[ WARN:0@0.03] global grfmt_png.cpp:678 read_from_io ...") keep only their words
+    said = re.sub(r"\[ ?\w+:[^\]]*\] global \S+ \S+ ", "", said)
+    return img, " ".join(said.split())
+
+
+def read_image(path: str | Path, flags: int, *, what: str = "image") -> np.ndarray:
+    """An image file decoded by ``decode_image``; InputError naming the file when it cannot be read,
+    does not decode, or decodes only in part (the decoder's own words in the message)."""
+    path = Path(path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read the {what}: {exc.strerror or exc}", source=path) from None
+    img, said = decode_image(data, flags) if data else (None, "empty file")
+    if img is None or any(s in said.lower() for s in _TRUNCATED):
+        why = f" ({said})" if said else ""
+        raise InputError(f"cannot read the {what}: corrupt, truncated or not an image{why}", source=path)
+    return img
+
+
+def load_yaml(text: str):
+    """``yaml.safe_load`` that refuses a mapping naming one key twice (PyYAML keeps the last one
+    silently: a rig with ``width`` twice would be read as whichever came last). Raises
+    ``yaml.YAMLError`` (a ``ConstructorError`` with the line of the second key)."""
+    import yaml
+
+    class _Strict(yaml.SafeLoader):
+        pass
+
+    def mapping(loader, node, deep=False):
+        seen = set()
+        for key_node, _ in node.value:
+            key = loader.construct_object(key_node, deep=deep)
+            if key in seen:
+                raise yaml.constructor.ConstructorError(None, None, f"found the key {key!r} twice in one mapping",
+                                                        key_node.start_mark)
+            seen.add(key)
+        return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
+
+    _Strict.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, mapping)
+    return yaml.load(text, Loader=_Strict)

@@ -51,15 +51,16 @@ class JointTable:
 
 
 def _read_csv(path: Path, *, delimiter: str = ",") -> tuple[list[str], list[tuple[int, list[str]]]]:
-    """Header and non-blank rows (1-based line number, fields) of a CSV file.
+    """Header and non-blank rows (1-based line number, fields) of a CSV file (a UTF-8 byte-order mark, as
+    spreadsheets write, skipped).
 
     Raises:
-        InputError: missing or unreadable file, no header, no rows.
+        InputError: missing or unreadable file, no header, a column named twice, no rows.
     """
     if not path.is_file():
         raise InputError("file not found", source=path)
     try:
-        with open(path, newline="") as f:
+        with open(path, newline="", encoding="utf-8-sig") as f:
             lines = list(csv.reader(f, delimiter=delimiter))
     except (UnicodeDecodeError, csv.Error) as exc:
         raise InputError(f"not a readable CSV file ({exc})", source=path) from None
@@ -67,6 +68,11 @@ def _read_csv(path: Path, *, delimiter: str = ",") -> tuple[list[str], list[tupl
     if not lines:
         raise InputError("is empty; expected a header line and one row per sample", source=path)
     header = [h.strip() for h in lines[0][1]]
+    twice = next((h for k, h in enumerate(header) if h and h in header[:k]), None)
+    if twice is not None:
+        where = [str(k + 1) for k, h in enumerate(header) if h == twice]
+        raise InputError(f"the header names column {twice} twice (fields {', '.join(where)}): which one is meant is "
+                         "not clear", source=path)
     if len(lines) < 2:
         raise InputError("has a header but no rows", source=path)
     return header, lines[1:]

@@ -51,6 +51,9 @@ class Perturbation:
                 raise ValueError(f"{key} must be a finite number >= 0, got {v}")
         if self.mode not in ("exact", "gaussian"):
             raise ValueError(f"mode must be exact or gaussian, got {self.mode!r}")
+        if self.mode == "exact" and self.rot_deg > 180:
+            # a rotation by 400 deg is one by 40 deg: the record would name an angle the rig does not have
+            raise ValueError(f"rot_deg must be at most 180 in exact mode (a rotation's angle), got {self.rot_deg}")
         if self.mode == "exact" and self.focal_pct >= 100:
             raise ValueError("focal_pct must be below 100 (the focal length must stay positive)")
 

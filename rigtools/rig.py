@@ -22,7 +22,7 @@ import yaml
 
 from .camera import Camera
 from .errors import InputError
-from .io import write_text_atomic
+from .io import load_yaml, write_text_atomic
 from .robot import BUILTIN_PREFIX, BUILTIN_URDFS, OffsetRobot, Robot, load_robot
 from .se3 import compose, transform_problem
 
@@ -342,7 +342,7 @@ def load_rig(path: str | Path) -> Rig:
     if not path.is_file():
         raise InputError("rig file not found", source=path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = load_yaml(path.read_text())
     except yaml.YAMLError as exc:
         mark = getattr(exc, "problem_mark", None)
         where = f" at line {mark.line + 1}" if mark is not None else ""

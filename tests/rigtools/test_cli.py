@@ -530,3 +530,14 @@ def test_console_script_bad_input_exits_2_without_traceback(dirs):
     assert len(lines) == 1, proc.stderr
     assert str(rig) in lines[0] and "'fixed'" in lines[0] and "width" in lines[0]
     assert_no_output(d_out, out)
+
+
+def test_perturb_names_the_flag_it_refuses(dirs, capsys):
+    """A negative seed is the flag's fault, not the rig file's; an exact rotation beyond 180 deg is refused."""
+    d_in, d_out = dirs
+    rig = write(d_in / "rig.yaml", RIG_TEXT)
+    rc, _, err = run_cli(["rig", "perturb", "--rig", rig, "--out", d_out / "a.yaml", "--seed", -1], capsys)
+    assert "rig.yaml" not in assert_one_line_error(rc, err, "--seed must be a non-negative integer")
+    rc, _, err = run_cli(["rig", "perturb", "--rig", rig, "--out", d_out / "a.yaml", "--rot-deg", 400], capsys)
+    assert_one_line_error(rc, err, "--rot-deg must be at most 180")
+    assert not list(d_out.iterdir())

@@ -123,3 +123,10 @@ def test_no_covariance_is_refused(rig):
 def test_bad_perturbation_values(kwargs):
     with pytest.raises(ValueError):
         Perturbation(**kwargs)
+
+
+def test_an_exact_rotation_beyond_180_deg_is_refused():
+    """400 deg would be written as a 40 deg rotation while the record says 400: refused; gaussian stds are not angles."""
+    with pytest.raises(ValueError, match="at most 180"):
+        Perturbation(rot_deg=400.0)
+    assert Perturbation(rot_deg=180.0).rot_deg == 180.0 and Perturbation(rot_deg=400.0, mode="gaussian").rot_deg == 400
