@@ -66,7 +66,7 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
     from collections import Counter
 
     from .intrinsics import IntrinsicsConfig
-    from .pipeline import calibrate_folder, calibration_block
+    from .pipeline import calibrate_folder, calibration_block, list_images, read_gray
     from .report import write_intrinsics_report
     from .targets import load_target
 
@@ -77,6 +77,14 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
     report_dir = Path(args.report) if args.report else out.parent / f"{out.stem}_{args.camera}_intrinsics_report"
     if report_dir.exists() and not report_dir.is_dir():
         raise InputError("report path exists and is not a folder", source=report_dir)
+    old = rig.cameras.get(args.camera) if rig else None
+    if old is not None:
+        h, w = read_gray(list_images(args.images)[0]).shape[:2]
+        if (old.camera.width, old.camera.height) != (w, h):
+            # another camera, or the same one in another mode: its pose and hand-eye were calibrated at the old size
+            raise InputError(f"is {old.camera.width}x{old.camera.height} in the rig, the images are {w}x{h}: another "
+                             "camera or another mode; name a new camera (--camera) or calibrate without --rig",
+                             source=args.rig, camera=args.camera)
     result, missing = calibrate_folder(target, args.images,
                                        config=IntrinsicsConfig(model=args.model, whole_procedure_folds=folds),
                                        progress=not args.quiet)
@@ -254,16 +262,23 @@ def _handeye_rows(args, rig, images: Path
         source = args.poses
     seen_names: dict[str, int] = {}
     seen_keys: list[np.ndarray] = []
+    key_of: dict[str, np.ndarray] = {}
     rows = []
     for k, name in enumerate(names):
         where = f"line {lines[k]}: {name}"
         if name in seen_names:
+            if np.max(np.abs(keys[k] - key_of[name])) >= 1e-9:
+                # the same image under another pose: keeping either would be a guess
+                raise InputError(f"line {lines[k]}: {name} is paired again, with other "
+                                 f"{'joint positions' if joint_rows[k] is not None else 'pose values'} than on line "
+                                 f"{seen_names[name]}: which row is the image's is not clear", source=source)
             skipped[where] = f"duplicate of line {seen_names[name]} (kept the first)"
             continue
         if any(np.max(np.abs(keys[k] - q)) < 1e-9 for q in seen_keys):
             skipped[where] = same
             continue
         seen_names[name] = lines[k]
+        key_of[name] = keys[k]
         seen_keys.append(keys[k])
         if not (images / name).is_file():
             skipped[where] = "image file missing"
@@ -282,8 +297,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
     from .detect import NotFound, detect
-    from .handeye import (KINEMATIC, TIED_MEAN, Capture, HandEyeConfig, HandEyeError, calibrate_handeye,
-                          resolve_symmetric_views)
+    from .handeye import (KINEMATIC, TIED_MEAN, BoardScaleError, Capture, HandEyeConfig, HandEyeError,
+                          calibrate_handeye, resolve_symmetric_views)
     from .pipeline import read_gray
     from .report import write_handeye_report
     from .targets import load_target, target_to_dict
@@ -320,8 +335,15 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         if q is not None:
             joints[name] = q
     if not captures:
-        raise InputError(f"no capture has both an image and a detected target ({len(skipped)} skipped)",
-                         source=source)
+        if rows:
+            # every paired image was read and none shows the target: the target file is the likely culprit
+            reasons = sorted({v[len("no target: "):] for v in skipped.values() if v.startswith("no target: ")})
+            raise InputError(f"the target is found in none of the {len(rows)} images paired with a pose (e.g. "
+                             f"{reasons[0] if reasons else 'not found'}): check its type, corner counts and "
+                             "dictionary against the printed board", source=args.target)
+        raise InputError(f"no capture has both an image and a detected target ({len(skipped)} skipped: "
+                         + "; ".join(f"{k}: {v}" for k, v in list(skipped.items())[:2])
+                         + ("; ..." if len(skipped) > 2 else "") + ")", source=source)
     intr = rc.calibration.get("intrinsics", {}) if isinstance(rc.calibration, dict) else {}
     cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics, estimator=args.estimator,
                         whole_procedure_folds=folds, rejected_lens=getattr(args, "rejected_lens", "refit-radial"),
@@ -337,6 +359,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         res = calibrate_handeye(rc.camera, captures, mode=args.mode, config=cfg,
                                 intrinsics_rms_px=intr.get("rms_px"), poses_from_log=bool(args.poses),
                                 intrinsics_covariance=_intrinsics_covariance(rc.calibration))
+    except BoardScaleError as exc:
+        raise InputError(str(exc), source=args.target) from None
     except HandEyeError as exc:
         raise InputError(str(exc), source=source) from None
     calibration = dict(rc.calibration)

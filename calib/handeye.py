@@ -102,6 +102,10 @@ class HandEyeError(ValueError):
     """A hand-eye session that cannot give a trustworthy answer; the message says what to do."""
 
 
+class BoardScaleError(HandEyeError):
+    """The target's size disagrees with the robot's motion beyond any print scaling (``board_scale``)."""
+
+
 @dataclass(frozen=True)
 class HandEyeConfig:
     """Settings of ``calibrate_handeye``.
@@ -882,6 +886,82 @@ def board_scatter(mode: HandEyeMode, T: np.ndarray, T_world_link, T_cam_board_me
     R = _chordal_mean(Ts[:, :3, :3])
     ang = rotation_angle(np.einsum("ji,njk->nik", R, Ts[:, :3, :3]))
     return float(1e3 * np.sqrt(np.mean(np.sum(d**2, axis=1)))), float(np.rad2deg(np.sqrt(np.mean(ang**2))))
+
+
+BOARD_SCALE_REFUSE = 0.10    # |scale - 1| beyond this (and the test) is a wrong size in the target file, not a
+                             # print: fit-to-page between A4 and Letter scales a board by 3-6 %
+BOARD_SCALE_LEVEL = 0.99     # two-sided level of its test: the jackknife's std runs small with 8-15 captures (the
+                             # statistic's sd 1.13 on simulated sessions with a right board), so 0.95 warned on 1 in 13
+
+
+def board_scale(mode: HandEyeMode, T: np.ndarray, T_world_link, T_cam_board_meas) -> dict:
+    """The board's size as the robot's motion measures it, relative to the target's.
+
+    The board poses ``T_cam_board_meas`` (PnP on the target's object points) scale with the size the
+    target file gives; the link poses are metric. With ``T``'s rotation held, every capture's
+    translation is linear in ``lambda`` (the true size over the given one), T's translation and the
+    board pose's, solved by least squares: eye-in-hand ``lambda R_L R t_C + R_L t - t_board = -t_L``,
+    eye-to-hand ``lambda R t_C + t - R_L t_board = t_L`` (3 rows per capture). Its std is the delete-one
+    jackknife over captures; ``t`` is (lambda - 1) / std, tested two-sided at ``BOARD_SCALE_LEVEL`` against
+    Student's t with n - 1 degrees of freedom.
+
+    Returns:
+        ``{"scale": lambda, "std": its jackknife std, "t": the statistic, "bound": the quantile, "shift_mm":
+        |lambda - 1| times the median camera-board distance (about what a wrong size moves T's translation),
+        "significant": bool}``; scale NaN with fewer than 3 captures.
+    """
+    from scipy.stats import t as student_t
+
+    R = np.asarray(T)[:3, :3]
+    n = len(T_world_link)
+    A = np.zeros((n, 3, 7))
+    b = np.zeros((n, 3))
+    for i, (L, C) in enumerate(zip(T_world_link, T_cam_board_meas)):
+        RL, tL, tC = L[:3, :3], L[:3, 3], C[:3, 3]
+        if mode == "eye-in-hand":
+            A[i, :, 0], A[i, :, 1:4], A[i, :, 4:], b[i] = RL @ R @ tC, RL, -np.eye(3), -tL
+        else:
+            A[i, :, 0], A[i, :, 1:4], A[i, :, 4:], b[i] = R @ tC, np.eye(3), -RL, tL
+    if n < 3:
+        return {"scale": float("nan"), "std": float("nan"), "t": 0.0, "bound": float("inf"), "shift_mm": 0.0,
+                "significant": False}
+
+    def solve(keep):
+        return float(np.linalg.lstsq(A[keep].reshape(-1, 7), b[keep].reshape(-1), rcond=None)[0][0])
+
+    lam = solve(np.arange(n))
+    jk = np.array([solve(np.r_[0:i, i + 1:n]) for i in range(n)])
+    std = float(np.sqrt((n - 1) / n * np.sum((jk - jk.mean()) ** 2)))
+    stat = (lam - 1.0) / std if std > 0 else (0.0 if lam == 1.0 else float("inf"))
+    bound = float(student_t.ppf(1 - (1 - BOARD_SCALE_LEVEL) / 2, n - 1))
+    dist_mm = 1e3 * float(np.median([np.linalg.norm(C[:3, 3]) for C in T_cam_board_meas]))
+    return {"scale": lam, "std": std, "t": float(stat), "bound": bound, "shift_mm": abs(lam - 1.0) * dist_mm,
+            "significant": bool(abs(stat) > bound)}
+
+
+def _board_scale_refusal(camera: Camera, mode: HandEyeMode, captures, meas, T: np.ndarray, *,
+                         confirm: bool = False) -> BoardScaleError | None:
+    """The refusal of a target whose size is wrong beyond any print scaling (``board_scale`` significant
+    and more than ``BOARD_SCALE_REFUSE`` from 1, T's rotation from a closed form), else None. ``confirm``
+    (a session no model fits): only when the session fits (``diagnose``'s consistency) with the board
+    at the measured size, so that a convention error is not reported as a size error."""
+    bs = board_scale(mode, T, [c.T_world_link for c in captures], meas)
+    if not (bs["significant"] and abs(bs["scale"] - 1.0) > BOARD_SCALE_REFUSE):
+        return None
+    if confirm:
+        lam = bs["scale"]
+        rescaled = [replace(c, obj=c.obj * lam) for c in captures]
+        if not diagnose(camera, mode, rescaled, [make_transform(C[:3, :3], lam * C[:3, 3]) for C in meas])["consistent"]:
+            return None
+    return BoardScaleError(
+        f"{_board_scale_message(bs)}: the target's square size is wrong by {100 * (bs['scale'] - 1):+.0f} % "
+        f"(more than any print scaling), or the poses are in other units (--units); the hand-eye translation "
+        f"would be off by about {bs['shift_mm']:.0f} mm. Measure the printed squares and fix the target file")
+
+
+def _board_scale_message(bs: dict) -> str:
+    return (f"the robot's motion measures the board at {bs['scale']:.4f} +- {bs['std']:.4f} of the target's size "
+            f"({bs['t']:+.1f} std from 1, beyond the {BOARD_SCALE_LEVEL:.0%} bound {bs['bound']:.2f})")
 
 
 def closed_form_spread(forms: dict) -> tuple[float, float]:
@@ -2154,12 +2234,21 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                          f"{alt['scatter_mm']:.1f} mm): use --mode {other}")
             hint = inv if poses_from_log else mode_hint
         else:
+            # a board of the wrong size scatters the board's pose as a convention error does: said so only when
+            # the session fits with the board at the size the robot's motion measures
+            wrong_size = None if best is None else _board_scale_refusal(camera, mode, captures, meas_for(captures),
+                                                                      best[2], confirm=True)
+            if wrong_size is not None:
+                raise wrong_size
             hint = ("check --link, that each image is paired with its own row, the units (joints in rad, poses in m: "
-                    "--units), and that the poses are T_world_<link> (not inverted)")
+                    "--units), the target's size, and that the poses are T_world_<link> (not inverted)")
         raise HandEyeError(f"{got}; {hint}")
     _, method, T, N = best
     table = d["table"]
     meas = meas_for(captures)
+    wrong_size = _board_scale_refusal(camera, mode, captures, meas, T)
+    if wrong_size is not None:
+        raise wrong_size
     link_origins_asked = config.link_origins
     config, link_test = _resolve_link_origins(camera, mode, captures, config, T, N)
     extras: dict = {}
@@ -2240,7 +2329,14 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
     resid = reprojection(cam, mode, Tr, Nr, fit_caps)
     rms = _rms(resid)
     scatter_mm, scatter_deg = board_scatter(mode, Tr, [c.T_world_link for c in fit_caps], meas)
+    scale = board_scale(mode, Tr, [c.T_world_link for c in fit_caps], meas)
     warnings = []
+    if scale["significant"]:
+        warnings.append(
+            f"{_board_scale_message(scale)}: a board printed scaled (fit to page), a wrong square size in the target "
+            f"file, a lens given wrong, or a scale error in the robot's translations; it moves the hand-eye "
+            f"translation by about {scale['shift_mm']:.1f} mm, which the reported std does not include: measure the "
+            "printed squares")
     joint_offsets = None
     if kin is not None:
         kloo = loos.get(KINEMATIC, (None,))[0]
@@ -2319,7 +2415,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                             "(more than 3 sigma): the intrinsics calibration does not match these images")
     consistency = {"closed_form_spread_mm": d["spread_mm"], "closed_form_spread_deg": d["spread_deg"],
                    "board_scatter_mm": scatter_mm, "board_scatter_deg": scatter_deg,
-                   "scatter_limit_mm": d["scatter_limit_mm"], "scatter_limit_deg": SCATTER_LIMIT_DEG}
+                   "scatter_limit_mm": d["scatter_limit_mm"], "scatter_limit_deg": SCATTER_LIMIT_DEG,
+                   "board_scale": scale["scale"], "board_scale_std": scale["std"]}
     noise_out = {"sigma_px": noise.sigma_px, "robot_pose_mm": 1e3 * noise.prior_trans_m,
                  "robot_pose_deg": float(np.rad2deg(noise.prior_rot_rad)),
                  "corners_downweighted": int(sum(int(np.sum(w < 1)) for w in noise.corner_weights)),

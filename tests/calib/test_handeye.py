@@ -1,3 +1,5 @@
+import re
+
 import numpy as np
 import pytest
 import yaml
@@ -192,3 +194,38 @@ def test_pixel_jacobian_matches_the_projection_and_its_analytic_derivative():
     Jp[:, :, 2] = -xy / p[:, 2:]
     expect = np.diag([TRUE_OPENCV.fx, TRUE_OPENCV.fy]) @ _opencv_distort_jacobian(xy, TRUE_OPENCV.dist) @ Jp
     np.testing.assert_allclose(J, expect, rtol=1e-6, atol=1e-4)
+
+
+def test_cli_refuses_a_target_of_the_wrong_size(tmp_path, capsys):
+    """Squares given twice their size: exit 2, one line naming the target file and the measured scale, nothing written."""
+    session = synthetic_handeye_session(GRID, TRUE_OPENCV, mode="eye-in-hand", n_captures=10, seed=7)
+    images, csv = write_handeye_session(session, tmp_path / "s")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(AprilGrid(6, 6, 0.08, 0.3))))
+    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    code, _, err = run(["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode",
+                        "eye-in-hand", "--target", str(tmp_path / "t.yaml"), "--captures", str(csv), "--images",
+                        str(images), "--out", str(tmp_path / "he.yaml"), "--quiet"], capsys)
+    assert code == 2 and len(err) == 1, err
+    assert "t.yaml" in err[0] and "square size is wrong by -50 %" in err[0]
+    assert float(re.search(r"measures the board at ([0-9.]+)", err[0]).group(1)) == pytest.approx(0.5, abs=0.01)
+    assert not (tmp_path / "he.yaml").exists()
+
+
+def test_cli_refuses_an_image_paired_twice_with_other_joints(tmp_path, capsys):
+    """The same image on two rows with different joints: which is its pose is a guess, so exit 2 naming both lines
+    (an identical repeated row is still skipped as a duplicate: test_cli_eye_in_hand_then_wrist_poses)."""
+    session = synthetic_handeye_session(GRID, TRUE_OPENCV, mode="eye-in-hand", n_captures=6, seed=7)
+    images, csv = write_handeye_session(session, tmp_path / "s")
+    lines = csv.read_text().splitlines()
+    name, rest = lines[2].split(",", 1)
+    other = [float(x) for x in rest.split(",")]
+    other[0] += 0.05
+    csv.write_text("\n".join(lines + [name + "," + ",".join(repr(x) for x in other)]) + "\n")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(GRID)))
+    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    code, _, err = run(["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode",
+                        "eye-in-hand", "--target", str(tmp_path / "t.yaml"), "--captures", str(csv), "--images",
+                        str(images), "--out", str(tmp_path / "he.yaml"), "--quiet"], capsys)
+    assert code == 2 and len(err) == 1, err
+    assert csv.name in err[0] and f"line {len(lines) + 1}: {name} is paired again" in err[0] and "line 3" in err[0]
+    assert not (tmp_path / "he.yaml").exists()

@@ -307,3 +307,44 @@ def test_cli_eye_to_hand_symmetric_board_from_an_industrial_pose_log(tmp_path, c
     rc = load_rig(tmp_path / "he.yaml").cameras["fixed"]
     assert np.linalg.norm(rc.T_world_cam[:3, 3] - session.T_true[:3, 3]) < 5e-3
     assert "symmetric_views_flipped" in rc.calibration["handeye"]
+
+
+@pytest.mark.parametrize("mode", ["eye-in-hand", "eye-to-hand"])
+def test_board_scale_measures_a_wrongly_sized_target(mode):
+    """``board_scale``: the robot's motion measures the board against the target's size (the true size
+    over the given one), exactly on noise-free corners; with 0.3 px noise a right size is not flagged and a
+    5 % wrong one (a print scaled to fit the page) is, at its own jackknife std."""
+    from calib.handeye import board_scale
+    T, caps = exact_captures(GRID, TRUE_OPENCV, mode, 12, 31, noise_px=0.0)
+    links = [c.T_world_link for c in caps]
+    for given in (1.0, 2.0, 1.05):
+        meas = [fit_T_cam_board(TRUE_OPENCV, c.obj * given, c.uv) for c in caps]
+        assert board_scale(mode, T, links, meas)["scale"] == pytest.approx(1 / given, rel=1e-7)
+    T, caps = exact_captures(GRID, TRUE_OPENCV, mode, 12, 32, noise_px=0.3)
+    right = board_scale(mode, T, links := [c.T_world_link for c in caps],
+                        [fit_T_cam_board(TRUE_OPENCV, c.obj, c.uv) for c in caps])
+    assert not right["significant"] and abs(right["scale"] - 1) < 3 * right["std"] and right["std"] < 2e-3
+    wrong = board_scale(mode, T, links, [fit_T_cam_board(TRUE_OPENCV, c.obj * 1.05, c.uv) for c in caps])
+    assert wrong["significant"] and wrong["scale"] == pytest.approx(1 / 1.05, abs=3 * wrong["std"])
+    assert wrong["shift_mm"] == pytest.approx(abs(wrong["scale"] - 1) * 1e3 * np.median(
+        [np.linalg.norm(fit_T_cam_board(TRUE_OPENCV, c.obj * 1.05, c.uv)[:3, 3]) for c in caps]))
+
+
+def test_a_target_of_the_wrong_size_is_refused_or_warned():
+    """A target twice its size (or in other units) is refused before anything is fitted, naming the cause;
+    one printed 5 % small is calibrated with a warning that says how far the translation moves, the scale
+    kept in the consistency block; the right size earns no such warning (issue: a wrong square size gave a
+    confident wrong translation, 420 mm off with a 4 mm std)."""
+    from calib.handeye import BoardScaleError
+    T, caps = exact_captures(GRID, TRUE_OPENCV, "eye-in-hand", 12, 33, noise_px=0.3)
+    cfg = HandEyeConfig(whole_procedure_folds=0)
+    scaled = lambda g: [Capture(c.name, c.T_world_link, c.obj * g, c.uv) for c in caps]   # noqa: E731
+    with pytest.raises(BoardScaleError, match="square size is wrong by -50 %"):
+        calibrate_handeye(TRUE_OPENCV, scaled(2.0), mode="eye-in-hand", config=cfg)
+    res = calibrate_handeye(TRUE_OPENCV, scaled(1.05), mode="eye-in-hand", config=cfg)
+    got = [w for w in res.warnings if "measures the board at" in w]
+    assert len(got) == 1 and "fit to page" in got[0]
+    assert res.consistency["board_scale"] == pytest.approx(1 / 1.05, abs=3 * res.consistency["board_scale_std"])
+    res = calibrate_handeye(TRUE_OPENCV, caps, mode="eye-in-hand", config=cfg)
+    assert not [w for w in res.warnings if "measures the board at" in w]
+    assert abs(res.consistency["board_scale"] - 1) < 3 * res.consistency["board_scale_std"]
