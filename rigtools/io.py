@@ -12,6 +12,7 @@ import re
 import shutil
 import sys
 import tempfile
+import threading
 from pathlib import Path
 from typing import Iterator
 
@@ -167,6 +168,7 @@ def read_tum(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
     return np.array(t), np.array(rows).reshape(-1, 7)
 
 
+_STDERR_LOCK = threading.Lock()
 # the decoders' own messages that mean the pixels are not all there (libjpeg fills the rest with grey)
 _TRUNCATED = ("premature end", "truncated")
 
@@ -184,9 +186,9 @@ def decode_image(data: bytes | np.ndarray, flags: int) -> tuple[np.ndarray | Non
     import cv2
 
     buf = np.frombuffer(data, np.uint8) if isinstance(data, (bytes, bytearray)) else data
-    sys.stderr.flush()
-    saved = os.dup(2)
-    with tempfile.TemporaryFile() as tmp:
+    with _STDERR_LOCK, tempfile.TemporaryFile() as tmp:    # fd 2 is the process's: one redirect at a time
+        sys.stderr.flush()
+        saved = os.dup(2)
         os.dup2(tmp.fileno(), 2)
         try:
             img = cv2.imdecode(buf, flags)
