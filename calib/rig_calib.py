@@ -387,6 +387,9 @@ def _initial(problem: _Problem, offset_s: float) -> tuple[dict, np.ndarray, dict
                              f"camera: {handeye._describe(d, mode)}; check the camera's mount, the board setting and "
                              "that joints.csv belongs to these images", source=s.root)
         _, method, T, N = d["best"]
+        wrong_size = handeye._board_scale_refusal(cam, mode, caps, meas, T)
+        if wrong_size is not None:
+            raise InputError(f"camera '{c}': {wrong_size}", source=s.root)
         T0[c], tables[c] = T, {"best": method, "table": d["table"]}
         if T_board is None:
             T_board = N
