@@ -299,7 +299,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     from .detect import NotFound, detect
     from .handeye import (KINEMATIC, TIED_MEAN, BoardScaleError, Capture, HandEyeConfig, HandEyeError,
                           calibrate_handeye, resolve_symmetric_views)
-    from .pipeline import read_gray
+    from .pipeline import SIZE_CHECK_IMAGES, check_checkerboard_size, read_gray
     from .report import write_handeye_report
     from .targets import load_target, target_to_dict
 
@@ -315,6 +315,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         raise InputError("image folder not found", source=images)
     rows, skipped, source, timed = _handeye_rows(args, rig, images)
     captures, joints = [], {}
+    checked: list = []
     robot = rig.robot() if any(r[3] is not None for r in rows) else None   # poses from joints: FK's Jacobian too
     if getattr(args, "link_origins", "auto") == "always" and robot is None:
         raise InputError("--link-origins frees the arm's joint origins, which needs joint angles (--captures with "
@@ -329,11 +330,14 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         if isinstance(det, NotFound):
             skipped[name] = f"no target: {det.reason}"
             continue
+        if len(checked) < SIZE_CHECK_IMAGES:
+            checked.append((name, img, det.method))
         captures.append(Capture(name, T_world_link, target.object_points()[det.ids], det.uv,
                                 J_link_q=None if q is None else robot.body_jacobian(q, args.link),
                                 J_link_origins=None if q is None else robot.origin_jacobian(q, args.link)))
         if q is not None:
             joints[name] = q
+    check_checkerboard_size(target, checked, source=images)
     if not captures:
         if rows:
             # every paired image was read and none shows the target: the target file is the likely culprit

@@ -123,18 +123,36 @@ def _find_checkerboard(target: Checkerboard, gray: np.ndarray, prefer: str | Non
             continue
         if on_half and half is None:
             half = cv2.resize(gray, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA)
-        img = half if on_half else gray
         tried.append(method)
-        if kind == "classic":
-            found, corners = cv2.findChessboardCorners(img, size, flags=flags)
-        else:
-            found, corners = cv2.findChessboardCornersSB(img, size, flags=flags)
-        if found and corners is not None and len(corners) == target.n_points:
-            uv = corners.reshape(-1, 2).astype(np.float64)
-            if on_half:      # pixel centres: u_full = 2 (u_half + 0.5) - 0.5
-                uv = 2.0 * uv + 0.5
+        uv = _attempt(kind, flags, half if on_half else gray, size, on_half)
+        if uv is not None:
             return uv, method, tried
     return None, "", tried
+
+
+def _attempt(kind: str, flags: int, img: np.ndarray, size: tuple[int, int], on_half: bool) -> np.ndarray | None:
+    """One detector run: (cols x rows, 2) full-size pixels, or None."""
+    if kind == "classic":
+        found, corners = cv2.findChessboardCorners(img, size, flags=flags)
+    else:
+        found, corners = cv2.findChessboardCornersSB(img, size, flags=flags)
+    if not found or corners is None or len(corners) != size[0] * size[1]:
+        return None
+    uv = corners.reshape(-1, 2).astype(np.float64)
+    return 2.0 * uv + 0.5 if on_half else uv      # pixel centres: u_full = 2 (u_half + 0.5) - 0.5
+
+
+def larger_checkerboard(target: Checkerboard, gray: np.ndarray, *, method: str) -> tuple[int, int] | None:
+    """(cols, rows) of a board with one more column or row of inner corners than ``target``, found in
+    ``gray`` by ``method`` (the attempt that found ``target`` there), or None. A checkerboard detector finds
+    any part of a larger board, so a target file one corner short still calibrates, on a sub-board whose
+    origin may shift by a square from image to image."""
+    _, kind, flags, on_half = next(a for a in _ATTEMPTS if a[0] == method)
+    img = cv2.resize(gray, None, fx=0.5, fy=0.5, interpolation=cv2.INTER_AREA) if on_half else gray
+    for size in ((target.cols + 1, target.rows), (target.cols, target.rows + 1)):
+        if _attempt(kind, flags, img, size, on_half) is not None:
+            return size
+    return None
 
 
 def _not_found_reason(target: Checkerboard, gray: np.ndarray, tried: list[str]) -> str:

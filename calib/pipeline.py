@@ -12,7 +12,7 @@ import numpy as np
 from rigtools.errors import InputError
 from rigtools.io import read_image
 
-from .detect import Detection, NotFound, detect
+from .detect import Detection, NotFound, detect, larger_checkerboard
 from .intrinsics import IntrinsicsConfig, IntrinsicsResult, calibrate_intrinsics, views_from_detections
 from .targets import Target, target_to_dict
 
@@ -35,6 +35,32 @@ def read_gray(path: str | Path) -> np.ndarray:
     return read_image(path, cv2.IMREAD_GRAYSCALE)
 
 
+SIZE_CHECK_IMAGES = 3     # images a checkerboard target's size is checked on (``check_checkerboard_size``)
+
+
+def check_checkerboard_size(target: Target, checked: list[tuple[str, np.ndarray, str]], *, source) -> None:
+    """Refuse a checkerboard target one column or row short of the board in the images.
+
+    ``checked``: (name, grey image, detection method) of up to ``SIZE_CHECK_IMAGES`` images where the
+    target was found. Where most of them show a board with one more column or row of inner corners
+    (``larger_checkerboard``), the target file names a part of the printed board: the calibration would
+    run on a sub-board whose origin can shift by a square between images (harmless to a camera's
+    intrinsics, not to a board pose or a hand-eye).
+
+    Raises:
+        InputError: naming ``source``, the images and both sizes.
+    """
+    if getattr(target, "kind", None) != "checkerboard" or not checked:
+        return
+    hits = [(name, size) for name, gray, method in checked
+            if (size := larger_checkerboard(target, gray, method=method)) is not None]
+    if 2 * len(hits) > len(checked):
+        c, r = hits[0][1]
+        raise InputError(f"{', '.join(n for n, _ in hits)} show a checkerboard of {c}x{r} inner corners where the "
+                         f"target says {target.cols}x{target.rows}: fix targetCols / targetRows in the target file "
+                         "(inner corners, one fewer than squares per side)", source=source)
+
+
 def detect_images(target: Target, paths: Iterable[Path], *, progress: bool = True
                   ) -> tuple[dict[str, Detection], dict[str, str], tuple[int, int]]:
     """Detect the target in every image.
@@ -51,6 +77,7 @@ def detect_images(target: Target, paths: Iterable[Path], *, progress: bool = Tru
     missing: dict[str, str] = {}
     size = None
     prefer = None
+    checked: list[tuple[str, np.ndarray, str]] = []
     iterator = paths
     if progress:
         from tqdm import tqdm
@@ -68,6 +95,10 @@ def detect_images(target: Target, paths: Iterable[Path], *, progress: bool = Tru
         else:
             found[path.name] = out
             prefer = out.method      # the method that worked goes first on the next image
+            if len(checked) < SIZE_CHECK_IMAGES:
+                checked.append((path.name, img, out.method))
+    if paths:
+        check_checkerboard_size(target, checked, source=paths[0].parent)
     return found, missing, size
 
 

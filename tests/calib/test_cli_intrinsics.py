@@ -131,3 +131,23 @@ def test_refuses_to_overwrite_the_input_rig(shots, target_file, tmp_path, capsys
     code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "fixed",
                      "--rig", str(rig), "--out", str(rig), "--quiet"], capsys)
     assert code == 2 and "overwrite" in err[0] and rig.read_bytes() == before
+
+
+def test_a_checkerboard_target_one_column_short_is_refused(tmp_path, capsys):
+    """OpenCV's 9x6 sample board with a target file saying 8x6: a detector finds the 8x6 part of it in every
+    image (a sub-board whose origin can move by a square), so the size is checked on the first images where
+    it was found: exit 2, one line naming both sizes; the right target is not flagged."""
+    data = "tests/data/realdata/opencv_left"
+    t = yaml.safe_load(open(f"{data}/target.yaml"))
+    (tmp_path / "t8.yaml").write_text(yaml.safe_dump({**t, "targetCols": 8}))
+    code, err = run(["calib", "intrinsics", "--target", str(tmp_path / "t8.yaml"), "--images", f"{data}/images",
+                     "--camera", "cam", "--out", str(tmp_path / "i.yaml"), "--whole-procedure-folds", "0", "--quiet"],
+                    capsys)
+    assert code == 2 and len(err) == 1, err
+    assert "of 9x6 inner corners where the target says 8x6" in err[0] and "targetCols" in err[0]
+    assert not (tmp_path / "i.yaml").exists()
+    from calib.detect import detect, larger_checkerboard
+    from calib.targets import load_target
+    right = load_target(f"{data}/target.yaml")
+    gray = cv2.imread(f"{data}/images/left01.jpg", cv2.IMREAD_GRAYSCALE)
+    assert larger_checkerboard(right, gray, method=detect(right, gray).method) is None
