@@ -912,8 +912,11 @@ def board_scale(mode: HandEyeMode, T: np.ndarray, T_world_link, T_cam_board_meas
     """
     from scipy.stats import t as student_t
 
-    R = np.asarray(T)[:3, :3]
     n = len(T_world_link)
+    if n < 3:
+        return {"scale": float("nan"), "std": float("nan"), "t": 0.0, "bound": float("inf"), "shift_mm": 0.0,
+                "significant": False}
+    R = np.asarray(T)[:3, :3]
     A = np.zeros((n, 3, 7))
     b = np.zeros((n, 3))
     for i, (L, C) in enumerate(zip(T_world_link, T_cam_board_meas)):
@@ -922,16 +925,12 @@ def board_scale(mode: HandEyeMode, T: np.ndarray, T_world_link, T_cam_board_meas
             A[i, :, 0], A[i, :, 1:4], A[i, :, 4:], b[i] = RL @ R @ tC, RL, -np.eye(3), -tL
         else:
             A[i, :, 0], A[i, :, 1:4], A[i, :, 4:], b[i] = R @ tC, np.eye(3), -RL, tL
-    if n < 3:
-        return {"scale": float("nan"), "std": float("nan"), "t": 0.0, "bound": float("inf"), "shift_mm": 0.0,
-                "significant": False}
 
     def solve(keep):
         return float(np.linalg.lstsq(A[keep].reshape(-1, 7), b[keep].reshape(-1), rcond=None)[0][0])
 
     lam = solve(np.arange(n))
-    jk = np.array([solve(np.r_[0:i, i + 1:n]) for i in range(n)])
-    std = float(np.sqrt((n - 1) / n * np.sum((jk - jk.mean()) ** 2)))
+    std = float(np.sqrt(jackknife_cov(np.array([[solve(np.r_[0:i, i + 1:n])] for i in range(n)]))[0, 0]))
     stat = (lam - 1.0) / std if std > 0 else (0.0 if lam == 1.0 else float("inf"))
     bound = float(student_t.ppf(1 - (1 - BOARD_SCALE_LEVEL) / 2, n - 1))
     dist_mm = 1e3 * float(np.median([np.linalg.norm(C[:3, 3]) for C in T_cam_board_meas]))
@@ -951,7 +950,8 @@ def _board_scale_refusal(camera: Camera, mode: HandEyeMode, captures, meas, T: n
     if confirm:
         lam = bs["scale"]
         rescaled = [replace(c, obj=c.obj * lam) for c in captures]
-        if not diagnose(camera, mode, rescaled, [make_transform(C[:3, :3], lam * C[:3, 3]) for C in meas])["consistent"]:
+        meas_rescaled = [make_transform(C[:3, :3], lam * C[:3, 3]) for C in meas]
+        if not diagnose(camera, mode, rescaled, meas_rescaled)["consistent"]:
             return None
     return BoardScaleError(
         f"{_board_scale_message(bs)}: the target's square size is wrong by {100 * (bs['scale'] - 1):+.0f} % "

@@ -33,7 +33,8 @@ import numpy as np
 
 from rigtools.errors import InputError
 from rigtools.logs import POSE_COLUMNS, POSE_FORMATS, PoseFormat, poses_from_values
-from rigtools.io import check_new_folder, decode_image, read_image, staged_folder, write_text_atomic
+from rigtools.io import (check_new_folder, decode_image, decoded_whole, read_image, staged_folder,
+                         write_text_atomic)
 from rigtools.rig import Rig, load_rig
 
 from .clips import split_of, time_linear_progress
@@ -406,7 +407,7 @@ def _image_frames(cells: list, *, root: Path, source: Path, key: str) -> np.ndar
                 raise InputError(f"frame {k}: '{key}' names {cell['path']}, which is missing", source=source)
             data = f.read_bytes()
         img, said = (None, "") if not data else decode_image(data, cv2.IMREAD_COLOR)
-        if img is None or "premature end" in said.lower():
+        if not decoded_whole(img, said):
             raise InputError(f"frame {k}: '{key}' holds no decodable image", source=source, key=key)
         out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
     shapes = {im.shape for im in out}

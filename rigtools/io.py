@@ -202,6 +202,11 @@ def decode_image(data: bytes | np.ndarray, flags: int) -> tuple[np.ndarray | Non
     return img, " ".join(said.split())
 
 
+def decoded_whole(img: np.ndarray | None, said: str) -> bool:
+    """Whether ``decode_image``'s (image, messages) is a whole image: decoded, and no message of missing data."""
+    return img is not None and not any(s in said.lower() for s in _TRUNCATED)
+
+
 def read_image(path: str | Path, flags: int, *, what: str = "image") -> np.ndarray:
     """An image file decoded by ``decode_image``; InputError naming the file when it cannot be read,
     does not decode, or decodes only in part (the decoder's own words in the message)."""
@@ -211,7 +216,7 @@ def read_image(path: str | Path, flags: int, *, what: str = "image") -> np.ndarr
     except OSError as exc:
         raise InputError(f"cannot read the {what}: {exc.strerror or exc}", source=path) from None
     img, said = decode_image(data, flags) if data else (None, "empty file")
-    if img is None or any(s in said.lower() for s in _TRUNCATED):
+    if not decoded_whole(img, said):
         why = f" ({said})" if said else ""
         raise InputError(f"cannot read the {what}: corrupt, truncated or not an image{why}", source=path)
     return img
