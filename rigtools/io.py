@@ -7,6 +7,7 @@ and is renamed into place only when complete. Nothing the user gave is overwritt
 from __future__ import annotations
 
 import contextlib
+import functools
 import os
 import re
 import shutil
@@ -222,10 +223,9 @@ def read_image(path: str | Path, flags: int, *, what: str = "image") -> np.ndarr
     return img
 
 
-def load_yaml(text: str):
-    """``yaml.safe_load`` that refuses a mapping naming one key twice (PyYAML keeps the last one
-    silently: a rig with ``width`` twice would be read as whichever came last). Raises
-    ``yaml.YAMLError`` (a ``ConstructorError`` with the line of the second key)."""
+@functools.cache
+def _strict_yaml_loader():
+    """A ``yaml.SafeLoader`` subclass whose mappings refuse a key given twice (built once)."""
     import yaml
 
     class _Strict(yaml.SafeLoader):
@@ -235,11 +235,24 @@ def load_yaml(text: str):
         seen = set()
         for key_node, _ in node.value:
             key = loader.construct_object(key_node, deep=deep)
-            if key in seen:
+            try:
+                twice = key in seen
+            except TypeError:                  # an unhashable key: SafeLoader's own error below names it
+                continue
+            if twice:
                 raise yaml.constructor.ConstructorError(None, None, f"found the key {key!r} twice in one mapping",
                                                         key_node.start_mark)
             seen.add(key)
         return yaml.SafeLoader.construct_mapping(loader, node, deep=deep)
 
     _Strict.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG, mapping)
-    return yaml.load(text, Loader=_Strict)
+    return _Strict
+
+
+def load_yaml(text: str):
+    """``yaml.safe_load`` that refuses a mapping naming one key twice (PyYAML keeps the last one
+    silently: a rig with ``width`` twice would be read as whichever came last). Raises
+    ``yaml.YAMLError`` (a ``ConstructorError`` with the line of the second key)."""
+    import yaml
+
+    return yaml.load(text, Loader=_strict_yaml_loader())

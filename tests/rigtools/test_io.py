@@ -48,6 +48,9 @@ def test_yaml_with_a_key_twice_is_refused_with_its_line(tmp_path):
     (tmp_path / "rig.yaml").write_text(text)
     with pytest.raises(InputError, match=r"rig.yaml: invalid YAML at line \d+: found the key 'width' twice"):
         load_rig(tmp_path / "rig.yaml")
+    import yaml
+    with pytest.raises(yaml.YAMLError, match="unhashable"):                # a list as a key: YAML's error,
+        load_yaml("? [1, 2]\n: 3\n")                                      # not a TypeError
 
 
 def test_csv_header_naming_a_column_twice_is_refused_and_a_byte_order_mark_is_skipped(tmp_path):
