@@ -324,6 +324,22 @@ def weight_files(path: Path) -> list[Path]:
                   if f.name not in ("adapter.safetensors", "adapter_model.safetensors", HEAD_WEIGHTS))
 
 
+def unreadable_safetensors(f: Path, exc: Exception) -> InputError:
+    """The one-line error for a safetensors file that cannot be read (truncated, not safetensors)."""
+    said = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+    return InputError(f"cannot read safetensors: {said}", source=f)
+
+
+def load_tensors(f: str | Path) -> dict[str, torch.Tensor]:
+    """All tensors of one safetensors file; an unreadable file is one ``InputError`` naming it."""
+    from safetensors.torch import load_file
+
+    try:
+        return load_file(str(f))
+    except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
+        raise unreadable_safetensors(Path(f), exc) from None
+
+
 def tensor_names(path: Path) -> list[str]:
     """Tensor names of a folder's weights (headers only, nothing loaded)."""
     from safetensors import safe_open
@@ -334,23 +350,18 @@ def tensor_names(path: Path) -> list[str]:
             with safe_open(str(f), framework="pt") as sf:
                 names.extend(sf.keys())
         except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
-            raise InputError(f"cannot read safetensors: {str(exc).splitlines()[0]}", source=f) from None
+            raise unreadable_safetensors(f, exc) from None
     return names
 
 
 def read_safetensors(path: Path) -> dict[str, torch.Tensor]:
     """All tensors of a folder's ``*.safetensors`` files (sharded or not), adapters excluded."""
-    from safetensors.torch import load_file
-
     files = weight_files(path)
     if not files:
         raise InputError("has no *.safetensors weights", source=path)
     state: dict[str, torch.Tensor] = {}
     for f in files:
-        try:
-            state.update(load_file(str(f)))
-        except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
-            raise InputError(f"cannot read safetensors: {str(exc).splitlines()[0]}", source=f) from None
+        state.update(load_tensors(f))
     return state
 
 
@@ -501,10 +512,13 @@ def _tensor_shapes(path: Path, pattern: str) -> dict[str, tuple[int, ...]]:
     rx = re.compile(pattern)
     out: dict[str, tuple[int, ...]] = {}
     for f in weight_files(path):
-        with safe_open(str(f), framework="pt") as sf:
-            for k in sf.keys():
-                if rx.search(k):
-                    out[k] = tuple(sf.get_slice(k).get_shape())
+        try:
+            with safe_open(str(f), framework="pt") as sf:
+                for k in sf.keys():
+                    if rx.search(k):
+                        out[k] = tuple(sf.get_slice(k).get_shape())
+        except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
+            raise unreadable_safetensors(f, exc) from None
     return out
 
 

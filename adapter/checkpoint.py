@@ -47,6 +47,7 @@ def save_checkpoint(model: AnyviewMeter, folder: str | Path, *, extra: dict | No
     from safetensors.torch import save_file
 
     folder = Path(folder)
+    check_replaceable(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
     try:
@@ -64,29 +65,47 @@ def save_checkpoint(model: AnyviewMeter, folder: str | Path, *, extra: dict | No
 
 
 def read_config(folder: str | Path) -> dict:
+    """A checkpoint's ``adapter_config.json``: a JSON object whose ``config`` is an object."""
     folder = Path(folder)
     path = folder / CONFIG_NAME
     if not path.is_file():
         raise InputError(f"not an adapter checkpoint (no {CONFIG_NAME})", source=folder)
     try:
-        return json.loads(path.read_text())
-    except json.JSONDecodeError as exc:
+        data = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"invalid JSON: {exc}", source=path) from None
+    if not isinstance(data, dict) or not isinstance(data.get("config"), dict):
+        raise InputError("is not an adapter config: a JSON object with a 'config' object", source=path)
+    return data
+
+
+def check_replaceable(folder: str | Path) -> None:
+    """Refuse to write a checkpoint over a folder that holds anything but a checkpoint (a dataset,
+    a backbone, a run): ``save_checkpoint`` replaces the whole folder."""
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        raise InputError("exists and is not a folder", source=folder)
+    if folder.is_dir() and any(folder.iterdir()) and not (folder / CONFIG_NAME).is_file():
+        raise InputError("exists and is not an adapter checkpoint; it would be replaced: choose a new --out",
+                         source=folder)
 
 
 def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
-    """Rebuild the model of a checkpoint and load its trainable weights (strictly)."""
-    from safetensors.torch import load_file
+    """Rebuild the model of a checkpoint and load its trainable weights (strictly): floating-point
+    tensors of the config's shapes, every value finite."""
+    from .backbone import load_tensors
 
     folder = Path(folder)
     data = read_config(folder)
-    cfg = data["config"]
-    if cfg.get("qk_layers") is not None:
+    cfg = dict(data["config"])
+    if isinstance(cfg.get("qk_layers"), list):
         cfg["qk_layers"] = tuple(cfg["qk_layers"])
     try:
         config = AdapterConfig(**cfg)
     except TypeError as exc:
         raise InputError(f"unknown adapter settings: {exc}", source=folder / CONFIG_NAME) from None
+    except ValueError as exc:
+        raise InputError(f"adapter setting {exc}", source=folder / CONFIG_NAME) from None
     model = AnyviewMeter(config, meta=meta)
     if (folder / TOKENIZER_DIR).is_dir():
         model.tokenizer_dir = folder / TOKENIZER_DIR
@@ -95,7 +114,7 @@ def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
     weights = folder / WEIGHTS_NAME
     if not weights.is_file():
         raise InputError(f"{WEIGHTS_NAME} is missing", source=folder)
-    state = load_file(str(weights))
+    state = load_tensors(weights)
     expected = trainable_state(model)
     missing = sorted(set(expected) - set(state))
     unexpected = sorted(set(state) - set(expected))
@@ -106,5 +125,9 @@ def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
         if t.shape != expected[n].shape:
             raise InputError(f"tensor {n} has shape {tuple(t.shape)}, expected {tuple(expected[n].shape)}",
                              source=weights)
+        if not t.is_floating_point():
+            raise InputError(f"tensor {n} is {str(t.dtype).removeprefix('torch.')}, not floating point", source=weights)
+        if not torch.isfinite(t).all():
+            raise InputError(f"tensor {n} holds NaN or infinite values", source=weights)
     model.load_state_dict(state, strict=False)
     return model

@@ -36,12 +36,15 @@ def _add_model_flags(p, *, required: bool):
 
 
 def cmd_init(args) -> int:
-    from .checkpoint import save_checkpoint
+    from rigtools.io import check_outside
+
+    from .checkpoint import check_replaceable, save_checkpoint
     from .model import AnyviewMeter
 
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise InputError("exists and is not a folder", source=out)
+    check_replaceable(out)
+    check_outside(out, *(p for p in (args.backbone, args.tokenizer) if p and Path(p).is_dir()),
+                  what="the backbone or tokenizer folder it reads")
     from .backbone import has_tokenizer
 
     model = AnyviewMeter(_config_from_args(args))
@@ -77,7 +80,7 @@ def cmd_summary(args) -> int:
 
 def cmd_inspect(args) -> int:
     from .backbone import describe_folder
-    from .checkpoint import CONFIG_NAME, read_config
+    from .checkpoint import CONFIG_NAME, WEIGHTS_NAME, read_config
 
     folder = Path(args.checkpoint)
     if (folder / CONFIG_NAME).is_file():
@@ -92,6 +95,16 @@ def cmd_inspect(args) -> int:
             info["backbone"] = describe_folder(bf)
         if cfg.get("bin_centres"):
             info["bin_centres"] = cfg["bin_centres"]
+        weights = folder / WEIGHTS_NAME
+        if not weights.is_file():
+            raise InputError(f"{WEIGHTS_NAME} is missing", source=folder)
+        from .backbone import unreadable_safetensors
+        try:
+            from safetensors import safe_open
+            with safe_open(str(weights), framework="pt") as sf:
+                info["tensors"] = len(list(sf.keys()))      # the header only: nothing is loaded
+        except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
+            raise unreadable_safetensors(weights, exc) from None
     else:
         info = describe_folder(folder)
     print(json.dumps(info, indent=2))
@@ -133,7 +146,7 @@ def cmd_predict(args) -> int:
     from .checkpoint import load_checkpoint
     from .predict import predict_episode
 
-    out = check_output(args.out, args.episode)
+    out = check_output(args.out, args.episode, args.checkpoint, args.rig, args.tokenizer)
     episode = read_episode(args.episode)
     rig = load_rig(args.rig) if args.rig else None
     model = load_checkpoint(args.checkpoint)

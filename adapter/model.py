@@ -8,8 +8,9 @@ input, D the text hidden size, K = 10 progress bins.
 from __future__ import annotations
 
 import contextlib
+import math
 from dataclasses import asdict, dataclass
-from typing import Literal
+from typing import Literal, get_args
 
 import torch
 from torch import nn
@@ -77,6 +78,39 @@ class AdapterConfig:
     image_mean: float = 0.5
     image_std: float = 0.5
     seed: int = 0
+
+    def __post_init__(self):
+        # a checkpoint's JSON reaches here unchecked: a wrong choice or size would otherwise surface
+        # as a traceback deep in the model, or not at all (an unknown readout read as "mean")
+        choices = {"geometry": get_args(Geometry), "attention": get_args(AttentionMode), "readout": ("last", "mean"),
+                   "bin_centres": (None, "paper", "robometer"), "inner_attention": ("sdpa", "eager", "flex_attention")}
+        for name, allowed in choices.items():
+            if getattr(self, name) not in allowed:
+                raise ValueError(f"{name} must be one of {', '.join(map(str, allowed))}, got {getattr(self, name)!r}")
+        is_int = lambda v: isinstance(v, int) and not isinstance(v, bool)  # noqa: E731
+        is_num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)  # noqa: E731
+        if not isinstance(self.backbone, str):
+            raise ValueError(f"backbone must be a name or a folder, got {self.backbone!r}")
+        if not (is_int(self.image_size) and self.image_size > 0 and self.image_size % TOKEN_STRIDE_PX == 0):
+            raise ValueError(f"image_size must be a positive multiple of {TOKEN_STRIDE_PX} px, got {self.image_size!r}")
+        for name in ("lora_rank", "lora_alpha"):
+            if not (is_int(getattr(self, name)) and getattr(self, name) > 0):
+                raise ValueError(f"{name} must be a positive integer, got {getattr(self, name)!r}")
+        if not (is_int(self.seed) and is_int(self.ray_hidden or 1) and (self.ray_hidden or 1) > 0):
+            raise ValueError(f"seed and ray_hidden must be integers (ray_hidden positive), got {self.seed!r}, "
+                             f"{self.ray_hidden!r}")
+        if not (is_num(self.lora_dropout) and 0 <= self.lora_dropout < 1):
+            raise ValueError(f"lora_dropout must be in [0, 1), got {self.lora_dropout!r}")
+        if not (is_num(self.ray_offset_scale) and self.ray_offset_scale > 0):
+            raise ValueError(f"ray_offset_scale must be a positive number, got {self.ray_offset_scale!r}")
+        if not (is_num(self.image_mean) and is_num(self.image_std) and self.image_std > 0):
+            raise ValueError(f"image_mean and image_std must be numbers, image_std positive, got {self.image_mean!r}, "
+                             f"{self.image_std!r}")
+        if not isinstance(self.use_lora, bool):
+            raise ValueError(f"use_lora must be true or false, got {self.use_lora!r}")
+        if self.qk_layers is not None and not (isinstance(self.qk_layers, (tuple, list))
+                                               and all(is_int(i) and i >= 0 for i in self.qk_layers)):
+            raise ValueError(f"qk_layers must be layer indices, got {self.qk_layers!r}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -186,7 +220,7 @@ class AnyviewMeter(nn.Module):
 
         from safetensors import safe_open
 
-        from .backbone import HEAD_WEIGHTS, backbone_folder
+        from .backbone import HEAD_WEIGHTS, backbone_folder, unreadable_safetensors
 
         folder = backbone_folder(self.config.backbone)
         if folder is None:
@@ -196,12 +230,15 @@ class AnyviewMeter(nn.Module):
         files = [own] if own.is_file() else sorted(folder.glob("*.safetensors"))
         pattern = re.compile(r"(?:^|\.)progress_head\.(\d+)\.(weight|bias)$")
         for f in files:
-            with safe_open(str(f), framework="pt") as sf:
-                for key in sf.keys():
-                    if f == own:
-                        state[key] = sf.get_tensor(key)
-                    elif (m := pattern.search(key)) is not None:
-                        state[f"net.{m.group(1)}.{m.group(2)}"] = sf.get_tensor(key)
+            try:
+                with safe_open(str(f), framework="pt") as sf:
+                    for key in sf.keys():
+                        if f == own:
+                            state[key] = sf.get_tensor(key)
+                        elif (m := pattern.search(key)) is not None:
+                            state[f"net.{m.group(1)}.{m.group(2)}"] = sf.get_tensor(key)
+            except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
+                raise unreadable_safetensors(f, exc) from None
         if not state:
             return
         expected = self.head.state_dict()

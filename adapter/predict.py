@@ -142,7 +142,19 @@ def episode_inputs(episode: Episode, views: list[str], *, image_size: int = 256,
                 missing = [n for n in names if n not in jn]
                 if missing:
                     raise InputError(f"episode joints lack {', '.join(missing)}", source=episode.path)
-                q = np.asarray(episode.joints["values"], dtype=np.float64)[:, [jn.index(n) for n in names]]
+                try:
+                    q = np.asarray(episode.joints["values"], dtype=np.float64)
+                except (TypeError, ValueError):
+                    raise InputError("joints.values must be a table of numbers", source=episode.path) from None
+                if q.ndim != 2 or q.shape != (episode.T, len(jn)):
+                    raise InputError(f"joints.values is {'x'.join(map(str, q.shape))}, expected {episode.T} steps x "
+                                     f"{len(jn)} joints", source=episode.path)
+                q = q[:, [jn.index(n) for n in names]]
+                bad = np.flatnonzero(~np.isfinite(q).all(axis=1))
+                if bad.size:
+                    # one NaN ray reaches every step through attention: refuse rather than predict NaN
+                    raise InputError(f"joints of view '{view}' are not finite at step(s) "
+                                     f"{', '.join(map(str, bad[:5]))}", source=episode.path)
                 T_world_cam = rig.T_world_cam(view, q)
             else:
                 T_world_cam = np.broadcast_to(rig.T_world_cam(view), (episode.T, 4, 4))
@@ -168,6 +180,13 @@ def _prepared(model: AnyviewMeter, episode: Episode, *, views, rig, sequence, re
     from .backbone import backbone_defaults
 
     views = views or episode.views
+    twice = sorted({v for v in views if list(views).count(v) > 1})
+    if twice:
+        raise InputError(f"view(s) {', '.join(twice)} given twice", source=episode.path)
+    if rig is not None and not any(v in rig.cameras for v in views):
+        # the rig overrides cameras by view name: one that names none of them would be ignored
+        raise InputError(f"the rig has no camera named like the views ({', '.join(views)}; rig: "
+                         f"{', '.join(rig.cameras)})", source=getattr(rig, "path", None) or episode.path)
     unknown = [v for v in views if v not in episode.cameras]
     if unknown:
         raise InputError(f"unknown view(s) {', '.join(unknown)} (episode has {', '.join(episode.views)})",
@@ -192,9 +211,18 @@ def predict_episode(model: AnyviewMeter, episode: Episode, *, views: list[str] |
                                                       resize=resize, tokenizer=tokenizer)
     model.eval()
     out = model(frames, [prompt], rays)
+    check_finite_progress(out["progress"], source=episode.path)
     per_view = out["per_view"][0]                                                       # (T, V)
     return {"progress": out["progress"][0].tolist(), "views": views,
             "per_view": {v: per_view[:, k].tolist() for k, v in enumerate(views)}, "settings": settings}
+
+
+def check_finite_progress(progress: torch.Tensor, *, source) -> None:
+    """Refuse NaN or infinite predicted progress (a non-finite input or weight upstream) rather
+    than write it: JSON has no NaN, and a NaN score would rank or average silently."""
+    if not torch.isfinite(progress).all():
+        raise InputError("the model's progress is not finite (NaN or inf): a non-finite input or weight",
+                         source=source)
 
 
 def window_indices(t: int, window: int) -> np.ndarray:
@@ -222,6 +250,7 @@ def predict_episode_windows(model: AnyviewMeter, episode: Episode, *, window: in
         ts = list(range(start, min(T, start + batch)))
         idx = torch.from_numpy(np.stack([window_indices(t, window) for t in ts]))          # (b, window)
         out = model(frames[0][idx], [prompt] * len(ts), rays[0][idx])                      # (b, window, V, ...)
+        check_finite_progress(out["progress"], source=episode.path)
         progress[ts] = out["progress"][:, -1].float().numpy()
         per_view[ts] = out["per_view"][:, -1].float().numpy()                              # (b, V)
     return {"progress": progress.tolist(), "views": views,

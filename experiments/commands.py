@@ -89,15 +89,20 @@ def fitted_baselines(store, baseline_data: str | None = None):
 def cmd_eval(args: argparse.Namespace) -> int:
     from rigtools.io import check_output
 
-    from .evaluate import evaluate, write_metrics
+    from .evaluate import evaluate, metrics_beside, write_metrics
 
-    out = check_output(args.out, args.checkpoint, args.data)
+    out = check_output(args.out, args.checkpoint, args.data, args.baseline_data,
+                       also_writes=tuple(metrics_beside(args.out).values()))
     model, meta, store = _load(args)
     spec = _eval_spec(args, meta, args.split)
     if not store.split(args.split):
         raise InputError(f"has no episodes in split '{args.split}'", source=store.root)
     baselines = fitted_baselines(store, args.baseline_data)
     metrics = evaluate(model, store, spec, progress=True, baselines=baselines)
+    if not metrics["clips"]:
+        # MAE and tau_a over no clip are NaN: say so instead of writing them
+        raise InputError(f"has no labelled episode in split '{args.split}': nothing to score (unlabelled "
+                         "episodes have progress null)", source=store.root)
     if baselines is None:
         metrics["baselines"] = {}
         print(f"note: {args.baseline_data or store.root} has no labelled training episodes: no baselines fitted "
@@ -137,6 +142,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError("exists and is not a folder", source=out)
+    check_outside(out, *(p for p in (args.checkpoint, args.data, args.baseline_data) if p), what="an input folder")
     model, meta, store = _load(args)
     spec = _eval_spec(args, meta, args.split)
     if not store.split(args.split):
@@ -158,6 +164,37 @@ def cmd_sweep(args: argparse.Namespace) -> int:
 
 
 BASELINE_PREFIX = "baseline:"
+
+
+def check_per_clip(per_clip, *, source, what: str = "per_clip") -> None:
+    """Refuse a METRICS.json's clip list that ``compare`` cannot pair and score: each clip an object
+    with ``episode``, a non-empty ``views`` list, ``pred`` finite numbers and ``label`` null or as
+    many numbers in [0, 1]."""
+    import math
+
+    if not isinstance(per_clip, list):
+        raise InputError(f"{what} must be a list of clips", source=source)
+
+    def numbers(x) -> bool:
+        return isinstance(x, list) and all(isinstance(v, (int, float)) and not isinstance(v, bool)
+                                           and math.isfinite(v) for v in x)
+
+    for k, c in enumerate(per_clip):
+        where = f"{what}[{k}]"
+        if not isinstance(c, dict):
+            raise InputError(f"{where} is not an object", source=source)
+        missing = [f for f in ("episode", "views", "pred") if f not in c]
+        if missing:
+            raise InputError(f"{where} has no {', '.join(missing)}", source=source)
+        if not isinstance(c["views"], list) or not c["views"]:
+            raise InputError(f"{where}.views must be a non-empty list", source=source)
+        if not numbers(c["pred"]) or not c["pred"]:
+            raise InputError(f"{where}.pred must be a non-empty list of finite numbers", source=source)
+        label = c.get("label")
+        if label is not None and not (numbers(label) and len(label) == len(c["pred"])
+                                      and all(0 <= v <= 1 for v in label)):
+            raise InputError(f"{where}.label must be null or {len(c['pred'])} numbers in [0, 1], as many as "
+                             "pred", source=source)
 
 
 def _compare_sides(a: list[str], b: list[str]) -> tuple[list[list[dict]], list[list[dict]]]:
@@ -189,6 +226,10 @@ def _compare_sides(a: list[str], b: list[str]) -> tuple[list[list[dict]], list[l
             raise InputError(f"cannot read metrics: {exc}", source=p) from None
         if not isinstance(m, dict) or "per_clip" not in m:
             raise InputError("has no per_clip predictions (write it with anyview eval)", source=p)
+        check_per_clip(m["per_clip"], source=p)
+        for name, b in (m.get("baselines") or {}).items():
+            if isinstance(b, dict) and "per_clip" in b:
+                check_per_clip(b["per_clip"], source=p, what=f"baselines.{name}.per_clip")
         return m
 
     def clips(x: str, other: str) -> list[dict]:
@@ -211,9 +252,20 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
     from .metrics import paired_bootstrap_seeds
 
+    from .metrics import unpaired_label
+
+    if args.n_boot < 1:
+        raise InputError(f"--n-boot must be at least 1, got {args.n_boot}", key="--n-boot")
     files = [p for p in (*args.a, *args.b) if not p.startswith(BASELINE_PREFIX)]
     a, b = _compare_sides(list(args.a), list(args.b))
     out = check_output(args.out, *files)
+    pa = [args.a[0]] * len(a) if len(args.a) == 1 else list(args.a)
+    pb = [args.b[0]] * len(b) if len(args.b) == 1 else list(args.b)
+    for ra, rb, fa, fb in zip(a, b, pa, pb):
+        bad = unpaired_label(ra, rb)
+        if bad is not None:
+            raise InputError(f"clip {bad[0]} ({bad[1]}, {bad[2]}) has other labels or frames in {fa} than in {fb}: "
+                             "the two were not evaluated on the same data", source=fb)
     one = len(a) == 1
     res = {"a": str(args.a[0]) if len(args.a) == 1 else [str(p) for p in args.a],
            "b": str(args.b[0]) if len(args.b) == 1 else [str(p) for p in args.b], "overall": {}, "groups": {},
@@ -256,6 +308,12 @@ def _score_rules(args):
                        success_frames=args.success_frames)
     if not 0 < rules.stall_fraction <= 1:
         raise InputError(f"--stall-fraction must be in (0, 1], got {rules.stall_fraction:g}")
+    if not 0 <= rules.success_threshold <= 1:                       # NaN fails too
+        raise InputError(f"--success-threshold must be a progress in [0, 1], got {rules.success_threshold:g}",
+                         key="--success-threshold")
+    for flag, v in (("--stall-gain", rules.stall_gain), ("--backward-drop", rules.backward_drop)):
+        if not 0 <= v <= 1:
+            raise InputError(f"{flag} must be a progress change in [0, 1], got {v:g}", key=flag)
     if rules.success_frames < 1:
         raise InputError(f"--success-frames must be at least 1, got {rules.success_frames}", key="--success-frames")
     return rules
@@ -297,24 +355,23 @@ def cmd_score(args: argparse.Namespace) -> int:
     prepare_out(out, run_settings(checkpoint=args.checkpoint, data=source, views=views, rules=rules,
                                   sequence=args.sequence, resize=args.resize, extra=extra))
     data = source
-    if args.lerobot:
-        import shutil
+    try:
+        if args.lerobot:
+            from episodes.real import import_lerobot
 
-        from episodes.real import import_lerobot
-
-        data = out / "imported"
-        if not (data / "dataset.json").is_file():             # imported once; a resumed run reuses it
-            try:
+            data = out / "imported"
+            if not (data / "dataset.json").is_file():         # imported once; a resumed run reuses it
                 import_lerobot(source, rig_path=args.rig, out=data, camera_map=args.cameras, task=args.task,
                                task_rule=args.task_rule, state=spec, progress=_show_progress())
-            except InputError:
-                if fresh:                                      # refused input: leave no folder to block the fix
-                    shutil.rmtree(out, ignore_errors=True)
-                raise
-        rig = None                                             # the imported cameras already come from the rig
-    results = score_dataset(model, data, out, views=views, rig=rig, rules=rules, sequence=args.sequence,
-                            resize=args.resize, tokenizer=args.tokenizer, window=args.window,
-                            progress=_show_progress())
+            rig = None                                         # the imported cameras already come from the rig
+        results = score_dataset(model, data, out, views=views, rig=rig, rules=rules, sequence=args.sequence,
+                                resize=args.resize, tokenizer=args.tokenizer, window=args.window,
+                                progress=_show_progress())
+    except InputError:
+        if fresh:                        # refused input: leave no folder (and no import) to block the fix
+            import shutil
+            shutil.rmtree(out, ignore_errors=True)
+        raise
     paths = write_outputs(results, out, rules=rules, title=f"anyview score: {source.name}",
                           reward_model_path=str(args.checkpoint) if args.lerobot else None)
     n_fail = sum(r["summary"]["likely_failure"] for r in results)

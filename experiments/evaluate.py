@@ -80,8 +80,11 @@ def clip_group(groups: dict[str, str], views: Sequence[str], spec: EvalSpec) -> 
 
 
 @torch.no_grad()
-def predict_clip(model, clip: Clip, prompt_ids: list[int], *, fusion: Fusion = "none") -> dict:
-    """Offline (causal) progress of one clip: ``{"pred": (T,), "per_view": (T, V)}``."""
+def predict_clip(model, clip: Clip, prompt_ids: list[int], *, fusion: Fusion = "none", source=None) -> dict:
+    """Offline (causal) progress of one clip: ``{"pred": (T,), "per_view": (T, V)}``; ``source``
+    (the episode) is named if the progress is not finite."""
+    from adapter.predict import check_finite_progress
+
     frames = torch.from_numpy(clip.frames)[None]                       # (1, T, V, 3, S, S)
     rays = torch.from_numpy(clip.rays)[None]                           # (1, T, V, N, 6)
     dev = next(model.parameters()).device
@@ -90,10 +93,12 @@ def predict_clip(model, clip: Clip, prompt_ids: list[int], *, fusion: Fusion = "
         per = []
         for v in range(frames.shape[2]):
             out = model(frames[:, :, v:v + 1], [prompt_ids], rays[:, :, v:v + 1])
+            check_finite_progress(out["progress"], source=source)
             per.append(out["progress"][0].float().cpu().numpy())
         per_view = np.stack(per, axis=1)
         return {"pred": per_view.mean(axis=1), "per_view": per_view}
     out = model(frames, [prompt_ids], rays)
+    check_finite_progress(out["progress"], source=source)
     return {"pred": out["progress"][0].float().cpu().numpy(), "per_view": out["per_view"][0].float().cpu().numpy()}
 
 
@@ -137,7 +142,8 @@ def evaluate(model, store: DatasetStore, spec: EvalSpec, *, progress: bool = Fal
             for clip_type in spec.clip_types:
                 order = real_test_order(len(data.progress), clip_type, seed=shuffle_seed(data.name))
                 clip = make_clip(data, views=views, order=order)
-                out = predict_clip(model, clip, prompts[data.task], fusion=spec.fusion)
+                out = predict_clip(model, clip, prompts[data.task], fusion=spec.fusion,
+                                   source=entry.path)
                 per_clip.append({"episode": data.name, "views": list(views), "group": clip_group(data.groups, views, spec),
                                  "clip_type": clip_type, "frames": order.tolist(),
                                  "label": clip.progress.tolist() if clip.labeled else None,
@@ -281,13 +287,20 @@ def json_safe(x):
     return x
 
 
+def metrics_beside(path: str | Path) -> dict[str, Path]:
+    """The files ``write_metrics`` writes beside METRICS.json: ``{".md", ".csv", ".png"}`` to paths
+    (r1.late.json -> r1.late.md, not r1.md)."""
+    path = Path(path)
+    return {ext: path.with_name(path.stem + ext) for ext in (".md", ".csv", ".png")}
+
+
 def write_metrics(path: str | Path, metrics: dict, *, name: str = "model") -> None:
     """METRICS.json plus METRICS.md / METRICS.csv tables and METRICS.png curves beside it."""
     from rigtools.io import write_text_atomic
 
     path = Path(path)
+    beside = metrics_beside(path)
     write_text_atomic(path, json.dumps(json_safe(metrics)))
-    beside = lambda ext: path.with_name(path.stem + ext)  # noqa: E731 - r1.late.json -> r1.late.md, not r1.md
-    write_text_atomic(beside(".md"), results_table([(name, metrics)], fmt="md"))
-    write_text_atomic(beside(".csv"), results_table([(name, metrics)], fmt="csv"))
-    plot_clips(metrics, beside(".png"), title=name)
+    write_text_atomic(beside[".md"], results_table([(name, metrics)], fmt="md"))
+    write_text_atomic(beside[".csv"], results_table([(name, metrics)], fmt="csv"))
+    plot_clips(metrics, beside[".png"], title=name)

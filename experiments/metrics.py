@@ -189,6 +189,28 @@ def paired_bootstrap(clips_a: list[dict], clips_b: list[dict], *, metric: str = 
     return {k: r[k] for k in ("diff", "low", "high", "n_episodes")}
 
 
+def clip_key(c: dict) -> tuple:
+    """What pairs a clip of one evaluation with the same clip of another: (episode, first view,
+    clip type). A one-view model's clip and a joint model's share the first view."""
+    return (c["episode"], c["views"][0], c.get("clip_type", "normal"))
+
+
+def unpaired_label(clips_a: list[dict], clips_b: list[dict]) -> tuple | None:
+    """The key of the first paired clip whose labels (or displayed frames) differ between the two
+    sides, or None: two evaluations of different data share episode names, not labels."""
+    b_by = {clip_key(c): c for c in clips_b if c.get("label") is not None}
+    for c in clips_a:
+        o = b_by.get(clip_key(c)) if c.get("label") is not None else None
+        if o is None:
+            continue
+        la, lb = np.asarray(c["label"], float), np.asarray(o["label"], float)
+        if la.shape != lb.shape or not np.allclose(la, lb, rtol=0, atol=1e-6):
+            return clip_key(c)
+        if "frames" in c and "frames" in o and list(c["frames"]) != list(o["frames"]):
+            return clip_key(c)
+    return None
+
+
 def paired_bootstrap_seeds(runs_a: Sequence[list[dict]], runs_b: Sequence[list[dict]], *, metric: str = "mae",
                            n_boot: int = 2000, seed: int = 0, level: float = 0.95) -> dict:
     """Paired bootstrap over executions and training seeds of ``metric(a) - metric(b)``.
@@ -209,7 +231,9 @@ def paired_bootstrap_seeds(runs_a: Sequence[list[dict]], runs_b: Sequence[list[d
     """
     if len(runs_a) != len(runs_b) or not runs_a:
         raise ValueError(f"needs the same number of runs (seeds) on both sides, got {len(runs_a)} and {len(runs_b)}")
-    key = lambda c: (c["episode"], c["views"][0], c.get("clip_type", "normal"))  # noqa: E731
+    if n_boot < 1:
+        raise ValueError(f"n_boot must be at least 1, got {n_boot}")
+    key = clip_key
     f: Callable = clip_mae if metric == "mae" else tau_a
     per_run = []
     for clips_a, clips_b in zip(runs_a, runs_b):

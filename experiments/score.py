@@ -160,12 +160,17 @@ def rabc_table(results: list[dict], *, reward_model_path: str):
 
 def run_settings(*, checkpoint: str | Path, data: str | Path, views, rules: ScoreRules, sequence=None, resize=None,
                  extra: dict | None = None) -> dict:
-    """What decides a scores folder (``score.json``): a rerun with other settings is refused."""
+    """What decides a scores folder (``score.json``): a rerun with other settings is refused. The
+    checkpoint's and the data's files are fingerprinted (``tree_fingerprint``), so a checkpoint
+    retrained or a recording fixed in place is not resumed with the scores of the old one."""
+    from rigtools.io import tree_fingerprint
+
     rule = asdict(rules)
     if rules.success_rule == "last":             # the default: folders written before the rule existed resume
         del rule["success_rule"], rule["success_frames"]
     return {"version": 1, "checkpoint": str(Path(checkpoint).resolve()), "data": str(Path(data).resolve()),
-            "views": views, "sequence": sequence, "resize": resize, "rules": rule, **(extra or {})}
+            "views": views, "sequence": sequence, "resize": resize, "rules": rule, **(extra or {}),
+            "fingerprints": {"checkpoint": tree_fingerprint(checkpoint), "data": tree_fingerprint(data)}}
 
 
 def prepare_out(out: Path, settings: dict) -> None:
@@ -182,6 +187,9 @@ def prepare_out(out: Path, settings: dict) -> None:
             raise InputError(f"invalid JSON: {exc}", source=record) from None
         if old != settings:
             diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
+            if diff == ["fingerprints"] and isinstance(old.get("fingerprints"), dict):
+                diff = [f"the {k}'s files changed since" for k in sorted(settings["fingerprints"])
+                        if old["fingerprints"].get(k) != settings["fingerprints"][k]]
             raise InputError(f"was written with other settings ({', '.join(diff)}); use a new --out to score "
                              "again", source=record)
         # a run killed while writing leaves its temporary behind (``atomic_path``: ".NAME.XXXX.tmp.json"):
@@ -223,8 +231,11 @@ def score_dataset(model, data: str | Path, out: str | Path, *, views: list[str] 
     for entry in bar:
         path = out / "episodes" / f"{entry.name}.json"
         if path.is_file():                                   # resumed: scored before the interruption
-            results.append(json.loads(path.read_text()))
-            continue
+            try:
+                results.append(json.loads(path.read_text()))
+                continue
+            except (json.JSONDecodeError, UnicodeDecodeError):
+                pass                                         # written atomically, so damaged since: score it again
         episode = read_episode(entry.path)
         t0 = time.perf_counter()
         kwargs = dict(views=views, rig=rig, sequence=sequence, resize=resize, tokenizer=tokenizer)

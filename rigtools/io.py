@@ -78,19 +78,54 @@ def save_npy_atomic(path: str | Path, array: np.ndarray) -> None:
             np.save(f, array, allow_pickle=False)
 
 
-def check_output(out: str | Path, *inputs: str | Path | None, parent_must_exist: bool = True) -> Path:
-    """Refuse an output path that would overwrite one of the user's inputs, that is a folder, or
-    (unless the caller creates it) whose folder does not exist: checked before any work starts."""
+def check_output(out: str | Path, *inputs: str | Path | None, parent_must_exist: bool = True,
+                 also_writes: tuple[str | Path, ...] = ()) -> Path:
+    """Refuse an output path that would overwrite one of the user's inputs or write into an input
+    folder (a dataset, an episode, a checkpoint, an image folder), that is a folder, or (unless the
+    caller creates it) whose folder does not exist: checked before any work starts.
+
+    Args:
+        out: the output file.
+        inputs: the user's input files and folders (None entries are skipped).
+        parent_must_exist: refuse when ``out``'s folder does not exist.
+        also_writes: further paths the command writes beside ``out`` (e.g. a report's .md and .png),
+            checked against the inputs the same way.
+    """
     out = Path(out)
     if out.is_dir():
         raise InputError("is a folder; give a file name for the output", source=out)
     parent = out.parent if str(out.parent) else Path(".")
     if parent_must_exist and not parent.is_dir():
         raise InputError("output folder does not exist", source=parent)
-    for given in inputs:
-        if given is not None and Path(given).exists() and out.exists() and out.resolve() == Path(given).resolve():
-            raise InputError("output would overwrite an input file; choose another --out", source=out)
+    for path in (out, *map(Path, also_writes)):
+        where = path.resolve()
+        for given in inputs:
+            if given is None or not Path(given).exists():
+                continue
+            g = Path(given).resolve()
+            if where == g:
+                raise InputError("output would overwrite an input file; choose another --out", source=path)
+            if g.is_dir() and g in where.parents:
+                raise InputError(f"output would be written inside the input folder {given}; choose another --out",
+                                 source=path)
     return out
+
+
+def tree_fingerprint(path: str | Path) -> str:
+    """A short hash of a file's or a folder tree's files (relative path, size, modification time
+    in ns): changes when any file is replaced, added or removed; reading no file's contents keeps it
+    cheap for datasets of many images. Hidden entries (temporaries) are skipped."""
+    import hashlib
+
+    path = Path(path)
+    h = hashlib.sha256()
+    files = [path] if path.is_file() else sorted(p for p in path.rglob("*")
+                                                 if p.is_file() and not any(part.startswith(".") for part in
+                                                                            p.relative_to(path).parts))
+    for f in files:
+        st = f.stat()
+        h.update(f"{f.relative_to(path) if f != path else f.name}\0{st.st_size}\0{st.st_mtime_ns}\n".encode())
+    return h.hexdigest()[:16]
 
 
 def check_outside(out: str | Path, *sources: str | Path, what: str = "the recording it imports") -> None:

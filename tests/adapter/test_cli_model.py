@@ -48,3 +48,89 @@ def test_model_init_reads_a_base_at_its_pretraining_size(tmp_path, capsys):
     assert resolve_image_size(cfg, "tiny-base").image_size == 128
     assert resolve_image_size(cfg, "tiny").image_size == 256
     assert resolve_image_size(load_config("r1", image_size=64), "tiny-base").image_size == 64
+
+
+def _one_line(capsys) -> str:
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    return err[0]
+
+
+def test_model_init_never_replaces_a_folder_that_is_not_a_checkpoint(tmp_path, capsys):
+    """``--out`` is replaced whole: a dataset, a backbone or any other folder given by mistake is refused
+    (before: deleted, exit 0); an adapter checkpoint is replaced as before."""
+    data = tmp_path / "mydata"
+    data.mkdir()
+    (data / "dataset.json").write_text("{}")
+    assert main(["model", "init", "--backbone", "tiny", "--out", str(data)]) == 2
+    assert "is not an adapter checkpoint" in _one_line(capsys)
+    assert (data / "dataset.json").read_text() == "{}" and sorted(p.name for p in data.iterdir()) == ["dataset.json"]
+    import shutil
+    from adapter.backbone import backbone_folder
+    bb = tmp_path / "bb"
+    shutil.copytree(backbone_folder("tiny-base"), bb)
+    before = sorted(p.name for p in bb.iterdir())
+    assert main(["model", "init", "--backbone", str(bb), "--out", str(bb)]) == 2
+    _one_line(capsys)
+    assert main(["model", "init", "--backbone", str(bb), "--out", str(bb / "ck")]) == 2
+    assert "inside the backbone" in _one_line(capsys)
+    assert sorted(p.name for p in bb.iterdir()) == before
+    ck = tmp_path / "ck"
+    assert main(["model", "init", "--backbone", "tiny", "--out", str(ck)]) == 0
+    assert main(["model", "init", "--backbone", "tiny", "--geometry", "patch", "--out", str(ck)]) == 0
+    capsys.readouterr()
+
+
+def _edit_config(ck, **changes):
+    path = ck / "adapter_config.json"
+    data = json.loads(path.read_text())
+    data["config"].update(changes)
+    path.write_text(json.dumps(data))
+
+
+def test_a_checkpoint_with_a_wrong_setting_or_broken_weights_is_one_line_naming_the_file(tmp_path, capsys):
+    import pytest
+    import torch
+    from safetensors.torch import load_file, save_file
+
+    from adapter.checkpoint import load_checkpoint
+    from rigtools.errors import InputError
+
+    ck = tmp_path / "ck"
+    assert main(["model", "init", "--backbone", "tiny", "--geometry", "patch", "--out", str(ck)]) == 0
+    capsys.readouterr()
+    good = (ck / "adapter_config.json").read_text()
+    for changes, said in [({"readout": "foo"}, "readout must be one of last, mean, got 'foo'"),
+                          ({"attention": "foo"}, "attention must be one of"),
+                          ({"bin_centres": "foo"}, "bin_centres must be one of"),
+                          ({"inner_attention": "foo"}, "inner_attention must be one of"),
+                          ({"image_size": 100}, "image_size must be a positive multiple of 32"),
+                          ({"image_size": "256"}, "image_size must be a positive multiple of 32"),
+                          ({"image_std": 0}, "image_std positive")]:
+        (ck / "adapter_config.json").write_text(good)
+        _edit_config(ck, **changes)
+        assert main(["model", "summary", "--checkpoint", str(ck)]) == 2
+        line = _one_line(capsys)
+        assert "adapter_config.json" in line and said in line, line
+    (ck / "adapter_config.json").write_text("[]")
+    assert main(["model", "inspect", "--checkpoint", str(ck)]) == 2
+    assert "a JSON object with a 'config' object" in _one_line(capsys)
+    (ck / "adapter_config.json").write_text(good)
+    weights = ck / "adapter.safetensors"
+    state = load_file(str(weights))
+    name = sorted(state)[0]
+    for broken, said in [({**state, name: torch.full_like(state[name], float("nan"))}, "NaN or infinite"),
+                         ({**state, name: state[name].to(torch.int32)}, "is int32, not floating point")]:
+        save_file(broken, str(weights))
+        with pytest.raises(InputError, match=said):
+            load_checkpoint(ck)
+    save_file(state, str(weights))
+    data = weights.read_bytes()
+    weights.write_bytes(data[: len(data) // 2])
+    with pytest.raises(InputError, match="adapter.safetensors: cannot read safetensors"):
+        load_checkpoint(ck)
+    assert main(["model", "inspect", "--checkpoint", str(ck)]) == 2
+    assert "cannot read safetensors" in _one_line(capsys)
+    weights.write_bytes(data)
+    assert main(["model", "inspect", "--checkpoint", str(ck)]) == 0
+    assert json.loads(capsys.readouterr().out)["tensors"] == len(state)
