@@ -97,6 +97,8 @@ def cmd_eval(args: argparse.Namespace) -> int:
     spec = _eval_spec(args, meta, args.split)
     if not store.split(args.split):
         raise InputError(f"has no episodes in split '{args.split}'", source=store.root)
+    if not any(e.labeled for e in store.split(args.split)):
+        raise InputError(f"has no labelled episode in split '{args.split}': nothing to score", source=store.root)
     baselines = fitted_baselines(store, args.baseline_data)
     metrics = evaluate(model, store, spec, progress=True, baselines=baselines)
     if not metrics["clips"]:
@@ -121,6 +123,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
+    from rigtools.io import check_outside
     from rigtools.rig import load_rig
 
     from .sweep import DEFAULT_MAGNITUDES, SweepSpec, run_sweep, write_sweep

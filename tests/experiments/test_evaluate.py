@@ -375,3 +375,70 @@ def test_cli_compare_unequal_seed_counts(tmp_path, capsys):
     rc, _, err = run_cli(["compare", "--a", a, a, "--b", a, "--out", tmp_path / "c.json"], capsys)
     assert rc == 2 and "--a has 2 files and --b 1" in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "c.json").exists()
+
+
+def test_cli_eval_never_writes_into_its_inputs(checkpoint, synth_data, tmp_path, capsys):
+    """--out and the .md / .csv / .png written beside it must not land on or inside the dataset or the
+    checkpoint: ``--out DATA/ep000/cam0/000000.json`` would have overwritten the frame 000000.png."""
+    ep = sorted(p for p in synth_data.iterdir() if p.is_dir())[0]
+    frame = sorted((ep / sorted(p.name for p in ep.iterdir() if p.is_dir())[0]).glob("*.png"))[0]
+    before = frame.read_bytes(), (synth_data / "dataset.json").read_bytes()
+    for out in (synth_data / "dataset.json", frame.with_suffix(".json"), checkpoint / "m.json"):
+        rc, _, err = run_cli(["eval", "--checkpoint", checkpoint, "--data", synth_data, "--out", out], capsys)
+        assert_one_line_error(rc, err, "choose another --out")
+    assert (frame.read_bytes(), (synth_data / "dataset.json").read_bytes()) == before
+    rc, _, err = run_cli(["sweep", "--checkpoint", checkpoint, "--data", synth_data, "--out", synth_data / "sw"],
+                         capsys)
+    assert_one_line_error(rc, err, "inside")
+    assert not (synth_data / "sw").exists()
+
+
+def test_cli_eval_with_no_labelled_clip_is_refused(checkpoint, tmp_path, capsys):
+    from episodes.synthetic import synthetic_dataset
+
+    data = synthetic_dataset(tmp_path / "d", n_train=1, n_val=0, n_test=1, frames=4, size_px=64)
+    manifest = json.loads((data / "dataset.json").read_text())
+    for e in manifest["episodes"]:
+        if e["split"] == "test":
+            path = data / e["name"] / "episode.json"
+            ep = json.loads(path.read_text())
+            path.write_text(json.dumps(dict(ep, progress=None)))
+    # the manifest still says labelled: found after the evaluation, from the episodes themselves
+    rc, _, err = run_cli(["eval", "--checkpoint", checkpoint, "--data", data, "--out", tmp_path / "m.json"], capsys)
+    assert rc == 2 and err.strip().splitlines()[-1].endswith("nothing to score (unlabelled episodes have progress "
+                                                             "null)"), err
+    for e in manifest["episodes"]:
+        if e["split"] == "test":
+            e["labeled"] = False
+    (data / "dataset.json").write_text(json.dumps(manifest))
+    rc, _, err = run_cli(["eval", "--checkpoint", checkpoint, "--data", data, "--out", tmp_path / "m.json"], capsys)
+    assert_one_line_error(rc, err, "no labelled episode in split 'test'")
+    assert not (tmp_path / "m.json").exists()
+
+
+def test_cli_compare_refuses_other_labels_and_malformed_clips(tmp_path, capsys):
+    """Two evaluations of different data can share episode names: paired only when each clip's labels and
+    frames agree (before: a 'significant' interval for one model on two datasets)."""
+    a, b = tmp_path / "a.json", tmp_path / "b.json"
+    a.write_text(json.dumps(summarize_clips(hand_clips())))
+    other = [dict(c, label=[1 - v for v in c["label"]]) if c["label"] is not None else c for c in hand_clips()]
+    b.write_text(json.dumps(summarize_clips(other)))
+    rc, _, err = run_cli(["compare", "--a", a, "--b", b, "--out", tmp_path / "c.json"], capsys)
+    assert_one_line_error(rc, err, "b.json", "other labels or frames", "not evaluated on the same data")
+    moved = [dict(c, frames=list(range(len(c["pred"])))[::-1]) for c in hand_clips()]
+    a2 = tmp_path / "a2.json"
+    a2.write_text(json.dumps(summarize_clips([dict(c, frames=list(range(len(c["pred"])))) for c in hand_clips()])))
+    b.write_text(json.dumps(summarize_clips(moved)))
+    rc, _, err = run_cli(["compare", "--a", a2, "--b", b, "--out", tmp_path / "c.json"], capsys)
+    assert_one_line_error(rc, err, "other labels or frames")
+    for broken, said in [({"per_clip": "x"}, "per_clip must be a list"),
+                         ({"per_clip": [{"views": ["cam0"], "pred": [0.1]}]}, "per_clip[0] has no episode"),
+                         ({"per_clip": [{"episode": "e", "views": ["cam0"], "pred": ["abc"]}]}, "finite numbers"),
+                         ({"per_clip": [{"episode": "e", "views": ["cam0"], "pred": [0.1, 0.2], "label": [0.0]}]},
+                          "as many as pred")]:
+        b.write_text(json.dumps(broken))
+        rc, _, err = run_cli(["compare", "--a", a, "--b", b, "--out", tmp_path / "c.json"], capsys)
+        assert_one_line_error(rc, err, "b.json", said)
+    rc, _, err = run_cli(["compare", "--a", a, "--b", a2, "--n-boot", 0, "--out", tmp_path / "c.json"], capsys)
+    assert_one_line_error(rc, err, "--n-boot must be at least 1")
+    assert not (tmp_path / "c.json").exists()

@@ -222,9 +222,10 @@ def test_score_window_scores_frame_t_from_a_clip_over_0_to_t(tmp_path, checkpoin
         (sub / "episode.json").write_text(json.dumps(episode_to_dict(
             task=ep.task, views=ep.views, timestamps=np.arange(3) * 0.1, cameras=cams, progress=None,
             outcome="demo")))
-        rc, _, err = run_cli(["predict", "--checkpoint", checkpoint, "--episode", sub, "--out", sub / "p.json"], capsys)
+        rc, _, err = run_cli(["predict", "--checkpoint", checkpoint, "--episode", sub, "--out",
+                              tmp_path / f"p{t}.json"], capsys)
         assert rc == 0, err
-        want = json.loads((sub / "p.json").read_text())
+        want = json.loads((tmp_path / f"p{t}.json").read_text())
         assert got["progress"][t] == pytest.approx(want["progress"][-1], abs=1e-5)
         for v in ep.views:
             assert got["per_view"][v][t] == pytest.approx(want["per_view"][v][-1], abs=1e-5)
@@ -334,3 +335,30 @@ def test_a_rerun_removes_the_temporary_a_killed_run_left(tmp_path, checkpoint):
     assert main(argv) == 0
     assert not stale.exists()
     assert sorted((out / "episodes").glob("*.json")) == results
+
+
+def test_score_refuses_to_resume_after_its_checkpoint_or_data_changed(tmp_path, checkpoint, data, capsys):
+    """score.json fingerprints the checkpoint's and the data's files: a retrained checkpoint (or a
+    recording fixed in place) at the same path is not resumed with the old scores."""
+    import shutil
+
+    ck = tmp_path / "ck"
+    shutil.copytree(checkpoint, ck)
+    out = tmp_path / "scores"
+    assert run_cli(["score", "--checkpoint", ck, "--data", data, "--out", out], capsys)[0] == 0
+    assert run_cli(["score", "--checkpoint", ck, "--data", data, "--out", out], capsys)[0] == 0   # same: resumes
+    weights = ck / "adapter.safetensors"
+    weights.write_bytes(weights.read_bytes())                   # rewritten: another modification time
+    import os
+    os.utime(weights, ns=(1, 1))
+    rc, _, err = run_cli(["score", "--checkpoint", ck, "--data", data, "--out", out], capsys)
+    assert_one_line_error(rc, err, "score.json", "the checkpoint's files changed since", "--out")
+
+
+def test_score_rule_flags_out_of_range_are_refused(tmp_path, checkpoint, data, capsys):
+    for flag, value in (("--success-threshold", "nan"), ("--success-threshold", "1.5"), ("--stall-gain", "-0.1"),
+                        ("--backward-drop", "-1")):
+        rc, _, err = run_cli(["score", "--checkpoint", checkpoint, "--data", data, flag, value, "--out",
+                              tmp_path / "s"], capsys)
+        assert_one_line_error(rc, err, flag)
+        assert not (tmp_path / "s").exists()
