@@ -41,7 +41,7 @@ from rigtools.rig import Rig
 
 from .labels import FailureLabels, progress_labels
 from .sim_frames import T_from_pq_wxyz, T_sim_cam_for_fixed, T_world_cam_from_extrinsic_cv, points_world_from_sim, \
-    sapien_camera_pose
+    sapien_camera_pose, sapien_intrinsic
 
 Kind = Literal["success", "recovery", "failure"]
 FAILURE_MODES = ("truncated", "perturbed", "dropped")
@@ -215,7 +215,7 @@ def make_env(spec: TaskSpec, *, cameras: list[SimCamera] | None, show_goal: bool
                                          f"(links: {', '.join(links)})", camera=c.name, key="mount")
                     pose, mount = sapien_camera_pose(c.T_parent_cam), links[c.mount]
                 configs.append(CameraConfig(uid=c.name, pose=sapien.Pose(pose), width=c.camera.width,
-                                            height=c.camera.height, intrinsic=c.camera.K, near=0.01, far=10.0,
+                                            height=c.camera.height, intrinsic=sapien_intrinsic(c.camera.K), near=0.01, far=10.0,
                                             mount=mount))
             return configs
 

@@ -21,6 +21,21 @@ R_CV_SAPIEN = np.array([[0.0, -1.0, 0.0],
 T_CV_SAPIEN = make_transform(R_CV_SAPIEN, np.zeros(3))
 
 
+def sapien_intrinsic(K: np.ndarray) -> np.ndarray:
+    """The 3x3 intrinsic matrix to give SAPIEN (ManiSkill's ``CameraConfig(intrinsic=...)``) for an
+    OpenCV camera matrix ``K``.
+
+    OpenCV puts pixel (0, 0)'s centre at (0, 0); SAPIEN's renderer puts the image's top-left corner
+    there (measured: a sphere on the optical axis is imaged centred on (cx - 0.5, cy - 0.5) when given
+    K as is). So the principal point moves by +0.5 px on both axes, the same shift COLMAP's pixel
+    convention takes; the focal lengths and skew are unchanged.
+    """
+    K_sapien = np.array(K, dtype=np.float64, copy=True)
+    K_sapien[0, 2] += 0.5
+    K_sapien[1, 2] += 0.5
+    return K_sapien
+
+
 def T_from_pq_wxyz(raw_pose: np.ndarray) -> np.ndarray:
     """(..., 7) SAPIEN raw poses ``(x, y, z, qw, qx, qy, qz)`` to (..., 4, 4) transforms."""
     raw = np.asarray(raw_pose, dtype=np.float64)

@@ -9,6 +9,8 @@ Two FK paths, both float64:
   and keeps the rounding after ``.to(float64)`` (~1e-7 m); the chain's offsets and axes are
   therefore replaced by the float64 origins yourdfpy reads.
 - ``Robot.fk_reference`` (yourdfpy, one configuration at a time), the reference in tests.
+``Robot.body_jacobian`` walks the same float64 origins in numpy (pytorch-kinematics' own Jacobian
+reads its float32-parsed frames: ~1e-7 off).
 """
 
 from __future__ import annotations
@@ -183,14 +185,26 @@ class Robot:
         Returns:
             J_link_q: (..., 6, n).
         """
-        import torch
-
         names, batch, flat = self._joint_batch(q, link, "the Jacobian")
-        with torch.no_grad():
-            J_world = self._pk_chain(link).jacobian(torch.from_numpy(flat)).numpy()    # (B, 6, n): v then w, world
-        R = self.fk(flat, link)[:, :3, :3]
-        Rt = np.transpose(R, (0, 2, 1))
-        J = np.concatenate([Rt @ J_world[:, 3:], Rt @ J_world[:, :3]], axis=1)          # (B, 6, n): w then v, link
+        # Along the float64 chain (pytorch-kinematics' own Jacobian walks its float32-parsed frames,
+        # good to ~1e-7 only): each movable joint's axis a and a point p on it, in world, then the
+        # link's body twist per joint: w = R^T a, v = R^T (a x (t - p)); prismatic: w = 0, v = R^T a.
+        T = np.broadcast_to(np.eye(4), (len(flat), 4, 4)).copy()
+        axes, points, prismatic, k = [], [], [], 0
+        for joint in self.chain(link):
+            T = T @ joint.T_parent_child0
+            if joint.movable:
+                axes.append(T[:, :3, :3] @ joint.axis)                                   # (B, 3)
+                points.append(T[:, :3, 3].copy())
+                prismatic.append(joint.type == "prismatic")
+                T = T @ _joint_motion(joint, flat[:, k])
+                k += 1
+        Rt, t = np.transpose(T[:, :3, :3], (0, 2, 1)), T[:, :3, 3]
+        cols = []
+        for a, p, slide in zip(axes, points, prismatic):
+            w, v = (np.zeros_like(a), a) if slide else (a, np.cross(a, t - p))
+            cols.append(np.concatenate([(Rt @ w[..., None])[..., 0], (Rt @ v[..., None])[..., 0]], axis=-1))
+        J = np.stack(cols, axis=-1)                                                      # (B, 6, n): w then v, link
         return J.reshape(batch + (6, len(names)))
 
     def fk_with_origin_offsets(self, q: np.ndarray, link: str, origin_offsets_m: np.ndarray) -> np.ndarray:

@@ -124,7 +124,7 @@ def project_to_so3(R: np.ndarray) -> np.ndarray:
 # ---- rotation conversions (quaternion order always in the name) -----------------------------
 
 def _canonical_qxyzw(q: np.ndarray) -> np.ndarray:
-    # one of the two antipodal quaternions: qw >= 0 (ties broken by the first nonzero component)
+    # one of the two antipodal quaternions: qw >= 0 (at qw = 0 both are kept as given: a half turn)
     q = np.array(q, dtype=np.float64)
     flip = q[..., 3] < 0
     q[flip] *= -1.0

@@ -123,3 +123,57 @@ def test_a_float32_pose_with_rounding_past_the_rig_tolerance_comes_back_orthonor
     T = T_world_cam_from_extrinsic_cv(E.astype(np.float32)[:3], np.eye(4))
     assert transform_problem(T) is None
     np.testing.assert_allclose(se3.invert(T), E, atol=1e-5)
+
+
+_SPHERE_CENTRES = """
+import json, sys
+import numpy as np, sapien
+from episodes.sim_frames import R_CV_SAPIEN, sapien_intrinsic
+from rigtools import se3
+scene = sapien.Scene()
+scene.set_ambient_light([1, 1, 1])
+b = scene.create_actor_builder()
+b.add_sphere_visual(radius=0.15, material=sapien.render.RenderMaterial(base_color=[1, 1, 1, 1]))
+ball = b.build_kinematic(name="ball")
+cam = scene.add_camera("c", 200, 160, 1.0, 0.01, 10)
+cam.entity.set_pose(sapien.Pose(se3.make_transform(R_CV_SAPIEN, np.zeros(3))))   # at the origin, OpenCV axes
+ball.set_pose(sapien.Pose(p=[0.0, 0.0, 1.0]))
+v, u = np.mgrid[0:160, 0:200]
+out = []
+for cx, cy in json.loads(sys.argv[1]):
+    K = sapien_intrinsic(np.array([[150.0, 0, cx], [0, 150.0, cy], [0, 0, 1]]))
+    cam.set_focal_lengths(K[0, 0], K[1, 1])
+    cam.set_principal_point(K[0, 2], K[1, 2])
+    scene.update_render()
+    cam.take_picture()
+    mask = (cam.get_picture("Segmentation")[..., 1] > 0).astype(float)
+    out.append([(mask * u).sum() / mask.sum(), (mask * v).sum() / mask.sum()])
+print(json.dumps(out))
+"""
+
+
+def test_sapien_intrinsic_renders_the_optical_axis_at_the_opencv_principal_point():
+    """A sphere on the optical axis must image as a disc centred on OpenCV's (cx, cy) (pixel centres at
+    integers). SAPIEN given K unchanged centres it on (cx - 0.5, cy - 0.5): its pixel origin is the
+    image's corner. Rendered by SAPIEN itself (a lit sphere, a 200 x 160 camera) in a fresh process: a
+    ManiSkill environment made earlier in this one changes the renderer's shader."""
+    import json
+    import subprocess
+    import sys
+
+    import pytest
+
+    pytest.importorskip("sapien")
+    from episodes.sim_frames import sapien_intrinsic
+
+    K = np.array([[150.0, 0, 100.0], [0, 150.0, 80.0], [0, 0, 1]])
+    K_s = sapien_intrinsic(K)
+    assert K_s[0, 2] == 100.5 and K_s[1, 2] == 80.5 and np.array_equal(K_s[:2, :2], K[:2, :2])
+    assert K[0, 2] == 100.0                                                            # K itself unchanged
+    points = [[100.0, 80.0], [110.6, 75.1]]
+    run = subprocess.run([sys.executable, "-c", _SPHERE_CENTRES, json.dumps(points)], capture_output=True, text=True,
+                         timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    centres = json.loads(run.stdout.strip().splitlines()[-1])
+    for (cx, cy), centre in zip(points, centres):
+        assert centre == pytest.approx((cx, cy), abs=0.05), (cx, cy, centre)

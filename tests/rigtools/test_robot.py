@@ -138,6 +138,19 @@ def test_body_jacobian_is_the_derivative_of_fk_in_the_link_frame(panda):
                                   - panda.fk(q[:, :n], link) @ se3_exp(h * J[:, :, j])).max())
             # second order: 100x smaller for 10x smaller h (unless exact already: a joint whose motion is linear)
             assert err[1] < 2e-8 and (err[1] < err[0] / 50 or err[0] < 1e-10)
+    # float64 throughout: central differences of the float64 FK agree to 1e-9 (pytorch-kinematics' own
+    # Jacobian, on its float32-parsed frames, was 8.6e-8 off)
+    from rigtools.se3 import invert, rotvec_from_matrix
+    J = panda.body_jacobian(q, "panda_link8")
+    h = 1e-6
+    for j in range(7):
+        dq = np.zeros(7)
+        dq[j] = h
+        D = invert(panda.fk(q - dq, "panda_link8")) @ panda.fk(q + dq, "panda_link8")
+        w = rotvec_from_matrix(D[:, :3, :3])
+        v = D[:, :3, 3] - 0.5 * np.cross(w, D[:, :3, 3])          # se3_exp's inverse to second order
+        num = np.concatenate([w, v], axis=1) / (2 * h)
+        assert np.abs(num - J[:, :, j]).max() < 1e-9
     # the last joint of the Panda turns the flange about its own z axis: (0, 0, 1, 0, 0, 0) at every q
     assert np.allclose(panda.body_jacobian(q, "panda_link8")[:, :, 6], [0, 0, 1, 0, 0, 0], atol=1e-12)
     assert panda.body_jacobian(q.reshape(5, 1, 7), "panda_link8").shape == (5, 1, 6, 7)
