@@ -31,6 +31,7 @@ from typing import Literal
 
 import numpy as np
 
+from rigtools.episode import frame_files
 from rigtools.errors import InputError
 from rigtools.logs import POSE_COLUMNS, POSE_FORMATS, PoseFormat, poses_from_values
 from rigtools.io import (check_new_folder, decode_image, decoded_whole, read_image, staged_folder,
@@ -652,7 +653,7 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
                 raise InputError(f"has no folder named like a rig camera ({', '.join(rig.cameras)})", source=ep)
             images = {}
             for v in views:
-                files = sorted(p for p in (ep / v).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+                files = frame_files(ep / v)
                 imgs = []
                 for f in files:
                     img = read_image(f, cv2.IMREAD_COLOR)

@@ -18,6 +18,45 @@ from .io import read_image
 from .se3 import transform_problem
 
 OUTCOMES = ("success", "recovery", "failure", "demo")
+FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def _digit_runs(name: str) -> list:
+    """``frame_10`` -> ['frame_', 10, '']: text and numbers alternate, so two keys always compare."""
+    import re
+
+    return [int(s) if k % 2 else s for k, s in enumerate(re.split(r"([0-9]+)", name))]
+
+
+def frame_files(folder: str | Path) -> list[Path]:
+    """The frame images of a view folder in frame order.
+
+    Names that are all numbers (``000000.png``, ``7.png``, times such as ``9.5.png``) are ordered
+    by their value: as text, ``10.png`` would come before ``2.png`` and be paired with the wrong
+    timestamp and joints. Other names keep their text order only when it is also the order of the
+    numbers inside them (``frame_000.png``, ``frame_001.png``); otherwise the order is ambiguous
+    and refused, as are two names with the same value (``1.png`` and ``01.png``).
+    """
+    from decimal import Decimal
+
+    from .logs import TIMESTAMP_NAME
+
+    folder = Path(folder)
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
+    values = [Decimal(f.stem) for f in files if TIMESTAMP_NAME.fullmatch(f.stem)]   # exact: Unix times keep digits
+    if len(values) == len(files):
+        order = sorted(range(len(files)), key=values.__getitem__)
+        same = next(((a, b) for a, b in zip(order, order[1:]) if values[a] == values[b]), None)
+        if same is not None:
+            raise InputError(f"frames {files[same[0]].name} and {files[same[1]].name} have the same number: their "
+                             "order is ambiguous", source=folder)
+        return [files[k] for k in order]
+    natural = sorted(files, key=lambda p: _digit_runs(p.name))
+    if natural != files:
+        a, b = next((a, b) for a, b in zip(files, natural) if a != b)
+        raise InputError(f"frame order is ambiguous: {a.name} sorts before {b.name} as text, after it by number; "
+                         "name frames by number (000000.png, 000001.png, ...) or by time in seconds", source=folder)
+    return files
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,7 +91,7 @@ class Episode:
         video = self.path / f"{view}.mp4"
         out = []
         if folder.is_dir():
-            files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+            files = frame_files(folder)
             if len(files) != self.T:
                 raise InputError(f"view '{view}' has {len(files)} frames, episode.json has {self.T} timestamps",
                                  source=folder)

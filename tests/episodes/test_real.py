@@ -208,7 +208,7 @@ def test_state_joints_by_name_never_by_position():
 
 # ---- plain folders ---------------------------------------------------------------------------
 
-def make_folder(root: Path, *, n: int = 5, joints: bool = True) -> Path:
+def make_folder(root: Path, *, n: int = 5, joints: bool = True, names=lambda k: f"{k:06d}.png") -> Path:
     for ep in ("ep0",):
         for view, level in (("front", front_level), ("wrist", wrist_level)):
             d = root / ep / view
@@ -216,7 +216,7 @@ def make_folder(root: Path, *, n: int = 5, joints: bool = True) -> Path:
             for k in range(n):
                 img = np.zeros((H, W, 3), np.uint8)
                 img[..., 0], img[..., 1], img[..., 2] = level(k), k, 255 - k  # RGB, exact in PNG
-                assert cv2.imwrite(str(d / f"{k:06d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+                assert cv2.imwrite(str(d / names(k)), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         if joints:
             rows = ["t," + ",".join(JOINTS)] + [f"{0.5 + 0.2 * k}," + ",".join(f"{v:.6f}" for v in joints_at(k))
                                                 for k in range(n)]
@@ -241,6 +241,26 @@ def test_import_folder(tmp_path, rig_path):
     np.testing.assert_allclose(ep.cameras["wrist"].T_world_cam, rig.T_world_cam("wrist", q), atol=1e-12)
     np.testing.assert_allclose(ep.progress, time_linear_progress(5), atol=1e-15)
     assert tree_hash(src) == before
+
+
+@pytest.mark.parametrize("names", [lambda k: f"{k}.png", lambda k: f"{9.5 + 0.1 * k:.1f}.png"],
+                         ids=["unpadded", "times"])
+def test_import_folder_pairs_frames_with_joint_rows_in_number_order(tmp_path, rig_path, names):
+    """``10.png`` is the eleventh frame, not the third (as text it sorts before ``2.png``): each
+    frame stays with its own joint row; time-named frames 9.5 ... 10.6 s likewise."""
+    src = make_folder(tmp_path / "rec", n=12, names=names)
+    import_folder(src, rig_path=rig_path, out=tmp_path / "out", task="pick", progress=False)
+    ep = read_episode(tmp_path / "out" / "ep0")
+    assert ep.frames("front")[:, 0, 0, 1].tolist() == list(range(12))      # green = frame number
+    np.testing.assert_allclose(ep.joints["values"], np.round([joints_at(k) for k in range(12)], 6), atol=1e-12)
+
+
+def test_import_folder_refuses_an_ambiguous_frame_order(tmp_path, rig_path, capsys):
+    src = make_folder(tmp_path / "rec", n=12, names=lambda k: f"frame_{k}.png")
+    rc, _, err = run_cli(["data", "import-folder", "--folder", src, "--rig", rig_path, "--task", "pick",
+                          "--out", tmp_path / "out"], capsys)
+    assert_one_line_error(rc, err, str(src / "ep0" / "front"), "frame_10.png", "frame_2.png")
+    assert not (tmp_path / "out").exists()
 
 
 def test_import_folder_without_joints_is_refused(tmp_path, rig_path, capsys):

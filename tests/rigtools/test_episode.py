@@ -1,0 +1,67 @@
+"""Episode folders (rigtools.episode): frame order and the checks of episode.json."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from rigtools.camera import Camera
+from rigtools.episode import episode_to_dict, frame_files, read_episode
+from rigtools.errors import InputError
+
+W, H, T = 8, 6, 3
+CAM = Camera(W, H, "pinhole", np.array([[6.0, 0, 3.5], [0, 6.0, 2.5], [0, 0, 1]]))
+
+
+def touch(folder: Path, names) -> Path:
+    folder.mkdir(parents=True, exist_ok=True)
+    for n in names:
+        (folder / n).write_bytes(b"")
+    return folder
+
+
+def write_episode(root: Path, *, names=lambda k: f"{k:06d}.png", **change) -> Path:
+    """An episode of T frames of one view ``cam0``, frame k a solid level 10 k; ``change`` replaces episode.json keys."""
+    (root / "cam0").mkdir(parents=True)
+    for k in range(T):
+        assert cv2.imwrite(str(root / "cam0" / names(k)), np.full((H, W, 3), 10 * k, np.uint8))
+    rec = episode_to_dict(task="pick", views=["cam0"], timestamps=0.1 * np.arange(T), cameras={"cam0": (CAM, np.eye(4))},
+                          progress=np.linspace(0, 1, T), outcome="success")
+    rec.update(change)
+    (root / "episode.json").write_text(json.dumps(rec))
+    return root
+
+
+# ---- frame order ---------------------------------------------------------------------------
+
+@pytest.mark.parametrize("names, order", [
+    ([f"{k}.png" for k in range(12)], list(range(12))),                          # not zero-padded
+    ([f"{k:06d}.png" for k in range(12)], list(range(12))),                      # the project's own names
+    (["9.5.png", "9.75.png", "10.png", "10.25.png"], [0, 1, 2, 3]),                # times in seconds
+    (["1700000000.1234567.png", "1700000000.1234568.png"], [0, 1]),                # Unix times, exact
+    (["frame_000.png", "frame_001.png", "frame_002.jpg"], [0, 1, 2]),              # text order is the number order
+])
+def test_frame_files_in_frame_order(tmp_path, names, order):
+    folder = touch(tmp_path / "v", reversed(names))
+    assert [p.name for p in frame_files(folder)] == [names[k] for k in order]
+
+
+@pytest.mark.parametrize("names, match", [
+    ([f"frame_{k}.png" for k in range(12)], "frame_10.png sorts before frame_2.png as text"),
+    (["1.png", "01.png"], "01.png and 1.png have the same number"),
+    (["000000.png", "000000.jpg"], "have the same number"),
+])
+def test_frame_files_refuses_an_ambiguous_order(tmp_path, names, match):
+    folder = touch(tmp_path / "v", names)
+    with pytest.raises(InputError, match=match) as exc:
+        frame_files(folder)
+    assert str(folder) in str(exc.value)
+
+
+def test_episode_frames_read_in_number_order(tmp_path):
+    ep = read_episode(write_episode(tmp_path / "ep", names=lambda k: f"{[8, 9, 10][k]}.png"))
+    assert ep.frames("cam0")[:, 0, 0, 0].tolist() == [0, 10, 20]
