@@ -524,6 +524,11 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
             raise InputError(f"'{k}' is not a video or image feature (cameras: {', '.join(videos) or 'none'})",
                              source=info_path, key="features")
         rig.camera(v)
+        # one key read twice, or two keys into one rig camera, would lose a stream without a word
+        if k in pairs:
+            raise InputError(f"'{k}' is given twice", key="--cameras")
+        if v in pairs.values():
+            raise InputError(f"rig camera '{v}' is given twice", key="--cameras")
         pairs[k] = v
     if not pairs:
         raise InputError("needs at least one video_key=rig_camera pair", key="--cameras")

@@ -184,6 +184,12 @@ def test_lerobot_bad_camera_map_and_out(tmp_path, rig_path, capsys):
         rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", cameras,
                               "--out", tmp_path / "out"], capsys)
         assert_one_line_error(rc, err, name)
+    for cameras, name in ((f"{FRONT}=front,{WRIST}=front", "rig camera 'front' is given twice"),
+                          (f"{FRONT}=front,{FRONT}=wrist", f"'{FRONT}' is given twice")):
+        rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", cameras,
+                              "--out", tmp_path / "out"], capsys)
+        assert_one_line_error(rc, err, "--cameras", name)
+    assert not (tmp_path / "out").exists()
     with pytest.raises(InputError, match="inside"):
         import_lerobot(src, rig_path=rig_path, out=src / "imported", camera_map=CAMERA_MAP, progress=False)
     with pytest.raises(InputError, match="no meta/info.json"):
