@@ -7,10 +7,13 @@ frames. Everything here is deterministic given a ``numpy.random.Generator``.
 from __future__ import annotations
 
 import hashlib
+import math
 from dataclasses import dataclass
 from typing import Literal, Sequence
 
 import numpy as np
+
+from rigtools.errors import InputError
 
 Split = Literal["train", "val", "test"]
 SPLITS: tuple[Split, ...] = ("train", "val", "test")
@@ -85,12 +88,25 @@ def stratified_splits(kinds: Sequence[str], *, fractions: Sequence[float] = (0.7
 
 # ---- real-robot labels and clips ----------------------------------------------------------------
 
+def check_full_at(full_at: float) -> float:
+    """``full_at`` when it is a fraction in (0, 1]: 0 would divide by zero (NaN labels), more than
+    1 never reaches 1, a negative value runs backwards."""
+    try:
+        value = float(full_at)
+    except (TypeError, ValueError):
+        value = math.nan
+    if not (math.isfinite(value) and 0 < value <= 1):
+        raise InputError(f"must be a fraction of the episode in (0, 1], got {full_at}", key="--full-at")
+    return value
+
+
 def time_linear_progress(n: int, *, full_at: float = 0.95) -> np.ndarray:
     """Real-robot labels: linear in time, reaching 1 at ``full_at`` of the episode, 1 after.
 
     Returns:
         (n,) float64 in [0, 1].
     """
+    full_at = check_full_at(full_at)
     if n == 1:
         return np.ones(1)
     t = np.arange(n) / (n - 1)

@@ -38,7 +38,7 @@ from rigtools.io import (check_new_folder, decode_image, decoded_whole, read_ima
                          write_text_atomic)
 from rigtools.rig import Rig, load_rig
 
-from .clips import split_of, time_linear_progress
+from .clips import check_full_at, split_of, time_linear_progress
 from .sim import write_episode_folder
 
 REAL_SPLIT = (0.7, 0.15, 0.15)
@@ -498,6 +498,7 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
 
     from .clips import uniform_indices
 
+    check_full_at(full_at)          # before anything is read
     root = Path(dataset)
     info_path = root / "meta" / "info.json"
     if not info_path.is_file():
@@ -641,6 +642,7 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
 
     from rigtools.logs import read_joint_table
 
+    check_full_at(full_at)
     root = Path(folder)
     if not root.is_dir():
         raise InputError("is not a folder", source=root)

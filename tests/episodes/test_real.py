@@ -160,6 +160,21 @@ def test_cli_import_lerobot(tmp_path, rig_path, capsys):
     np.testing.assert_allclose(ep.progress, time_linear_progress(10, full_at=0.5), atol=1e-15)
 
 
+@pytest.mark.parametrize("command", ["import-lerobot", "import-folder"])
+@pytest.mark.parametrize("full_at", ["0", "-1", "nan", "inf", "2"])
+def test_full_at_outside_0_1_is_refused_before_any_work(tmp_path, rig_path, capsys, command, full_at):
+    src = tmp_path / "missing"              # not read: the flag is refused first
+    given = (["--dataset", src, "--cameras", CAMERA_MAP] if command == "import-lerobot"
+             else ["--folder", src, "--task", "pick"])
+    rc, _, err = run_cli(["data", command, *given, "--rig", rig_path, "--full-at", full_at, "--out", tmp_path / "out"],
+                         capsys)
+    assert_one_line_error(rc, err, "--full-at", "(0, 1]", full_at)
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(InputError, match="--full-at"):
+        time_linear_progress(5, full_at=float(full_at))
+    assert time_linear_progress(3, full_at=1).tolist() == [0.0, 0.5, 1.0]
+
+
 def test_lerobot_v21_is_refused(tmp_path, rig_path, capsys):
     src = write_info(tmp_path / "ds", version="v2.1")
     with pytest.raises(InputError, match="v2.1"):
