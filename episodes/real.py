@@ -442,6 +442,40 @@ def _video_frames_cv2(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray
     return np.stack([out[i] for i in idx])
 
 
+def _joint_limits(rig: Rig) -> np.ndarray | None:
+    """(7, 2) limits of the rig robot's arm joints, or None for a robot known only by link names
+    (no URDF): recorded joint positions far outside them are refused (radians read as degrees)."""
+    return rig.robot().joint_limits("panda_link8") if rig.has_kinematics else None
+
+
+def _checked_rows(data: dict, rows: list[int], *, plan: StatePlan, info: dict, limits: np.ndarray | None, ep: int,
+                  source: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """An episode's timestamps (n,) and the state entries of ``plan`` (n, k), or None, checked as a
+    joint log is (``rigtools.logs.check_joint_rows``): a NaN, a time that does not increase or a joint
+    outside its limits would be written into an episode that cannot be read."""
+    from rigtools.logs import check_joint_rows
+
+    frame = np.asarray([data["frame_index"][i] for i in rows])
+    t_s = np.asarray([data["timestamp"][i] for i in rows], dtype=np.float64)
+    values = None
+    if plan.kind != "none":
+        width = int(np.prod(info["features"]["observation.state"].get("shape", [0])))
+        cells = [data["observation.state"][i] for i in rows]
+        short = next((k for k, c in enumerate(cells) if c is None or np.size(c) != width), None)
+        if short is not None:
+            raise InputError(f"episode {ep}, frame {frame[short]}, column observation.state: "
+                             f"{0 if cells[short] is None else np.size(cells[short])} values, info.json declares "
+                             f"{width}", source=source)
+        values = np.asarray(cells, dtype=np.float64).reshape(len(rows), width)[:, list(plan.index)]
+    q, columns = np.empty((len(rows), 0)), []        # a pose state's numbers are checked by poses_from_values
+    if plan.kind == "joints":
+        names = _state_names(info)
+        q, columns = values, [f"observation.state[{names[i] if names else i}]" for i in plan.index]
+    check_joint_rows(q, joint_names=columns, rows=frame, t_s=t_s, time_column="timestamp", limits=limits,
+                     row_word=f"episode {ep}, frame", source=source)
+    return t_s, values
+
+
 def _per_frame_state(info: dict, data: dict, rows: list[int]) -> tuple[dict, dict]:
     """Every numeric per-frame feature of the data file but the bookkeeping columns
     (``observation.state`` with its gripper, ``action``, ...): ``{key: T x n}`` and their entry
@@ -539,6 +573,7 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
     plan = resolve_state(info, info_path, spec=state, mounted=mounted)
     T_link_mount = ({v: _T_link_mount(rig, state.state_link, rig.camera(v).mount) for v in mounted}
                     if plan.kind == "pose" else {})
+    limits = _joint_limits(rig) if plan.kind == "joints" else None
     out = Path(out)
     _check_out(out, [root])
     fps = float(info["fps"])
@@ -573,11 +608,11 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
                 raise InputError(f"episode {ep} has no rows", source=data_path)
             keep = np.arange(n) if not frames or frames >= n else np.unique(uniform_indices(n, frames))
             kept_rows = [rows[i] for i in keep]
-            t_s = np.asarray([float(data["timestamp"][i]) for i in kept_rows])   # from the episode's start
+            t_all, state_all = _checked_rows(data, rows, plan=plan, info=info, limits=limits, ep=ep, source=data_path)
+            t_s = t_all[keep]                                                  # from the episode's start
             q = T_world_link = None
             if plan.kind != "none":
-                values = np.asarray([data["observation.state"][i] for i in kept_rows], dtype=np.float64)
-                values = values.reshape(len(keep), -1)[:, list(plan.index)]
+                values = state_all[keep]
                 if plan.kind == "joints":
                     q = values
                 else:
@@ -675,8 +710,7 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
             q, t_s = None, None
             log_path = ep / "joints.csv"
             if log_path.is_file():
-                robot = rig.robot()
-                log = read_joint_table(log_path, joint_names=PANDA_JOINTS, limits=robot.joint_limits("panda_link8"))
+                log = read_joint_table(log_path, joint_names=PANDA_JOINTS, limits=_joint_limits(rig))
                 if len(log) != n:
                     raise InputError(f"has {len(log)} rows, the views have {n} frames", source=log_path)
                 q, t_s = log.q, log.t_s

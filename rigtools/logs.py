@@ -131,25 +131,47 @@ def read_joint_table(path: str | Path, *, joint_names: list[str], time_column: s
                          f"(header has: {', '.join(header)})", source=path)
     values, text = _columns(path, header, body, numeric, text_columns)
     rows = np.array([lineno for lineno, _ in body])
-    t_s = None
-    q = values
-    if time_column:
-        t_s, q = values[:, 0], values[:, 1:]
+    t_s, q = (values[:, 0], values[:, 1:]) if time_column else (None, values)
+    check_joint_rows(q, joint_names=joint_names, rows=rows, t_s=t_s, time_column=time_column, limits=limits,
+                     source=path)
+    return JointTable(tuple(joint_names), q, t_s, text, rows)
+
+
+def check_joint_rows(q: np.ndarray, *, joint_names, rows, t_s: np.ndarray | None = None, time_column: str | None = "t",
+                     limits: np.ndarray | None = None, row_word: str = "line", source: str | Path | None = None) -> None:
+    """The checks of recorded joint positions, shared by every reader of them (joint CSVs, LeRobot
+    states): finite numbers, strictly increasing times, positions within the joint limits.
+
+    Args:
+        q: (N, n) joint positions; joint_names: (n,) their column names, for messages.
+        rows: (N,) each row's number in the source (a CSV line, a recording's frame index),
+            named ``row_word`` (``line``; e.g. ``episode 3, frame`` in a recording).
+        t_s: (N,) times in seconds, or None; ``time_column`` their column's name.
+        limits: optional (n, 2) joint limits; values beyond them by more than 1e-3 are rejected
+            (a log in degrees lands there).
+
+    Raises:
+        InputError: naming the source, the row and the column.
+    """
+    where = lambda r, column: f"{row_word} {rows[r]}, column {column}"  # noqa: E731
+    for values, names in ((q, joint_names), (None if t_s is None else t_s[:, None], [time_column])):
+        if values is not None and not np.all(np.isfinite(values)):
+            r, k = np.argwhere(~np.isfinite(values))[0]
+            raise InputError(f"{where(r, names[k])}: value is {values[r, k]} (NaN or infinite)", source=source)
+    if t_s is not None:
         bad = np.nonzero(np.diff(t_s) <= 0)[0]
         if len(bad):
             i = bad[0] + 1
-            raise InputError(f"line {rows[i]}, column {time_column}: time {t_s[i]:g} s does not increase "
-                             f"(previous row has {t_s[i - 1]:g} s)", source=path)
+            raise InputError(f"{where(i, time_column)}: time {t_s[i]:g} s does not increase (previous row has "
+                             f"{t_s[i - 1]:g} s)", source=source)
     if limits is not None:
         limits = np.asarray(limits, dtype=np.float64)
         lo = q < limits[:, 0] - JOINT_LIMIT_TOL
         hi = q > limits[:, 1] + JOINT_LIMIT_TOL
         if np.any(lo | hi):
             r, k = np.argwhere(lo | hi)[0]
-            raise InputError(f"line {rows[r]}, column {joint_names[k]}: {q[r, k]:g} is outside the joint "
-                             f"limits [{limits[k, 0]:g}, {limits[k, 1]:g}] (joint positions are in radians)",
-                             source=path)
-    return JointTable(tuple(joint_names), q, t_s, text, rows)
+            raise InputError(f"{where(r, joint_names[k])}: {q[r, k]:g} is outside the joint limits "
+                             f"[{limits[k, 0]:g}, {limits[k, 1]:g}] (joint positions are in radians)", source=source)
 
 
 # ---- exact times ----------------------------------------------------------------------------

@@ -122,13 +122,18 @@ class Rig:
                              source=self.source)
         return self.cameras[name]
 
+    @property
+    def has_kinematics(self) -> bool:
+        """Whether the rig's robot has a URDF (builtin or a file), not only link names from a pose log."""
+        return not (self.urdf is None and self.links is not None)
+
     def robot(self) -> Robot:
         """The robot of this rig (loaded once and cached).
 
         Raises:
             InputError: the rig's robot has no URDF (poses only), so no kinematics.
         """
-        if self.urdf is None and self.links is not None:
+        if not self.has_kinematics:
             raise InputError(f"the rig's robot is known only by its link names ({', '.join(self.links)}; calibrated "
                              "from a pose log, no URDF): joint positions cannot place its cameras; give poses, or add "
                              "robot: {urdf: PATH}", source=self.source)

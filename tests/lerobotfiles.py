@@ -177,3 +177,17 @@ def make_lerobot_images(root: Path, *, state_names, state_at, names_listed: bool
     return root
 
 
+
+
+def rewrite_data(src: Path, change) -> Path:
+    """Apply ``change(columns)`` to the columns (a dict of lists) of ``make_lerobot_images``' data
+    file, keeping its schema; returns the file."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = src / "data" / "chunk-000" / "file-000.parquet"
+    table = pq.read_table(path)
+    columns = table.to_pydict()
+    change(columns)
+    pq.write_table(pa.table(columns, schema=table.schema), path)
+    return path

@@ -24,7 +24,7 @@ from rigtools.rig import load_rig
 from clitools import assert_one_line_error, run_cli  # noqa: E402
 from lerobotfiles import (CAMERA_MAP, FPS, FRONT, H, IMG_LENGTHS, JOINTS, LENGTHS, POSE_STATE,  # noqa: E402
                           RIG_YAML, W, WRIST, front_level, image_at, joints_at, make_lerobot_images, tcp_pose_state,
-                          wrist_level, write_info, write_parquet, write_video)
+                          rewrite_data, wrist_level, write_info, write_parquet, write_video)
 
 
 def make_lerobot(root: Path) -> Path:
@@ -551,3 +551,49 @@ def test_lerobot_joint_columns_place_the_wrist_by_the_named_entries(tmp_path, ri
     assert rc == 0, err
     np.testing.assert_array_equal(read_episode(tmp_path / "out2" / "episode-000001").joints["values"],
                                   read_episode(out / "episode-000001").joints["values"])
+
+
+# ---- a recording that would import into an unreadable dataset is refused at import ----------------
+
+def _set_state(g: int, j: int, v: float):
+    return lambda c: c["observation.state"][g].__setitem__(j, v)
+
+
+def _set_time(g: int, v: float):
+    return lambda c: c["timestamp"].__setitem__(g, v)
+
+
+def _swap_times(g: int):
+    return lambda c: c["timestamp"].__setitem__(slice(g, g + 2), c["timestamp"][g:g + 2][::-1])
+
+
+@pytest.mark.parametrize("change, want", [
+    (_set_state(3, 2, float("nan")), ["episode 0, frame 3, column observation.state[panda_joint3]", "NaN"]),
+    (_set_state(12, 0, float("inf")), ["episode 1, frame 2, column observation.state[panda_joint1]", "inf"]),
+    (_set_state(5, 0, 10.0), ["episode 0, frame 5, column observation.state[panda_joint1]", "outside the joint limits"]),
+    (_set_time(4, 0.3), ["episode 0, frame 4, column timestamp", "does not increase"]),         # frame 3's time
+    (_swap_times(6), ["episode 0, frame 7, column timestamp", "does not increase"]),
+    (_set_time(2, float("nan")), ["episode 0, frame 2, column timestamp", "NaN"]),
+], ids=["nan joint", "inf joint", "joint beyond limits", "time twice", "times swapped", "nan time"])
+def test_lerobot_bad_joints_or_timestamps_are_refused_naming_file_episode_frame_column(tmp_path, rig_path, capsys,
+                                                                                      change, want):
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    path = rewrite_data(src, change)
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, path, *want)
+    assert not (tmp_path / "out").exists()
+
+
+def test_lerobot_state_rows_shorter_than_declared_are_refused(tmp_path, rig_path, capsys):
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = src / "data" / "chunk-000" / "file-000.parquet"
+    table = pq.read_table(path)
+    short = table.to_pydict()["observation.state"]
+    short[3] = short[3][:5]
+    pq.write_table(table.set_column(table.schema.get_field_index("observation.state"), "observation.state",
+                                    pa.array(short, pa.list_(pa.float32()))), path)
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, path, "episode 0, frame 3, column observation.state", "5 values", "declares 8")

@@ -11,7 +11,8 @@ import pytest
 from clitools import assert_one_line_error, run_cli
 from episodes.synthetic import synthetic_dataset
 from experiments.score import ScoreRules, episode_summary, ranking, success_score
-from lerobotfiles import CAMERA_MAP, FRONT, IMG_LENGTHS, JOINTS, RIG_YAML, joints_at, make_lerobot_images
+from lerobotfiles import (CAMERA_MAP, FRONT, IMG_LENGTHS, JOINTS, RIG_YAML, joints_at, make_lerobot_images,
+                          rewrite_data)
 
 # LeRobot's RA-BC progress file, as rewards/robometer/compute_rabc_weights.py writes it (read by
 # RABCWeights: columns index, episode_index and progress_<head_mode>; reward_model_path in the metadata)
@@ -113,6 +114,18 @@ def test_score_bad_input_is_one_line(tmp_path, checkpoint, data, capsys):
     assert_one_line_error(rc, err, "--rig", "--cameras")
     rc, _, err = run_cli(["score", "--checkpoint", checkpoint, "--data", data, "--out", data / "scores"], capsys)
     assert_one_line_error(rc, err, "inside")
+
+
+def test_score_lerobot_names_the_source_frame_of_a_bad_joint(tmp_path, checkpoint, capsys):
+    """The import refuses it (not the scoring of an imported episode.json): the line names the parquet."""
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    path = rewrite_data(src, lambda c: c["observation.state"][3].__setitem__(1, float("nan")))
+    rig = tmp_path / "rig.yaml"
+    rig.write_text(RIG_YAML)
+    rc, _, err = run_cli(["score", "--checkpoint", checkpoint, "--lerobot", src, "--rig", rig, "--cameras",
+                          CAMERA_MAP, "--out", tmp_path / "scores"], capsys)
+    assert_one_line_error(rc, err, path, "episode 0, frame 3, column observation.state[panda_joint2]")
+    assert not (tmp_path / "scores").exists()
 
 
 def test_score_lerobot_writes_the_rabc_progress_parquet(tmp_path, checkpoint, capsys):
