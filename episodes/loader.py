@@ -23,7 +23,7 @@ from typing import Iterator, Sequence
 import numpy as np
 
 from rigtools.episode import Episode, read_episode
-from rigtools.errors import InputError
+from rigtools.errors import InputError, first_repeated
 from rigtools.rays import camera_token_rays
 from rigtools.resize import ResizeMode, input_hw, resize_frames
 
@@ -87,6 +87,9 @@ def read_manifest(root: str | Path) -> list[EpisodeEntry]:
         eps = d.get("episodes")
         if not isinstance(eps, list):
             raise InputError("has no episode list", source=path, key="episodes")
+        twice = first_repeated(e["name"] for e in eps)
+        if twice is not None:                              # it would count twice in every metric
+            raise InputError(f"episode {twice} listed twice", source=path, key="episodes")
         out = []
         for e in eps:
             if not (root / e["name"] / "episode.json").is_file():

@@ -32,7 +32,7 @@ from typing import Literal
 import numpy as np
 
 from rigtools.episode import frame_files
-from rigtools.errors import InputError
+from rigtools.errors import InputError, first_repeated
 from rigtools.logs import POSE_COLUMNS, POSE_FORMATS, PoseFormat, poses_from_values
 from rigtools.io import (check_new_folder, decode_image, decoded_whole, read_image, staged_folder,
                          write_text_atomic)
@@ -581,6 +581,9 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
     if not ep_files:
         raise InputError("no meta/episodes/chunk-*/file-*.parquet", source=root)
     eps = _concat_tables(ep_files)
+    twice = first_repeated(int(e) for e in eps.get("episode_index", []))
+    if twice is not None:                     # it would be imported twice, as one execution split two ways
+        raise InputError(f"episode {twice} listed twice", source=root / "meta" / "episodes", key="episode_index")
     tasks_text = {}
     tasks_path = root / "meta" / "tasks.parquet"
     if tasks_path.is_file():

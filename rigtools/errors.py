@@ -28,3 +28,14 @@ class InputError(ValueError):
             where.append(f"key '{key}'")
         line = (": ".join([", ".join(where), message]) if where else message)
         super().__init__(" ".join(line.split()))  # always exactly one line
+
+
+def first_repeated(items):
+    """The first item that occurs a second time in ``items`` (hashable), or None: what a check of
+    input given twice names."""
+    seen = set()
+    for item in items:
+        if item in seen:
+            return item
+        seen.add(item)
+    return None

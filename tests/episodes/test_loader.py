@@ -233,6 +233,15 @@ def test_manifest_listing_a_missing_episode(dataset):
     assert "dataset.json" in str(exc.value)
 
 
+def test_manifest_listing_an_episode_twice(dataset):
+    d = json.loads((dataset / "dataset.json").read_text())
+    d["episodes"].append(dict(d["episodes"][0]))
+    (dataset / "dataset.json").write_text(json.dumps(d))
+    with pytest.raises(InputError, match="episode a listed twice") as exc:
+        read_manifest(dataset)
+    assert "dataset.json" in str(exc.value)
+
+
 @pytest.mark.parametrize("text, match", [("{", "invalid JSON"), ('{"episodes": {}}', "no episode list"),
                                          ('{"episodes": []}', "no episodes")])
 def test_bad_manifests(dataset, text, match):

@@ -597,3 +597,15 @@ def test_lerobot_state_rows_shorter_than_declared_are_refused(tmp_path, rig_path
                                     pa.array(short, pa.list_(pa.float32()))), path)
     rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
     assert_one_line_error(rc, err, path, "episode 0, frame 3, column observation.state", "5 values", "declares 8")
+
+
+def test_lerobot_episode_listed_twice_in_meta_episodes_is_refused(tmp_path, rig_path, capsys):
+    import pyarrow.parquet as pq
+
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    path = src / "meta" / "episodes" / "chunk-000" / "file-000.parquet"
+    eps = pq.read_table(path).to_pydict()
+    write_parquet(path, {k: v + v[:1] for k, v in eps.items()})              # episode 0 again
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, str(src / "meta" / "episodes"), "episode 0 listed twice")
+    assert not (tmp_path / "out").exists()
