@@ -116,6 +116,14 @@ class Episode:
         return np.stack(out)
 
 
+def _floats(value, *, key: str, source: Path) -> np.ndarray:
+    """``value`` as a float64 array; text (or a mapping) is an InputError naming the key."""
+    try:
+        return np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise InputError("must be numbers", source=source, key=key) from None
+
+
 def read_episode(path: str | Path) -> Episode:
     """Read and validate ``episode.json`` (frames are read lazily by ``Episode.frames``)."""
     path = Path(path)
@@ -158,10 +166,13 @@ def read_episode(path: str | Path) -> Episode:
                 raise InputError(f"frame {k}: {problem}", source=meta_path, camera=view, key="T_world_cam")
         cams[view] = EpisodeView(view, cam, T_)
     progress = d.get("progress")
-    if progress is not None:
-        progress = np.asarray(progress, dtype=np.float64)
-        if progress.shape != t.shape or np.any(progress < 0) or np.any(progress > 1):
-            raise InputError(f"must be {len(t)} numbers in [0, 1] or null", source=meta_path, key="progress")
+    if progress is not None:                 # null: the whole episode is unlabelled
+        progress = _floats(progress, key="progress", source=meta_path)
+        bad = np.flatnonzero(~((progress >= 0) & (progress <= 1))) if progress.shape == t.shape else [None]
+        if len(bad):                         # NaN fails both comparisons: it is no label of a frame
+            at = "" if bad[0] is None else f"frame {bad[0]} is {progress[bad[0]]}: "
+            raise InputError(f"{at}must be {len(t)} numbers in [0, 1] (or null for an unlabelled episode)",
+                             source=meta_path, key="progress")
     return Episode(path, str(d["task"]), list(d["views"]), t, cams, progress, d["outcome"], d.get("joints"),
                    d.get("state") or {}, d.get("meta") or {})
 

@@ -65,3 +65,28 @@ def test_frame_files_refuses_an_ambiguous_order(tmp_path, names, match):
 def test_episode_frames_read_in_number_order(tmp_path):
     ep = read_episode(write_episode(tmp_path / "ep", names=lambda k: f"{[8, 9, 10][k]}.png"))
     assert ep.frames("cam0")[:, 0, 0, 0].tolist() == [0, 10, 20]
+
+
+# ---- episode.json checks ---------------------------------------------------------------------
+
+def refused(tmp_path, match, *, names=lambda k: f"{k:06d}.png", **change) -> str:
+    """The one-line message of read_episode (and of the frames of view cam0) on an episode with ``change``."""
+    root = write_episode(tmp_path / "ep", names=names, **change)
+    with pytest.raises(InputError, match=match) as exc:
+        read_episode(root).frames("cam0")
+    message = str(exc.value)
+    assert "\n" not in message
+    return message
+
+
+@pytest.mark.parametrize("progress, match", [
+    ([0.0, float("nan"), 1.0], "frame 1 is nan"), ([0.0, 0.5, 1.5], "frame 2 is 1.5"), ([0, 1], "must be 3 numbers"),
+    ([0.0, "half", 1.0], "must be numbers"), ([0.0, None, 1.0], "frame 1 is nan"),
+])
+def test_progress_must_be_numbers_in_0_1(tmp_path, progress, match):
+    message = refused(tmp_path, match, progress=progress)
+    assert "episode.json" in message and "key 'progress'" in message
+
+
+def test_unlabelled_episode_has_null_progress(tmp_path):
+    assert read_episode(write_episode(tmp_path / "ep", progress=None)).progress is None
