@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Camera
-from .errors import InputError
+from .errors import InputError, first_repeated
 from .io import read_image
 from .se3 import transform_problem
 
@@ -144,8 +144,14 @@ def read_episode(path: str | Path) -> Episode:
         raise InputError("must be increasing finite numbers", source=meta_path, key="timestamps")
     if d["outcome"] not in OUTCOMES:
         raise InputError(f"must be one of {', '.join(OUTCOMES)}", source=meta_path, key="outcome")
+    views = d["views"]
+    if not isinstance(views, list) or not views or not all(isinstance(v, str) and v for v in views):
+        raise InputError("must be a list of view names, at least one", source=meta_path, key="views")
+    twice = first_repeated(views)
+    if twice is not None:                    # one camera's frames would be read as two views
+        raise InputError(f"view '{twice}' is listed twice", source=meta_path, key="views")
     cams = {}
-    for view in d["views"]:
+    for view in views:
         c = d["cameras"].get(view)
         if c is None:
             raise InputError(f"view '{view}' has no camera", source=meta_path, key="cameras")
@@ -173,7 +179,7 @@ def read_episode(path: str | Path) -> Episode:
             at = "" if bad[0] is None else f"frame {bad[0]} is {progress[bad[0]]}: "
             raise InputError(f"{at}must be {len(t)} numbers in [0, 1] (or null for an unlabelled episode)",
                              source=meta_path, key="progress")
-    return Episode(path, str(d["task"]), list(d["views"]), t, cams, progress, d["outcome"], d.get("joints"),
+    return Episode(path, str(d["task"]), list(views), t, cams, progress, d["outcome"], d.get("joints"),
                    d.get("state") or {}, d.get("meta") or {})
 
 

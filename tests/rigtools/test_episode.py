@@ -90,3 +90,10 @@ def test_progress_must_be_numbers_in_0_1(tmp_path, progress, match):
 
 def test_unlabelled_episode_has_null_progress(tmp_path):
     assert read_episode(write_episode(tmp_path / "ep", progress=None)).progress is None
+
+
+@pytest.mark.parametrize("views, match", [(["cam0", "cam0"], "view 'cam0' is listed twice"),
+                                          ("cam0", "must be a list of view names"),
+                                          ([], "must be a list of view names, at least one")])
+def test_views_must_be_a_list_of_distinct_names(tmp_path, views, match):
+    assert "key 'views'" in refused(tmp_path, match, views=views)
