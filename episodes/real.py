@@ -31,7 +31,7 @@ from typing import Literal
 
 import numpy as np
 
-from rigtools.episode import frame_files
+from rigtools.episode import frame_files, stack_frames
 from rigtools.errors import InputError, first_repeated
 from rigtools.logs import POSE_COLUMNS, POSE_FORMATS, PoseFormat, poses_from_values
 from rigtools.io import (check_new_folder, decode_image, decoded_whole, read_image, staged_folder,
@@ -393,8 +393,8 @@ def _video_frames(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray:
     return np.stack([images[i] for i in nearest])
 
 
-def _image_frames(cells: list, *, root: Path, source: Path, key: str) -> np.ndarray:
-    """(n, H, W, 3) uint8 RGB frames of an image feature (``use_videos=False``): each cell is
+def _image_frames(cells: list, *, root: Path, source: Path, key: str) -> list[np.ndarray]:
+    """n (H, W, 3) uint8 RGB frames of an image feature (``use_videos=False``): each cell is
     LeRobot's (Hugging Face ``datasets``) image struct ``{"bytes": PNG/JPEG bytes, "path": ...}``,
     the bytes embedded in the data file, else a file relative to the dataset root."""
     import cv2
@@ -411,10 +411,7 @@ def _image_frames(cells: list, *, root: Path, source: Path, key: str) -> np.ndar
         if not decoded_whole(img, said):
             raise InputError(f"frame {k}: '{key}' holds no decodable image", source=source, key=key)
         out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-    shapes = {im.shape for im in out}
-    if len(shapes) > 1:
-        raise InputError(f"'{key}' images differ in size ({', '.join(map(str, sorted(shapes)))})", source=source)
-    return np.stack(out)
+    return out                      # stacked by the caller, once each is checked to be the camera's size
 
 
 def _video_frames_cv2(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray:
@@ -633,11 +630,8 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
                 else:
                     vpath = data_path
                     imgs = _image_frames([data[key][i] for i in kept_rows], root=root, source=data_path, key=key)
-                cam = rig.camera(view).camera
-                if (imgs.shape[2], imgs.shape[1]) != (cam.width, cam.height):
-                    raise InputError(f"frames are {imgs.shape[2]}x{imgs.shape[1]}, rig camera '{view}' is "
-                                     f"{cam.width}x{cam.height}", source=vpath)
-                images[view] = imgs
+                images[view] = stack_frames(imgs, rig.camera(view).camera, view=view, source=vpath,
+                                            what=f"rig camera '{view}'")
                 if T_world_link is not None and view in T_link_mount:
                     poses[view] = T_world_link @ T_link_mount[view] @ rig.camera(view).T_link_cam
                 else:
@@ -699,13 +693,11 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
             images = {}
             for v in views:
                 files = frame_files(ep / v)
-                imgs = []
-                for f in files:
-                    img = read_image(f, cv2.IMREAD_COLOR)
-                    imgs.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+                imgs = [cv2.cvtColor(read_image(f, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for f in files]
                 if not imgs:
                     raise InputError("has no frames", source=ep / v)
-                images[v] = np.stack(imgs)
+                images[v] = stack_frames(imgs, rig.camera(v).camera, view=v, source=ep / v,
+                                         names=[f.name for f in files], what=f"rig camera '{v}'")
             counts = {v: len(x) for v, x in images.items()}
             if len(set(counts.values())) != 1:
                 raise InputError(f"views have different frame counts {counts}", source=ep)

@@ -59,6 +59,22 @@ def frame_files(folder: str | Path) -> list[Path]:
     return files
 
 
+def stack_frames(frames, camera: Camera, *, view: str, source: str | Path, names: list[str] | None = None,
+                 what: str = "its camera") -> np.ndarray:
+    """(T, H, W, 3) of a view's frames, every one of them the camera's size (a frame of another size
+    would be stretched to the model input with the wrong intrinsics).
+
+    Args:
+        names: each frame's file name, for messages (default its index).
+        what: how the message names the camera (``rig camera 'wrist'``).
+    """
+    for k, img in enumerate(frames):
+        if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
+            raise InputError(f"frame {names[k] if names else k} of view '{view}' is {img.shape[1]}x{img.shape[0]}, "
+                             f"{what} is {camera.width}x{camera.height}", source=source)
+    return np.stack(frames)
+
+
 @dataclass(frozen=True, eq=False)
 class EpisodeView:
     name: str
@@ -109,11 +125,8 @@ class Episode:
                 raise InputError(f"video has {len(out)} frames, episode.json has {self.T} timestamps", source=video)
         else:
             raise InputError(f"no frames for view '{view}' (expected a folder {view}/ or {view}.mp4)", source=self.path)
-        cam = self.cameras[view].camera
-        if out and (out[0].shape[1], out[0].shape[0]) != (cam.width, cam.height):
-            raise InputError(f"frames of view '{view}' are {out[0].shape[1]}x{out[0].shape[0]}, its camera is "
-                             f"{cam.width}x{cam.height}", source=self.path)
-        return np.stack(out)
+        return stack_frames(out, self.cameras[view].camera, view=view, source=self.path,
+                            names=[f.name for f in files] if folder.is_dir() else None)
 
 
 def _floats(value, *, key: str, source: Path) -> np.ndarray:

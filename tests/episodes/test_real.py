@@ -24,7 +24,7 @@ from rigtools.rig import load_rig
 from clitools import assert_one_line_error, run_cli  # noqa: E402
 from lerobotfiles import (CAMERA_MAP, FPS, FRONT, H, IMG_LENGTHS, JOINTS, LENGTHS, POSE_STATE,  # noqa: E402
                           RIG_YAML, W, WRIST, front_level, image_at, joints_at, make_lerobot_images, tcp_pose_state,
-                          rewrite_data, wrist_level, write_info, write_parquet, write_video)
+                          png, rewrite_data, wrist_level, write_info, write_parquet, write_video)
 
 
 def make_lerobot(root: Path) -> Path:
@@ -281,6 +281,20 @@ def test_import_folder_refuses_an_ambiguous_frame_order(tmp_path, rig_path, caps
     rc, _, err = run_cli(["data", "import-folder", "--folder", src, "--rig", rig_path, "--task", "pick",
                           "--out", tmp_path / "out"], capsys)
     assert_one_line_error(rc, err, str(src / "ep0" / "front"), "frame_10.png", "frame_2.png")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("frames, want", [(range(5), "frame 000000.png of view 'wrist' is 32x24"),
+                                          ([3], "frame 000003.png of view 'wrist' is 32x24")],
+                         ids=["whole view", "one frame"])
+def test_import_folder_frames_of_another_size_than_the_rig_camera_are_refused(tmp_path, rig_path, capsys, frames,
+                                                                               want):
+    src = make_folder(tmp_path / "rec")
+    for k in frames:
+        assert cv2.imwrite(str(src / "ep0" / "wrist" / f"{k:06d}.png"), np.zeros((24, 32, 3), np.uint8))
+    rc, _, err = run_cli(["data", "import-folder", "--folder", src, "--rig", rig_path, "--task", "pick",
+                          "--out", tmp_path / "out"], capsys)
+    assert_one_line_error(rc, err, str(src / "ep0" / "wrist"), want, f"rig camera 'wrist' is {W}x{H}")
     assert not (tmp_path / "out").exists()
 
 
@@ -608,4 +622,13 @@ def test_lerobot_episode_listed_twice_in_meta_episodes_is_refused(tmp_path, rig_
     write_parquet(path, {k: v + v[:1] for k, v in eps.items()})              # episode 0 again
     rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
     assert_one_line_error(rc, err, str(src / "meta" / "episodes"), "episode 0 listed twice")
+    assert not (tmp_path / "out").exists()
+
+
+def test_lerobot_frame_of_another_size_than_the_rig_camera_is_refused(tmp_path, rig_path, capsys):
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    small = {"bytes": png(np.zeros((24, 32, 3), np.uint8)), "path": "frame_000003.png"}
+    path = rewrite_data(src, lambda c: c[WRIST].__setitem__(3, small))
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, path, "frame 3 of view 'wrist' is 32x24", f"rig camera 'wrist' is {W}x{H}")
     assert not (tmp_path / "out").exists()

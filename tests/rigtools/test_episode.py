@@ -97,3 +97,10 @@ def test_unlabelled_episode_has_null_progress(tmp_path):
                                           ([], "must be a list of view names, at least one")])
 def test_views_must_be_a_list_of_distinct_names(tmp_path, views, match):
     assert "key 'views'" in refused(tmp_path, match, views=views)
+
+
+def test_every_frame_must_be_the_camera_size(tmp_path):
+    root = write_episode(tmp_path / "ep")
+    assert cv2.imwrite(str(root / "cam0" / "000001.png"), np.zeros((H + 1, W, 3), np.uint8))
+    with pytest.raises(InputError, match=f"frame 000001.png of view 'cam0' is {W}x{H + 1}, its camera is {W}x{H}"):
+        read_episode(root).frames("cam0")
