@@ -129,12 +129,17 @@ class Episode:
                             names=[f.name for f in files] if folder.is_dir() else None)
 
 
-def _floats(value, *, key: str, source: Path) -> np.ndarray:
-    """``value`` as a float64 array; text (or a mapping) is an InputError naming the key."""
+def _floats(value, *, key: str, source: Path, camera: str | None = None) -> np.ndarray:
+    """``value`` as a float64 array (a JSON null becomes NaN, for the caller's check); text, a
+    mapping or ragged lists are an InputError naming the key (numpy would read "0.1" as a number)."""
     try:
-        return np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError):
-        raise InputError("must be numbers", source=source, key=key) from None
+        a = np.asarray(value)
+    except ValueError:                           # ragged
+        raise InputError("must be numbers in rows of one length", source=source, camera=camera, key=key) from None
+    if not (a.dtype.kind in "iuf" or a.dtype == object and all(
+            x is None or isinstance(x, (int, float)) and not isinstance(x, bool) for x in a.flat)):
+        raise InputError("must be numbers", source=source, camera=camera, key=key)
+    return a.astype(np.float64)
 
 
 def read_episode(path: str | Path) -> Episode:
@@ -152,7 +157,7 @@ def read_episode(path: str | Path) -> Episode:
     for key in ("task", "views", "timestamps", "cameras", "outcome"):
         if key not in d:
             raise InputError("is missing", source=meta_path, key=key)
-    t = np.asarray(d["timestamps"], dtype=np.float64)
+    t = _floats(d["timestamps"], key="timestamps", source=meta_path)
     if t.ndim != 1 or len(t) == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise InputError("must be increasing finite numbers", source=meta_path, key="timestamps")
     if d["outcome"] not in OUTCOMES:
@@ -163,17 +168,22 @@ def read_episode(path: str | Path) -> Episode:
     twice = first_repeated(views)
     if twice is not None:                    # one camera's frames would be read as two views
         raise InputError(f"view '{twice}' is listed twice", source=meta_path, key="views")
+    if not isinstance(d["cameras"], dict):
+        raise InputError("must be a mapping from view name to camera", source=meta_path, key="cameras")
     cams = {}
     for view in views:
         c = d["cameras"].get(view)
         if c is None:
             raise InputError(f"view '{view}' has no camera", source=meta_path, key="cameras")
+        if not isinstance(c, dict):
+            raise InputError("must be a mapping (width, height, model, K, dist, T_world_cam)", source=meta_path,
+                             camera=view)
         try:
             cam = Camera(int(c["width"]), int(c["height"]), c["model"], np.asarray(c["K"], dtype=np.float64),
                          np.asarray(c.get("dist") or [], dtype=np.float64))
         except (KeyError, ValueError, TypeError) as exc:
             raise InputError(f"invalid camera: {exc}", source=meta_path, camera=view) from None
-        T_ = np.asarray(c.get("T_world_cam"), dtype=np.float64)
+        T_ = _floats(c.get("T_world_cam"), key="T_world_cam", camera=view, source=meta_path)
         if T_.shape == (4, 4):
             T_ = np.broadcast_to(T_, (len(t), 4, 4)).copy()
         if T_.shape != (len(t), 4, 4):

@@ -104,3 +104,20 @@ def test_every_frame_must_be_the_camera_size(tmp_path):
     assert cv2.imwrite(str(root / "cam0" / "000001.png"), np.zeros((H + 1, W, 3), np.uint8))
     with pytest.raises(InputError, match=f"frame 000001.png of view 'cam0' is {W}x{H + 1}, its camera is {W}x{H}"):
         read_episode(root).frames("cam0")
+
+
+def _camera(**change):
+    c = {"width": W, "height": H, "model": "pinhole", "K": CAM.K.tolist(), "dist": [], "T_world_cam": np.eye(4).tolist()}
+    return {"cam0": {**c, **change}}
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"timestamps": [0.0, "0.1", 0.2]}, "key 'timestamps': must be numbers"),
+    ({"timestamps": [0.0, 0.2, 0.1]}, "key 'timestamps': must be increasing"),
+    ({"cameras": [_camera()["cam0"]]}, "key 'cameras': must be a mapping from view name to camera"),
+    ({"cameras": {"cam0": [1, 2]}}, "camera 'cam0': must be a mapping"),
+    ({"cameras": _camera(T_world_cam="eye")}, "camera 'cam0', key 'T_world_cam': must be numbers"),
+    ({"cameras": _camera(T_world_cam=[[1, 0], [0, 1]])}, "camera 'cam0', key 'T_world_cam': must be one 4x4"),
+], ids=["text time", "time backwards", "cameras list", "camera list", "pose text", "pose shape"])
+def test_bad_episode_json_is_one_line_naming_the_key(tmp_path, change, match):
+    assert "episode.json" in refused(tmp_path, match, **change)
