@@ -87,6 +87,10 @@ def read_manifest(root: str | Path) -> list[EpisodeEntry]:
         eps = d.get("episodes")
         if not isinstance(eps, list):
             raise InputError("has no episode list", source=path, key="episodes")
+        for k, e in enumerate(eps):
+            if not (isinstance(e, dict) and isinstance(e.get("name"), str) and e["name"]):
+                raise InputError(f"entry {k} must be a mapping with a name (the episode's folder), got {e!r:.60}",
+                                 source=path, key="episodes")
         twice = first_repeated(e["name"] for e in eps)
         if twice is not None:                              # it would count twice in every metric
             raise InputError(f"episode {twice} listed twice", source=path, key="episodes")

@@ -243,11 +243,14 @@ def test_manifest_listing_an_episode_twice(dataset):
 
 
 @pytest.mark.parametrize("text, match", [("{", "invalid JSON"), ('{"episodes": {}}', "no episode list"),
-                                         ('{"episodes": []}', "no episodes")])
+                                         ('{"episodes": []}', "no episodes"),
+                                         ('{"episodes": [{"split": "train"}]}', "entry 0 must be a mapping with a name"),
+                                         ('{"episodes": ["a"]}', "entry 0 must be a mapping with a name .*, got 'a'")])
 def test_bad_manifests(dataset, text, match):
     (dataset / "dataset.json").write_text(text)
-    with pytest.raises(InputError, match=match):
+    with pytest.raises(InputError, match=match) as exc:
         read_manifest(dataset)
+    assert "dataset.json" in str(exc.value)
 
 
 def test_not_a_dataset(tmp_path):
