@@ -506,6 +506,37 @@ def _episode_tasks(*, data: dict, rows: list[int], listed, texts: dict[int, str]
     return [{"task": r["task"], "frames": r["frames"]} for r in runs]
 
 
+def _check_info(info: dict, source: Path) -> float:
+    """The frame rate of a LeRobot info.json, once its ``features`` are known to be a mapping of
+    mappings and ``fps`` a positive number (the rest of the import reads them without a second look)."""
+    features = info.get("features")
+    if not isinstance(features, dict) or not all(isinstance(f, dict) for f in features.values()):
+        raise InputError("must be a mapping from feature name to its dtype, shape and names", source=source,
+                         key="features")
+    fps = info.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (np.isfinite(fps) and fps > 0):
+        raise InputError(f"must be the frames per second, a positive number, got {fps!r}", source=source, key="fps")
+    return float(fps)
+
+
+def _path_of(info: dict, key: str, source: Path, **fields) -> str:
+    """A file of the dataset by its info.json template (``data_path``, ``video_path``)."""
+    template = info.get(key)
+    try:
+        if not isinstance(template, str):
+            raise TypeError
+        return template.format(**fields)
+    except (TypeError, KeyError, IndexError, ValueError):
+        raise InputError(f"must be a path template with {', '.join('{' + f + '}' for f in fields)}, got "
+                         f"{template!r}", source=source, key=key) from None
+
+
+def _require_columns(table: dict, names: list[str], *, source: Path) -> None:
+    missing = [c for c in names if c not in table]
+    if missing:
+        raise InputError(f"has no column {', '.join(missing)} (columns: {', '.join(table) or 'none'})", source=source)
+
+
 def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path, camera_map: str,
                    task: str | None = None, task_rule: TaskRule = "join", state: StateSpec = StateSpec(),
                    seed: int = 0, full_at: float = 0.95, frames: int | None = None, progress: bool = True) -> dict:
@@ -538,14 +569,17 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
         info = json.loads(info_path.read_text())
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON: {exc}", source=info_path) from None
+    if not isinstance(info, dict):
+        raise InputError("must be a mapping (LeRobot's info.json)", source=info_path)
     version = str(info.get("codebase_version", ""))
     if not version.startswith("v3"):
         raise InputError(f"codebase_version {version or '?'} is not LeRobot v3; convert it with {V21_CONVERSION}",
                          source=info_path, key="codebase_version")
     if task_rule not in TASK_RULES:
         raise InputError(f"'{task_rule}' is not a task rule ({', '.join(TASK_RULES)})", key="--task-rule")
+    fps = _check_info(info, info_path)
     rig = load_rig(rig_path)
-    features = info.get("features", {})
+    features = info["features"]
     pairs = {}
     for item in [p for p in camera_map.split(",") if p.strip()]:
         if "=" not in item:
@@ -573,11 +607,13 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
     limits = _joint_limits(rig) if plan.kind == "joints" else None
     out = Path(out)
     _check_out(out, [root])
-    fps = float(info["fps"])
     ep_files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
     if not ep_files:
         raise InputError("no meta/episodes/chunk-*/file-*.parquet", source=root)
     eps = _concat_tables(ep_files)
+    _require_columns(eps, ["episode_index", "data/chunk_index", "data/file_index"]
+                     + [f"videos/{k}/{c}" for k in videos for c in ("chunk_index", "file_index", "from_timestamp")],
+                     source=root / "meta" / "episodes")
     twice = first_repeated(int(e) for e in eps.get("episode_index", []))
     if twice is not None:                     # it would be imported twice, as one execution split two ways
         raise InputError(f"episode {twice} listed twice", source=root / "meta" / "episodes", key="episode_index")
@@ -595,11 +631,14 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
             ep = int(eps["episode_index"][row])
             name = f"episode-{ep:06d}"
             chunk, file = int(eps["data/chunk_index"][row]), int(eps["data/file_index"][row])
-            data_path = root / info["data_path"].format(chunk_index=chunk, file_index=file)
+            data_path = root / _path_of(info, "data_path", info_path, chunk_index=chunk, file_index=file)
             if data_path not in data_cache:
                 if not data_path.is_file():
                     raise InputError("data file is missing", source=data_path)
                 data_cache = {data_path: _read_parquet(data_path)}
+                _require_columns(data_cache[data_path], ["episode_index", "frame_index", "timestamp"]
+                                 + (["observation.state"] if plan.kind != "none" else [])
+                                 + [k for k in pairs if k not in videos], source=data_path)
             data = data_cache[data_path]
             rows = [i for i, e in enumerate(data["episode_index"]) if int(e) == ep]
             rows.sort(key=lambda i: int(data["frame_index"][i]))
@@ -625,7 +664,8 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
                     vchunk = int(eps[f"videos/{key}/chunk_index"][row])
                     vfile = int(eps[f"videos/{key}/file_index"][row])
                     start = float(eps[f"videos/{key}/from_timestamp"][row])
-                    vpath = root / info["video_path"].format(video_key=key, chunk_index=vchunk, file_index=vfile)
+                    vpath = root / _path_of(info, "video_path", info_path, video_key=key, chunk_index=vchunk,
+                                            file_index=vfile)
                     imgs = _video_frames(vpath, start + t_s, fps)
                 else:
                     vpath = data_path

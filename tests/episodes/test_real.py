@@ -632,3 +632,37 @@ def test_lerobot_frame_of_another_size_than_the_rig_camera_is_refused(tmp_path, 
     rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
     assert_one_line_error(rc, err, path, "frame 3 of view 'wrist' is 32x24", f"rig camera 'wrist' is {W}x{H}")
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("change, want", [
+    ({"features": [1, 2]}, ["key 'features'", "must be a mapping"]),
+    ({"features": {FRONT: ["video"]}}, ["key 'features'", "must be a mapping"]),
+    ({"fps": None}, ["key 'fps'", "None"]), ({"fps": "ten"}, ["key 'fps'", "'ten'"]), ({"fps": 0}, ["key 'fps'"]),
+    ({"data_path": None}, ["key 'data_path'", "{chunk_index}, {file_index}"]),
+    ({"data_path": "data/{chunk}.parquet"}, ["key 'data_path'", "'data/{chunk}.parquet'"]),
+], ids=["features list", "feature list", "no fps", "fps text", "fps 0", "no data_path", "data_path fields"])
+def test_lerobot_bad_info_json_is_one_line(tmp_path, rig_path, capsys, change, want):
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    info_path = src / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info.update(change)
+    info_path.write_text(json.dumps({k: v for k, v in info.items() if v is not None}))
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, info_path, *want)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("file, column", [("data/chunk-000/file-000.parquet", "timestamp"),
+                                          ("data/chunk-000/file-000.parquet", "frame_index"),
+                                          ("data/chunk-000/file-000.parquet", "observation.state"),
+                                          ("data/chunk-000/file-000.parquet", WRIST),
+                                          ("meta/episodes/chunk-000/file-000.parquet", "data/chunk_index")])
+def test_lerobot_missing_column_is_one_line(tmp_path, rig_path, capsys, file, column):
+    import pyarrow.parquet as pq
+
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    pq.write_table(pq.read_table(src / file).drop([column]), src / file)
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    where = src / file if file.startswith("data") else src / "meta" / "episodes"
+    assert_one_line_error(rc, err, where, f"has no column {column} (columns: ")
+    assert not (tmp_path / "out").exists()
