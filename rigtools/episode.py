@@ -15,6 +15,7 @@ import numpy as np
 from .camera import Camera
 from .errors import InputError, first_repeated
 from .io import read_image
+from .rig import positive_int
 from .se3 import transform_problem
 
 OUTCOMES = ("success", "recovery", "failure", "demo")
@@ -160,6 +161,8 @@ def read_episode(path: str | Path) -> Episode:
     t = _floats(d["timestamps"], key="timestamps", source=meta_path)
     if t.ndim != 1 or len(t) == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise InputError("must be increasing finite numbers", source=meta_path, key="timestamps")
+    if not isinstance(d["task"], str):           # null would become the prompt "None"
+        raise InputError(f"must be the instruction text, got {json.dumps(d['task'])}", source=meta_path, key="task")
     if d["outcome"] not in OUTCOMES:
         raise InputError(f"must be one of {', '.join(OUTCOMES)}", source=meta_path, key="outcome")
     views = d["views"]
@@ -179,7 +182,8 @@ def read_episode(path: str | Path) -> Episode:
             raise InputError("must be a mapping (width, height, model, K, dist, T_world_cam)", source=meta_path,
                              camera=view)
         try:
-            cam = Camera(int(c["width"]), int(c["height"]), c["model"], np.asarray(c["K"], dtype=np.float64),
+            size = [positive_int(c[k], src=meta_path, camera=view, key=k) for k in ("width", "height")]
+            cam = Camera(*size, c["model"], np.asarray(c["K"], dtype=np.float64),
                          np.asarray(c.get("dist") or [], dtype=np.float64))
         except (KeyError, ValueError, TypeError) as exc:
             raise InputError(f"invalid camera: {exc}", source=meta_path, camera=view) from None
@@ -202,7 +206,7 @@ def read_episode(path: str | Path) -> Episode:
             at = "" if bad[0] is None else f"frame {bad[0]} is {progress[bad[0]]}: "
             raise InputError(f"{at}must be {len(t)} numbers in [0, 1] (or null for an unlabelled episode)",
                              source=meta_path, key="progress")
-    return Episode(path, str(d["task"]), list(views), t, cams, progress, d["outcome"], d.get("joints"),
+    return Episode(path, d["task"], list(views), t, cams, progress, d["outcome"], d.get("joints"),
                    d.get("state") or {}, d.get("meta") or {})
 
 

@@ -197,7 +197,8 @@ def _matrix(value: Any, shape: tuple[int, ...], *, src, camera, key) -> np.ndarr
     return a
 
 
-def _positive_int(value: Any, *, src, camera, key) -> int:
+def positive_int(value: Any, *, src, camera, key) -> int:
+    """A camera size given in a file: a whole positive number (``64.0`` is 64, ``64.7`` is refused, not cut to 64)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not float(value).is_integer() \
             or value <= 0:
         raise InputError(f"must be a positive integer, got {value!r}", source=src, camera=camera, key=key)
@@ -276,8 +277,8 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
         for req in ("width", "height", "model", "K"):
             if req not in c:
                 raise InputError("is missing", source=src, camera=name, key=req)
-        width = _positive_int(c["width"], src=src, camera=name, key="width")
-        height = _positive_int(c["height"], src=src, camera=name, key="height")
+        width = positive_int(c["width"], src=src, camera=name, key="width")
+        height = positive_int(c["height"], src=src, camera=name, key="height")
         model = c["model"]
         K = _matrix(c["K"], (3, 3), src=src, camera=name, key="K")
         dist_raw = c.get("dist")

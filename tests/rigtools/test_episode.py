@@ -121,3 +121,14 @@ def _camera(**change):
 ], ids=["text time", "time backwards", "cameras list", "camera list", "pose text", "pose shape"])
 def test_bad_episode_json_is_one_line_naming_the_key(tmp_path, change, match):
     assert "episode.json" in refused(tmp_path, match, **change)
+
+
+@pytest.mark.parametrize("change, match", [
+    ({"task": None}, "key 'task': must be the instruction text, got null"),
+    ({"task": 7}, "key 'task': must be the instruction text, got 7"),
+    ({"cameras": _camera(width=W + 0.7)}, f"camera 'cam0', key 'width': must be a positive integer, got {W + 0.7}"),
+    ({"cameras": _camera(height="6")}, "camera 'cam0', key 'height': must be a positive integer"),
+], ids=["task null", "task number", "width fraction", "height text"])
+def test_task_is_text_and_sizes_whole_numbers(tmp_path, change, match):
+    refused(tmp_path, match, **change)
+    assert read_episode(write_episode(tmp_path / "ok", cameras=_camera(width=float(W)))).cameras["cam0"].camera == CAM
