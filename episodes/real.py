@@ -31,13 +31,14 @@ from typing import Literal
 
 import numpy as np
 
-from rigtools.errors import InputError
+from rigtools.episode import frame_files, stack_frames
+from rigtools.errors import InputError, first_repeated
 from rigtools.logs import POSE_COLUMNS, POSE_FORMATS, PoseFormat, poses_from_values
 from rigtools.io import (check_new_folder, decode_image, decoded_whole, read_image, staged_folder,
                          write_text_atomic)
 from rigtools.rig import Rig, load_rig
 
-from .clips import split_of, time_linear_progress
+from .clips import check_full_at, split_of, time_linear_progress
 from .sim import write_episode_folder
 
 REAL_SPLIT = (0.7, 0.15, 0.15)
@@ -392,8 +393,8 @@ def _video_frames(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray:
     return np.stack([images[i] for i in nearest])
 
 
-def _image_frames(cells: list, *, root: Path, source: Path, key: str) -> np.ndarray:
-    """(n, H, W, 3) uint8 RGB frames of an image feature (``use_videos=False``): each cell is
+def _image_frames(cells: list, *, root: Path, source: Path, key: str) -> list[np.ndarray]:
+    """n (H, W, 3) uint8 RGB frames of an image feature (``use_videos=False``): each cell is
     LeRobot's (Hugging Face ``datasets``) image struct ``{"bytes": PNG/JPEG bytes, "path": ...}``,
     the bytes embedded in the data file, else a file relative to the dataset root."""
     import cv2
@@ -410,10 +411,7 @@ def _image_frames(cells: list, *, root: Path, source: Path, key: str) -> np.ndar
         if not decoded_whole(img, said):
             raise InputError(f"frame {k}: '{key}' holds no decodable image", source=source, key=key)
         out.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
-    shapes = {im.shape for im in out}
-    if len(shapes) > 1:
-        raise InputError(f"'{key}' images differ in size ({', '.join(map(str, sorted(shapes)))})", source=source)
-    return np.stack(out)
+    return out                      # stacked by the caller, once each is checked to be the camera's size
 
 
 def _video_frames_cv2(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray:
@@ -439,6 +437,40 @@ def _video_frames_cv2(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray
         raise InputError(f"has {len(out)} frames from {float(times_s[0]):.3f} s, the episode needs {idx.max() + 1}",
                          source=path)
     return np.stack([out[i] for i in idx])
+
+
+def _joint_limits(rig: Rig) -> np.ndarray | None:
+    """(7, 2) limits of the rig robot's arm joints, or None for a robot known only by link names
+    (no URDF): recorded joint positions far outside them are refused (radians read as degrees)."""
+    return rig.robot().joint_limits("panda_link8") if rig.has_kinematics else None
+
+
+def _checked_rows(data: dict, rows: list[int], *, plan: StatePlan, info: dict, limits: np.ndarray | None, ep: int,
+                  source: Path) -> tuple[np.ndarray, np.ndarray | None]:
+    """An episode's timestamps (n,) and the state entries of ``plan`` (n, k), or None, checked as a
+    joint log is (``rigtools.logs.check_joint_rows``): a NaN, a time that does not increase or a joint
+    outside its limits would be written into an episode that cannot be read."""
+    from rigtools.logs import check_joint_rows
+
+    frame = np.asarray([data["frame_index"][i] for i in rows])
+    t_s = np.asarray([data["timestamp"][i] for i in rows], dtype=np.float64)
+    values = None
+    if plan.kind != "none":
+        width = int(np.prod(info["features"]["observation.state"].get("shape", [0])))
+        cells = [data["observation.state"][i] for i in rows]
+        short = next((k for k, c in enumerate(cells) if c is None or np.size(c) != width), None)
+        if short is not None:
+            raise InputError(f"episode {ep}, frame {frame[short]}, column observation.state: "
+                             f"{0 if cells[short] is None else np.size(cells[short])} values, info.json declares "
+                             f"{width}", source=source)
+        values = np.asarray(cells, dtype=np.float64).reshape(len(rows), width)[:, list(plan.index)]
+    q, columns = np.empty((len(rows), 0)), []        # a pose state's numbers are checked by poses_from_values
+    if plan.kind == "joints":
+        names = _state_names(info)
+        q, columns = values, [f"observation.state[{names[i] if names else i}]" for i in plan.index]
+    check_joint_rows(q, joint_names=columns, rows=frame, t_s=t_s, time_column="timestamp", limits=limits,
+                     row_word=f"episode {ep}, frame", source=source)
+    return t_s, values
 
 
 def _per_frame_state(info: dict, data: dict, rows: list[int]) -> tuple[dict, dict]:
@@ -474,6 +506,37 @@ def _episode_tasks(*, data: dict, rows: list[int], listed, texts: dict[int, str]
     return [{"task": r["task"], "frames": r["frames"]} for r in runs]
 
 
+def _check_info(info: dict, source: Path) -> float:
+    """The frame rate of a LeRobot info.json, once its ``features`` are known to be a mapping of
+    mappings and ``fps`` a positive number (the rest of the import reads them without a second look)."""
+    features = info.get("features")
+    if not isinstance(features, dict) or not all(isinstance(f, dict) for f in features.values()):
+        raise InputError("must be a mapping from feature name to its dtype, shape and names", source=source,
+                         key="features")
+    fps = info.get("fps")
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not (np.isfinite(fps) and fps > 0):
+        raise InputError(f"must be the frames per second, a positive number, got {fps!r}", source=source, key="fps")
+    return float(fps)
+
+
+def _path_of(info: dict, key: str, source: Path, **fields) -> str:
+    """A file of the dataset by its info.json template (``data_path``, ``video_path``)."""
+    template = info.get(key)
+    try:
+        if not isinstance(template, str):
+            raise TypeError
+        return template.format(**fields)
+    except (TypeError, KeyError, IndexError, ValueError):
+        raise InputError(f"must be a path template with {', '.join('{' + f + '}' for f in fields)}, got "
+                         f"{template!r}", source=source, key=key) from None
+
+
+def _require_columns(table: dict, names: list[str], *, source: Path) -> None:
+    missing = [c for c in names if c not in table]
+    if missing:
+        raise InputError(f"has no column {', '.join(missing)} (columns: {', '.join(table) or 'none'})", source=source)
+
+
 def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path, camera_map: str,
                    task: str | None = None, task_rule: TaskRule = "join", state: StateSpec = StateSpec(),
                    seed: int = 0, full_at: float = 0.95, frames: int | None = None, progress: bool = True) -> dict:
@@ -497,6 +560,7 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
 
     from .clips import uniform_indices
 
+    check_full_at(full_at)          # before anything is read
     root = Path(dataset)
     info_path = root / "meta" / "info.json"
     if not info_path.is_file():
@@ -505,14 +569,17 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
         info = json.loads(info_path.read_text())
     except json.JSONDecodeError as exc:
         raise InputError(f"invalid JSON: {exc}", source=info_path) from None
+    if not isinstance(info, dict):
+        raise InputError("must be a mapping (LeRobot's info.json)", source=info_path)
     version = str(info.get("codebase_version", ""))
     if not version.startswith("v3"):
         raise InputError(f"codebase_version {version or '?'} is not LeRobot v3; convert it with {V21_CONVERSION}",
                          source=info_path, key="codebase_version")
     if task_rule not in TASK_RULES:
         raise InputError(f"'{task_rule}' is not a task rule ({', '.join(TASK_RULES)})", key="--task-rule")
+    fps = _check_info(info, info_path)
     rig = load_rig(rig_path)
-    features = info.get("features", {})
+    features = info["features"]
     pairs = {}
     for item in [p for p in camera_map.split(",") if p.strip()]:
         if "=" not in item:
@@ -523,6 +590,11 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
             raise InputError(f"'{k}' is not a video or image feature (cameras: {', '.join(videos) or 'none'})",
                              source=info_path, key="features")
         rig.camera(v)
+        # one key read twice, or two keys into one rig camera, would lose a stream without a word
+        if k in pairs:
+            raise InputError(f"'{k}' is given twice", key="--cameras")
+        if v in pairs.values():
+            raise InputError(f"rig camera '{v}' is given twice", key="--cameras")
         pairs[k] = v
     if not pairs:
         raise InputError("needs at least one video_key=rig_camera pair", key="--cameras")
@@ -532,13 +604,19 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
     plan = resolve_state(info, info_path, spec=state, mounted=mounted)
     T_link_mount = ({v: _T_link_mount(rig, state.state_link, rig.camera(v).mount) for v in mounted}
                     if plan.kind == "pose" else {})
+    limits = _joint_limits(rig) if plan.kind == "joints" else None
     out = Path(out)
     _check_out(out, [root])
-    fps = float(info["fps"])
     ep_files = sorted((root / "meta" / "episodes").glob("chunk-*/file-*.parquet"))
     if not ep_files:
         raise InputError("no meta/episodes/chunk-*/file-*.parquet", source=root)
     eps = _concat_tables(ep_files)
+    _require_columns(eps, ["episode_index", "data/chunk_index", "data/file_index"]
+                     + [f"videos/{k}/{c}" for k in videos for c in ("chunk_index", "file_index", "from_timestamp")],
+                     source=root / "meta" / "episodes")
+    twice = first_repeated(int(e) for e in eps.get("episode_index", []))
+    if twice is not None:                     # it would be imported twice, as one execution split two ways
+        raise InputError(f"episode {twice} listed twice", source=root / "meta" / "episodes", key="episode_index")
     tasks_text = {}
     tasks_path = root / "meta" / "tasks.parquet"
     if tasks_path.is_file():
@@ -553,11 +631,14 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
             ep = int(eps["episode_index"][row])
             name = f"episode-{ep:06d}"
             chunk, file = int(eps["data/chunk_index"][row]), int(eps["data/file_index"][row])
-            data_path = root / info["data_path"].format(chunk_index=chunk, file_index=file)
+            data_path = root / _path_of(info, "data_path", info_path, chunk_index=chunk, file_index=file)
             if data_path not in data_cache:
                 if not data_path.is_file():
                     raise InputError("data file is missing", source=data_path)
                 data_cache = {data_path: _read_parquet(data_path)}
+                _require_columns(data_cache[data_path], ["episode_index", "frame_index", "timestamp"]
+                                 + (["observation.state"] if plan.kind != "none" else [])
+                                 + [k for k in pairs if k not in videos], source=data_path)
             data = data_cache[data_path]
             rows = [i for i, e in enumerate(data["episode_index"]) if int(e) == ep]
             rows.sort(key=lambda i: int(data["frame_index"][i]))
@@ -566,11 +647,11 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
                 raise InputError(f"episode {ep} has no rows", source=data_path)
             keep = np.arange(n) if not frames or frames >= n else np.unique(uniform_indices(n, frames))
             kept_rows = [rows[i] for i in keep]
-            t_s = np.asarray([float(data["timestamp"][i]) for i in kept_rows])   # from the episode's start
+            t_all, state_all = _checked_rows(data, rows, plan=plan, info=info, limits=limits, ep=ep, source=data_path)
+            t_s = t_all[keep]                                                  # from the episode's start
             q = T_world_link = None
             if plan.kind != "none":
-                values = np.asarray([data["observation.state"][i] for i in kept_rows], dtype=np.float64)
-                values = values.reshape(len(keep), -1)[:, list(plan.index)]
+                values = state_all[keep]
                 if plan.kind == "joints":
                     q = values
                 else:
@@ -583,16 +664,14 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
                     vchunk = int(eps[f"videos/{key}/chunk_index"][row])
                     vfile = int(eps[f"videos/{key}/file_index"][row])
                     start = float(eps[f"videos/{key}/from_timestamp"][row])
-                    vpath = root / info["video_path"].format(video_key=key, chunk_index=vchunk, file_index=vfile)
+                    vpath = root / _path_of(info, "video_path", info_path, video_key=key, chunk_index=vchunk,
+                                            file_index=vfile)
                     imgs = _video_frames(vpath, start + t_s, fps)
                 else:
                     vpath = data_path
                     imgs = _image_frames([data[key][i] for i in kept_rows], root=root, source=data_path, key=key)
-                cam = rig.camera(view).camera
-                if (imgs.shape[2], imgs.shape[1]) != (cam.width, cam.height):
-                    raise InputError(f"frames are {imgs.shape[2]}x{imgs.shape[1]}, rig camera '{view}' is "
-                                     f"{cam.width}x{cam.height}", source=vpath)
-                images[view] = imgs
+                images[view] = stack_frames(imgs, rig.camera(view).camera, view=view, source=vpath,
+                                            what=f"rig camera '{view}'")
                 if T_world_link is not None and view in T_link_mount:
                     poses[view] = T_world_link @ T_link_mount[view] @ rig.camera(view).T_link_cam
                 else:
@@ -635,6 +714,7 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
 
     from rigtools.logs import read_joint_table
 
+    check_full_at(full_at)
     root = Path(folder)
     if not root.is_dir():
         raise InputError("is not a folder", source=root)
@@ -652,14 +732,12 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
                 raise InputError(f"has no folder named like a rig camera ({', '.join(rig.cameras)})", source=ep)
             images = {}
             for v in views:
-                files = sorted(p for p in (ep / v).iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
-                imgs = []
-                for f in files:
-                    img = read_image(f, cv2.IMREAD_COLOR)
-                    imgs.append(cv2.cvtColor(img, cv2.COLOR_BGR2RGB))
+                files = frame_files(ep / v)
+                imgs = [cv2.cvtColor(read_image(f, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for f in files]
                 if not imgs:
                     raise InputError("has no frames", source=ep / v)
-                images[v] = np.stack(imgs)
+                images[v] = stack_frames(imgs, rig.camera(v).camera, view=v, source=ep / v,
+                                         names=[f.name for f in files], what=f"rig camera '{v}'")
             counts = {v: len(x) for v, x in images.items()}
             if len(set(counts.values())) != 1:
                 raise InputError(f"views have different frame counts {counts}", source=ep)
@@ -667,8 +745,7 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
             q, t_s = None, None
             log_path = ep / "joints.csv"
             if log_path.is_file():
-                robot = rig.robot()
-                log = read_joint_table(log_path, joint_names=PANDA_JOINTS, limits=robot.joint_limits("panda_link8"))
+                log = read_joint_table(log_path, joint_names=PANDA_JOINTS, limits=_joint_limits(rig))
                 if len(log) != n:
                     raise InputError(f"has {len(log)} rows, the views have {n} frames", source=log_path)
                 q, t_s = log.q, log.t_s

@@ -13,11 +13,67 @@ from pathlib import Path
 import numpy as np
 
 from .camera import Camera
-from .errors import InputError
+from .errors import InputError, first_repeated
 from .io import read_image
+from .rig import positive_int
 from .se3 import transform_problem
 
 OUTCOMES = ("success", "recovery", "failure", "demo")
+FRAME_SUFFIXES = (".png", ".jpg", ".jpeg")
+
+
+def _digit_runs(name: str) -> list:
+    """``frame_10`` -> ['frame_', 10, '']: text and numbers alternate, so two keys always compare."""
+    import re
+
+    return [int(s) if k % 2 else s for k, s in enumerate(re.split(r"([0-9]+)", name))]
+
+
+def frame_files(folder: str | Path) -> list[Path]:
+    """The frame images of a view folder in frame order.
+
+    Names that are all numbers (``000000.png``, ``7.png``, times such as ``9.5.png``) are ordered
+    by their value: as text, ``10.png`` would come before ``2.png`` and be paired with the wrong
+    timestamp and joints. Other names keep their text order only when it is also the order of the
+    numbers inside them (``frame_000.png``, ``frame_001.png``); otherwise the order is ambiguous
+    and refused, as are two names with the same value (``1.png`` and ``01.png``).
+    """
+    from decimal import Decimal
+
+    from .logs import TIMESTAMP_NAME
+
+    folder = Path(folder)
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
+    values = [Decimal(f.stem) for f in files if TIMESTAMP_NAME.fullmatch(f.stem)]   # exact: Unix times keep digits
+    if len(values) == len(files):
+        order = sorted(range(len(files)), key=values.__getitem__)
+        same = next(((a, b) for a, b in zip(order, order[1:]) if values[a] == values[b]), None)
+        if same is not None:
+            raise InputError(f"frames {files[same[0]].name} and {files[same[1]].name} have the same number: their "
+                             "order is ambiguous", source=folder)
+        return [files[k] for k in order]
+    natural = sorted(files, key=lambda p: _digit_runs(p.name))
+    if natural != files:
+        a, b = next((a, b) for a, b in zip(files, natural) if a != b)
+        raise InputError(f"frame order is ambiguous: {a.name} sorts before {b.name} as text, after it by number; "
+                         "name frames by number (000000.png, 000001.png, ...) or by time in seconds", source=folder)
+    return files
+
+
+def stack_frames(frames, camera: Camera, *, view: str, source: str | Path, names: list[str] | None = None,
+                 what: str = "its camera") -> np.ndarray:
+    """(T, H, W, 3) of a view's frames, every one of them the camera's size (a frame of another size
+    would be stretched to the model input with the wrong intrinsics).
+
+    Args:
+        names: each frame's file name, for messages (default its index).
+        what: how the message names the camera (``rig camera 'wrist'``).
+    """
+    for k, img in enumerate(frames):
+        if (img.shape[1], img.shape[0]) != (camera.width, camera.height):
+            raise InputError(f"frame {names[k] if names else k} of view '{view}' is {img.shape[1]}x{img.shape[0]}, "
+                             f"{what} is {camera.width}x{camera.height}", source=source)
+    return np.stack(frames)
 
 
 @dataclass(frozen=True, eq=False)
@@ -52,7 +108,7 @@ class Episode:
         video = self.path / f"{view}.mp4"
         out = []
         if folder.is_dir():
-            files = sorted(p for p in folder.iterdir() if p.suffix.lower() in (".png", ".jpg", ".jpeg"))
+            files = frame_files(folder)
             if len(files) != self.T:
                 raise InputError(f"view '{view}' has {len(files)} frames, episode.json has {self.T} timestamps",
                                  source=folder)
@@ -70,11 +126,21 @@ class Episode:
                 raise InputError(f"video has {len(out)} frames, episode.json has {self.T} timestamps", source=video)
         else:
             raise InputError(f"no frames for view '{view}' (expected a folder {view}/ or {view}.mp4)", source=self.path)
-        cam = self.cameras[view].camera
-        if out and (out[0].shape[1], out[0].shape[0]) != (cam.width, cam.height):
-            raise InputError(f"frames of view '{view}' are {out[0].shape[1]}x{out[0].shape[0]}, its camera is "
-                             f"{cam.width}x{cam.height}", source=self.path)
-        return np.stack(out)
+        return stack_frames(out, self.cameras[view].camera, view=view, source=self.path,
+                            names=[f.name for f in files] if folder.is_dir() else None)
+
+
+def _floats(value, *, key: str, source: Path, camera: str | None = None) -> np.ndarray:
+    """``value`` as a float64 array (a JSON null becomes NaN, for the caller's check); text, a
+    mapping or ragged lists are an InputError naming the key (numpy would read "0.1" as a number)."""
+    try:
+        a = np.asarray(value)
+    except ValueError:                           # ragged
+        raise InputError("must be numbers in rows of one length", source=source, camera=camera, key=key) from None
+    if not (a.dtype.kind in "iuf" or a.dtype == object and all(
+            x is None or isinstance(x, (int, float)) and not isinstance(x, bool) for x in a.flat)):
+        raise InputError("must be numbers", source=source, camera=camera, key=key)
+    return a.astype(np.float64)
 
 
 def read_episode(path: str | Path) -> Episode:
@@ -92,22 +158,36 @@ def read_episode(path: str | Path) -> Episode:
     for key in ("task", "views", "timestamps", "cameras", "outcome"):
         if key not in d:
             raise InputError("is missing", source=meta_path, key=key)
-    t = np.asarray(d["timestamps"], dtype=np.float64)
+    t = _floats(d["timestamps"], key="timestamps", source=meta_path)
     if t.ndim != 1 or len(t) == 0 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
         raise InputError("must be increasing finite numbers", source=meta_path, key="timestamps")
+    if not isinstance(d["task"], str):           # null would become the prompt "None"
+        raise InputError(f"must be the instruction text, got {json.dumps(d['task'])}", source=meta_path, key="task")
     if d["outcome"] not in OUTCOMES:
         raise InputError(f"must be one of {', '.join(OUTCOMES)}", source=meta_path, key="outcome")
+    views = d["views"]
+    if not isinstance(views, list) or not views or not all(isinstance(v, str) and v for v in views):
+        raise InputError("must be a list of view names, at least one", source=meta_path, key="views")
+    twice = first_repeated(views)
+    if twice is not None:                    # one camera's frames would be read as two views
+        raise InputError(f"view '{twice}' is listed twice", source=meta_path, key="views")
+    if not isinstance(d["cameras"], dict):
+        raise InputError("must be a mapping from view name to camera", source=meta_path, key="cameras")
     cams = {}
-    for view in d["views"]:
+    for view in views:
         c = d["cameras"].get(view)
         if c is None:
             raise InputError(f"view '{view}' has no camera", source=meta_path, key="cameras")
+        if not isinstance(c, dict):
+            raise InputError("must be a mapping (width, height, model, K, dist, T_world_cam)", source=meta_path,
+                             camera=view)
         try:
-            cam = Camera(int(c["width"]), int(c["height"]), c["model"], np.asarray(c["K"], dtype=np.float64),
+            size = [positive_int(c[k], src=meta_path, camera=view, key=k) for k in ("width", "height")]
+            cam = Camera(*size, c["model"], np.asarray(c["K"], dtype=np.float64),
                          np.asarray(c.get("dist") or [], dtype=np.float64))
         except (KeyError, ValueError, TypeError) as exc:
             raise InputError(f"invalid camera: {exc}", source=meta_path, camera=view) from None
-        T_ = np.asarray(c.get("T_world_cam"), dtype=np.float64)
+        T_ = _floats(c.get("T_world_cam"), key="T_world_cam", camera=view, source=meta_path)
         if T_.shape == (4, 4):
             T_ = np.broadcast_to(T_, (len(t), 4, 4)).copy()
         if T_.shape != (len(t), 4, 4):
@@ -119,11 +199,14 @@ def read_episode(path: str | Path) -> Episode:
                 raise InputError(f"frame {k}: {problem}", source=meta_path, camera=view, key="T_world_cam")
         cams[view] = EpisodeView(view, cam, T_)
     progress = d.get("progress")
-    if progress is not None:
-        progress = np.asarray(progress, dtype=np.float64)
-        if progress.shape != t.shape or np.any(progress < 0) or np.any(progress > 1):
-            raise InputError(f"must be {len(t)} numbers in [0, 1] or null", source=meta_path, key="progress")
-    return Episode(path, str(d["task"]), list(d["views"]), t, cams, progress, d["outcome"], d.get("joints"),
+    if progress is not None:                 # null: the whole episode is unlabelled
+        progress = _floats(progress, key="progress", source=meta_path)
+        bad = np.flatnonzero(~((progress >= 0) & (progress <= 1))) if progress.shape == t.shape else [None]
+        if len(bad):                         # NaN fails both comparisons: it is no label of a frame
+            at = "" if bad[0] is None else f"frame {bad[0]} is {progress[bad[0]]}: "
+            raise InputError(f"{at}must be {len(t)} numbers in [0, 1] (or null for an unlabelled episode)",
+                             source=meta_path, key="progress")
+    return Episode(path, d["task"], list(views), t, cams, progress, d["outcome"], d.get("joints"),
                    d.get("state") or {}, d.get("meta") or {})
 
 

@@ -122,13 +122,18 @@ class Rig:
                              source=self.source)
         return self.cameras[name]
 
+    @property
+    def has_kinematics(self) -> bool:
+        """Whether the rig's robot has a URDF (builtin or a file), not only link names from a pose log."""
+        return not (self.urdf is None and self.links is not None)
+
     def robot(self) -> Robot:
         """The robot of this rig (loaded once and cached).
 
         Raises:
             InputError: the rig's robot has no URDF (poses only), so no kinematics.
         """
-        if self.urdf is None and self.links is not None:
+        if not self.has_kinematics:
             raise InputError(f"the rig's robot is known only by its link names ({', '.join(self.links)}; calibrated "
                              "from a pose log, no URDF): joint positions cannot place its cameras; give poses, or add "
                              "robot: {urdf: PATH}", source=self.source)
@@ -192,7 +197,8 @@ def _matrix(value: Any, shape: tuple[int, ...], *, src, camera, key) -> np.ndarr
     return a
 
 
-def _positive_int(value: Any, *, src, camera, key) -> int:
+def positive_int(value: Any, *, src, camera, key) -> int:
+    """A camera size given in a file: a whole positive number (``64.0`` is 64, ``64.7`` is refused, not cut to 64)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not float(value).is_integer() \
             or value <= 0:
         raise InputError(f"must be a positive integer, got {value!r}", source=src, camera=camera, key=key)
@@ -271,8 +277,8 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
         for req in ("width", "height", "model", "K"):
             if req not in c:
                 raise InputError("is missing", source=src, camera=name, key=req)
-        width = _positive_int(c["width"], src=src, camera=name, key="width")
-        height = _positive_int(c["height"], src=src, camera=name, key="height")
+        width = positive_int(c["width"], src=src, camera=name, key="width")
+        height = positive_int(c["height"], src=src, camera=name, key="height")
         model = c["model"]
         K = _matrix(c["K"], (3, 3), src=src, camera=name, key="K")
         dist_raw = c.get("dist")

@@ -24,7 +24,7 @@ from rigtools.rig import load_rig
 from clitools import assert_one_line_error, run_cli  # noqa: E402
 from lerobotfiles import (CAMERA_MAP, FPS, FRONT, H, IMG_LENGTHS, JOINTS, LENGTHS, POSE_STATE,  # noqa: E402
                           RIG_YAML, W, WRIST, front_level, image_at, joints_at, make_lerobot_images, tcp_pose_state,
-                          wrist_level, write_info, write_parquet, write_video)
+                          png, rewrite_data, wrist_level, write_info, write_parquet, write_video)
 
 
 def make_lerobot(root: Path) -> Path:
@@ -160,6 +160,21 @@ def test_cli_import_lerobot(tmp_path, rig_path, capsys):
     np.testing.assert_allclose(ep.progress, time_linear_progress(10, full_at=0.5), atol=1e-15)
 
 
+@pytest.mark.parametrize("command", ["import-lerobot", "import-folder"])
+@pytest.mark.parametrize("full_at", ["0", "-1", "nan", "inf", "2"])
+def test_full_at_outside_0_1_is_refused_before_any_work(tmp_path, rig_path, capsys, command, full_at):
+    src = tmp_path / "missing"              # not read: the flag is refused first
+    given = (["--dataset", src, "--cameras", CAMERA_MAP] if command == "import-lerobot"
+             else ["--folder", src, "--task", "pick"])
+    rc, _, err = run_cli(["data", command, *given, "--rig", rig_path, "--full-at", full_at, "--out", tmp_path / "out"],
+                         capsys)
+    assert_one_line_error(rc, err, "--full-at", "(0, 1]", full_at)
+    assert not (tmp_path / "out").exists()
+    with pytest.raises(InputError, match="--full-at"):
+        time_linear_progress(5, full_at=float(full_at))
+    assert time_linear_progress(3, full_at=1).tolist() == [0.0, 0.5, 1.0]
+
+
 def test_lerobot_v21_is_refused(tmp_path, rig_path, capsys):
     src = write_info(tmp_path / "ds", version="v2.1")
     with pytest.raises(InputError, match="v2.1"):
@@ -184,6 +199,12 @@ def test_lerobot_bad_camera_map_and_out(tmp_path, rig_path, capsys):
         rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", cameras,
                               "--out", tmp_path / "out"], capsys)
         assert_one_line_error(rc, err, name)
+    for cameras, name in ((f"{FRONT}=front,{WRIST}=front", "rig camera 'front' is given twice"),
+                          (f"{FRONT}=front,{FRONT}=wrist", f"'{FRONT}' is given twice")):
+        rc, _, err = run_cli(["data", "import-lerobot", "--dataset", src, "--rig", rig_path, "--cameras", cameras,
+                              "--out", tmp_path / "out"], capsys)
+        assert_one_line_error(rc, err, "--cameras", name)
+    assert not (tmp_path / "out").exists()
     with pytest.raises(InputError, match="inside"):
         import_lerobot(src, rig_path=rig_path, out=src / "imported", camera_map=CAMERA_MAP, progress=False)
     with pytest.raises(InputError, match="no meta/info.json"):
@@ -208,7 +229,7 @@ def test_state_joints_by_name_never_by_position():
 
 # ---- plain folders ---------------------------------------------------------------------------
 
-def make_folder(root: Path, *, n: int = 5, joints: bool = True) -> Path:
+def make_folder(root: Path, *, n: int = 5, joints: bool = True, names=lambda k: f"{k:06d}.png") -> Path:
     for ep in ("ep0",):
         for view, level in (("front", front_level), ("wrist", wrist_level)):
             d = root / ep / view
@@ -216,7 +237,7 @@ def make_folder(root: Path, *, n: int = 5, joints: bool = True) -> Path:
             for k in range(n):
                 img = np.zeros((H, W, 3), np.uint8)
                 img[..., 0], img[..., 1], img[..., 2] = level(k), k, 255 - k  # RGB, exact in PNG
-                assert cv2.imwrite(str(d / f"{k:06d}.png"), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
+                assert cv2.imwrite(str(d / names(k)), cv2.cvtColor(img, cv2.COLOR_RGB2BGR))
         if joints:
             rows = ["t," + ",".join(JOINTS)] + [f"{0.5 + 0.2 * k}," + ",".join(f"{v:.6f}" for v in joints_at(k))
                                                 for k in range(n)]
@@ -241,6 +262,40 @@ def test_import_folder(tmp_path, rig_path):
     np.testing.assert_allclose(ep.cameras["wrist"].T_world_cam, rig.T_world_cam("wrist", q), atol=1e-12)
     np.testing.assert_allclose(ep.progress, time_linear_progress(5), atol=1e-15)
     assert tree_hash(src) == before
+
+
+@pytest.mark.parametrize("names", [lambda k: f"{k}.png", lambda k: f"{9.5 + 0.1 * k:.1f}.png"],
+                         ids=["unpadded", "times"])
+def test_import_folder_pairs_frames_with_joint_rows_in_number_order(tmp_path, rig_path, names):
+    """``10.png`` is the eleventh frame, not the third (as text it sorts before ``2.png``): each
+    frame stays with its own joint row; time-named frames 9.5 ... 10.6 s likewise."""
+    src = make_folder(tmp_path / "rec", n=12, names=names)
+    import_folder(src, rig_path=rig_path, out=tmp_path / "out", task="pick", progress=False)
+    ep = read_episode(tmp_path / "out" / "ep0")
+    assert ep.frames("front")[:, 0, 0, 1].tolist() == list(range(12))      # green = frame number
+    np.testing.assert_allclose(ep.joints["values"], np.round([joints_at(k) for k in range(12)], 6), atol=1e-12)
+
+
+def test_import_folder_refuses_an_ambiguous_frame_order(tmp_path, rig_path, capsys):
+    src = make_folder(tmp_path / "rec", n=12, names=lambda k: f"frame_{k}.png")
+    rc, _, err = run_cli(["data", "import-folder", "--folder", src, "--rig", rig_path, "--task", "pick",
+                          "--out", tmp_path / "out"], capsys)
+    assert_one_line_error(rc, err, str(src / "ep0" / "front"), "frame_10.png", "frame_2.png")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("frames, want", [(range(5), "frame 000000.png of view 'wrist' is 32x24"),
+                                          ([3], "frame 000003.png of view 'wrist' is 32x24")],
+                         ids=["whole view", "one frame"])
+def test_import_folder_frames_of_another_size_than_the_rig_camera_are_refused(tmp_path, rig_path, capsys, frames,
+                                                                               want):
+    src = make_folder(tmp_path / "rec")
+    for k in frames:
+        assert cv2.imwrite(str(src / "ep0" / "wrist" / f"{k:06d}.png"), np.zeros((24, 32, 3), np.uint8))
+    rc, _, err = run_cli(["data", "import-folder", "--folder", src, "--rig", rig_path, "--task", "pick",
+                          "--out", tmp_path / "out"], capsys)
+    assert_one_line_error(rc, err, str(src / "ep0" / "wrist"), want, f"rig camera 'wrist' is {W}x{H}")
+    assert not (tmp_path / "out").exists()
 
 
 def test_import_folder_without_joints_is_refused(tmp_path, rig_path, capsys):
@@ -510,3 +565,104 @@ def test_lerobot_joint_columns_place_the_wrist_by_the_named_entries(tmp_path, ri
     assert rc == 0, err
     np.testing.assert_array_equal(read_episode(tmp_path / "out2" / "episode-000001").joints["values"],
                                   read_episode(out / "episode-000001").joints["values"])
+
+
+# ---- a recording that would import into an unreadable dataset is refused at import ----------------
+
+def _set_state(g: int, j: int, v: float):
+    return lambda c: c["observation.state"][g].__setitem__(j, v)
+
+
+def _set_time(g: int, v: float):
+    return lambda c: c["timestamp"].__setitem__(g, v)
+
+
+def _swap_times(g: int):
+    return lambda c: c["timestamp"].__setitem__(slice(g, g + 2), c["timestamp"][g:g + 2][::-1])
+
+
+@pytest.mark.parametrize("change, want", [
+    (_set_state(3, 2, float("nan")), ["episode 0, frame 3, column observation.state[panda_joint3]", "NaN"]),
+    (_set_state(12, 0, float("inf")), ["episode 1, frame 2, column observation.state[panda_joint1]", "inf"]),
+    (_set_state(5, 0, 10.0), ["episode 0, frame 5, column observation.state[panda_joint1]", "outside the joint limits"]),
+    (_set_time(4, 0.3), ["episode 0, frame 4, column timestamp", "does not increase"]),         # frame 3's time
+    (_swap_times(6), ["episode 0, frame 7, column timestamp", "does not increase"]),
+    (_set_time(2, float("nan")), ["episode 0, frame 2, column timestamp", "NaN"]),
+], ids=["nan joint", "inf joint", "joint beyond limits", "time twice", "times swapped", "nan time"])
+def test_lerobot_bad_joints_or_timestamps_are_refused_naming_file_episode_frame_column(tmp_path, rig_path, capsys,
+                                                                                      change, want):
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    path = rewrite_data(src, change)
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, path, *want)
+    assert not (tmp_path / "out").exists()
+
+
+def test_lerobot_state_rows_shorter_than_declared_are_refused(tmp_path, rig_path, capsys):
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    path = src / "data" / "chunk-000" / "file-000.parquet"
+    table = pq.read_table(path)
+    short = table.to_pydict()["observation.state"]
+    short[3] = short[3][:5]
+    pq.write_table(table.set_column(table.schema.get_field_index("observation.state"), "observation.state",
+                                    pa.array(short, pa.list_(pa.float32()))), path)
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, path, "episode 0, frame 3, column observation.state", "5 values", "declares 8")
+
+
+def test_lerobot_episode_listed_twice_in_meta_episodes_is_refused(tmp_path, rig_path, capsys):
+    import pyarrow.parquet as pq
+
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    path = src / "meta" / "episodes" / "chunk-000" / "file-000.parquet"
+    eps = pq.read_table(path).to_pydict()
+    write_parquet(path, {k: v + v[:1] for k, v in eps.items()})              # episode 0 again
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, str(src / "meta" / "episodes"), "episode 0 listed twice")
+    assert not (tmp_path / "out").exists()
+
+
+def test_lerobot_frame_of_another_size_than_the_rig_camera_is_refused(tmp_path, rig_path, capsys):
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    small = {"bytes": png(np.zeros((24, 32, 3), np.uint8)), "path": "frame_000003.png"}
+    path = rewrite_data(src, lambda c: c[WRIST].__setitem__(3, small))
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, path, "frame 3 of view 'wrist' is 32x24", f"rig camera 'wrist' is {W}x{H}")
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("change, want", [
+    ({"features": [1, 2]}, ["key 'features'", "must be a mapping"]),
+    ({"features": {FRONT: ["video"]}}, ["key 'features'", "must be a mapping"]),
+    ({"fps": None}, ["key 'fps'", "None"]), ({"fps": "ten"}, ["key 'fps'", "'ten'"]), ({"fps": 0}, ["key 'fps'"]),
+    ({"data_path": None}, ["key 'data_path'", "{chunk_index}, {file_index}"]),
+    ({"data_path": "data/{chunk}.parquet"}, ["key 'data_path'", "'data/{chunk}.parquet'"]),
+], ids=["features list", "feature list", "no fps", "fps text", "fps 0", "no data_path", "data_path fields"])
+def test_lerobot_bad_info_json_is_one_line(tmp_path, rig_path, capsys, change, want):
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    info_path = src / "meta" / "info.json"
+    info = json.loads(info_path.read_text())
+    info.update(change)
+    info_path.write_text(json.dumps({k: v for k, v in info.items() if v is not None}))
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, info_path, *want)
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("file, column", [("data/chunk-000/file-000.parquet", "timestamp"),
+                                          ("data/chunk-000/file-000.parquet", "frame_index"),
+                                          ("data/chunk-000/file-000.parquet", "observation.state"),
+                                          ("data/chunk-000/file-000.parquet", WRIST),
+                                          ("meta/episodes/chunk-000/file-000.parquet", "data/chunk_index")])
+def test_lerobot_missing_column_is_one_line(tmp_path, rig_path, capsys, file, column):
+    import pyarrow.parquet as pq
+
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    pq.write_table(pq.read_table(src / file).drop([column]), src / file)
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out"), capsys)
+    where = src / file if file.startswith("data") else src / "meta" / "episodes"
+    assert_one_line_error(rc, err, where, f"has no column {column} (columns: ")
+    assert not (tmp_path / "out").exists()
