@@ -551,8 +551,14 @@ def describe_folder(path: str | Path) -> dict:  # noqa: C901 - one report, read 
     info["embedding"] = "stored" if prefix + EMBED in set(names) else (
         f"tied: restored from {tied}" if tied else "MISSING (not tied, no lm_head)")
     rows = _tensor_shapes(path, "^" + re.escape(tied or prefix + EMBED) + "$")
+    mismatch = None
     if rows:
-        config.text_config.vocab_size = info["vocab_size"] = int(next(iter(rows.values()))[0])
+        shape = next(iter(rows.values()))
+        config.text_config.vocab_size = info["vocab_size"] = int(shape[0])
+        if len(shape) == 2 and int(shape[1]) != config.text_config.hidden_size:
+            # a config.json that is not the weights' (e.g. {}: Qwen3-VL's defaults) cannot build them
+            mismatch = (f"config.json's text hidden_size {config.text_config.hidden_size} is not the weights' "
+                        f"{int(shape[1])}")
     shapes = _tensor_shapes(path, r"(?:^|\.)progress_head\.\d+\.weight$")
     own = path / HEAD_WEIGHTS
     if own.is_file():
@@ -576,6 +582,8 @@ def describe_folder(path: str | Path) -> dict:  # noqa: C901 - one report, read 
     try:
         if kind.startswith("robometer"):
             check_upstream_settings(settings, source)
+        if mismatch is not None:
+            raise InputError(mismatch, source=path / "config.json")
         info["usable"] = True
     except InputError as exc:
         info["usable"], info["refused"] = False, str(exc)

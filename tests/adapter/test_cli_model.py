@@ -134,3 +134,18 @@ def test_a_checkpoint_with_a_wrong_setting_or_broken_weights_is_one_line_naming_
     weights.write_bytes(data)
     assert main(["model", "inspect", "--checkpoint", str(ck)]) == 0
     assert json.loads(capsys.readouterr().out)["tensors"] == len(state)
+
+
+def test_inspect_says_a_backbone_whose_config_is_not_its_weights_is_unusable(tmp_path, capsys):
+    import shutil
+
+    from adapter.backbone import backbone_folder
+
+    bb = tmp_path / "bb"
+    shutil.copytree(backbone_folder("tiny-base"), bb)
+    assert main(["model", "inspect", "--checkpoint", str(bb)]) == 0
+    assert json.loads(capsys.readouterr().out)["usable"] is True
+    (bb / "config.json").write_text("{}")                     # Qwen3-VL's defaults: a 4096-wide model
+    assert main(["model", "inspect", "--checkpoint", str(bb)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["usable"] is False and "hidden_size 4096 is not the weights' 256" in info["refused"]
