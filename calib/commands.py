@@ -689,8 +689,9 @@ def cmd_rig(args: argparse.Namespace) -> int:
     missing = [f"--{k}" for k in ("images", "joints", "rig", "target", "board") if getattr(args, k) is None]
     if missing:
         raise InputError(f"--bag also needs {', '.join(missing)}", source=args.bag)
+    # before anything is created: the output is never the bag, the rig or the target, nor inside the bag
+    check_output(args.out, args.bag, args.rig, args.target)
     parent = Path(args.out).resolve().parent
-    parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(prefix=".bag-session.", dir=parent))
     try:
         session, _ = session_from_bag_args(args, tmp / "session", quiet=args.quiet)
@@ -704,12 +705,12 @@ def _calib_rig(args: argparse.Namespace) -> int:
     import sys
 
     from .rig_calib import RigCalibConfig, calibrate_rig, detect_views
-    from .session import load_session
+    from .session import load_session, session_inputs
 
     if args.intrinsics == "calibrate":
         raise InputError("--intrinsics calibrate is not supported yet: calibrate each camera's intrinsics first "
                          "(anyview calib intrinsics) and use --intrinsics keep or refine", source=args.session)
-    out = check_output(args.out, Path(args.session) / "session.yaml")
+    out = check_output(args.out, *session_inputs(args.session))
     offset = args.time_offset if args.time_offset is not None else "auto"
     session = load_session(args.session, time_offset_s=offset if isinstance(offset, float) else 0.0)
     if getattr(session.target, "symmetric", False):

@@ -27,7 +27,6 @@ cannot hold fails the whole export), and each is written atomically. The rig is 
 from __future__ import annotations
 
 import argparse
-import re
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,7 +38,7 @@ import yaml
 from rigtools.camera import Camera
 from rigtools.errors import InputError
 from rigtools.io import check_output, write_text_atomic
-from rigtools.rig import Rig, RigCamera, load_rig
+from rigtools.rig import SAFE_NAME, Rig, RigCamera, load_rig
 from rigtools.se3 import compose, invert, make_transform, matrix_from_qxyzw, qwxyz_from_qxyzw, \
     qxyzw_from_matrix, qxyzw_from_qwxyz
 
@@ -49,7 +48,6 @@ EXPORT_FORMATS: tuple[str, ...] = ("opencv", "ros", "colmap", "kalibr")
 # COLMAP: the centre of the top-left pixel is (0.5, 0.5); OpenCV (and this toolkit): (0, 0).
 COLMAP_PIXEL_OFFSET_PX = 0.5
 
-_SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
 _FRAME_NOTE = ("T_a_b maps points in frame b to frame a (p_a = T_a_b @ p_b); camera frame: OpenCV "
                "(x right, y down, z forward); world: the robot base frame; metres.")
 
@@ -73,7 +71,7 @@ def _problem(rig: Rig, name: str, message: str, key: str | None = "dist") -> Inp
 
 def _check_name(rig: Rig, name: str) -> None:
     """Camera names become file names, ROS topics and COLMAP image names: keep them plain."""
-    if not _SAFE_NAME.fullmatch(name):
+    if not SAFE_NAME.fullmatch(name):
         raise _problem(rig, name, "the name cannot be exported (it becomes a file name and a topic): use "
                        "letters, digits, '_', '-' and '.', not starting with '.' or '-'", key=None)
 
@@ -402,7 +400,29 @@ def write_export(export: ExportFiles, out_dir: str | Path, *, inputs: tuple[str 
     return paths
 
 
-def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[str] | None = None) -> list[Path]:
+def check_nominal_kinematics(rig: Rig, *, nominal_kinematics: bool, notes: list[str]) -> None:
+    """Refuse to export mounted cameras of a rig whose robot carries joint or link offsets (a hand-eye
+    calibration's kinematic fit): every format writes T_link_cam for the nominal arm, and no static
+    transform can hold an offset whose effect depends on the configuration. ``nominal_kinematics``
+    exports anyway, with a note."""
+    offsets = {k: v for k, v in (("robot.joint_offsets_rad", rig.joint_offsets_rad),
+                                 ("robot.origin_offsets_m", rig.origin_offsets_m)) if v}
+    mounted = [n for n, rc in rig.cameras.items() if rc.is_mounted]
+    if not offsets or not mounted:
+        return
+    given = "; ".join(f"{k}: " + ", ".join(f"{j} {np.round(np.asarray(x, float), 6).tolist()}" for j, x in v.items())
+                      for k, v in offsets.items())
+    if not nominal_kinematics:
+        raise InputError(f"the robot carries kinematic offsets ({given}) that the mounted camera(s) "
+                         f"{', '.join(mounted)} are calibrated through; an export with the nominal arm would put "
+                         "them off by those offsets' effect; give --nominal-kinematics to export T_link_cam as is",
+                         source=rig.source, key=next(iter(offsets)))
+    notes.append(f"the robot's kinematic offsets ({given}) are not in the export: {', '.join(mounted)} are placed "
+                 "through the nominal arm (--nominal-kinematics)")
+
+
+def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[str] | None = None,
+               nominal_kinematics: bool = False) -> list[Path]:
     """Write ``rig``'s cameras in format ``fmt`` into ``out_dir``.
 
     Args:
@@ -410,6 +430,8 @@ def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[
         fmt: ``opencv`` | ``ros`` | ``colmap`` | ``kalibr``.
         out_dir: output folder, created if missing; existing files of the same names are replaced.
         notes: if given, receives one line per thing the format could not hold.
+        nominal_kinematics: export mounted cameras of a rig whose robot carries joint or link offsets
+            (``check_nominal_kinematics``; refused otherwise).
 
     Returns:
         The written paths.
@@ -420,11 +442,13 @@ def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[
     """
     if fmt not in EXPORTERS:
         raise InputError(f"unknown export format {fmt!r} (known: {', '.join(EXPORT_FORMATS)})")
+    kinematics: list[str] = []
+    check_nominal_kinematics(rig, nominal_kinematics=nominal_kinematics, notes=kinematics)
     export = EXPORTERS[fmt](rig)
     inputs = (rig.source,) if rig.source is not None else ()
     paths = write_export(export, out_dir, inputs=inputs)
     if notes is not None:
-        notes.extend(export.notes)
+        notes.extend([*kinematics, *export.notes])
     return paths
 
 
@@ -433,7 +457,7 @@ def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[
 def cmd_export(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig)
     notes: list[str] = []
-    paths = export_rig(rig, fmt=args.format, out_dir=args.out, notes=notes)
+    paths = export_rig(rig, fmt=args.format, out_dir=args.out, notes=notes, nominal_kinematics=args.nominal_kinematics)
     for note in notes:
         print(f"note: {note}")
     print(f"wrote {args.format} export of {len(rig.cameras)} camera(s) ({', '.join(rig.cameras)}) to {args.out}: "
@@ -454,3 +478,7 @@ def register(cli) -> None:
                    help="opencv: DIR/<camera>.yaml (cv2.FileStorage); ros: DIR/<camera>.yaml (CameraInfo); colmap: "
                         "DIR/cameras.txt, images.txt, ...; kalibr: DIR/camchain.yaml")
     p.add_argument("--out", required=True, help="output folder (created if missing)")
+    p.add_argument("--nominal-kinematics", action="store_true",
+                   help="export mounted cameras although the rig's robot carries joint or link offsets from a "
+                        "hand-eye calibration (they are not in any format: the cameras are then placed through the "
+                        "nominal arm)")

@@ -205,6 +205,15 @@ def _camera_images(folder: Path, camera: str, t_ref_s: int, size: tuple[int, int
     return sorted(images, key=lambda im: im.t_cam_s)
 
 
+def session_inputs(root: str | Path) -> list[Path]:
+    """Every file and folder a session reads: its folder (images, joints.csv, session.yaml) and the rig
+    and target session.yaml names, which may lie outside it (``session-from-bag`` points at the
+    user's rig): what an output must never overwrite or land in."""
+    root = Path(root)
+    spec = _read_session_yaml(root / "session.yaml") if (root / "session.yaml").is_file() else {}
+    return [root, *(root / spec[k] for k in ("rig", "target") if isinstance(spec.get(k), str))]
+
+
 def load_session(root: str | Path, *, time_offset_s: float | Mapping[str, float] = 0.0) -> Session:
     """Read and check a calibration session folder.
 

@@ -13,6 +13,7 @@ kept verbatim; readers ignore keys they do not know.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -27,6 +28,8 @@ from .robot import BUILTIN_PREFIX, BUILTIN_URDFS, OffsetRobot, Robot, load_robot
 from .se3 import compose, transform_problem
 
 RIG_VERSION = 1
+# a camera name: it becomes a folder, a file name, a ROS topic and a COLMAP image name
+SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
 DEFAULT_ROBOT = "builtin:franka_panda"
 
 
@@ -272,6 +275,13 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
     robot_obj = None
     for name, c in cams.items():
         name = str(name)
+        if name in cameras:                      # YAML's 1 and "1" are two keys, one camera name
+            raise InputError("the camera name is given twice", source=src, camera=name)
+        if not SAFE_NAME.fullmatch(name):
+            # names become folders and file names (data sim's views, session folders, exports): "../x"
+            # would write outside the output
+            raise InputError("a camera name must be letters, digits, '_', '-' and '.', not starting with '.' or '-' "
+                             "(it becomes a folder and a file name)", source=src, camera=name)
         if not isinstance(c, dict):
             raise InputError("must be a mapping", source=src, camera=name)
         for req in ("width", "height", "model", "K"):

@@ -129,6 +129,26 @@ def test_bad_options_one_line(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_the_output_never_overwrites_or_lands_in_what_the_session_reads(tmp_path, capsys):
+    """--out inside the session folder (its joints.csv, target, rig, an image folder) or on a rig the
+    session.yaml names outside it (as session-from-bag writes) is refused before anything is read
+    (before: the joint log or the target was replaced by the rig YAML, exit 0)."""
+    import yaml
+
+    root = write_session(tmp_path / "s")
+    spec = yaml.safe_load((root / "session.yaml").read_text())
+    outside = tmp_path / "shared_rig.yaml"
+    outside.write_text((root / spec["rig"]).read_text())
+    spec["rig"] = "../shared_rig.yaml"
+    (root / "session.yaml").write_text(yaml.safe_dump(spec))
+    before = {p: p.read_bytes() for p in [*root.rglob("*"), outside] if p.is_file()}
+    cam = next(p for p in root.iterdir() if p.is_dir())
+    for out in (root / "joints.csv", root / spec["target"], cam / "r.yaml", root / "new.yaml", outside):
+        rc, _, err = run_cli(["calib", "rig", "--session", root, "--out", out, "--quiet"], capsys)
+        assert_one_line_error(rc, err, "choose another --out")
+    assert {p: p.read_bytes() for p in [*root.rglob("*"), outside] if p.is_file()} == before
+
+
 def test_help_has_an_example(capsys):
     rc, out, _ = run_cli(["calib", "rig", "--help"], capsys)
     assert rc == 0 and "anyview calib rig --session" in out
@@ -240,6 +260,15 @@ def test_a_bag_calibrates_as_its_session_does(streaming_session, tmp_path, capsy
     # the temporary session folder is gone; only the rig (and its report, if any) was added
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".bag-session.")]
     assert set(before) <= {p.name for p in tmp_path.iterdir()}
+    # the bag, the rig and the target given are never the output (before: the bag became a rig YAML)
+    size = (tmp_path / "capture.bag").stat().st_size
+    for given in (tmp_path / "capture.bag", Path(root) / "rig.yaml"):
+        rc, _, err = run_cli(["calib", "rig", "--bag", tmp_path / "capture.bag", "--images", *images, "--joints",
+                              "/joint_states", "--rig", Path(root) / "rig.yaml", "--target",
+                              Path(root) / "target.yaml", "--board", "fixed", "--out", given, "--quiet"], capsys)
+        assert_one_line_error(rc, err, "choose another --out")
+    assert (tmp_path / "capture.bag").stat().st_size == size
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".bag-session.")]
 
 
 def test_bag_and_session_together_or_neither_is_one_line(tmp_path, capsys):
