@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
@@ -26,11 +27,13 @@ def _fractions(text: str, names: tuple[str, ...], flag: str) -> tuple[float, ...
             values = dict(zip(names, map(float, parts)))
         else:
             raise InputError(f"needs {len(names)} numbers ({','.join(names)}) or name=value pairs", key=flag)
+    except InputError:
+        raise                                  # an InputError is a ValueError: keep its own message
     except ValueError:
         raise InputError(f"cannot read '{text}' as numbers", key=flag) from None
     total = sum(values.values())
-    if total <= 0 or any(v < 0 for v in values.values()):
-        raise InputError("needs non-negative numbers with a positive sum", key=flag)
+    if not math.isfinite(total) or total <= 0 or not all(v >= 0 for v in values.values()):     # NaN fails both
+        raise InputError("needs finite non-negative numbers with a positive sum", key=flag)
     return tuple(values[k] / total for k in names)
 
 

@@ -8,7 +8,7 @@ import numpy as np
 
 from .errors import InputError
 from .io import check_output, format_tum, save_npy_atomic, write_text_atomic
-from .logs import read_joint_log, read_joint_table
+from .logs import MAX_TIME_S, read_joint_log, read_joint_table
 from .perturb import Perturbation, perturb_rig
 from .rig import Rig, load_rig, save_rig
 
@@ -24,6 +24,9 @@ def _joint_log(rig: Rig, camera: str, path: str):
     return read_joint_table(path, joint_names=robot.joint_names(cam.mount), limits=robot.joint_limits(cam.mount))
 
 
+MAX_IMAGE_SIZE_PX = 8192    # a model input side: 65,536 tokens per frame already (the 4B reads 256-1024 px)
+
+
 def cmd_wrist_poses(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig)
     out = check_output(args.out, args.rig, args.joints)
@@ -31,8 +34,8 @@ def cmd_wrist_poses(args: argparse.Namespace) -> int:
     if cam.mount is None:
         raise InputError(f"camera '{args.camera}' is fixed (it has T_world_cam), not mounted; wrist-poses needs "
                          "a camera with mount + T_link_cam", source=args.rig)
-    if not np.isfinite(args.time_offset):
-        raise InputError(f"--time-offset must be a number of seconds, got {args.time_offset}")
+    if not abs(args.time_offset) < MAX_TIME_S:                                   # NaN fails too
+        raise InputError(f"--time-offset must be a number of seconds below {MAX_TIME_S:.0e}, got {args.time_offset}")
     robot = rig.robot()
     log = read_joint_log(args.joints, joint_names=robot.joint_names(cam.mount), limits=robot.joint_limits(cam.mount))
     T_world_cam = rig.T_world_cam(args.camera, log.q)  # (N, 4, 4)
@@ -48,8 +51,9 @@ def cmd_rays(args: argparse.Namespace) -> int:
     out = check_output(args.out, args.rig, args.joints)
     from .rays import TOKEN_STRIDE_PX, camera_token_rays  # torch: imported only by the command that needs it
 
-    if args.image_size <= 0 or args.image_size % TOKEN_STRIDE_PX:
-        raise InputError(f"--image-size must be a positive multiple of {TOKEN_STRIDE_PX}, got {args.image_size}")
+    if not 0 < args.image_size <= MAX_IMAGE_SIZE_PX or args.image_size % TOKEN_STRIDE_PX:
+        raise InputError(f"--image-size must be a positive multiple of {TOKEN_STRIDE_PX} up to {MAX_IMAGE_SIZE_PX}, "
+                         f"got {args.image_size}")
     cam = rig.camera(args.camera)
     if args.joints is not None:
         T_world_cam = rig.T_world_cam(args.camera, _joint_log(rig, args.camera, args.joints).q)

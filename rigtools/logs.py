@@ -189,6 +189,11 @@ def relative_time_s(text: str, t_ref_s: int) -> float:
     return float(Decimal(text) - t_ref_s)
 
 
+# Times and clock offsets are seconds below this: Unix time is 1.7e9 s; a log in nanoseconds is 1.7e18
+# and would pass every other check (decimal text keeps its digits) to fail late and unclearly.
+MAX_TIME_S = 1e11
+
+
 def absolute_time_text(t_s: float, t_ref_s: int, *, digits: int = 9) -> str:
     """``t_ref_s + t_s`` as decimal text with ``digits`` decimals, without a float64 sum."""
     return f"{Decimal(t_ref_s) + Decimal(float(t_s)).quantize(Decimal(1).scaleb(-digits)):.{digits}f}"
@@ -225,6 +230,9 @@ def read_joint_log(path: str | Path, *, joint_names: list[str], limits: np.ndarr
             ok = False
         if not ok:
             raise InputError(f"line {line}, column {time_column}: '{text}' is not a number", source=path)
+        if abs(Decimal(text)) >= MAX_TIME_S:
+            raise InputError(f"line {line}, column {time_column}: {text} is not a time in seconds (at most "
+                             f"{MAX_TIME_S:.0e} s; nanoseconds? divide by 1e9)", source=path)
     ref = reference_time_s(texts[:1]) if t_ref_s is None else int(t_ref_s)
     t_s = np.array([relative_time_s(x, ref) for x in texts])
     bad = np.nonzero(np.diff(t_s) <= 0)[0]

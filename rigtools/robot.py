@@ -78,16 +78,31 @@ class Robot:
         self.path = Path(urdf_path)
         if not self.path.is_file():
             raise InputError("URDF file not found", source=self.path)
+        import warnings
+        import xml.etree.ElementTree as ET
+
+        try:                  # strictly first: yourdfpy would print its parser's complaint and read what it can
+            ET.parse(self.path)
+        except ET.ParseError as exc:
+            raise InputError(f"malformed URDF (not well-formed XML: {exc})", source=self.path) from None
         try:
-            self._urdf = yourdfpy.URDF.load(str(self.path), load_meshes=False, build_scene_graph=True,
-                                            build_collision_scene_graph=False, load_collision_meshes=False)
+            with warnings.catch_warnings(), np.errstate(all="ignore"):   # a zero axis: refused below, in one line
+                warnings.simplefilter("ignore")
+                self._urdf = yourdfpy.URDF.load(str(self.path), load_meshes=False, build_scene_graph=True,
+                                                build_collision_scene_graph=False, load_collision_meshes=False)
         except Exception as exc:  # yourdfpy raises many kinds on malformed XML
             raise InputError(f"cannot read URDF: {exc}", source=self.path) from None
         self.joints: dict[str, JointInfo] = {}
         for j in self._urdf.robot.joints:
             origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=np.float64)
             axis = np.array([1.0, 0.0, 0.0]) if j.axis is None else np.asarray(j.axis, dtype=np.float64)
+            if not np.all(np.isfinite(origin)):
+                raise InputError(f"joint '{j.name}' has a non-finite origin", source=self.path)
             if j.type != "fixed":
+                if not (np.all(np.isfinite(axis)) and np.linalg.norm(axis) > 1e-9):
+                    # normalising it would give NaN rays and poses downstream, with exit 0
+                    raise InputError(f"joint '{j.name}' has a zero or non-finite axis {axis.tolist()}",
+                                     source=self.path)
                 axis = axis / np.linalg.norm(axis)
             lim = j.limit
             if j.type == "continuous" or lim is None or lim.lower is None or lim.upper is None:
@@ -103,6 +118,14 @@ class Robot:
         if len(roots) != 1:
             raise InputError(f"a URDF needs exactly one root link, found {roots}", source=self.path)
         self.base_link: str = roots[0]
+        for link in self.links:                   # a tree: every link reaches the root (a loop never would)
+            seen = {link}
+            while link != self.base_link:
+                link = self._joint_by_child[link].parent
+                if link in seen:
+                    raise InputError(f"the joints form a loop through link '{link}': a URDF is a tree",
+                                     source=self.path)
+                seen.add(link)
 
     def __repr__(self) -> str:
         return f"Robot({self.path.name}, base={self.base_link}, {len(self.links)} links)"

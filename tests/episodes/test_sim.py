@@ -186,6 +186,20 @@ def test_unknown_task_and_bad_rig_exit_2(sim_rig, tmp_path, capsys):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
 
 
+@pytest.mark.parametrize("flag, value, said", [("--mix", "success=nan", "finite non-negative numbers"),
+                                               ("--split", "train=nan", "finite non-negative numbers"),
+                                               ("--mix", "sucess=1", "unknown name 'sucess'"),
+                                               ("--split", "1,0,0,0", "needs 3 numbers")])
+def test_fractions_that_are_nan_misnamed_or_miscounted_say_so(sim_rig, tmp_path, capsys, flag, value, said):
+    """NaN passed the old check (wrote 0 episodes and a manifest with NaN, exit 0); a misspelt name or a
+    wrong count was reported as 'cannot read ... as numbers'."""
+    assert main(["data", "sim", "--task", "PickCube-v1", "--cameras", str(sim_rig), "--episodes", "1", flag, value,
+                 "--out", str(tmp_path / "a")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and flag in err[0] and said in err[0], err
+    assert not (tmp_path / "a").exists()
+
+
 def test_sigterm_stops_the_worker_pool(sim_rig, tmp_path):
     """``kill PID`` of a parallel ``data sim`` ends its workers too instead of orphaning them."""
     import os

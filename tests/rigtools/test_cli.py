@@ -411,6 +411,30 @@ def test_wrist_poses_refuses_to_overwrite_the_log(dirs, capsys):
     assert sorted(p.name for p in d_in.iterdir()) == ["log.csv", "rig.yaml"]
 
 
+def test_times_and_sizes_beyond_any_real_one_are_one_line(dirs, capsys):
+    """A clock offset of 1e20 s or a log time of 1e400 raised decimal.InvalidOperation; a log in
+    nanoseconds is said to be one; an --image-size of millions of pixels tried to allocate 75 GiB."""
+    d_in, d_out = dirs
+    rig = write(d_in / "rig.yaml", RIG_TEXT)
+    log = write(d_in / "log.csv", LOG_TEXT)
+    rc, _, err = run_cli(["rig", "wrist-poses", "--rig", rig, "--camera", "wrist", "--joints", log,
+                          "--time-offset=1e20", "--out", d_out / "p.tum"], capsys)
+    assert_one_line_error(rc, err, "--time-offset", "below 1e+11")
+    lines = LOG_TEXT.splitlines()
+    header, rows = lines[0], lines[1:]
+    t_col = header.split(",").index("t")
+    ns = [",".join(str(int(float(v) * 1e9) + 1_712_345_678_000_000_000) if k == t_col else v
+                   for k, v in enumerate(r.split(","))) for r in rows]
+    ns_log = write(d_in / "ns.csv", "\n".join([header, *ns]) + "\n")
+    rc, _, err = run_cli(["rig", "wrist-poses", "--rig", rig, "--camera", "wrist", "--joints", ns_log, "--out",
+                          d_out / "p.tum"], capsys)
+    assert_one_line_error(rc, err, "ns.csv", "not a time in seconds", "nanoseconds?")
+    rc, _, err = run_cli(["rig", "rays", "--rig", rig, "--camera", "fixed", "--image-size", 3200000, "--out",
+                          d_out / "r.npy"], capsys)
+    assert_one_line_error(rc, err, "--image-size", "up to 8192")
+    assert list(d_out.iterdir()) == []
+
+
 def test_output_folder_missing(dirs, capsys):
     d_in, d_out = dirs
     rig = write(d_in / "rig.yaml", RIG_TEXT)

@@ -179,3 +179,34 @@ def test_origin_jacobian_is_what_moving_a_joint_origin_does():
             D = invert(L0[b]) @ L1[b]                                  # small: its log is (rotvec, translation)
             np.testing.assert_allclose(np.r_[rotvec_from_matrix(D[:3, :3]), D[:3, 3]] / 1e-6, J[b, :, col],
                                        atol=1e-6)
+
+
+URDF_ONE_JOINT = """<?xml version="1.0"?>
+<robot name="t">
+  <link name="base"/><link name="l1"/>{extra}
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="{xyz}" rpy="0 0 0"/>
+    <axis xyz="{axis}"/><limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
+</robot>
+"""
+
+
+@pytest.mark.parametrize("xyz, axis, extra, said", [
+    ("0 0 0.1", "0 0 0", "", "joint 'j1' has a zero or non-finite axis"),
+    ("0 0 0.1", "0 nan 1", "", "joint 'j1' has a zero or non-finite axis"),
+    ("nan 0 0.1", "0 0 1", "", "joint 'j1' has a non-finite origin"),
+    ("0 0 0.1", "0 0 1", '<link name="a"/><link name="b"/><joint name="ja" type="fixed"><parent link="a"/>'
+     '<child link="b"/></joint><joint name="jb" type="fixed"><parent link="b"/><child link="a"/></joint>',
+     "the joints form a loop through link"),
+])
+def test_a_urdf_that_would_give_nan_poses_or_never_return_is_refused(tmp_path, capfd, xyz, axis, extra, said):
+    """A zero axis or a NaN origin gave all-NaN rays and poses with exit 0; a loop off the root made
+    ``chain`` loop forever. Refused when the URDF is read, in one line, nothing else printed."""
+    path = tmp_path / "r.urdf"
+    path.write_text(URDF_ONE_JOINT.format(xyz=xyz, axis=axis, extra=extra))
+    with pytest.raises(InputError, match=said):
+        Robot(path)
+    path.write_text(URDF_ONE_JOINT.format(xyz=xyz, axis=axis, extra=extra)[:60])
+    with pytest.raises(InputError, match=r"malformed URDF \(not well-formed XML"):
+        Robot(path)
+    out, err = capfd.readouterr()
+    assert out == "" and err == ""
