@@ -447,6 +447,32 @@ def robot_moving(session: Session, views: list[View], offset_s: float = 0.0) -> 
     return float(np.median(np.abs(speed).max(axis=1)))
 
 
+def start_offset(problem: _Problem, lo: float, hi: float) -> float:
+    """The clock offset in [lo, hi] (s) at which the links' motions best match the boards' in rotation
+    angle (``handeye.motion_angle_mismatch_deg``, median over every FK camera's captures): independent of
+    any hand-eye transform, so it can start the closed forms. A grid of OFFSET_STEP_S / 2 steps; 0 when
+    no camera goes through the robot."""
+    views = problem.views
+    by_cam: dict[str, list[int]] = {}
+    for i in problem.link_views:
+        by_cam.setdefault(views[i].camera, []).append(i)
+    by_cam = {c: idx for c, idx in by_cam.items() if len(idx) >= 3}
+    if not by_cam or hi <= lo:
+        return 0.0
+    meas = {c: [fit_T_cam_board(problem.cameras[c], views[i].obj, views[i].uv) for i in idx]
+            for c, idx in by_cam.items()}
+    grid = np.union1d(np.arange(lo, hi, OFFSET_STEP_S / 2), [0.0, hi]) if lo <= 0 <= hi else \
+        np.arange(lo, hi + OFFSET_STEP_S / 4, OFFSET_STEP_S / 2)
+
+    def mismatch(x: float) -> float:
+        links = problem.link_poses(float(x))
+        return float(np.median(np.concatenate([handeye.motion_angle_mismatch_deg([links[i] for i in idx], meas[c])
+                                               for c, idx in by_cam.items()])))
+
+    score = np.array([mismatch(x) for x in grid])
+    return float(grid[int(np.argmin(score))])
+
+
 def _offset_bounds(session: Session, views: list[View]) -> tuple[float, float]:
     t = np.array([v.t_cam_s for v in views if v.t_cam_s is not None])
     lo, hi = session.joints.t_s[0], session.joints.t_s[-1]
@@ -496,9 +522,6 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
                          source=s.root / "session.yaml")
     cameras = {c: s.rig.cameras[c].camera for c in s.cameras}
     moving = robot_moving(s, views)
-    views, rejected = _reject_captures(_Problem(s, views, cameras, config), 0.0 if config.time_offset in
-                                       ("auto", "estimate") else float(config.time_offset))
-    problem = _Problem(s, views, cameras, config)
     if config.time_offset == "auto":
         mode = "estimate" if moving > MOVING_RAD_S else "static"
     elif config.time_offset == "estimate":
@@ -506,7 +529,20 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
     else:
         mode = "given"
     offset = 0.0 if mode != "given" else float(config.time_offset)
-    T0, N0, tables = _initial(problem, offset)
+    if mode == "estimate":
+        # the closed forms and their consistency gate need poses near the right clock: at 0 a true
+        # offset of 0.15 s on a moving robot reads as an inconsistent session
+        offset = start_offset(_Problem(s, views, cameras, config), *_offset_bounds(s, views))
+    views, rejected = _reject_captures(_Problem(s, views, cameras, config), offset)
+    problem = _Problem(s, views, cameras, config)
+    try:
+        T0, N0, tables = _initial(problem, offset)
+    except InputError as exc:
+        if mode != "estimate" or "does not fit" not in str(exc):
+            raise
+        raise InputError(f"{exc.detail}, or that the camera's clock is within {OFFSET_BOUND_S:g} s of the robot's "
+                         f"(the best start found: {offset * 1e3:+.0f} ms; else give --time-offset S)",
+                         source=s.root) from None
     forms = ", ".join(f"{c}: {t['best']}" for c, t in tables.items())
     say(f"initial poses from the closed forms ({forms}); "
         f"solving the rig graph ({len(views)} views) ...")
@@ -542,6 +578,12 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
         problem.reestimate_noise(res)
         offset = float(minimize_scalar(f, bounds=(max(offset - 0.01, lo), min(offset + 0.01, hi)), method="bounded",
                                        options={"xatol": 1e-5}).x)
+        if min(offset - lo, hi - offset) < OFFSET_STEP_S:
+            # a minimum at the edge of the search is no estimate: the clock is likely further off
+            raise InputError(f"the clock offset estimate ({offset * 1e3:+.1f} ms) sits at the end of the range "
+                             f"searched ([{lo * 1e3:+.0f}, {hi * 1e3:+.0f}] ms: +-{OFFSET_BOUND_S:g} s, or what "
+                             "joints.csv spans around the images): the camera's clock is likely further off; give "
+                             "--time-offset S (camera minus robot) if you know it", source=s.root)
     err, res, graph = problem.solve(offset, res)
     import gtsam
 

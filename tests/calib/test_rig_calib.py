@@ -95,6 +95,25 @@ def test_streaming_session_estimates_the_offset(streaming_session, tmp_path, cap
     assert yaml.safe_load(ignored.read_text())["calibration"]["session"]["time_offset_source"] == "given"
 
 
+def test_a_clock_offset_far_from_zero_is_found_and_one_beyond_the_search_is_refused(tmp_path, capsys):
+    """The closed forms start at the offset whose link motions match the board's in rotation angle
+    (``rig_calib.start_offset``): at 0, a true 0.15 s on a moving arm read as a session that does not fit a
+    wrist camera. An offset beyond the +-0.2 s searched is refused with --time-offset named, not
+    returned at the bound."""
+    for true_s, seed in ((0.15, 6), (0.28, 7)):
+        root = tmp_path / f"s{seed}"
+        write_rig_session(root, streaming=True, time_offset_s=true_s, n_captures=8, seed=seed, size=(320, 240))
+        out = tmp_path / f"rig{seed}.yaml"
+        rc, _, err = run_cli(["calib", "rig", "--session", root, "--out", out, "--quiet"], capsys)
+        if true_s < 0.2:
+            assert rc == 0, err
+            sess = yaml.safe_load(out.read_text())["calibration"]["session"]
+            assert abs(sess["time_offset_s"] - true_s) < 0.003, sess["time_offset_s"]
+        else:
+            assert_one_line_error(rc, err, "--time-offset")
+            assert not out.exists()
+
+
 def _missing_folder(root):
     for p in (root / "fixed").iterdir():
         p.unlink()
