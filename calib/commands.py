@@ -73,8 +73,10 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
     folds = _whole_procedure_folds(args, IntrinsicsConfig)
     target = load_target(args.target)
     rig = load_rig(args.rig) if args.rig else None
-    out = check_output(args.out, args.rig, args.target)
-    report_dir = Path(args.report) if args.report else out.parent / f"{out.stem}_{args.camera}_intrinsics_report"
+    report_dir = (Path(args.report) if args.report
+                  else Path(args.out).parent / f"{Path(args.out).stem}_{args.camera}_intrinsics_report")
+    # neither the rig file nor the report's images may land among the calibration images (read next time)
+    out = check_output(args.out, args.rig, args.target, args.images, also_writes=(report_dir,))
     if report_dir.exists() and not report_dir.is_dir():
         raise InputError("report path exists and is not a folder", source=report_dir)
     old = rig.cameras.get(args.camera) if rig else None
@@ -307,7 +309,10 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         raise InputError(f"--time-offset must be a number of seconds, got {args.time_offset}")
     folds = _whole_procedure_folds(args, HandEyeConfig)
     rig = load_rig(args.rig)
-    out = check_output(args.out, args.rig, args.captures or args.poses, args.target)
+    report_dir = (Path(args.report) if args.report
+                  else Path(args.out).parent / f"{Path(args.out).stem}_{args.camera}_handeye_report")
+    out = check_output(args.out, args.rig, args.captures or args.poses, args.target, getattr(args, "images", None),
+                       also_writes=(report_dir,))
     rc = rig.camera(args.camera)
     target = load_target(args.target)
     images = Path(args.images)
@@ -423,7 +428,6 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     if args.poses and rig.urdf is None and (rig.links is not None or args.link not in rig.robot().links):
         # a robot known only by its logged poses (no URDF): the rig records the link names
         new_rig = replace(new_rig, links=tuple(dict.fromkeys([*(rig.links or ()), args.link])))
-    report_dir = Path(args.report) if args.report else out.parent / f"{out.stem}_{args.camera}_handeye_report"
     report_dir.mkdir(parents=True, exist_ok=True)
     from .show import handeye_result_scene
     robot = new_rig.robot() if joints else None     # with the joint offsets the result's T is for, if any

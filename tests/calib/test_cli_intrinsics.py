@@ -133,6 +133,18 @@ def test_refuses_to_overwrite_the_input_rig(shots, target_file, tmp_path, capsys
     assert code == 2 and "overwrite" in err[0] and rig.read_bytes() == before
 
 
+def test_the_rig_and_its_report_never_land_among_the_images(shots, target_file, tmp_path, capsys):
+    """A report's PNGs written into the image folder would be read as calibration images next time."""
+    before = sorted(p.name for p in shots.iterdir())
+    code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "fixed",
+                     "--out", str(shots / "rig.yaml"), "--quiet"], capsys)
+    assert code == 2 and "inside the input folder" in err[0], err
+    code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "fixed",
+                     "--out", str(tmp_path / "rig.yaml"), "--report", str(shots / "report"), "--quiet"], capsys)
+    assert code == 2 and "inside the input folder" in err[0], err
+    assert sorted(p.name for p in shots.iterdir()) == before and not (tmp_path / "rig.yaml").exists()
+
+
 def test_a_checkerboard_target_one_column_short_is_refused(tmp_path, capsys):
     """OpenCV's 9x6 sample board with a target file saying 8x6: a detector finds the 8x6 part of it in every
     image (a sub-board whose origin can move by a square), so the size is checked on the first images where
