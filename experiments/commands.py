@@ -337,6 +337,7 @@ def cmd_score(args: argparse.Namespace) -> int:
     if not source.is_dir():
         raise InputError("is not a folder", source=source)
     check_outside(out, source, what="the dataset it scores")
+    check_outside(out, args.checkpoint, what="the checkpoint it scores with")
     extra = {}
     if args.lerobot:
         if not args.rig or not args.cameras:
@@ -371,7 +372,9 @@ def cmd_score(args: argparse.Namespace) -> int:
                                 resize=args.resize, tokenizer=args.tokenizer, window=args.window,
                                 progress=_show_progress())
     except InputError:
-        if fresh:                        # refused input: leave no folder (and no import) to block the fix
+        # refused before any episode was scored: leave no folder (and no import) to block the fix; a
+        # refusal later keeps what was scored (a rerun resumes it, rescoring an episode fixed since)
+        if fresh and not any((out / "episodes").glob("*.json")):
             import shutil
             shutil.rmtree(out, ignore_errors=True)
         raise

@@ -161,16 +161,20 @@ def rabc_table(results: list[dict], *, reward_model_path: str):
 def run_settings(*, checkpoint: str | Path, data: str | Path, views, rules: ScoreRules, sequence=None, resize=None,
                  extra: dict | None = None) -> dict:
     """What decides a scores folder (``score.json``): a rerun with other settings is refused. The
-    checkpoint's and the data's files are fingerprinted (``tree_fingerprint``), so a checkpoint
-    retrained or a recording fixed in place is not resumed with the scores of the old one."""
+    checkpoint's files are fingerprinted (``tree_fingerprint``), and the data's: a dataset folder by
+    its manifest (each episode is fingerprinted with its scores, ``score_dataset``, so one fixed
+    episode is scored again alone), a LeRobot recording whole (it is imported once). A checkpoint
+    retrained in place is not resumed with the scores of the old one."""
     from rigtools.io import tree_fingerprint
 
     rule = asdict(rules)
     if rules.success_rule == "last":             # the default: folders written before the rule existed resume
         del rule["success_rule"], rule["success_frames"]
+    manifest = Path(data) / "dataset.json"
     return {"version": 1, "checkpoint": str(Path(checkpoint).resolve()), "data": str(Path(data).resolve()),
             "views": views, "sequence": sequence, "resize": resize, "rules": rule, **(extra or {}),
-            "fingerprints": {"checkpoint": tree_fingerprint(checkpoint), "data": tree_fingerprint(data)}}
+            "fingerprints": {"checkpoint": tree_fingerprint(checkpoint),
+                             "data": tree_fingerprint(manifest if manifest.is_file() else data)}}
 
 
 def prepare_out(out: Path, settings: dict) -> None:
@@ -185,6 +189,8 @@ def prepare_out(out: Path, settings: dict) -> None:
             old = json.loads(record.read_text())
         except json.JSONDecodeError as exc:
             raise InputError(f"invalid JSON: {exc}", source=record) from None
+        if "fingerprints" not in old:        # written before fingerprints existed: the other settings decide
+            settings = {k: v for k, v in settings.items() if k != "fingerprints"}
         if old != settings:
             diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
             if diff == ["fingerprints"] and isinstance(old.get("fingerprints"), dict):
@@ -222,28 +228,32 @@ def score_dataset(model, data: str | Path, out: str | Path, *, views: list[str] 
     from adapter.predict import predict_episode, predict_episode_windows
     from episodes.loader import read_manifest
     from rigtools.episode import read_episode
-    from rigtools.io import write_text_atomic
+    from rigtools.io import tree_fingerprint, write_text_atomic
 
     out = Path(out)
     entries = read_manifest(data)
     results, scored_frames, busy_s = [], 0, 0.0
     bar = tqdm(entries, desc="score", unit="ep", disable=not progress)
+    episodes = {e.name: read_episode(e.path) for e in entries}   # every episode.json checked before any scoring
     for entry in bar:
         path = out / "episodes" / f"{entry.name}.json"
+        stamp = tree_fingerprint(entry.path)
         if path.is_file():                                   # resumed: scored before the interruption
             try:
-                results.append(json.loads(path.read_text()))
-                continue
+                done = json.loads(path.read_text())
+                if done.get("fingerprint", stamp) == stamp:   # else the episode changed since: score it again
+                    results.append(done)
+                    continue
             except (json.JSONDecodeError, UnicodeDecodeError):
                 pass                                         # written atomically, so damaged since: score it again
-        episode = read_episode(entry.path)
+        episode = episodes[entry.name]
         t0 = time.perf_counter()
         kwargs = dict(views=views, rig=rig, sequence=sequence, resize=resize, tokenizer=tokenizer)
         pred = (predict_episode(model, episode, **kwargs) if window is None
                 else predict_episode_windows(model, episode, window=window, **kwargs))
         busy_s += time.perf_counter() - t0
         scored_frames += episode.T
-        result = dict(pred, episode=entry.name, task=episode.task, outcome=episode.outcome,
+        result = dict(pred, episode=entry.name, task=episode.task, outcome=episode.outcome, fingerprint=stamp,
                       summary=episode_summary(np.asarray(pred["progress"]), rules),
                       **{k: episode.meta[k] for k in ("lerobot_episode", "lerobot_index", "frames_kept")
                          if k in episode.meta})

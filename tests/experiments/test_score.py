@@ -368,6 +368,45 @@ def test_score_refuses_to_resume_after_its_checkpoint_or_data_changed(tmp_path, 
     assert_one_line_error(rc, err, "score.json", "the checkpoint's files changed since", "--out")
 
 
+def test_score_rescores_only_an_episode_changed_since_and_checks_every_episode_first(tmp_path, checkpoint, data,
+                                                                                    capsys):
+    """Each scored episode keeps its folder's fingerprint: one fixed in place is scored again, the others
+    resume. Every episode.json is read before anything is scored, so a bad one costs no scores; a scores
+    folder written before fingerprints existed still resumes."""
+    import os
+    import shutil
+
+    d = tmp_path / "d"
+    shutil.copytree(data, d)
+    out = tmp_path / "scores"
+    assert run_cli(["score", "--checkpoint", checkpoint, "--data", d, "--out", out], capsys)[0] == 0
+    names = sorted(p.stem for p in (out / "episodes").glob("*.json"))
+    marked = {}
+    for n in names:                                     # mark every result, to see which are recomputed
+        r = json.loads((out / "episodes" / f"{n}.json").read_text())
+        r["progress"] = [0.5] * len(r["progress"])
+        (out / "episodes" / f"{n}.json").write_text(json.dumps(r))
+        marked[n] = r
+    ep = d / names[0] / "episode.json"
+    os.utime(ep, ns=(1, 1))                             # the first episode "fixed" in place
+    assert run_cli(["score", "--checkpoint", checkpoint, "--data", d, "--out", out], capsys)[0] == 0
+    again = {n: json.loads((out / "episodes" / f"{n}.json").read_text())["progress"] for n in names}
+    assert again[names[0]] != [0.5] * len(again[names[0]])
+    assert all(again[n] == [0.5] * len(again[n]) for n in names[1:])
+    record = json.loads((out / "score.json").read_text())
+    del record["fingerprints"]                           # a folder from before fingerprints
+    (out / "score.json").write_text(json.dumps(record))
+    assert run_cli(["score", "--checkpoint", checkpoint, "--data", d, "--out", out], capsys)[0] == 0
+    bad = json.loads(ep.read_text())
+    bad["task"] = None
+    ep.write_text(json.dumps(bad))
+    rc, _, err = run_cli(["score", "--checkpoint", checkpoint, "--data", d, "--out", tmp_path / "fresh"], capsys)
+    assert_one_line_error(rc, err, "episode.json", "task")
+    assert not (tmp_path / "fresh").exists()
+    rc, _, err = run_cli(["score", "--checkpoint", checkpoint, "--data", d, "--out", checkpoint / "scores"], capsys)
+    assert_one_line_error(rc, err, "inside the checkpoint")
+
+
 def test_score_rule_flags_out_of_range_are_refused(tmp_path, checkpoint, data, capsys):
     for flag, value in (("--success-threshold", "nan"), ("--success-threshold", "1.5"), ("--stall-gain", "-0.1"),
                         ("--backward-drop", "-1")):
