@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import asdict, dataclass, fields, replace
 from pathlib import Path
@@ -23,6 +24,7 @@ import yaml
 
 from rigtools.errors import InputError
 from rigtools.io import load_yaml
+from rigtools.rays import TOKEN_STRIDE_PX
 
 
 @dataclass(frozen=True)
@@ -162,9 +164,20 @@ def _check(cfg: TrainConfig, source) -> None:
             raise InputError(f"must be one of {', '.join(allowed)}", source=source, key=k)
     if cfg.views not in (1, 2):
         raise InputError("must be 1 or 2", source=source, key="views")
-    for k in ("steps", "frames_per_step", "clips_per_step", "eval_every", "save_every", "val_clips", "image_size"):
-        if getattr(cfg, k) < (0 if k in ("steps", "val_clips", "image_size") else 1):
-            raise InputError("is out of range", source=source, key=k)
+    for k in ("steps", "frames_per_step", "clips_per_step", "eval_every", "save_every", "val_clips", "image_size",
+              "geometry_warmup_steps", "seed"):
+        low = 0 if k in ("steps", "val_clips", "image_size", "geometry_warmup_steps", "seed") else 1
+        if getattr(cfg, k) < low:
+            raise InputError(f"must be at least {low}, got {getattr(cfg, k)}", source=source, key=k)
+    if cfg.image_size and cfg.image_size % TOKEN_STRIDE_PX:
+        raise InputError(f"must be a multiple of {TOKEN_STRIDE_PX} px (or 0: the backbone's), got {cfg.image_size}",
+                         source=source, key="image_size")
+    # a NaN or negative rate trained a NaN model, or climbed the loss, with exit 0
+    for k, positive in (("lr_lora_head", True), ("lr_geometry", True), ("grad_clip", True), ("ray_offset_scale", True),
+                        ("weight_decay", False), ("consistency_weight", False)):
+        v = getattr(cfg, k)
+        if not (math.isfinite(v) and (v > 0 if positive else v >= 0)):
+            raise InputError(f"must be a finite number {'> 0' if positive else '>= 0'}, got {v}", source=source, key=k)
 
 
 def load_config(preset_name: str, path: str | Path | None = None, **cli: object) -> TrainConfig:

@@ -54,8 +54,11 @@ def resolve_image_size(cfg: TrainConfig, backbone: str) -> TrainConfig:
 def adapter_config(cfg: TrainConfig, backbone: str):
     from adapter.model import AdapterConfig
 
-    return AdapterConfig(backbone=backbone, geometry=cfg.geometry, attention=cfg.attention, readout=cfg.readout,
-                         image_size=cfg.image_size, seed=cfg.seed, ray_offset_scale=cfg.ray_offset_scale)
+    try:
+        return AdapterConfig(backbone=backbone, geometry=cfg.geometry, attention=cfg.attention, readout=cfg.readout,
+                             image_size=cfg.image_size, seed=cfg.seed, ray_offset_scale=cfg.ray_offset_scale)
+    except ValueError as exc:
+        raise InputError(f"training setting {exc}") from None
 
 
 @dataclass
@@ -150,8 +153,6 @@ def save_resume_state(run_dir: Path, model, optimizer, *, step: int, best: dict,
 
 def load_resume_state(run_dir: Path, model, optimizer, rng: np.random.Generator) -> tuple[int, dict]:
     """Restore model, optimizer and RNG from ``last/`` (or its ``.last.old`` twin after a crash mid-swap)."""
-    from safetensors.torch import load_file
-
     folder = run_dir / "last"
     if not (folder / "state.json").is_file():
         alt = run_dir / ".last.old"
@@ -159,10 +160,15 @@ def load_resume_state(run_dir: Path, model, optimizer, rng: np.random.Generator)
             folder = alt
         else:
             return 0, {}
-    state = json.loads((folder / "state.json").read_text())
-    weights = load_file(str(folder / "model" / "adapter.safetensors"))
+    try:
+        state = json.loads((folder / "state.json").read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise InputError(f"the resume state is damaged ({exc}); resume from an intact copy or use a new --out",
+                         source=folder / "state.json") from None
+    from adapter.backbone import load_tensors
+    weights = load_tensors(folder / "model" / "adapter.safetensors")
     model.load_state_dict(weights, strict=False)
-    tensors = load_file(str(folder / "optimizer.safetensors"))
+    tensors = load_tensors(folder / "optimizer.safetensors")
     opt_state: dict = {}
     for key, t in tensors.items():
         idx, k = key.split(".", 1)
@@ -171,7 +177,7 @@ def load_resume_state(run_dir: Path, model, optimizer, rng: np.random.Generator)
     for g, saved in zip(sd["param_groups"], state["param_groups"]):
         g.update({k: v for k, v in saved.items() if k != "params"})
     optimizer.load_state_dict({"state": opt_state, "param_groups": sd["param_groups"]})
-    rng_t = load_file(str(folder / "rng.safetensors"))
+    rng_t = load_tensors(folder / "rng.safetensors")
     torch.set_rng_state(rng_t["torch_cpu"])
     if torch.cuda.is_available():
         cuda = [rng_t[k] for k in sorted(rng_t) if k.startswith("torch_cuda")]
@@ -255,25 +261,29 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
         InputError: unusable data, an existing run without ``--resume``, a run made with other settings.
     """
     from accelerate import Accelerator
-    from tqdm import tqdm
 
-    from adapter.checkpoint import save_checkpoint
     from adapter.backbone import backbone_defaults
-    from adapter.loss import bin_weights
     from adapter.model import AnyviewMeter
-    from adapter.predict import encode_prompt
     from episodes.loader import DatasetStore
     from rigtools.episode import read_episode
+    from rigtools.io import check_outside
 
     from . import vision_cache
-    from .evaluate import EvalSpec, evaluate
 
     cfg = resolve_image_size(cfg, backbone)
     run = Path(out)
+    # a run never lands in the data, the validation data or a backbone folder it reads
+    check_outside(run, *(p for p in (data, val_data, backbone) if p is not None and Path(p).is_dir()),
+                  what="an input folder (the data or the backbone)")
     settings = {"train": cfg.to_dict(), "backbone": backbone, "data": str(Path(data).resolve()),
                 "val_data": None if val_data is None else str(Path(val_data).resolve())}
     if run.exists() and (run / "config.json").is_file():
-        old = json.loads((run / "config.json").read_text())
+        try:
+            old = json.loads((run / "config.json").read_text())
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            old = None
+        if not isinstance(old, dict) or "train" not in old:       # e.g. a backbone's Hugging Face config.json
+            raise InputError("is a non-empty folder that is not a run; use a new --out", source=run)
         if not resume:
             raise InputError("holds a run already; add --resume to continue it or use a new --out", source=run)
         # a setting added after the run started has its default there
@@ -299,7 +309,6 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     if mp == "auto":
         mp = "bf16" if torch.cuda.is_available() else "no"
     accelerator = Accelerator(mixed_precision=mp, cpu=not torch.cuda.is_available())
-    main = accelerator.is_main_process
     torch.manual_seed(cfg.seed)
     model = AnyviewMeter(adapter_config(cfg, backbone))
     vision_cache.attach(model)
@@ -310,8 +319,46 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     for g in optimizer.param_groups:
         g["base_lr"] = g["lr"]
     rng = np.random.default_rng([cfg.seed, accelerator.process_index])
+    sampler = ClipSampler(store, cfg, rng)            # refuses a split with no labelled training episode
+    # labels from episode.json alone (decoding every episode's frames here would be redone in training),
+    # and every training episode's views checked before the run folder exists
+    episodes = {e.name: read_episode(e.path) for e in sampler.entries}
+    few = [n for n, ep in episodes.items() if len(ep.views) < cfg.views]
+    if few:
+        raise InputError(f"episode {few[0]} has {len(episodes[few[0]].views)} view(s); the {cfg.views}-view preset "
+                         f"{cfg.preset} needs {cfg.views}", source=store.root)
+    existed = run.exists()
+    new_run = not existed or not any(run.iterdir())
     run.mkdir(parents=True, exist_ok=True)
+    try:
+        return _train_run(cfg, run=run, settings=settings, resume=resume, accelerator=accelerator, model=model,
+                          optimizer=optimizer, rng=rng, sampler=sampler, episodes=episodes, val_store=val_store,
+                          has_val=has_val, progress=progress)
+    except InputError:
+        if new_run and not (run / "last").exists():     # refused before a resumable state: leave nothing behind
+            import shutil
+            shutil.rmtree(run, ignore_errors=True)
+            if existed:                                   # the user's empty folder stays
+                run.mkdir()
+        raise
+
+
+def _train_run(cfg: TrainConfig, *, run: Path, settings: dict, resume: bool, accelerator, model, optimizer, rng,
+               sampler, episodes: dict, val_store, has_val: bool, progress: bool) -> dict:
+    """``train``'s loop, once its inputs are checked and its run folder exists."""
+    from tqdm import tqdm
+
+    from adapter.checkpoint import save_checkpoint
+    from adapter.loss import bin_weights
+    from adapter.predict import encode_prompt
+
+    from .evaluate import EvalSpec, evaluate
+
+    main = accelerator.is_main_process
     step, best = (load_resume_state(run, model, optimizer, rng) if resume else (0, {}))
+    if resume and best and not (run / "best").is_dir():
+        raise InputError("best/ is missing: the run's best checkpoint was removed, so resuming would name one that "
+                         "is not there; use a new --out", source=run)
     if main:
         from rigtools.io import write_text_atomic
         write_text_atomic(run / "config.json", json.dumps(settings, indent=1))
@@ -319,9 +366,7 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
     model, optimizer = accelerator.prepare(model, optimizer)
     raw = accelerator.unwrap_model(model)
 
-    sampler = ClipSampler(store, cfg, rng)
-    # labels from episode.json alone: decoding every episode's frames here would be redone in training
-    labels = np.concatenate([read_episode(e.path).progress for e in sampler.entries if e.labeled] or [np.zeros(1)])
+    labels = np.concatenate([episodes[e.name].progress for e in sampler.entries if e.labeled] or [np.zeros(1)])
     weights = bin_weights(torch.from_numpy(labels[np.isfinite(labels)]).float(), raw.centres)
     prompts: dict[str, list[int]] = {}
     spec = EvalSpec(views=cfg.views, pair_with=cfg.pair_with, split="val", exclude_groups=cfg.select_exclude_groups,
@@ -332,6 +377,10 @@ def train(cfg: TrainConfig, *, data: str | Path, out: str | Path, backbone: str 
             return {"mae": float("nan"), "tau_a": float("nan")}
         m = evaluate(raw, val_store, spec)
         raw.train()
+        if not m["clips"]:
+            # every validation MAE NaN: best/ would stay the untrained model, with exit 0
+            raise InputError(f"has no labelled {cfg.views}-view validation clip for preset {cfg.preset} (split val)",
+                             source=val_store.root)
         return m
 
     writer = None

@@ -263,3 +263,52 @@ def test_labelled_failures_are_trained_on(tmp_path):
     assert [e.name for e in sampler.entries] == ["ep000", "ep001"]
     batch = next(b for b in iter(sampler.sample, None) if b.name == "ep000")
     assert batch.labeled.all() and sorted(batch.target[0].tolist()) == pytest.approx(sorted(failure_labels))
+
+
+@pytest.mark.parametrize("key, value, said", [("lr_lora_head", float("nan"), "finite number > 0"),
+                                              ("lr_geometry", -1e-3, "finite number > 0"),
+                                              ("grad_clip", 0.0, "finite number > 0"),
+                                              ("weight_decay", -0.5, "finite number >= 0"),
+                                              ("image_size", 33, "multiple of 32"),
+                                              ("ray_offset_scale", 0.0, "finite number > 0"),
+                                              ("seed", -1, "at least 0")])
+def test_a_rate_or_size_that_cannot_train_is_refused_before_training(synth_data, tmp_path, key, value, said, capsys):
+    """A NaN rate trained a NaN model and a negative one climbed the loss, both with exit 0; a bad
+    image_size or seed was a traceback. One line naming the file and key, and no run folder."""
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump({"image_size": 64, key: value}))
+    out = tmp_path / "run"
+    assert main(_train_argv(synth_data, out, 2, cfg)) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "c.yaml" in err[-1] and key in err[-1] and said in err[-1], err
+    assert not out.exists()
+
+
+def test_train_refuses_outputs_inside_its_inputs_and_leaves_nothing_when_refused(synth_data, tmp_path, small_config,
+                                                                                 capsys):
+    """--out inside --data, an episode or the backbone is refused; a run refused before it could resume
+    (a one-view dataset for a two-view preset, no two-view validation clip) leaves no folder that would
+    block the corrected command."""
+    import shutil
+
+    before = sorted(p.name for p in synth_data.iterdir())
+    for out in (synth_data / "run", sorted(p for p in synth_data.iterdir() if p.is_dir())[0] / "run"):
+        assert main(_train_argv(synth_data, out, 2, small_config)) == 2
+        assert "inside an input folder" in capsys.readouterr().err
+    assert sorted(p.name for p in synth_data.iterdir()) == before
+    one = tmp_path / "one"
+    shutil.copytree(synth_data, one)
+    for ep in one.glob("*/episode.json"):
+        d = json.loads(ep.read_text())
+        d["views"] = d["views"][:1]
+        ep.write_text(json.dumps(d))
+    out = tmp_path / "run"
+    assert main(_train_argv(one, out, 2, small_config)) == 2
+    assert "needs 2" in capsys.readouterr().err and not out.exists()
+    assert main(_train_argv(synth_data, out, 2, small_config) + ["--val-data", str(one)]) == 2
+    assert "no labelled 2-view validation clip" in capsys.readouterr().err and not out.exists()
+    assert main(_train_argv(synth_data, out, 2, small_config)) == 0
+    shutil.rmtree(out / "best")
+    capsys.readouterr()
+    assert main(_train_argv(synth_data, out, 4, small_config) + ["--resume"]) == 2
+    assert "best/ is missing" in capsys.readouterr().err
