@@ -16,9 +16,9 @@ def _floats(text: str | None, flag: str) -> tuple[float, ...] | None:
         vals = tuple(float(x) for x in text.split(",") if x.strip())
     except ValueError:
         raise InputError(f"must be comma-separated numbers, got '{text}'", key=flag) from None
-    if not vals or any(v < 0 for v in vals):
-        raise InputError("needs one or more numbers >= 0", key=flag)
-    return vals
+    if not vals or not all(0 <= v < float("inf") for v in vals):              # NaN fails too
+        raise InputError("needs one or more finite numbers >= 0", key=flag)
+    return tuple(dict.fromkeys(vals))                                        # a magnitude given twice is one
 
 
 def _backbone(text: str) -> str:
@@ -146,7 +146,18 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if out.exists() and not out.is_dir():
         raise InputError("exists and is not a folder", source=out)
     check_outside(out, *(p for p in (args.checkpoint, args.data, args.baseline_data) if p), what="an input folder")
+    # its files are replaced: never the rig it reads, and in a folder holding other files only a sweep's
+    from rigtools.io import check_output
+    from .sweep import SWEEP_FILES
+    for name in SWEEP_FILES:
+        check_output(out / name, args.rig, parent_must_exist=False)
+    if out.is_dir() and any(out.iterdir()) and not (out / "sweep.json").is_file():
+        raise InputError("is a non-empty folder that is not a sweep's (no sweep.json); use a new --out", source=out)
     model, meta, store = _load(args)
+    if model.config.geometry == "none":
+        # the rays are all a calibration error changes: every magnitude would score the same
+        raise InputError("the checkpoint uses no rays (geometry none): a calibration-error sweep cannot change its "
+                         "predictions; sweep a model trained with rays (e.g. preset p1)", source=args.checkpoint)
     spec = _eval_spec(args, meta, args.split)
     if not store.split(args.split):
         raise InputError(f"has no episodes in split '{args.split}'", source=store.root)

@@ -321,6 +321,9 @@ def sweep_figure(result: dict, *, budget: dict[str, dict] | None = None):
     return fig
 
 
+SWEEP_FILES = ("sweep.csv", "sweep.json", "budget.json", "budget_interval.json", "sweep.png")
+
+
 def write_sweep(out: str | Path, result: dict, *, threshold: float = DEFAULT_BUDGET_THRESHOLD) -> dict[str, dict]:
     """Write sweep.csv, sweep.json (with ``budget``), budget.json, budget_interval.json and sweep.png.
 

@@ -171,3 +171,40 @@ def test_clock_baseline_in_the_budget_and_the_plot():
     assert not any(ln.get_label().startswith("clock") for ax in fig.axes[2:] for ln in ax.get_lines())
     import matplotlib.pyplot as plt
     plt.close(fig)
+
+
+def test_sweep_refuses_nan_magnitudes_its_rig_as_output_a_foreign_folder_and_a_model_without_rays(
+        geo_model, synth_data, tmp_path, capsys):
+    """NaN magnitudes left invalid JSON and a traceback; a rig named like a sweep file inside --out was
+    replaced by the budget; a folder of the user's files was written into; a checkpoint without rays gave a
+    budget that every magnitude meets (exit 0)."""
+    import shutil
+
+    ckpt = save_checkpoint(geo_model, tmp_path / "ckpt")
+    base = ["sweep", "--checkpoint", str(ckpt), "--data", str(synth_data), "--seeds", "1"]
+
+    def one_line(*words):
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and all(w in err[0] for w in words), err
+
+    assert main(base + ["--out", str(tmp_path / "s"), "--rot-deg", "0,nan"]) == 2
+    one_line("--rot-deg", "finite")
+    rig_dir = tmp_path / "rigdir"
+    rig_dir.mkdir()
+    shutil.copy("examples/franka_rig.yaml", rig_dir / "budget.json")
+    before = (rig_dir / "budget.json").read_bytes()
+    assert main(base + ["--out", str(rig_dir), "--rig", str(rig_dir / "budget.json"), "--rot-deg", "0,1"]) == 2
+    one_line("overwrite an input")
+    assert (rig_dir / "budget.json").read_bytes() == before
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "sweep.csv").write_text("my own table")
+    assert main(base + ["--out", str(mine), "--rot-deg", "0,1"]) == 2
+    one_line("not a sweep's")
+    assert (mine / "sweep.csv").read_text() == "my own table"
+    assert not (tmp_path / "s").exists()
+    from adapter.model import AdapterConfig, AnyviewMeter
+    plain = save_checkpoint(AnyviewMeter(AdapterConfig(image_size=64)), tmp_path / "plain")
+    assert main(["sweep", "--checkpoint", str(plain), "--data", str(synth_data), "--out", str(tmp_path / "s"),
+                 "--rot-deg", "0,1"]) == 2
+    one_line("uses no rays")
