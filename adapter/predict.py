@@ -186,7 +186,7 @@ def _prepared(model: AnyviewMeter, episode: Episode, *, views, rig, sequence, re
     if rig is not None and not any(v in rig.cameras for v in views):
         # the rig overrides cameras by view name: one that names none of them would be ignored
         raise InputError(f"the rig has no camera named like the views ({', '.join(views)}; rig: "
-                         f"{', '.join(rig.cameras)})", source=getattr(rig, "path", None) or episode.path)
+                         f"{', '.join(rig.cameras)})", source=rig.source or episode.path)
     unknown = [v for v in views if v not in episode.cameras]
     if unknown:
         raise InputError(f"unknown view(s) {', '.join(unknown)} (episode has {', '.join(episode.views)})",

@@ -400,29 +400,23 @@ def write_export(export: ExportFiles, out_dir: str | Path, *, inputs: tuple[str 
     return paths
 
 
-def check_nominal_kinematics(rig: Rig, *, nominal_kinematics: bool, notes: list[str]) -> None:
-    """Refuse to export mounted cameras of a rig whose robot carries joint or link offsets (a hand-eye
-    calibration's kinematic fit): every format writes T_link_cam for the nominal arm, and no static
-    transform can hold an offset whose effect depends on the configuration. ``nominal_kinematics``
-    exports anyway, with a note."""
+def kinematic_offsets_note(rig: Rig) -> str | None:
+    """The note for a rig whose robot carries joint or link offsets (a hand-eye calibration's kinematic
+    fit) and has mounted cameras: every format writes T_link_cam for the nominal arm, and no static
+    transform can hold an offset whose effect depends on the configuration. None otherwise."""
     offsets = {k: v for k, v in (("robot.joint_offsets_rad", rig.joint_offsets_rad),
                                  ("robot.origin_offsets_m", rig.origin_offsets_m)) if v}
     mounted = [n for n, rc in rig.cameras.items() if rc.is_mounted]
     if not offsets or not mounted:
-        return
+        return None
     given = "; ".join(f"{k}: " + ", ".join(f"{j} {np.round(np.asarray(x, float), 6).tolist()}" for j, x in v.items())
                       for k, v in offsets.items())
-    if not nominal_kinematics:
-        raise InputError(f"the robot carries kinematic offsets ({given}) that the mounted camera(s) "
-                         f"{', '.join(mounted)} are calibrated through; an export with the nominal arm would put "
-                         "them off by those offsets' effect; give --nominal-kinematics to export T_link_cam as is",
-                         source=rig.source, key=next(iter(offsets)))
-    notes.append(f"the robot's kinematic offsets ({given}) are not in the export: {', '.join(mounted)} are placed "
-                 "through the nominal arm (--nominal-kinematics)")
+    return (f"the robot carries kinematic offsets ({given}) that {', '.join(mounted)} were calibrated through; no "
+            "format holds them: a tool placing these cameras through the nominal arm puts them off by the offsets' "
+            "effect (apply the offsets to the joint readings, or use this toolkit's rig file)")
 
 
-def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[str] | None = None,
-               nominal_kinematics: bool = False) -> list[Path]:
+def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[str] | None = None) -> list[Path]:
     """Write ``rig``'s cameras in format ``fmt`` into ``out_dir``.
 
     Args:
@@ -430,8 +424,6 @@ def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[
         fmt: ``opencv`` | ``ros`` | ``colmap`` | ``kalibr``.
         out_dir: output folder, created if missing; existing files of the same names are replaced.
         notes: if given, receives one line per thing the format could not hold.
-        nominal_kinematics: export mounted cameras of a rig whose robot carries joint or link offsets
-            (``check_nominal_kinematics``; refused otherwise).
 
     Returns:
         The written paths.
@@ -442,8 +434,7 @@ def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[
     """
     if fmt not in EXPORTERS:
         raise InputError(f"unknown export format {fmt!r} (known: {', '.join(EXPORT_FORMATS)})")
-    kinematics: list[str] = []
-    check_nominal_kinematics(rig, nominal_kinematics=nominal_kinematics, notes=kinematics)
+    kinematics = [n for n in (kinematic_offsets_note(rig),) if n]
     export = EXPORTERS[fmt](rig)
     inputs = (rig.source,) if rig.source is not None else ()
     paths = write_export(export, out_dir, inputs=inputs)
@@ -457,7 +448,7 @@ def export_rig(rig: Rig, *, fmt: ExportFormat, out_dir: str | Path, notes: list[
 def cmd_export(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig)
     notes: list[str] = []
-    paths = export_rig(rig, fmt=args.format, out_dir=args.out, notes=notes, nominal_kinematics=args.nominal_kinematics)
+    paths = export_rig(rig, fmt=args.format, out_dir=args.out, notes=notes)
     for note in notes:
         print(f"note: {note}")
     print(f"wrote {args.format} export of {len(rig.cameras)} camera(s) ({', '.join(rig.cameras)}) to {args.out}: "
@@ -478,7 +469,3 @@ def register(cli) -> None:
                    help="opencv: DIR/<camera>.yaml (cv2.FileStorage); ros: DIR/<camera>.yaml (CameraInfo); colmap: "
                         "DIR/cameras.txt, images.txt, ...; kalibr: DIR/camchain.yaml")
     p.add_argument("--out", required=True, help="output folder (created if missing)")
-    p.add_argument("--nominal-kinematics", action="store_true",
-                   help="export mounted cameras although the rig's robot carries joint or link offsets from a "
-                        "hand-eye calibration (they are not in any format: the cameras are then placed through the "
-                        "nominal arm)")

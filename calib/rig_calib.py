@@ -578,12 +578,16 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
         problem.reestimate_noise(res)
         offset = float(minimize_scalar(f, bounds=(max(offset - 0.01, lo), min(offset + 0.01, hi)), method="bounded",
                                        options={"xatol": 1e-5}).x)
-        if min(offset - lo, hi - offset) < OFFSET_STEP_S:
-            # a minimum at the edge of the search is no estimate: the clock is likely further off
+        edge = lo if offset - lo < OFFSET_STEP_S else hi if hi - offset < OFFSET_STEP_S else None
+        if edge is not None:
+            # a minimum at the edge of the search is no estimate
+            why = (f"the camera's clock is likely more than {OFFSET_BOUND_S:g} s off the robot's"
+                   if abs(edge) >= OFFSET_BOUND_S - 1e-9 else
+                   "that edge is where joints.csv ends around the images: log the joints longer before and after "
+                   "the captures")
             raise InputError(f"the clock offset estimate ({offset * 1e3:+.1f} ms) sits at the end of the range "
-                             f"searched ([{lo * 1e3:+.0f}, {hi * 1e3:+.0f}] ms: +-{OFFSET_BOUND_S:g} s, or what "
-                             "joints.csv spans around the images): the camera's clock is likely further off; give "
-                             "--time-offset S (camera minus robot) if you know it", source=s.root)
+                             f"searched ([{lo * 1e3:+.0f}, {hi * 1e3:+.0f}] ms): {why}; or give --time-offset S "
+                             "(camera minus robot) if you know it", source=s.root)
     err, res, graph = problem.solve(offset, res)
     import gtsam
 

@@ -43,13 +43,15 @@ def _show_progress() -> bool:
 
 
 def cmd_sim(args: argparse.Namespace) -> int:
-    from rigtools.rig import load_rig
+    from rigtools.rig import check_camera_name, load_rig
 
     from .batteries import rig_groups
     from .sim import SimSettings, generate, task_spec
 
     task_spec(args.task)
     rig = load_rig(args.cameras)
+    for name in rig.cameras:                  # each names a view folder of every episode
+        check_camera_name(name, source=args.cameras)
     if args.episodes <= 0:
         raise InputError(f"--episodes must be positive, got {args.episodes}")
     if args.frames < 2:

@@ -32,20 +32,22 @@ def _digit_runs(name: str) -> list:
 def frame_files(folder: str | Path) -> list[Path]:
     """The frame images of a view folder in frame order.
 
-    Names that are all numbers (``000000.png``, ``7.png``, times such as ``9.5.png``) are ordered
-    by their value: as text, ``10.png`` would come before ``2.png`` and be paired with the wrong
+    Names that are one number between the same text (``000000.png``, ``7.png``, times such as
+    ``9.5.png``, ``frame_1.png`` ... ``frame_10.png``, ``rgb_12.25.png``) are ordered by that
+    number's value: as text, ``10.png`` would come before ``2.png`` and be paired with the wrong
     timestamp and joints. Other names keep their text order only when it is also the order of the
-    numbers inside them (``frame_000.png``, ``frame_001.png``); otherwise the order is ambiguous
-    and refused, as are two names with the same value (``1.png`` and ``01.png``).
+    numbers inside them; otherwise the order is ambiguous and refused, as are two names with the
+    same value (``1.png`` and ``01.png``). Hidden files (``._000000.png`` from macOS) are skipped.
     """
+    import re
     from decimal import Decimal
 
-    from .logs import TIMESTAMP_NAME
-
     folder = Path(folder)
-    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in FRAME_SUFFIXES)
-    values = [Decimal(f.stem) for f in files if TIMESTAMP_NAME.fullmatch(f.stem)]   # exact: Unix times keep digits
-    if len(values) == len(files):
+    files = sorted(p for p in folder.iterdir() if p.suffix.lower() in FRAME_SUFFIXES and not p.name.startswith("."))
+    parts = [re.fullmatch(r"(.*?)([0-9]+(?:\.[0-9]+)?)(\D*)", f.stem) for f in files]
+    same_text = all(m is not None for m in parts) and len({(m.group(1), m.group(3)) for m in parts}) <= 1
+    values = [Decimal(m.group(2)) for m in parts] if same_text else []     # exact: Unix times keep digits
+    if same_text:
         order = sorted(range(len(files)), key=values.__getitem__)
         same = next(((a, b) for a, b in zip(order, order[1:]) if values[a] == values[b]), None)
         if same is not None:

@@ -28,8 +28,17 @@ from .robot import BUILTIN_PREFIX, BUILTIN_URDFS, OffsetRobot, Robot, load_robot
 from .se3 import compose, transform_problem
 
 RIG_VERSION = 1
-# a camera name: it becomes a folder, a file name, a ROS topic and a COLMAP image name
+# what an export takes as a camera name: it becomes a file name, a ROS topic and a COLMAP image name
 SAFE_NAME = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.\-]*")
+
+
+def check_camera_name(name: str, *, source=None, key: str | None = None) -> None:
+    """Refuse a camera name that cannot be one folder's name: it names the view folders of
+    ``data sim``, a session's image folder and report folders, so "../x" wrote outside the output
+    (a separator, a leading '.', an empty or unprintable name). Exports are stricter (``SAFE_NAME``)."""
+    if not name or not name.isprintable() or "/" in name or "\\" in name or name.startswith("."):
+        raise InputError("a camera name must be one folder name: no '/' or '\\', not empty, not starting with '.'",
+                         source=source, camera=name, key=key)
 DEFAULT_ROBOT = "builtin:franka_panda"
 
 
@@ -277,11 +286,6 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
         name = str(name)
         if name in cameras:                      # YAML's 1 and "1" are two keys, one camera name
             raise InputError("the camera name is given twice", source=src, camera=name)
-        if not SAFE_NAME.fullmatch(name):
-            # names become folders and file names (data sim's views, session folders, exports): "../x"
-            # would write outside the output
-            raise InputError("a camera name must be letters, digits, '_', '-' and '.', not starting with '.' or '-' "
-                             "(it becomes a folder and a file name)", source=src, camera=name)
         if not isinstance(c, dict):
             raise InputError("must be a mapping", source=src, camera=name)
         for req in ("width", "height", "model", "K"):

@@ -129,11 +129,13 @@ def test_a_checkpoint_with_a_wrong_setting_or_broken_weights_is_one_line_naming_
     weights.write_bytes(data[: len(data) // 2])
     with pytest.raises(InputError, match="adapter.safetensors: cannot read safetensors"):
         load_checkpoint(ck)
-    assert main(["model", "inspect", "--checkpoint", str(ck)]) == 2
-    assert "cannot read safetensors" in _one_line(capsys)
+    assert main(["model", "inspect", "--checkpoint", str(ck)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["usable"] is False and "cannot read safetensors" in info["refused"]
     weights.write_bytes(data)
     assert main(["model", "inspect", "--checkpoint", str(ck)]) == 0
-    assert json.loads(capsys.readouterr().out)["tensors"] == len(state)
+    info = json.loads(capsys.readouterr().out)
+    assert info["tensors"] == len(state) and info["usable"] is True
 
 
 def test_inspect_says_a_backbone_whose_config_is_not_its_weights_is_unusable(tmp_path, capsys):

@@ -133,15 +133,17 @@ def test_refuses_to_overwrite_the_input_rig(shots, target_file, tmp_path, capsys
     assert code == 2 and "overwrite" in err[0] and rig.read_bytes() == before
 
 
-def test_the_rig_and_its_report_never_land_among_the_images(shots, target_file, tmp_path, capsys):
-    """A report's PNGs written into the image folder would be read as calibration images next time."""
+def test_the_report_never_lands_in_the_image_folder_itself_and_the_camera_name_is_one_folder_name(
+        shots, target_file, tmp_path, capsys):
+    """A report's PNGs written into the image folder would be read as calibration images next time (a
+    subfolder is not read); the camera's name names the report folder, so '../x' is refused."""
     before = sorted(p.name for p in shots.iterdir())
     code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "fixed",
-                     "--out", str(shots / "rig.yaml"), "--quiet"], capsys)
-    assert code == 2 and "inside the input folder" in err[0], err
-    code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "fixed",
-                     "--out", str(tmp_path / "rig.yaml"), "--report", str(shots / "report"), "--quiet"], capsys)
-    assert code == 2 and "inside the input folder" in err[0], err
+                     "--out", str(tmp_path / "rig.yaml"), "--report", str(shots), "--quiet"], capsys)
+    assert code == 2 and "into the image folder" in err[0], err
+    code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "../x",
+                     "--out", str(tmp_path / "rig.yaml"), "--quiet"], capsys)
+    assert code == 2 and "one folder name" in err[0], err
     assert sorted(p.name for p in shots.iterdir()) == before and not (tmp_path / "rig.yaml").exists()
 
 

@@ -329,34 +329,25 @@ def test_opencv_holds_every_model(tmp_path):
 
 
 def test_camera_name_that_is_no_file_name(tmp_path):
-    """Refused when the rig is read (``data sim`` wrote a camera named ../x outside its --out), and by
-    every exporter for a rig built in code."""
-    from dataclasses import replace
-
-    with pytest.raises(InputError, match=r"camera '\.\./evil'.*letters, digits"):
-        make_rig(tmp_path, {"../evil": CAMERAS["front"]})
-    good = make_rig(tmp_path, {"front": CAMERAS["front"]})
-    rig = replace(good, cameras={"../evil": replace(good.cameras["front"], name="../evil")})
+    rig = make_rig(tmp_path, {"../evil": CAMERAS["front"]})
     for exporter in (export_opencv, export_ros, export_colmap, export_kalibr):
         with pytest.raises(InputError, match=r"camera '\.\./evil'"):
             exporter(rig)
 
 
-def test_a_rig_with_kinematic_offsets_exports_mounted_cameras_only_when_told(tmp_path, capsys):
+def test_a_rig_with_kinematic_offsets_is_exported_with_a_note_saying_what_no_format_holds(tmp_path, capsys):
     """``calib handeye`` may write joint offsets into the rig; no format holds them, and T_link_cam through
-    the nominal arm would be off by their effect: refused unless --nominal-kinematics, then noted."""
+    the nominal arm is off by their effect: the export (the contract's command, unchanged) says so."""
     text = EXAMPLE_RIG.read_text()
     plain = "robot: {urdf: 'builtin:franka_panda'}"
     assert plain in text
     rig = tmp_path / "rig.yaml"
     rig.write_text(text.replace(plain, "robot: {urdf: 'builtin:franka_panda', joint_offsets_rad: {panda_joint7: 0.05}}"))
-    rc, _, err = run_cli(["rig", "export", "--rig", rig, "--format", "ros", "--out", tmp_path / "r"], capsys)
-    assert rc == 2 and len(err.splitlines()) == 1 and "rig.yaml" in err and "panda_joint7 0.05" in err, err
-    assert "--nominal-kinematics" in err and not (tmp_path / "r").exists()
-    rc, out, err = run_cli(["rig", "export", "--rig", rig, "--format", "ros", "--out", tmp_path / "r",
-                            "--nominal-kinematics"], capsys)
+    rc, out, err = run_cli(["rig", "export", "--rig", rig, "--format", "ros", "--out", tmp_path / "r"], capsys)
     assert rc == 0, err
-    assert "note: the robot's kinematic offsets (robot.joint_offsets_rad: panda_joint7 0.05)" in out
+    assert "note: the robot carries kinematic offsets (robot.joint_offsets_rad: panda_joint7 0.05)" in out
+    rc, out, err = run_cli(["rig", "export", "--rig", EXAMPLE_RIG, "--format", "ros", "--out", tmp_path / "p"], capsys)
+    assert rc == 0 and "kinematic offsets" not in out
 
 
 # ---- output folder -------------------------------------------------------------------------------

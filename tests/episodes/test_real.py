@@ -277,10 +277,10 @@ def test_import_folder_pairs_frames_with_joint_rows_in_number_order(tmp_path, ri
 
 
 def test_import_folder_refuses_an_ambiguous_frame_order(tmp_path, rig_path, capsys):
-    src = make_folder(tmp_path / "rec", n=12, names=lambda k: f"frame_{k}.png")
+    src = make_folder(tmp_path / "rec", n=12, names=lambda k: f"{'a' if k < 11 else 'b'}_{k}.png")
     rc, _, err = run_cli(["data", "import-folder", "--folder", src, "--rig", rig_path, "--task", "pick",
                           "--out", tmp_path / "out"], capsys)
-    assert_one_line_error(rc, err, str(src / "ep0" / "front"), "frame_10.png", "frame_2.png")
+    assert_one_line_error(rc, err, str(src / "ep0" / "front"), "a_10.png", "a_2.png")
     assert not (tmp_path / "out").exists()
 
 

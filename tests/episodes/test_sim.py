@@ -200,6 +200,19 @@ def test_fractions_that_are_nan_misnamed_or_miscounted_say_so(sim_rig, tmp_path,
     assert not (tmp_path / "a").exists()
 
 
+def test_a_camera_name_that_is_no_folder_name_is_refused(sim_rig, tmp_path, capsys):
+    """A camera named ../../escaped wrote its frames outside --out (exit 0)."""
+    rig = yaml.safe_load(sim_rig.read_text())
+    rig["cameras"]["../escaped"] = rig["cameras"].pop("front")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(yaml.safe_dump(rig))
+    assert main(["data", "sim", "--task", "PickCube-v1", "--cameras", str(bad), "--episodes", "1", "--out",
+                 str(tmp_path / "a" / "b")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.yaml" in err[0] and "one folder name" in err[0], err
+    assert not (tmp_path / "escaped").exists() and not (tmp_path / "a").exists()
+
+
 def test_sigterm_stops_the_worker_pool(sim_rig, tmp_path):
     """``kill PID`` of a parallel ``data sim`` ends its workers too instead of orphaning them."""
     import os

@@ -50,8 +50,15 @@ def test_frame_files_in_frame_order(tmp_path, names, order):
     assert [p.name for p in frame_files(folder)] == [names[k] for k in order]
 
 
+def test_one_number_between_the_same_text_orders_by_value_and_hidden_files_are_skipped(tmp_path):
+    names = [f"frame_{k}.png" for k in range(12)] + ["._frame_0.png"]
+    assert [p.name for p in frame_files(touch(tmp_path / "a", names))] == [f"frame_{k}.png" for k in range(12)]
+    assert [p.name for p in frame_files(touch(tmp_path / "b", ["rgb_12.5.png", "rgb_12.25.png"]))] == \
+        ["rgb_12.25.png", "rgb_12.5.png"]
+
+
 @pytest.mark.parametrize("names, match", [
-    ([f"frame_{k}.png" for k in range(12)], "frame_10.png sorts before frame_2.png as text"),
+    (["cam_a10.png", "cam_a2.png", "cam_b1.png"], "cam_a10.png sorts before cam_a2.png as text"),
     (["1.png", "01.png"], "01.png and 1.png have the same number"),
     (["000000.png", "000000.jpg"], "have the same number"),
 ])
