@@ -138,6 +138,15 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     rig = load_rig(args.rig) if args.rig else None
     if "covariance" in mags and rig is None:
         raise InputError("--covariance-scale needs --rig RIG.yaml with calibration covariances")
+    if rig is not None:                       # checked before any evaluation, not after the whole sweep
+        from rigtools.perturb import covariance_of
+        try:
+            with_cov = [n for n, rc in rig.cameras.items() if covariance_of(rc) is not None]
+        except ValueError as exc:
+            raise InputError(str(exc), source=args.rig) from None
+        if "covariance" in mags and not with_cov:
+            raise InputError("no camera has a calibration covariance (calibration.covariance: names, matrix) for "
+                             "--covariance-scale", source=args.rig)
     if args.seeds <= 0:
         raise InputError(f"--seeds must be positive, got {args.seeds}")
     if not args.budget_threshold > 0:

@@ -208,3 +208,6 @@ def test_sweep_refuses_nan_magnitudes_its_rig_as_output_a_foreign_folder_and_a_m
     assert main(["sweep", "--checkpoint", str(plain), "--data", str(synth_data), "--out", str(tmp_path / "s"),
                  "--rot-deg", "0,1"]) == 2
     one_line("uses no rays")
+    assert main(base + ["--out", str(tmp_path / "s"), "--rig", "examples/franka_rig.yaml", "--covariance-scale",
+                        "0,1"]) == 2
+    one_line("franka_rig.yaml", "no camera has a calibration covariance")
