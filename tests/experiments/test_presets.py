@@ -105,8 +105,8 @@ def test_empty_yaml_is_the_preset(tmp_path):
     ("attention: full\n", "attention", "must be one of"),
     ("readout: first\n", "readout", "must be one of"),
     ("views: 3\n", "views", "1 or 2"),
-    ("steps: -1\n", "steps", "out of range"),
-    ("eval_every: 0\n", "eval_every", "out of range"),
+    ("steps: -1\n", "steps", "must be at least 0, got -1"),
+    ("eval_every: 0\n", "eval_every", "must be at least 1, got 0"),
 ])
 def test_bad_setting_names_file_and_key(tmp_path, text, key, words):
     path = tmp_path / "bad.yaml"
