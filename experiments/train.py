@@ -408,48 +408,50 @@ def _train_run(cfg: TrainConfig, *, run: Path, settings: dict, resume: bool, acc
     t0 = time.time()
     raw.train()
     bar = tqdm(total=cfg.steps, initial=step, desc=f"train {cfg.preset}", unit="step", disable=not (progress and main))
-    while step < cfg.steps:
-        factor = geometry_lr_factor(step, cfg.geometry_warmup_steps)
-        for g in optimizer.param_groups:
-            if g.get("name") in GEOMETRY_GROUPS:
-                g["lr"] = g["base_lr"] * factor
-        batches = [sampler.sample() for _ in range(cfg.clips_per_step)]
-        for b in batches:
-            if b.task not in prompts:
-                prompts[b.task] = encode_prompt(raw, b.task)
-        loss, grad_norm = optimisation_step(model, optimizer, accelerator, batches, [prompts[b.task] for b in batches],
-                                            weights, cfg)
-        step += 1
-        bar.update()
-        bar.set_postfix(loss=f"{loss:.4f}")
-        row = {"step": step, "loss": loss, "grad_norm": grad_norm, "val_mae": "",
-               "val_tau_a": "", "elapsed_s": round(time.time() - t0, 3)}
-        if writer:
-            writer.add_scalar("train/loss", row["loss"], step)
-            writer.add_scalar("train/grad_norm", row["grad_norm"], step)
-        if step % cfg.eval_every == 0 or step == cfg.steps:
-            accelerator.wait_for_everyone()
-            if main:
-                m = validate()
-                row["val_mae"], row["val_tau_a"] = m["mae"], m["tau_a"]
-                row.update(raw.geometry_norms())
-                if writer:
-                    writer.add_scalar("val/mae", m["mae"], step)
-                    writer.add_scalar("val/tau_a", m["tau_a"], step)
-                if not best or not has_val or m["mae"] < best["val_mae"]:
-                    best = {"step": step, "val_mae": m["mae"] if has_val else None,
-                            "val_tau_a": m["tau_a"] if has_val else None}
-                    save_checkpoint(raw, run / "best", extra={"train": cfg.to_dict(), "best": best})
-        if log:
-            log.writerow(row)
-        if step % cfg.save_every == 0 or step == cfg.steps:
-            accelerator.wait_for_everyone()
-            if main:
-                if log_f:
-                    log_f.flush()
-                    os.fsync(log_f.fileno())
-                save_resume_state(run, raw, optimizer, step=step, best=best, rng=rng)
-    bar.close()
+    try:        # closed on an error too, so its one-line message starts a line of its own
+        while step < cfg.steps:
+            factor = geometry_lr_factor(step, cfg.geometry_warmup_steps)
+            for g in optimizer.param_groups:
+                if g.get("name") in GEOMETRY_GROUPS:
+                    g["lr"] = g["base_lr"] * factor
+            batches = [sampler.sample() for _ in range(cfg.clips_per_step)]
+            for b in batches:
+                if b.task not in prompts:
+                    prompts[b.task] = encode_prompt(raw, b.task)
+            loss, grad_norm = optimisation_step(model, optimizer, accelerator, batches, [prompts[b.task] for b in batches],
+                                                weights, cfg)
+            step += 1
+            bar.update()
+            bar.set_postfix(loss=f"{loss:.4f}")
+            row = {"step": step, "loss": loss, "grad_norm": grad_norm, "val_mae": "",
+                   "val_tau_a": "", "elapsed_s": round(time.time() - t0, 3)}
+            if writer:
+                writer.add_scalar("train/loss", row["loss"], step)
+                writer.add_scalar("train/grad_norm", row["grad_norm"], step)
+            if step % cfg.eval_every == 0 or step == cfg.steps:
+                accelerator.wait_for_everyone()
+                if main:
+                    m = validate()
+                    row["val_mae"], row["val_tau_a"] = m["mae"], m["tau_a"]
+                    row.update(raw.geometry_norms())
+                    if writer:
+                        writer.add_scalar("val/mae", m["mae"], step)
+                        writer.add_scalar("val/tau_a", m["tau_a"], step)
+                    if not best or not has_val or m["mae"] < best["val_mae"]:
+                        best = {"step": step, "val_mae": m["mae"] if has_val else None,
+                                "val_tau_a": m["tau_a"] if has_val else None}
+                        save_checkpoint(raw, run / "best", extra={"train": cfg.to_dict(), "best": best})
+            if log:
+                log.writerow(row)
+            if step % cfg.save_every == 0 or step == cfg.steps:
+                accelerator.wait_for_everyone()
+                if main:
+                    if log_f:
+                        log_f.flush()
+                        os.fsync(log_f.fileno())
+                    save_resume_state(run, raw, optimizer, step=step, best=best, rng=rng)
+    finally:
+        bar.close()
     if log_f:
         log_f.close()
     if writer:
