@@ -359,6 +359,10 @@ def _train_run(cfg: TrainConfig, *, run: Path, settings: dict, resume: bool, acc
     if resume and best and not (run / "best").is_dir():
         raise InputError("best/ is missing: the run's best checkpoint was removed, so resuming would name one that "
                          "is not there; use a new --out", source=run)
+    if step > cfg.steps:
+        # the run would be recorded as a shorter one than it is
+        raise InputError(f"has trained to step {step} already; --steps {cfg.steps} is fewer (give at least {step} "
+                         "to continue it)", source=run)
     if main:
         from rigtools.io import write_text_atomic
         write_text_atomic(run / "config.json", json.dumps(settings, indent=1))

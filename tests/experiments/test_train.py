@@ -78,6 +78,10 @@ def test_run_writes_best_last_logs(synth_data, tmp_path, small_config):
     # a second run into the same folder needs --resume; with --resume at the final step it is a no-op
     assert main(_train_argv(synth_data, out, 4, small_config)) == 2
     assert main(_train_argv(synth_data, out, 4, small_config) + ["--resume"]) == 0
+    # fewer steps than were trained would record the run as a shorter one
+    config_before = (out / "config.json").read_text()
+    assert main(_train_argv(synth_data, out, 2, small_config) + ["--resume"]) == 2
+    assert (out / "config.json").read_text() == config_before
 
 
 def test_other_settings_refuse_resume(synth_data, tmp_path, small_config, capsys):
