@@ -6,6 +6,7 @@ Shapes: B batch, L sequence length, D text hidden size.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import re
 from dataclasses import dataclass
@@ -330,6 +331,19 @@ def unreadable_safetensors(f: Path, exc: Exception) -> InputError:
     return InputError(f"cannot read safetensors: {said}", source=f)
 
 
+@contextlib.contextmanager
+def open_safetensors(f: str | Path):
+    """``safetensors.safe_open`` (headers read, tensors on demand) whose failures, on opening or on
+    reading a tensor, are one ``InputError`` naming the file (``unreadable_safetensors``)."""
+    from safetensors import safe_open
+
+    try:
+        with safe_open(str(f), framework="pt") as sf:
+            yield sf
+    except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
+        raise unreadable_safetensors(Path(f), exc) from None
+
+
 def load_tensors(f: str | Path) -> dict[str, torch.Tensor]:
     """All tensors of one safetensors file; an unreadable file is one ``InputError`` naming it."""
     from safetensors.torch import load_file
@@ -342,15 +356,10 @@ def load_tensors(f: str | Path) -> dict[str, torch.Tensor]:
 
 def tensor_names(path: Path) -> list[str]:
     """Tensor names of a folder's weights (headers only, nothing loaded)."""
-    from safetensors import safe_open
-
     names: list[str] = []
     for f in weight_files(path):
-        try:
-            with safe_open(str(f), framework="pt") as sf:
-                names.extend(sf.keys())
-        except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
-            raise unreadable_safetensors(f, exc) from None
+        with open_safetensors(f) as sf:
+            names.extend(sf.keys())
     return names
 
 
@@ -507,18 +516,13 @@ def _tensor_shapes(path: Path, pattern: str) -> dict[str, tuple[int, ...]]:
     """Shapes of the tensors whose names match ``pattern`` (a regex), read from headers only."""
     import re
 
-    from safetensors import safe_open
-
     rx = re.compile(pattern)
     out: dict[str, tuple[int, ...]] = {}
     for f in weight_files(path):
-        try:
-            with safe_open(str(f), framework="pt") as sf:
-                for k in sf.keys():
-                    if rx.search(k):
-                        out[k] = tuple(sf.get_slice(k).get_shape())
-        except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
-            raise unreadable_safetensors(f, exc) from None
+        with open_safetensors(f) as sf:
+            for k in sf.keys():
+                if rx.search(k):
+                    out[k] = tuple(sf.get_slice(k).get_shape())
     return out
 
 

@@ -96,16 +96,12 @@ def cmd_inspect(args) -> int:
         if cfg.get("bin_centres"):
             info["bin_centres"] = cfg["bin_centres"]
         weights = folder / WEIGHTS_NAME
-        from .backbone import unreadable_safetensors
+        from .backbone import open_safetensors
         try:
             if not weights.is_file():
                 raise InputError(f"{WEIGHTS_NAME} is missing", source=folder)
-            from safetensors import safe_open
-            try:
-                with safe_open(str(weights), framework="pt") as sf:
-                    info["tensors"] = len(list(sf.keys()))  # the header only: nothing is loaded
-            except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
-                raise unreadable_safetensors(weights, exc) from None
+            with open_safetensors(weights) as sf:
+                info["tensors"] = len(list(sf.keys()))      # the header only: nothing is loaded
             info["usable"] = True
         except InputError as exc:                          # a diagnosis reports what it finds
             info["usable"], info["refused"] = False, str(exc)

@@ -218,9 +218,7 @@ class AnyviewMeter(nn.Module):
         the backbone (its head is the same Linear-LayerNorm-GELU-Dropout-Linear stack)."""
         import re
 
-        from safetensors import safe_open
-
-        from .backbone import HEAD_WEIGHTS, backbone_folder, unreadable_safetensors
+        from .backbone import HEAD_WEIGHTS, backbone_folder, open_safetensors
 
         folder = backbone_folder(self.config.backbone)
         if folder is None:
@@ -230,15 +228,12 @@ class AnyviewMeter(nn.Module):
         files = [own] if own.is_file() else sorted(folder.glob("*.safetensors"))
         pattern = re.compile(r"(?:^|\.)progress_head\.(\d+)\.(weight|bias)$")
         for f in files:
-            try:
-                with safe_open(str(f), framework="pt") as sf:
-                    for key in sf.keys():
-                        if f == own:
-                            state[key] = sf.get_tensor(key)
-                        elif (m := pattern.search(key)) is not None:
-                            state[f"net.{m.group(1)}.{m.group(2)}"] = sf.get_tensor(key)
-            except Exception as exc:  # noqa: BLE001 - safetensors raises several kinds
-                raise unreadable_safetensors(f, exc) from None
+            with open_safetensors(f) as sf:
+                for key in sf.keys():
+                    if f == own:
+                        state[key] = sf.get_tensor(key)
+                    elif (m := pattern.search(key)) is not None:
+                        state[f"net.{m.group(1)}.{m.group(2)}"] = sf.get_tensor(key)
         if not state:
             return
         expected = self.head.state_dict()

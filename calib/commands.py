@@ -14,12 +14,18 @@ from rigtools.rig import Rig, RigCamera, check_camera_name, load_rig, save_rig
 GROUP_HELP = "Calibration: camera intrinsics and hand-eye."
 
 
-def _check_report_not_the_images(report_dir: Path, images) -> None:
-    """The report's PNGs would be read as captures next time if written into the image folder itself
-    (a subfolder is not read: ``calib.pipeline.list_images``)."""
+def _report_dir(args: argparse.Namespace, kind: str) -> Path:
+    """``--report`` or ``OUT_<camera>_<kind>_report`` beside ``--out``. The camera's name names that
+    folder, so it must be one folder name; the report's PNGs would be read as captures next time if
+    written into the image folder itself (a subfolder is not read: ``calib.pipeline.list_images``)."""
+    check_camera_name(args.camera, key="--camera")
+    out = Path(args.out)
+    report_dir = Path(args.report) if args.report else out.parent / f"{out.stem}_{args.camera}_{kind}_report"
+    images = getattr(args, "images", None)
     if images is not None and Path(images).is_dir() and report_dir.resolve() == Path(images).resolve():
         raise InputError("the report would be written into the image folder (its figures would be read as "
                          "captures); choose another --report", source=report_dir)
+    return report_dir
 
 def _merge_covariance(old: dict | None, names: list[str], matrix: np.ndarray, *, replaces_dist: bool = False) -> dict:
     """A camera covariance with the block of ``names`` replaced by ``matrix``; the other
@@ -80,11 +86,8 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
     folds = _whole_procedure_folds(args, IntrinsicsConfig)
     target = load_target(args.target)
     rig = load_rig(args.rig) if args.rig else None
-    check_camera_name(args.camera, key="--camera")            # it names the report folder
-    report_dir = (Path(args.report) if args.report
-                  else Path(args.out).parent / f"{Path(args.out).stem}_{args.camera}_intrinsics_report")
+    report_dir = _report_dir(args, "intrinsics")
     out = check_output(args.out, args.rig, args.target)
-    _check_report_not_the_images(report_dir, args.images)
     if report_dir.exists() and not report_dir.is_dir():
         raise InputError("report path exists and is not a folder", source=report_dir)
     old = rig.cameras.get(args.camera) if rig else None
@@ -317,11 +320,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         raise InputError(f"--time-offset must be a number of seconds, got {args.time_offset}")
     folds = _whole_procedure_folds(args, HandEyeConfig)
     rig = load_rig(args.rig)
-    check_camera_name(args.camera, key="--camera")            # it names the report folder
-    report_dir = (Path(args.report) if args.report
-                  else Path(args.out).parent / f"{Path(args.out).stem}_{args.camera}_handeye_report")
+    report_dir = _report_dir(args, "handeye")
     out = check_output(args.out, args.rig, args.captures or args.poses, args.target)
-    _check_report_not_the_images(report_dir, getattr(args, "images", None))
     rc = rig.camera(args.camera)
     target = load_target(args.target)
     images = Path(args.images)

@@ -529,11 +529,12 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
     else:
         mode = "given"
     offset = 0.0 if mode != "given" else float(config.time_offset)
+    every = _Problem(s, views, cameras, config)
     if mode == "estimate":
         # the closed forms and their consistency gate need poses near the right clock: at 0 a true
         # offset of 0.15 s on a moving robot reads as an inconsistent session
-        offset = start_offset(_Problem(s, views, cameras, config), *_offset_bounds(s, views))
-    views, rejected = _reject_captures(_Problem(s, views, cameras, config), offset)
+        offset = start_offset(every, *_offset_bounds(s, views))
+    views, rejected = _reject_captures(every, offset)
     problem = _Problem(s, views, cameras, config)
     try:
         T0, N0, tables = _initial(problem, offset)

@@ -123,10 +123,10 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    from rigtools.io import check_outside
+    from rigtools.io import check_output, check_outside
     from rigtools.rig import load_rig
 
-    from .sweep import DEFAULT_MAGNITUDES, SweepSpec, run_sweep, write_sweep
+    from .sweep import DEFAULT_MAGNITUDES, SWEEP_FILES, SweepSpec, run_sweep, write_sweep
 
     given = {"rot_deg": _floats(args.rot_deg, "--rot-deg"), "trans_mm": _floats(args.trans_mm, "--trans-mm"),
              "focal_pct": _floats(args.focal_pct, "--focal-pct"),
@@ -156,8 +156,6 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise InputError("exists and is not a folder", source=out)
     check_outside(out, *(p for p in (args.checkpoint, args.data, args.baseline_data) if p), what="an input folder")
     # its files are replaced: never the rig it reads, and in a folder holding other files only a sweep's
-    from rigtools.io import check_output
-    from .sweep import SWEEP_FILES
     for name in SWEEP_FILES:
         check_output(out / name, args.rig, parent_must_exist=False)
     if out.is_dir() and any(out.iterdir()) and not (out / "sweep.json").is_file():
@@ -273,9 +271,7 @@ def _compare_sides(a: list[str], b: list[str]) -> tuple[list[list[dict]], list[l
 def cmd_compare(args: argparse.Namespace) -> int:
     from rigtools.io import check_output, write_text_atomic
 
-    from .metrics import paired_bootstrap_seeds
-
-    from .metrics import unpaired_label
+    from .metrics import paired_bootstrap_seeds, unpaired_label
 
     if args.n_boot < 1:
         raise InputError(f"--n-boot must be at least 1, got {args.n_boot}", key="--n-boot")
