@@ -710,8 +710,30 @@ def cmd_rig(args: argparse.Namespace) -> int:
         session, _ = session_from_bag_args(args, tmp / "session", quiet=args.quiet)
         args.session = str(session)
         return _calib_rig(args)
+    except InputError as e:
+        raise _from_bag_error(e, staged=tmp / "session", args=args) from None
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def _from_bag_error(e: InputError, *, staged: Path, args: argparse.Namespace) -> InputError:
+    """``e`` naming the bag and the topic a file of the staged session came from, instead of that
+    file: the session folder made from the bag is temporary and is gone when the user reads the line."""
+    if e.source is None:
+        return e
+    try:
+        rel = Path(e.source).resolve().relative_to(staged.resolve())
+    except ValueError:
+        return e                    # a file the user gave (the rig, the target, the output)
+    cameras = {cam: topic for topic, cam in parse_topic_cameras(args.images).items()}
+    head = rel.parts[0] if rel.parts else ""
+    if head in cameras:
+        what = f"images of topic {cameras[head]}" + (f" ({'/'.join(rel.parts[1:])})" if len(rel.parts) > 1 else "")
+    elif head == "joints.csv":
+        what = f"joint states of topic {args.joints}"
+    else:
+        what = f"the session made from it ({rel.as_posix() or 'its folder'})"
+    return InputError(f"{what}: {e.detail}", source=args.bag, camera=e.camera, key=e.key)
 
 
 def _calib_rig(args: argparse.Namespace) -> int:

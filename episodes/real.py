@@ -440,9 +440,22 @@ def _video_frames_cv2(path: Path, times_s: np.ndarray, fps: float) -> np.ndarray
 
 
 def _joint_limits(rig: Rig) -> np.ndarray | None:
-    """(7, 2) limits of the rig robot's arm joints, or None for a robot known only by link names
-    (no URDF): recorded joint positions far outside them are refused (radians read as degrees)."""
-    return rig.robot().joint_limits("panda_link8") if rig.has_kinematics else None
+    """(7, 2) limits of the joints the importer reads (``PANDA_JOINTS``, in order) in the rig robot's
+    URDF, or None for a robot known only by link names (no URDF): recorded joint positions far outside
+    them are refused (radians read as degrees). Looked up by name, not along a chain to a link the
+    rig's URDF may not have.
+
+    Raises:
+        InputError: the rig's URDF lacks one of the joints (its positions could not place a camera).
+    """
+    if not rig.has_kinematics:
+        return None
+    robot = rig.robot()
+    missing = [j for j in PANDA_JOINTS if j not in robot.joints]
+    if missing:
+        raise InputError(f"the rig's robot URDF has no joint {', '.join(missing)}: the importer reads the arm's joints "
+                         f"as {PANDA_JOINTS[0]}..{PANDA_JOINTS[-1]}", source=rig.source)
+    return np.array([[robot.joints[j].lower, robot.joints[j].upper] for j in PANDA_JOINTS])
 
 
 def _checked_rows(data: dict, rows: list[int], *, plan: StatePlan, info: dict, limits: np.ndarray | None, ep: int,

@@ -290,6 +290,24 @@ def test_a_bag_calibrates_as_its_session_does(streaming_session, tmp_path, capsy
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".bag-session.")]
 
 
+def test_a_bag_session_refused_after_staging_names_the_bag_and_topic(streaming_session, tmp_path, capsys):
+    """A refusal of the session made from a bag names the bag and the image topic, not the temporary
+    session folder (gone when the user reads the line)."""
+    root, _ = streaming_session
+    bag = _session_to_bag(Path(root), tmp_path / "capture.bag")
+    images = [f"{topic}={cam}" for topic, cam in bag.items()]
+    target = yaml.safe_load((Path(root) / "target.yaml").read_text())
+    (tmp_path / "target.yaml").write_text(yaml.safe_dump({**target, "targetCols": target["targetCols"] + 4}))
+    rc, _, err = run_cli(["calib", "rig", "--bag", tmp_path / "capture.bag", "--images", *images, "--joints",
+                          "/joint_states", "--rig", Path(root) / "rig.yaml", "--target", tmp_path / "target.yaml",
+                          "--board", "fixed", "--out", tmp_path / "rig.yaml", "--quiet"], capsys)
+    wrist_topic = next(t for t, cam in bag.items() if cam == "wrist")
+    assert_one_line_error(rc, err, f"{tmp_path / 'capture.bag'}: images of topic {wrist_topic}", "camera 'wrist'",
+                          "found in none of its images")
+    assert ".bag-session." not in err
+    assert not (tmp_path / "rig.yaml").exists()
+
+
 def test_bag_and_session_together_or_neither_is_one_line(tmp_path, capsys):
     rc, _, err = run_cli(["calib", "rig", "--out", tmp_path / "r.yaml"], capsys)
     assert_one_line_error(rc, err, "--session", "--bag")

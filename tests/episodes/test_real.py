@@ -598,6 +598,39 @@ def test_lerobot_bad_joints_or_timestamps_are_refused_naming_file_episode_frame_
     assert not (tmp_path / "out").exists()
 
 
+def _rig_with_urdf(tmp_path: Path, rename: dict[str, str]) -> Path:
+    """RIG_YAML with the builtin Franka URDF copied beside it, names replaced as in ``rename``."""
+    from rigtools.robot import resolve_urdf
+
+    text = resolve_urdf("builtin:franka_panda").read_text()
+    rig = RIG_YAML.replace("'builtin:franka_panda'", "arm.urdf")
+    for old, new in rename.items():
+        text, rig = text.replace(f'"{old}"', f'"{new}"'), rig.replace(f"mount: {old}", f"mount: {new}")
+    (tmp_path / "arm.urdf").write_text(text)
+    (tmp_path / "rig.yaml").write_text(rig)
+    return tmp_path / "rig.yaml"
+
+
+def test_lerobot_joint_limits_are_read_by_joint_name_not_through_panda_link8(tmp_path, capsys):
+    """A rig URDF whose flange is not called panda_link8 (the wrist on 'tool0'): the joints' limits
+    come from panda_joint1..7 by name, so the import runs and a joint beyond its limit is still refused."""
+    rig = _rig_with_urdf(tmp_path, {"panda_link8": "tool0"})
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    rc, _, err = run_cli(_import_argv(src, rig, tmp_path / "out"), capsys)
+    assert rc == 0, err
+    path = rewrite_data(src, _set_state(5, 0, 10.0))
+    rc, _, err = run_cli(_import_argv(src, rig, tmp_path / "out2"), capsys)
+    assert_one_line_error(rc, err, path, "panda_joint1", "outside the joint limits")
+
+
+def test_lerobot_rig_urdf_without_the_arm_joints_is_refused_naming_the_rig(tmp_path, capsys):
+    rig = _rig_with_urdf(tmp_path, {"panda_joint7": "fr3_joint7"})
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    rc, _, err = run_cli(_import_argv(src, rig, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, rig, "no joint panda_joint7")
+    assert not (tmp_path / "out").exists()
+
+
 def test_lerobot_state_rows_shorter_than_declared_are_refused(tmp_path, rig_path, capsys):
     src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
     import pyarrow as pa
