@@ -5,10 +5,17 @@ A checkpoint folder holds ``adapter_config.json`` (the AdapterConfig) and
 ``config.backbone``: builtin architectures are rebuilt from their seed, a checkpoint folder is
 re-read). It may hold ``tokenizer/``: the base model's tokenizer for a backbone folder that has
 none (Robometer's and LeRobot's checkpoints), given to ``model init --tokenizer``.
+
+For the builtin ``tiny`` backbone ``adapter_config.json`` also records ``backbone_fingerprint``:
+a sha256 of the frozen weights (``backbone_fingerprint()``) and the torch and transformers versions
+that built them. The backbone is rebuilt from its seed on every load, and a torch or transformers
+release that initialises differently would otherwise give another model, silently. Checkpoints
+without it (written before it existed, or of other backbones) load as before.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import tempfile
@@ -24,11 +31,72 @@ from .model import AdapterConfig, AnyviewMeter
 CONFIG_NAME = "adapter_config.json"
 WEIGHTS_NAME = "adapter.safetensors"
 TOKENIZER_DIR = "tokenizer"
+FINGERPRINT_KEY = "backbone_fingerprint"
+# only the builtin tiny backbone is hashed: qwen3-vl-4b's random weights are billions of values (and
+# only used for counts and benchmarks), and a folder backbone is re-read from its files, not rebuilt
+FINGERPRINTED = ("tiny",)
 
 
 def trainable_state(model: AnyviewMeter) -> dict[str, torch.Tensor]:
     names = {n for n, p in model.named_parameters() if p.requires_grad}
     return {n: t.detach().contiguous().cpu() for n, t in model.state_dict().items() if n in names}
+
+
+def backbone_fingerprint(backbone: torch.nn.Module) -> str:
+    """sha256 of a backbone's frozen weights: its state_dict's tensors in sorted-name order, each
+    as name, shape and float32 bytes.
+
+    LoRA tensors are left out and peft's ``.base_layer`` dropped from the names, so a backbone
+    gives the same digest with or without LoRA injected.
+    """
+    h = hashlib.sha256()
+    state = {n.replace(".base_layer", ""): t for n, t in backbone.state_dict().items() if "lora_" not in n}
+    for name in sorted(state):
+        t = state[name]
+        h.update(f"{name}\0{tuple(t.shape)}\0".encode())
+        h.update(t.detach().to("cpu", torch.float32).contiguous().numpy().tobytes())
+    return h.hexdigest()
+
+
+def fingerprint_record(model: AnyviewMeter) -> dict | None:
+    """What ``save_checkpoint`` records under ``backbone_fingerprint``; None for a backbone that is
+    not rebuilt from a seed cheaply (``FINGERPRINTED``)."""
+    if model.config.backbone not in FINGERPRINTED:
+        return None
+    import transformers
+
+    return {"sha256": backbone_fingerprint(model.backbone), "torch": torch.__version__,
+            "transformers": transformers.__version__}
+
+
+def check_backbone_fingerprint(data: dict, backbone: torch.nn.Module, *, config: AdapterConfig,
+                               source: str | Path) -> None:
+    """Refuse a checkpoint whose rebuilt backbone is not the one it was trained with.
+
+    Args:
+        data: the checkpoint's ``adapter_config.json`` (``read_config``).
+        backbone: the backbone rebuilt for it (LoRA injected or not).
+        config: its AdapterConfig (the backbone's name and seed).
+        source: the checkpoint, named in the error.
+
+    Raises:
+        InputError: a recorded fingerprint that is malformed or not the rebuilt backbone's.
+    """
+    record = data.get(FINGERPRINT_KEY)
+    if record is None or config.backbone not in FINGERPRINTED:
+        return  # written before fingerprints existed, or a backbone that is never hashed
+    if not (isinstance(record, dict) and isinstance(record.get("sha256"), str)):
+        raise InputError(f"{FINGERPRINT_KEY} must be an object with a 'sha256' string", source=source)
+    if backbone_fingerprint(backbone) == record["sha256"]:
+        return
+    import transformers
+
+    then = f"torch {record.get('torch', '?')}, transformers {record.get('transformers', '?')}"
+    now = f"torch {torch.__version__}, transformers {transformers.__version__}"
+    raise InputError(f"the builtin {config.backbone} backbone rebuilt from seed {config.seed} no longer matches the "
+                     f"weights it was trained with (a changed torch/transformers initialisation or {config.backbone} "
+                     f"config: saved with {then}, this is {now}), so its predictions would be wrong; load it with "
+                     "the versions it was saved with, or retrain it", source=source)
 
 
 def copy_tokenizer(source: str | Path, dest: Path) -> None:
@@ -52,6 +120,9 @@ def save_checkpoint(model: AnyviewMeter, folder: str | Path, *, extra: dict | No
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
     try:
         meta = {"config": model.config.to_dict(), "format": "anyviewmeter-adapter-1", **(extra or {})}
+        record = fingerprint_record(model)
+        if record is not None:
+            meta[FINGERPRINT_KEY] = record
         (tmp / CONFIG_NAME).write_text(json.dumps(meta, indent=2))
         save_file(trainable_state(model), str(tmp / WEIGHTS_NAME))
         tok = getattr(model, "tokenizer_dir", None)
@@ -90,13 +161,9 @@ def check_replaceable(folder: str | Path) -> None:
                          source=folder)
 
 
-def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
-    """Rebuild the model of a checkpoint and load its trainable weights (strictly): floating-point
-    tensors of the config's shapes, every value finite."""
-    from .backbone import load_tensors
-
+def parse_config(folder: str | Path, data: dict) -> AdapterConfig:
+    """The AdapterConfig of a checkpoint's ``adapter_config.json`` (``read_config``'s ``data``)."""
     folder = Path(folder)
-    data = read_config(folder)
     cfg = dict(data["config"])
     if isinstance(cfg.get("qk_layers"), list):
         cfg["qk_layers"] = tuple(cfg["qk_layers"])
@@ -106,11 +173,24 @@ def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
         raise InputError(f"unknown adapter settings: {exc}", source=folder / CONFIG_NAME) from None
     except ValueError as exc:
         raise InputError(f"adapter setting {exc}", source=folder / CONFIG_NAME) from None
+    return config
+
+
+def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
+    """Rebuild the model of a checkpoint and load its trainable weights (strictly): floating-point
+    tensors of the config's shapes, every value finite, and a rebuilt tiny backbone that is the
+    one it was saved with (``check_backbone_fingerprint``)."""
+    from .backbone import load_tensors
+
+    folder = Path(folder)
+    data = read_config(folder)
+    config = parse_config(folder, data)
     model = AnyviewMeter(config, meta=meta)
     if (folder / TOKENIZER_DIR).is_dir():
         model.tokenizer_dir = folder / TOKENIZER_DIR
     if meta:
         return model
+    check_backbone_fingerprint(data, model.backbone, config=config, source=folder)
     weights = folder / WEIGHTS_NAME
     if not weights.is_file():
         raise InputError(f"{WEIGHTS_NAME} is missing", source=folder)

@@ -166,6 +166,11 @@ def load_resume_state(run_dir: Path, model, optimizer, rng: np.random.Generator)
         raise InputError(f"the resume state is damaged ({exc}); resume from an intact copy or use a new --out",
                          source=folder / "state.json") from None
     from adapter.backbone import load_tensors
+    from adapter.checkpoint import CONFIG_NAME, check_backbone_fingerprint, read_config
+    if (folder / "model" / CONFIG_NAME).is_file():
+        # the run's model was rebuilt from its seed: it must be the backbone the run trained on
+        check_backbone_fingerprint(read_config(folder / "model"), model.backbone, config=model.config,
+                                   source=folder / "model")
     weights = load_tensors(folder / "model" / "adapter.safetensors")
     model.load_state_dict(weights, strict=False)
     tensors = load_tensors(folder / "optimizer.safetensors")

@@ -48,6 +48,9 @@ def test_model_init_reads_a_base_at_its_pretraining_size(tmp_path, capsys):
     assert resolve_image_size(cfg, "tiny-base").image_size == 128
     assert resolve_image_size(cfg, "tiny").image_size == 256
     assert resolve_image_size(load_config("r1", image_size=64), "tiny-base").image_size == 64
+    # a folder backbone is re-read from its files, not rebuilt from a seed: no fingerprint to record
+    assert "backbone_fingerprint" not in read_config(tmp_path / "base")
+    assert "backbone_fingerprint" in read_config(tmp_path / "tiny")
 
 
 def _one_line(capsys) -> str:
@@ -151,3 +154,21 @@ def test_inspect_says_a_backbone_whose_config_is_not_its_weights_is_unusable(tmp
     assert main(["model", "inspect", "--checkpoint", str(bb)]) == 0
     info = json.loads(capsys.readouterr().out)
     assert info["usable"] is False and "hidden_size 4096 is not the weights' 256" in info["refused"]
+
+
+def test_inspect_says_a_checkpoint_whose_rebuilt_tiny_backbone_changed_is_unusable(tmp_path, capsys):
+    """A tiny checkpoint's backbone is rebuilt from its seed: one whose recorded fingerprint the rebuilt
+    weights no longer match (a changed torch/transformers initialisation) is reported, not crashed on."""
+    ck = tmp_path / "ck"
+    assert main(["model", "init", "--backbone", "tiny", "--out", str(ck)]) == 0
+    capsys.readouterr()
+    assert main(["model", "inspect", "--checkpoint", str(ck)]) == 0
+    assert json.loads(capsys.readouterr().out)["usable"] is True
+    path = ck / "adapter_config.json"
+    data = json.loads(path.read_text())
+    data["backbone_fingerprint"]["sha256"] = "0" * 64
+    path.write_text(json.dumps(data))
+    assert main(["model", "inspect", "--checkpoint", str(ck)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["usable"] is False and str(ck) in info["refused"]
+    assert "tiny backbone rebuilt from seed 0 no longer matches the weights it was trained with" in info["refused"]

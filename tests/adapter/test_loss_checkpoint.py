@@ -85,3 +85,45 @@ def test_ray_offset_scale_scales_the_patch_offsets_and_old_checkpoints_read_1(tm
     (meta.get("config", meta)).pop("ray_offset_scale")
     cfg_path.write_text(json.dumps(meta))
     assert load_checkpoint(tmp_path / "ckpt").ray_encoder.scale == 1.0
+
+
+def test_a_tiny_checkpoint_records_its_backbone_fingerprint_and_one_without_it_still_loads(tmp_path):
+    """The tiny backbone is rebuilt from its seed on load: its checkpoint records a digest of the
+    frozen weights (LoRA left out); a checkpoint written before the digest existed loads as before."""
+    import json
+
+    from adapter.backbone import build_backbone
+    from adapter.checkpoint import FINGERPRINT_KEY, backbone_fingerprint
+
+    m = AnyviewMeter(AdapterConfig(seed=3))
+    save_checkpoint(m, tmp_path / "ckpt")
+    cfg_path = tmp_path / "ckpt" / "adapter_config.json"
+    meta = json.loads(cfg_path.read_text())
+    assert {"config", "format"} <= set(meta) and {"sha256", "torch", "transformers"} <= set(meta[FINGERPRINT_KEY])
+    bare = build_backbone("tiny", seed=3)[0]          # the same digest without LoRA injected
+    assert meta[FINGERPRINT_KEY]["sha256"] == backbone_fingerprint(bare) != backbone_fingerprint(
+        build_backbone("tiny", seed=4)[0])
+    load_checkpoint(tmp_path / "ckpt")
+    del meta[FINGERPRINT_KEY]                         # as written before fingerprints
+    cfg_path.write_text(json.dumps(meta))
+    back = load_checkpoint(tmp_path / "ckpt")
+    assert back.config == m.config
+
+
+def test_a_checkpoint_whose_rebuilt_tiny_backbone_changed_is_refused(tmp_path):
+    import json
+
+    from adapter.checkpoint import FINGERPRINT_KEY
+
+    save_checkpoint(AnyviewMeter(AdapterConfig()), tmp_path / "ckpt")
+    cfg_path = tmp_path / "ckpt" / "adapter_config.json"
+    meta = json.loads(cfg_path.read_text())
+    meta[FINGERPRINT_KEY]["sha256"] = "0" * 64        # as if torch or transformers initialised differently
+    cfg_path.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match=r"ckpt: the builtin tiny backbone rebuilt from seed 0 no longer matches"):
+        load_checkpoint(tmp_path / "ckpt")
+    meta[FINGERPRINT_KEY] = "abc"
+    cfg_path.write_text(json.dumps(meta))
+    with pytest.raises(InputError, match="backbone_fingerprint must be an object"):
+        load_checkpoint(tmp_path / "ckpt")
+    assert load_checkpoint(tmp_path / "ckpt", meta=True).config.backbone == "tiny"   # counts need no weights

@@ -50,6 +50,24 @@ def _one_line(capsys) -> str:
     return err[0]
 
 
+def test_predict_refuses_a_checkpoint_whose_rebuilt_tiny_backbone_changed(tmp_path, capsys):
+    """Exit 2 and one line naming the checkpoint, not a plausible progress from other frozen weights."""
+    ep = make_episode(tmp_path / "ep", T=2)
+    ck = tmp_path / "ck"
+    assert main(["model", "init", "--backbone", "tiny", "--out", str(ck)]) == 0
+    capsys.readouterr()
+    path = ck / "adapter_config.json"
+    data = json.loads(path.read_text())
+    data["backbone_fingerprint"]["sha256"] = "0" * 64          # as after a torch/transformers upgrade
+    path.write_text(json.dumps(data))
+    out = tmp_path / "pred.json"
+    assert main(["predict", "--checkpoint", str(ck), "--episode", str(ep), "--out", str(out)]) == 2
+    line = _one_line(capsys)
+    assert f"error: {ck}: the builtin tiny backbone rebuilt from seed 0 no longer matches" in line, line
+    assert "predictions would be wrong" in line
+    assert not out.exists()
+
+
 def test_predict_refuses_outputs_inside_its_inputs_twice_given_views_and_a_rig_naming_none(tmp_path, capsys):
     """The output never lands on (or inside) the episode, the checkpoint or the rig; a view given twice and
     a rig whose cameras match no view (it would be ignored) are refused."""

@@ -237,6 +237,23 @@ def test_a_run_started_before_a_setting_existed_resumes(synth_data, tmp_path, sm
     assert json.loads((out / "last" / "state.json").read_text())["step"] == 4
 
 
+def test_resume_refuses_a_run_whose_rebuilt_tiny_backbone_changed(synth_data, tmp_path, small_config, capsys):
+    """The resumed model is rebuilt from its seed: a fingerprint the rebuilt backbone no longer matches
+    (a changed torch/transformers initialisation) would continue training on other frozen weights."""
+    out = tmp_path / "run"
+    assert main(_train_argv(synth_data, out, 2, small_config)) == 0
+    path = out / "last" / "model" / "adapter_config.json"
+    data = json.loads(path.read_text())
+    assert "backbone_fingerprint" in json.loads((out / "best" / "adapter_config.json").read_text())
+    data["backbone_fingerprint"]["sha256"] = "0" * 64
+    path.write_text(json.dumps(data))
+    capsys.readouterr()
+    assert main(_train_argv(synth_data, out, 4, small_config) + ["--resume"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and str(out / "last" / "model") in err[0] and "no longer matches" in err[0], err
+    assert json.loads((out / "last" / "state.json").read_text())["step"] == 2
+
+
 def test_ray_offset_scale_reaches_the_trained_checkpoint(synth_data, tmp_path, small_config):
     cfg = tmp_path / "scaled.yaml"
     cfg.write_text(yaml.safe_dump({**yaml.safe_load(small_config.read_text()), "ray_offset_scale": 0.1}))
