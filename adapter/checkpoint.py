@@ -7,8 +7,9 @@ re-read). It may hold ``tokenizer/``: the base model's tokenizer for a backbone 
 none (Robometer's and LeRobot's checkpoints), given to ``model init --tokenizer``.
 
 For the builtin ``tiny`` backbone ``adapter_config.json`` also records ``backbone_fingerprint``:
-a sha256 of the frozen weights (``backbone_fingerprint()``) and the torch and transformers versions
-that built them. The backbone is rebuilt from its seed on every load, and a torch or transformers
+the frozen weights' sha256, norm and a few projections (``backbone_fingerprint()``; another CPU
+may round their initialisation differently, so the same weights are recognised to float rounding)
+and the torch and transformers versions that built them. The backbone is rebuilt from its seed on every load, and a torch or transformers
 release that initialises differently would otherwise give another model, silently. Checkpoints
 without it (written before it existed, or of other backbones) load as before.
 """
@@ -21,6 +22,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from rigtools.errors import InputError
@@ -42,20 +44,50 @@ def trainable_state(model: AnyviewMeter) -> dict[str, torch.Tensor]:
     return {n: t.detach().contiguous().cpu() for n, t in model.state_dict().items() if n in names}
 
 
-def backbone_fingerprint(backbone: torch.nn.Module) -> str:
-    """sha256 of a backbone's frozen weights: its state_dict's tensors in sorted-name order, each
-    as name, shape and float32 bytes.
+# a rebuilt backbone whose bytes differ (another CPU's kernels round the initialisation's log and cos
+# differently) is still the same model when its projections agree to this fraction of its norm:
+# float32 rounding moves them by about 1e-7 of it, weights drawn again by about 1e-2 (their spread
+# over the sqrt of the values per tensor)
+FINGERPRINT_RTOL = 1e-5
+N_PROJECTIONS = 8
 
-    LoRA tensors are left out and peft's ``.base_layer`` dropped from the names, so a backbone
-    gives the same digest with or without LoRA injected.
+
+def _frozen_state(backbone: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """The backbone's weights without LoRA (peft's ``.base_layer`` dropped from the names), so a
+    backbone gives the same fingerprint with or without LoRA injected."""
+    return {n.replace(".base_layer", ""): t.detach().to("cpu", torch.float64)
+            for n, t in backbone.state_dict().items() if "lora_" not in n}
+
+
+def backbone_fingerprint(backbone: torch.nn.Module) -> dict:
+    """What identifies a backbone's frozen weights.
+
+    Returns:
+        dict with ``sha256`` (of every tensor's name, shape and float32 bytes in sorted-name order:
+        the exact weights), ``structure_sha256`` (of the names and shapes only), ``norm`` (of all the
+        weights) and ``projections`` (``N_PROJECTIONS`` dot products of all the weights with fixed
+        cosine patterns), which two builds of the same weights share to float rounding.
     """
-    h = hashlib.sha256()
-    state = {n.replace(".base_layer", ""): t for n, t in backbone.state_dict().items() if "lora_" not in n}
-    for name in sorted(state):
+    state = _frozen_state(backbone)
+    exact, structure = hashlib.sha256(), hashlib.sha256()
+    norm_sq, proj = 0.0, np.zeros(N_PROJECTIONS)
+    for t_index, name in enumerate(sorted(state)):
         t = state[name]
-        h.update(f"{name}\0{tuple(t.shape)}\0".encode())
-        h.update(t.detach().to("cpu", torch.float32).contiguous().numpy().tobytes())
-    return h.hexdigest()
+        head = f"{name}\0{tuple(t.shape)}\0".encode()
+        exact.update(head)
+        structure.update(head)
+        exact.update(t.to(torch.float32).contiguous().numpy().tobytes())
+        w = t.reshape(-1).numpy()
+        norm_sq += float(w @ w)
+        # patterns cos(k theta_i), k = 1.., with a step that differs between tensors, by the recursion
+        # cos((k + 1) x) = 2 cos(x) cos(k x) - cos((k - 1) x): one cosine per value
+        pattern = np.cos((0.7548776662 + 0.0137 * t_index) * np.arange(w.size, dtype=np.float64))
+        two_cos, before = 2.0 * pattern, np.ones(w.size)
+        for k in range(N_PROJECTIONS):
+            proj[k] += float(w @ pattern)
+            before, pattern = pattern, two_cos * pattern - before
+    return {"sha256": exact.hexdigest(), "structure_sha256": structure.hexdigest(), "norm": float(np.sqrt(norm_sq)),
+            "projections": proj.tolist()}
 
 
 def fingerprint_record(model: AnyviewMeter) -> dict | None:
@@ -65,8 +97,20 @@ def fingerprint_record(model: AnyviewMeter) -> dict | None:
         return None
     import transformers
 
-    return {"sha256": backbone_fingerprint(model.backbone), "torch": torch.__version__,
+    return {**backbone_fingerprint(model.backbone), "torch": torch.__version__,
             "transformers": transformers.__version__}
+
+
+def _same_weights(record: dict, now: dict) -> bool:
+    """Whether a recorded fingerprint and a rebuilt backbone's are the same weights: the same bytes,
+    or the same names and shapes with norm and projections within ``FINGERPRINT_RTOL`` of the norm."""
+    if record["sha256"] == now["sha256"]:
+        return True
+    if record.get("structure_sha256") != now["structure_sha256"]:
+        return False
+    tol = FINGERPRINT_RTOL * now["norm"]
+    recorded = np.asarray([record["norm"], *record["projections"]], dtype=np.float64)
+    return bool(np.all(np.abs(recorded - np.asarray([now["norm"], *now["projections"]])) <= tol))
 
 
 def check_backbone_fingerprint(data: dict, backbone: torch.nn.Module, *, config: AdapterConfig,
@@ -85,9 +129,14 @@ def check_backbone_fingerprint(data: dict, backbone: torch.nn.Module, *, config:
     record = data.get(FINGERPRINT_KEY)
     if record is None or config.backbone not in FINGERPRINTED:
         return  # written before fingerprints existed, or a backbone that is never hashed
-    if not (isinstance(record, dict) and isinstance(record.get("sha256"), str)):
-        raise InputError(f"{FINGERPRINT_KEY} must be an object with a 'sha256' string", source=source)
-    if backbone_fingerprint(backbone) == record["sha256"]:
+    numbers = record.get("projections") if isinstance(record, dict) else None
+    if not (isinstance(record, dict) and isinstance(record.get("sha256"), str)
+            and isinstance(record.get("structure_sha256"), str) and isinstance(record.get("norm"), (int, float))
+            and isinstance(numbers, list) and len(numbers) == N_PROJECTIONS
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in numbers)):
+        raise InputError(f"{FINGERPRINT_KEY} must be an object with 'sha256', 'structure_sha256', 'norm' and "
+                         f"{N_PROJECTIONS} 'projections'", source=source)
+    if _same_weights(record, backbone_fingerprint(backbone)):
         return
     import transformers
 

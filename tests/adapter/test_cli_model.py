@@ -166,6 +166,7 @@ def test_inspect_says_a_checkpoint_whose_rebuilt_tiny_backbone_changed_is_unusab
     assert json.loads(capsys.readouterr().out)["usable"] is True
     path = ck / "adapter_config.json"
     data = json.loads(path.read_text())
+    data["backbone_fingerprint"]["projections"][0] += 1.0  # weights drawn again
     data["backbone_fingerprint"]["sha256"] = "0" * 64
     path.write_text(json.dumps(data))
     assert main(["model", "inspect", "--checkpoint", str(ck)]) == 0

@@ -1,3 +1,4 @@
+import numpy as np
 import pytest
 import torch
 
@@ -93,21 +94,47 @@ def test_a_tiny_checkpoint_records_its_backbone_fingerprint_and_one_without_it_s
     import json
 
     from adapter.backbone import build_backbone
-    from adapter.checkpoint import FINGERPRINT_KEY, backbone_fingerprint
+    from adapter.checkpoint import FINGERPRINT_KEY, FINGERPRINT_RTOL, backbone_fingerprint
 
     m = AnyviewMeter(AdapterConfig(seed=3))
     save_checkpoint(m, tmp_path / "ckpt")
     cfg_path = tmp_path / "ckpt" / "adapter_config.json"
     meta = json.loads(cfg_path.read_text())
-    assert {"config", "format"} <= set(meta) and {"sha256", "torch", "transformers"} <= set(meta[FINGERPRINT_KEY])
-    bare = build_backbone("tiny", seed=3)[0]          # the same digest without LoRA injected
-    assert meta[FINGERPRINT_KEY]["sha256"] == backbone_fingerprint(bare) != backbone_fingerprint(
-        build_backbone("tiny", seed=4)[0])
+    assert {"config", "format"} <= set(meta)
+    assert {"sha256", "structure_sha256", "norm", "projections", "torch", "transformers"} <= set(meta[FINGERPRINT_KEY])
+    bare = backbone_fingerprint(build_backbone("tiny", seed=3)[0])      # the same without LoRA injected
+    other = backbone_fingerprint(build_backbone("tiny", seed=4)[0])
+    assert {k: meta[FINGERPRINT_KEY][k] for k in bare} == bare
+    assert other["sha256"] != bare["sha256"] and other["structure_sha256"] == bare["structure_sha256"]
+    # another seed's weights are told apart by far more than the tolerance, by every projection
+    gap = np.abs(np.subtract(other["projections"], bare["projections"])) / bare["norm"]
+    assert gap.min() > 1e3 * FINGERPRINT_RTOL, gap
     load_checkpoint(tmp_path / "ckpt")
     del meta[FINGERPRINT_KEY]                         # as written before fingerprints
     cfg_path.write_text(json.dumps(meta))
     back = load_checkpoint(tmp_path / "ckpt")
     assert back.config == m.config
+
+
+def test_a_rebuilt_tiny_backbone_with_other_bytes_but_the_same_weights_is_accepted(tmp_path):
+    """Another CPU may round the initialisation's last bit differently: the bytes (sha256) differ,
+    the weights do not. Such a backbone is accepted; one whose weights moved beyond rounding is not."""
+    import torch
+
+    from adapter.checkpoint import check_backbone_fingerprint, fingerprint_record
+
+    m = AnyviewMeter(AdapterConfig(seed=2))
+    data = {"backbone_fingerprint": fingerprint_record(m)}
+    gen = torch.Generator().manual_seed(0)
+    with torch.no_grad():
+        for p in m.backbone.parameters():
+            p.mul_(1 + 2e-7 * torch.randn(p.shape, generator=gen))         # about one float32 ulp
+    check_backbone_fingerprint(data, m.backbone, config=m.config, source=tmp_path)
+    assert fingerprint_record(m)["sha256"] != data["backbone_fingerprint"]["sha256"]
+    with torch.no_grad():
+        next(iter(m.backbone.parameters())).mul_(1.01)                    # one tensor 1 % off
+    with pytest.raises(InputError, match="no longer matches"):
+        check_backbone_fingerprint(data, m.backbone, config=m.config, source=tmp_path)
 
 
 def test_a_checkpoint_whose_rebuilt_tiny_backbone_changed_is_refused(tmp_path):
@@ -118,6 +145,7 @@ def test_a_checkpoint_whose_rebuilt_tiny_backbone_changed_is_refused(tmp_path):
     save_checkpoint(AnyviewMeter(AdapterConfig()), tmp_path / "ckpt")
     cfg_path = tmp_path / "ckpt" / "adapter_config.json"
     meta = json.loads(cfg_path.read_text())
+    meta[FINGERPRINT_KEY]["projections"][0] += 1.0  # weights drawn again
     meta[FINGERPRINT_KEY]["sha256"] = "0" * 64        # as if torch or transformers initialised differently
     cfg_path.write_text(json.dumps(meta))
     with pytest.raises(InputError, match=r"ckpt: the builtin tiny backbone rebuilt from seed 0 no longer matches"):

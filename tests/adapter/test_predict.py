@@ -58,6 +58,7 @@ def test_predict_refuses_a_checkpoint_whose_rebuilt_tiny_backbone_changed(tmp_pa
     capsys.readouterr()
     path = ck / "adapter_config.json"
     data = json.loads(path.read_text())
+    data["backbone_fingerprint"]["projections"][0] += 1.0  # weights drawn again
     data["backbone_fingerprint"]["sha256"] = "0" * 64          # as after a torch/transformers upgrade
     path.write_text(json.dumps(data))
     out = tmp_path / "pred.json"

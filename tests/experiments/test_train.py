@@ -245,6 +245,7 @@ def test_resume_refuses_a_run_whose_rebuilt_tiny_backbone_changed(synth_data, tm
     path = out / "last" / "model" / "adapter_config.json"
     data = json.loads(path.read_text())
     assert "backbone_fingerprint" in json.loads((out / "best" / "adapter_config.json").read_text())
+    data["backbone_fingerprint"]["projections"][0] += 1.0  # weights drawn again
     data["backbone_fingerprint"]["sha256"] = "0" * 64
     path.write_text(json.dumps(data))
     capsys.readouterr()
