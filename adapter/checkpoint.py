@@ -5,15 +5,24 @@ A checkpoint folder holds ``adapter_config.json`` (the AdapterConfig) and
 ``config.backbone``: builtin architectures are rebuilt from their seed, a checkpoint folder is
 re-read). It may hold ``tokenizer/``: the base model's tokenizer for a backbone folder that has
 none (Robometer's and LeRobot's checkpoints), given to ``model init --tokenizer``.
+
+For the builtin ``tiny`` backbone ``adapter_config.json`` also records ``backbone_fingerprint``:
+the frozen weights' sha256, norm and a few projections (``backbone_fingerprint()``; another CPU
+may round their initialisation differently, so the same weights are recognised to float rounding)
+and the torch and transformers versions that built them. The backbone is rebuilt from its seed on every load, and a torch or transformers
+release that initialises differently would otherwise give another model, silently. Checkpoints
+without it (written before it existed, or of other backbones) load as before.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from rigtools.errors import InputError
@@ -24,11 +33,119 @@ from .model import AdapterConfig, AnyviewMeter
 CONFIG_NAME = "adapter_config.json"
 WEIGHTS_NAME = "adapter.safetensors"
 TOKENIZER_DIR = "tokenizer"
+FINGERPRINT_KEY = "backbone_fingerprint"
+# only the builtin tiny backbone is hashed: qwen3-vl-4b's random weights are billions of values (and
+# only used for counts and benchmarks), and a folder backbone is re-read from its files, not rebuilt
+FINGERPRINTED = ("tiny",)
 
 
 def trainable_state(model: AnyviewMeter) -> dict[str, torch.Tensor]:
     names = {n for n, p in model.named_parameters() if p.requires_grad}
     return {n: t.detach().contiguous().cpu() for n, t in model.state_dict().items() if n in names}
+
+
+# a rebuilt backbone whose bytes differ (another CPU's kernels round the initialisation's log and cos
+# differently) is still the same model when its projections agree to this fraction of its norm:
+# float32 rounding moves them by about 1e-7 of it, weights drawn again by about 1e-2 (their spread
+# over the sqrt of the values per tensor)
+FINGERPRINT_RTOL = 1e-5
+N_PROJECTIONS = 8
+
+
+def _frozen_state(backbone: torch.nn.Module) -> dict[str, torch.Tensor]:
+    """The backbone's weights without LoRA (peft's ``.base_layer`` dropped from the names), so a
+    backbone gives the same fingerprint with or without LoRA injected."""
+    return {n.replace(".base_layer", ""): t.detach().to("cpu", torch.float64)
+            for n, t in backbone.state_dict().items() if "lora_" not in n}
+
+
+def backbone_fingerprint(backbone: torch.nn.Module) -> dict:
+    """What identifies a backbone's frozen weights.
+
+    Returns:
+        dict with ``sha256`` (of every tensor's name, shape and float32 bytes in sorted-name order:
+        the exact weights), ``structure_sha256`` (of the names and shapes only), ``norm`` (of all the
+        weights) and ``projections`` (``N_PROJECTIONS`` dot products of all the weights with fixed
+        cosine patterns), which two builds of the same weights share to float rounding.
+    """
+    state = _frozen_state(backbone)
+    exact, structure = hashlib.sha256(), hashlib.sha256()
+    norm_sq, proj = 0.0, np.zeros(N_PROJECTIONS)
+    for t_index, name in enumerate(sorted(state)):
+        t = state[name]
+        head = f"{name}\0{tuple(t.shape)}\0".encode()
+        exact.update(head)
+        structure.update(head)
+        exact.update(t.to(torch.float32).contiguous().numpy().tobytes())
+        w = t.reshape(-1).numpy()
+        norm_sq += float(w @ w)
+        # patterns cos(k theta_i), k = 1.., with a step that differs between tensors, by the recursion
+        # cos((k + 1) x) = 2 cos(x) cos(k x) - cos((k - 1) x): one cosine per value
+        pattern = np.cos((0.7548776662 + 0.0137 * t_index) * np.arange(w.size, dtype=np.float64))
+        two_cos, before = 2.0 * pattern, np.ones(w.size)
+        for k in range(N_PROJECTIONS):
+            proj[k] += float(w @ pattern)
+            before, pattern = pattern, two_cos * pattern - before
+    return {"sha256": exact.hexdigest(), "structure_sha256": structure.hexdigest(), "norm": float(np.sqrt(norm_sq)),
+            "projections": proj.tolist()}
+
+
+def fingerprint_record(model: AnyviewMeter) -> dict | None:
+    """What ``save_checkpoint`` records under ``backbone_fingerprint``; None for a backbone that is
+    not rebuilt from a seed cheaply (``FINGERPRINTED``)."""
+    if model.config.backbone not in FINGERPRINTED:
+        return None
+    import transformers
+
+    return {**backbone_fingerprint(model.backbone), "torch": torch.__version__,
+            "transformers": transformers.__version__}
+
+
+def _same_weights(record: dict, now: dict) -> bool:
+    """Whether a recorded fingerprint and a rebuilt backbone's are the same weights: the same bytes,
+    or the same names and shapes with norm and projections within ``FINGERPRINT_RTOL`` of the norm."""
+    if record["sha256"] == now["sha256"]:
+        return True
+    if record.get("structure_sha256") != now["structure_sha256"]:
+        return False
+    tol = FINGERPRINT_RTOL * now["norm"]
+    recorded = np.asarray([record["norm"], *record["projections"]], dtype=np.float64)
+    return bool(np.all(np.abs(recorded - np.asarray([now["norm"], *now["projections"]])) <= tol))
+
+
+def check_backbone_fingerprint(data: dict, backbone: torch.nn.Module, *, config: AdapterConfig,
+                               source: str | Path) -> None:
+    """Refuse a checkpoint whose rebuilt backbone is not the one it was trained with.
+
+    Args:
+        data: the checkpoint's ``adapter_config.json`` (``read_config``).
+        backbone: the backbone rebuilt for it (LoRA injected or not).
+        config: its AdapterConfig (the backbone's name and seed).
+        source: the checkpoint, named in the error.
+
+    Raises:
+        InputError: a recorded fingerprint that is malformed or not the rebuilt backbone's.
+    """
+    record = data.get(FINGERPRINT_KEY)
+    if record is None or config.backbone not in FINGERPRINTED:
+        return  # written before fingerprints existed, or a backbone that is never hashed
+    numbers = record.get("projections") if isinstance(record, dict) else None
+    if not (isinstance(record, dict) and isinstance(record.get("sha256"), str)
+            and isinstance(record.get("structure_sha256"), str) and isinstance(record.get("norm"), (int, float))
+            and isinstance(numbers, list) and len(numbers) == N_PROJECTIONS
+            and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in numbers)):
+        raise InputError(f"{FINGERPRINT_KEY} must be an object with 'sha256', 'structure_sha256', 'norm' and "
+                         f"{N_PROJECTIONS} 'projections'", source=source)
+    if _same_weights(record, backbone_fingerprint(backbone)):
+        return
+    import transformers
+
+    then = f"torch {record.get('torch', '?')}, transformers {record.get('transformers', '?')}"
+    now = f"torch {torch.__version__}, transformers {transformers.__version__}"
+    raise InputError(f"the builtin {config.backbone} backbone rebuilt from seed {config.seed} no longer matches the "
+                     f"weights it was trained with (a changed torch/transformers initialisation or {config.backbone} "
+                     f"config: saved with {then}, this is {now}), so its predictions would be wrong; load it with "
+                     "the versions it was saved with, or retrain it", source=source)
 
 
 def copy_tokenizer(source: str | Path, dest: Path) -> None:
@@ -52,6 +169,9 @@ def save_checkpoint(model: AnyviewMeter, folder: str | Path, *, extra: dict | No
     tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", dir=folder.parent))
     try:
         meta = {"config": model.config.to_dict(), "format": "anyviewmeter-adapter-1", **(extra or {})}
+        record = fingerprint_record(model)
+        if record is not None:
+            meta[FINGERPRINT_KEY] = record
         (tmp / CONFIG_NAME).write_text(json.dumps(meta, indent=2))
         save_file(trainable_state(model), str(tmp / WEIGHTS_NAME))
         tok = getattr(model, "tokenizer_dir", None)
@@ -90,13 +210,9 @@ def check_replaceable(folder: str | Path) -> None:
                          source=folder)
 
 
-def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
-    """Rebuild the model of a checkpoint and load its trainable weights (strictly): floating-point
-    tensors of the config's shapes, every value finite."""
-    from .backbone import load_tensors
-
+def parse_config(folder: str | Path, data: dict) -> AdapterConfig:
+    """The AdapterConfig of a checkpoint's ``adapter_config.json`` (``read_config``'s ``data``)."""
     folder = Path(folder)
-    data = read_config(folder)
     cfg = dict(data["config"])
     if isinstance(cfg.get("qk_layers"), list):
         cfg["qk_layers"] = tuple(cfg["qk_layers"])
@@ -106,11 +222,24 @@ def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
         raise InputError(f"unknown adapter settings: {exc}", source=folder / CONFIG_NAME) from None
     except ValueError as exc:
         raise InputError(f"adapter setting {exc}", source=folder / CONFIG_NAME) from None
+    return config
+
+
+def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
+    """Rebuild the model of a checkpoint and load its trainable weights (strictly): floating-point
+    tensors of the config's shapes, every value finite, and a rebuilt tiny backbone that is the
+    one it was saved with (``check_backbone_fingerprint``)."""
+    from .backbone import load_tensors
+
+    folder = Path(folder)
+    data = read_config(folder)
+    config = parse_config(folder, data)
     model = AnyviewMeter(config, meta=meta)
     if (folder / TOKENIZER_DIR).is_dir():
         model.tokenizer_dir = folder / TOKENIZER_DIR
     if meta:
         return model
+    check_backbone_fingerprint(data, model.backbone, config=config, source=folder)
     weights = folder / WEIGHTS_NAME
     if not weights.is_file():
         raise InputError(f"{WEIGHTS_NAME} is missing", source=folder)
