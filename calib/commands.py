@@ -752,6 +752,12 @@ def _calib_rig(args: argparse.Namespace) -> int:
     off = (f"{sol.time_offset_s * 1e3:+.2f} +- {sol.time_offset_std_s * 1e3:.2f} ms (estimated)"
            if sol.time_offset_source == "estimate" else f"{sol.time_offset_s * 1e3:+.2f} ms ({why})")
     print(f"clock offset (camera minus robot): {off}")
+    check = sol.session.get("time_offset_check")
+    if check is not None and check["consistent"] is False:
+        # kept as given (the user decides), but never silently: a wrong offset on a moving arm fits a wrong rig
+        print(f"warning: --time-offset {check['given_s'] * 1e3:+.2f} ms given; the session's motion puts the clock "
+              f"offset at {check['estimated_s'] * 1e3:+.1f} +- {check['std_s'] * 1e3:.1f} ms (camera minus robot; "
+              "--time-offset estimate uses it)", file=sys.stderr)
     for c in session.cameras:
         b, st = sol.blocks[c], sol.blocks[c]["std"]
         key = "T_link_cam" if rig.cameras[c].mount is not None else "T_world_cam"
@@ -786,7 +792,9 @@ def _register_rig(cli) -> None:
                         "supported yet)")
     p.add_argument("--time-offset", type=_time_offset_arg, default=None, metavar="estimate|S",
                    help="camera clock minus robot clock: 'estimate', or seconds (e.g. 0, 0.04); default: estimate "
-                        "when the robot moves at the image times, else 0")
+                        "when the robot moves at the image times, else 0. Seconds given while the robot moves are "
+                        "kept, but checked against the estimate (calibration.session.time_offset_check; a warning "
+                        "when they differ by more than 3 std of it)")
     p.add_argument("--quiet", action="store_true", help="no progress messages")
 
 

@@ -19,7 +19,9 @@ graph re-solved at each value (the noise model fixed), its std from the curvatur
 (``var = 1 / d^2 E / d offset^2``, ``E`` gtsam's error, half the whitened chi-square), and its
 uncertainty carried into every pose's covariance (``g g^T var``, ``g`` the poses' derivative).
 The default estimates it when the robot moves during the captures (joint speed at the image
-times above ``MOVING_RAD_S``), else takes 0.
+times above ``MOVING_RAD_S``), else takes 0. A given offset on a moving robot is checked against the
+same search (``check_given_offset``): kept, but flagged in ``calibration.session.time_offset_check``
+when the session's motion puts the offset elsewhere.
 
 Initialisation: OpenCV's closed forms (``calib.handeye.diagnose``: every ``calibrateHandEye`` and
 ``calibrateRobotWorldHandEye`` method, the best by reprojection) for the cameras through FK, the
@@ -103,7 +105,8 @@ class RigSolution:
         cameras: camera -> intrinsics used (refined if asked).
         time_offset_s, time_offset_std_s: camera minus robot clock (std 0 when given).
         time_offset_source: ``estimated``, ``given`` or ``static`` (robot still at the images: 0).
-        blocks: camera -> its ``calibration.handeye`` mapping; session: the ``calibration.session`` one.
+        blocks: camera -> its ``calibration.handeye`` mapping; session: the ``calibration.session`` one
+            (with ``time_offset_check`` when a given offset was checked: ``check_given_offset``).
     """
 
     T_parent_cam: dict[str, np.ndarray]
@@ -230,6 +233,13 @@ class _Problem:
         self.link_views = [i for i, v in enumerate(views) if v.t_cam_s is not None]
         self.sigma_px = {c: 0.3 for c in session.cameras}
         self.weights = [np.ones(len(v.obj)) for v in views]
+
+    def copy(self) -> "_Problem":
+        """The same graph with its own noise model (sigma per camera, corner weights)."""
+        other = _Problem.__new__(_Problem)
+        other.__dict__.update(self.__dict__)
+        other.sigma_px, other.weights = dict(self.sigma_px), [w.copy() for w in self.weights]
+        return other
 
     def link_name(self, view: View) -> str:
         rc = self.session.rig.cameras[view.camera]
@@ -479,6 +489,90 @@ def _offset_bounds(session: Session, views: list[View]) -> tuple[float, float]:
     return max(-OFFSET_BOUND_S, float(t.max() - hi)), min(OFFSET_BOUND_S, float(t.min() - lo))
 
 
+def _search_offset(problem: _Problem, res, lo: float, hi: float) -> tuple[float, object]:
+    """The 1-D search of ``estimate``: the graph re-solved (warm-started) on a 9-point grid over [lo, hi],
+    a bounded minimisation between the best point's neighbours, the noise model re-estimated there, and a
+    second minimisation within +- 10 ms. Re-estimates ``problem``'s noise model.
+
+    Returns:
+        The offset (s) and the values solved at the first minimum (the start of the final solve).
+    """
+    from scipy.optimize import minimize_scalar
+
+    state = {"res": res}
+
+    def f(x):
+        e, r, _ = problem.solve(float(x), state["res"])
+        state["res"] = r
+        return e
+
+    grid = np.linspace(lo, hi, 9)
+    ev = [f(x) for x in grid]
+    k = int(np.argmin(ev))
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    offset = float(minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-5}).x)
+    _, res, _ = problem.solve(offset, state["res"])
+    problem.reestimate_noise(res)
+    offset = float(minimize_scalar(f, bounds=(max(offset - 0.01, lo), min(offset + 0.01, hi)), method="bounded",
+                                   options={"xatol": 1e-5}).x)
+    return offset, res
+
+
+def _search_edge(offset_s: float, lo: float, hi: float) -> float | None:
+    """The end of [lo, hi] that the offset found sits at (within OFFSET_STEP_S), else None."""
+    return lo if offset_s - lo < OFFSET_STEP_S else hi if hi - offset_s < OFFSET_STEP_S else None
+
+
+def _offset_std(problem: _Problem, offset_s: float, err: float, res) -> tuple[float, object, object]:
+    """The offset's std from the profile's curvature (``1 / sqrt(d^2 E / d offset^2)``, inf where it is not
+    positive), and the values solved OFFSET_STEP_S above and below (for the poses' derivative)."""
+    h = OFFSET_STEP_S
+    ep, rp, _ = problem.solve(offset_s + h, res)
+    em, rm, _ = problem.solve(offset_s - h, res)
+    curv = (ep - 2 * err + em) / h ** 2
+    return (float(1 / np.sqrt(curv)) if curv > 0 else float("inf")), rp, rm
+
+
+def check_given_offset(problem: _Problem, res, *, given_s: float, lo_s: float, hi_s: float,
+                       moving_rad_s: float) -> dict:
+    """A given clock offset against the one the session's motion points to (the ``estimate`` search).
+
+    The search runs on a copy of ``problem`` warm-started from ``res`` (the graph solved at the given
+    offset), so the given offset's solution is left as it is. Consistent when
+    ``|given - estimated| <= max(3 std, floor)``; the floor is ``prior_rot_rad / moving_rad_s``: an offset
+    error that moves the joints at the images by less than the link priors' 1-sigma rotation (encoder
+    noise the graph already allows for) changes no link pose beyond that noise, whatever a small std says.
+
+    Args:
+        problem: the graph of the given offset, noise model estimated there (not changed).
+        res: the values solved at ``given_s``.
+        given_s: the given offset (camera minus robot, s).
+        lo_s, hi_s: the range searched (``_offset_bounds``).
+        moving_rad_s: the robot's speed at the images (``robot_moving``).
+
+    Returns:
+        ``{given_s, estimated_s, std_s, floor_s, consistent}``; ``estimated_s``, ``std_s`` and ``consistent``
+        None, with ``why``, when the session gives no estimate (the range too short, a minimum at its end).
+    """
+    floor_s = float(problem.cfg.prior_rot_rad / moving_rad_s)
+    out = {"given_s": float(given_s), "estimated_s": None, "std_s": None, "floor_s": floor_s, "consistent": None}
+    if hi_s - lo_s < 4 * OFFSET_STEP_S:
+        return {**out, "why": f"joints.csv spans the images too tightly to search an offset ([{lo_s * 1e3:+.0f}, "
+                              f"{hi_s * 1e3:+.0f}] ms)"}
+    probe = problem.copy()      # the search re-estimates the noise model at its own minimum
+    est, r = _search_offset(probe, res, lo_s, hi_s)
+    if _search_edge(est, lo_s, hi_s) is not None:
+        return {**out, "why": f"the estimate ({est * 1e3:+.1f} ms) sits at the end of the range searched "
+                              f"([{lo_s * 1e3:+.0f}, {hi_s * 1e3:+.0f}] ms)"}
+    err, r, _ = probe.solve(est, r)
+    std, _, _ = _offset_std(probe, est, err, r)
+    # 3 std: a right offset falls that far from the estimate by chance in ~0.3 % of sessions (Gaussian
+    # profile); the floor: below it the difference is inside the link priors, not worth a warning however
+    # sharp the estimate (exact renders give std ~0.3 ms)
+    return {**out, "estimated_s": est, "std_s": std,
+            "consistent": bool(abs(given_s - est) <= max(3 * std, floor_s))}
+
+
 # ---- the whole procedure ------------------------------------------------------------------------
 
 def _std_deg_mm(T: np.ndarray, cov: np.ndarray) -> dict[str, float]:
@@ -539,6 +633,12 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
     try:
         T0, N0, tables = _initial(problem, offset)
     except InputError as exc:
+        if mode == "given" and moving > MOVING_RAD_S and "does not fit" in str(exc):
+            # a given offset far off on a moving arm fails here, before any check: say where the motion fits
+            best = start_offset(every, *_offset_bounds(s, views))
+            raise InputError(f"{exc.detail}, or that --time-offset {offset * 1e3:+.0f} ms is the camera's clock offset "
+                             f"(the robot moves at the images and its motion matches the board's best at "
+                             f"{best * 1e3:+.0f} ms: try --time-offset estimate)", source=s.root) from None
         if mode != "estimate" or "does not fit" not in str(exc):
             raise
         raise InputError(f"{exc.detail}, or that the camera's clock is within {OFFSET_BOUND_S:g} s of the robot's "
@@ -554,32 +654,22 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
         problem.reestimate_noise(res)
         err, res, _ = problem.solve(offset, res)
     offset_std = 0.0
+    offset_check = None
+    if mode == "given" and moving > MOVING_RAD_S and problem.link_views:
+        # a wrong given offset on a moving robot fits a wrong calibration without complaint: compare it
+        # with what the session's motion says (kept either way: the user decides)
+        say(f"checking the given clock offset ({offset * 1e3:+.1f} ms) against the session's motion ...")
+        lo, hi = _offset_bounds(s, views)
+        offset_check = check_given_offset(problem, res, given_s=offset, lo_s=lo, hi_s=hi, moving_rad_s=moving)
     if mode == "estimate" and problem.link_views:
-        from scipy.optimize import minimize_scalar
-
         lo, hi = _offset_bounds(s, views)
         if hi - lo < 4 * OFFSET_STEP_S:
             raise InputError(f"joints.csv spans the images too tightly to search a clock offset (the offsets that keep "
                              f"every image inside it span only {(hi - lo) * 1e3:.0f} ms); log the joints longer before "
                              "and after the captures, or give --time-offset S", source=s.root / "joints.csv")
         say(f"estimating the clock offset in [{lo:+.3f}, {hi:+.3f}] s (robot moving: {moving:.3f} rad/s) ...")
-        state = {"res": res}
-
-        def f(x):
-            e, r, _ = problem.solve(float(x), state["res"])
-            state["res"] = r
-            return e
-
-        grid = np.linspace(lo, hi, 9)
-        ev = [f(x) for x in grid]
-        k = int(np.argmin(ev))
-        a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-        offset = float(minimize_scalar(f, bounds=(a, b), method="bounded", options={"xatol": 1e-5}).x)
-        _, res, _ = problem.solve(offset, state["res"])
-        problem.reestimate_noise(res)
-        offset = float(minimize_scalar(f, bounds=(max(offset - 0.01, lo), min(offset + 0.01, hi)), method="bounded",
-                                       options={"xatol": 1e-5}).x)
-        edge = lo if offset - lo < OFFSET_STEP_S else hi if hi - offset < OFFSET_STEP_S else None
+        offset, res = _search_offset(problem, res, lo, hi)
+        edge = _search_edge(offset, lo, hi)
         if edge is not None:
             # a minimum at the edge of the search is no estimate
             why = (f"the camera's clock is likely more than {OFFSET_BOUND_S:g} s off the robot's"
@@ -604,10 +694,7 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
                                .tolist()))
     if mode == "estimate" and problem.link_views:
         h = OFFSET_STEP_S
-        ep, rp, _ = problem.solve(offset + h, res)
-        em, rm, _ = problem.solve(offset - h, res)
-        curv = (ep - 2 * err + em) / h ** 2
-        offset_std = float(1 / np.sqrt(curv)) if curv > 0 else float("inf")
+        offset_std, rp, rm = _offset_std(problem, offset, err, res)
         if np.isfinite(offset_std):
             for c in s.cameras:           # the offset's uncertainty carried into each pose
                 g = (_delta(T_out[c], problem.pose(rp, keys[c]))
@@ -680,6 +767,7 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
             "time_offset_s": offset, "time_offset_std_s": offset_std,
             "time_offset_source": mode if mode != "static" else "static (robot still at the images: 0)",
             "robot_speed_at_images_rad_s": moving,
+            **({"time_offset_check": offset_check} if offset_check is not None else {}),
             board_key: N_out.tolist(),
             "residuals_px": {c: {"rms": handeye._rms(resid[c]), "max": float(np.max(np.linalg.norm(resid[c], axis=1)))}
                              for c in s.cameras},

@@ -92,7 +92,36 @@ def test_streaming_session_estimates_the_offset(streaming_session, tmp_path, cap
     T = load_rig(ignored).cameras["wrist"].T_link_cam
     e_deg, e_mm = _errors(T, truth.T_parent_cam["wrist"])
     assert np.linalg.norm(e_mm) > 1.0 or np.linalg.norm(e_deg) > 0.1
-    assert yaml.safe_load(ignored.read_text())["calibration"]["session"]["time_offset_source"] == "given"
+    sess = yaml.safe_load(ignored.read_text())["calibration"]["session"]
+    assert sess["time_offset_source"] == "given" and sess["time_offset_s"] == 0.0      # kept: the user decides
+    # ... but not silently: checked against the session's motion, one warning line (even with --quiet)
+    check = sess["time_offset_check"]
+    assert check["consistent"] is False and check["given_s"] == 0.0
+    assert abs(check["estimated_s"] - 0.04) < 0.003 and 0 < check["std_s"] < 0.003
+    warnings = [line for line in err.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "--time-offset +0.00 ms given" in warnings[0] and "+39." in warnings[0], err
+
+
+def test_a_right_given_offset_is_checked_and_a_still_robot_is_not(streaming_session, static_session, tmp_path,
+                                                                   capsys):
+    """The true offset given on the moving arm: checked, consistent, no warning. A given offset on a
+    robot still at the images: nothing to check (no ``time_offset_check``)."""
+    from calib.rig_calib import RigCalibConfig, calibrate_rig, detect_views
+    from calib.session import load_session
+
+    root, _ = streaming_session
+    out = tmp_path / "rig.yaml"
+    rc, _, err = run_cli(["calib", "rig", "--session", root, "--out", out, "--time-offset", "0.04", "--quiet"], capsys)
+    assert rc == 0, err
+    assert "warning" not in err, err
+    check = yaml.safe_load(out.read_text())["calibration"]["session"]["time_offset_check"]
+    assert check["consistent"] is True and check["given_s"] == 0.04 and abs(check["estimated_s"] - 0.04) < 0.003
+    # the still robot in the library (no leave-one-out: only the session block is read)
+    session = load_session(static_session[0])
+    views, _ = detect_views(session)
+    sol = calibrate_rig(session, views, config=RigCalibConfig(time_offset=0.02, leave_one_out=False))
+    assert sol.time_offset_source == "given" and sol.time_offset_s == 0.02
+    assert "time_offset_check" not in sol.session
 
 
 def test_a_clock_offset_far_from_zero_is_found_and_one_beyond_the_search_is_refused(tmp_path, capsys):
@@ -109,6 +138,12 @@ def test_a_clock_offset_far_from_zero_is_found_and_one_beyond_the_search_is_refu
             assert rc == 0, err
             sess = yaml.safe_load(out.read_text())["calibration"]["session"]
             assert abs(sess["time_offset_s"] - true_s) < 0.003, sess["time_offset_s"]
+            # given 110 ms off, the closed forms do not fit: the refusal says where the motion fits
+            rc, _, err = run_cli(["calib", "rig", "--session", root, "--out", tmp_path / "given.yaml", "--time-offset",
+                                  "0.04", "--quiet"], capsys)
+            line = assert_one_line_error(rc, err, "--time-offset +40 ms", "--time-offset estimate")
+            best_ms = float(line.split("matches the board's best at ")[1].split(" ms")[0])
+            assert abs(best_ms - 1e3 * true_s) < 10, line
         else:
             assert_one_line_error(rc, err, "--time-offset")
             assert not out.exists()
