@@ -37,7 +37,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from _machine import cpu_model  # noqa: E402
 
 from calib import handeye  # noqa: E402
-from calib.rig_calib import (RigCalibConfig, _pnp, _Problem, _reject_captures, calibrate_rig,  # noqa: E402
+from calib.intrinsics import fit_T_cam_board  # noqa: E402
+from calib.rig_calib import (RigCalibConfig, _Problem, _reject_captures, calibrate_rig,  # noqa: E402
                              detect_views)
 from calib.session import load_session  # noqa: E402
 from calib.synthetic import write_rig_session  # noqa: E402
@@ -56,7 +57,7 @@ def _chain_fixed(problem, views, T_world_board):
     out = {}
     for v in views:
         if v.t_cam_s is None:
-            out[v.camera] = compose(T_world_board, invert(_pnp(problem.cameras[v.camera], v.obj, v.uv)))
+            out[v.camera] = compose(T_world_board, invert(fit_T_cam_board(problem.cameras[v.camera], v.obj, v.uv)))
     return out
 
 
@@ -88,7 +89,7 @@ def run(root: Path, streaming: bool, seed: int) -> dict:
                                                                                            res_true.T_nuisance)},
                                                  "s": time.perf_counter() - t}
     t = time.perf_counter()
-    meas = [_pnp(cams["wrist"], c.obj, c.uv) for c in caps]
+    meas = [fit_T_cam_board(cams["wrist"], c.obj, c.uv) for c in caps]
     d = handeye.diagnose(cams["wrist"], "eye-in-hand", caps, meas)
     _, method, T, N = d["best"]
     rows["OpenCV"] = {"T": {"wrist": T, **_chain_fixed(problem, kept, N)}, "s": time.perf_counter() - t,
