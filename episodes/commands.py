@@ -210,7 +210,7 @@ def register(cli) -> None:
     p = cli.command("cameras", group="data", group_help=GROUP_HELP, handler=cmd_cameras,
                     help="Write a camera battery (training cameras, the 17-camera test battery, or the canonical "
                          "camera) as a rig file with group names.",
-                    example="anyview data cameras --kind test --task PickCube-v1 --out rigs/battery.yaml")
+                    example="anyview data cameras --kind test --task PickCube-v1 --out battery.yaml")
     p.add_argument("--kind", choices=("train", "test", "canonical"), required=True)
     p.add_argument("--task", default="PickCube-v1", help="picks the workspace centre and seen elevations")
     p.add_argument("--n", type=int, default=16, help="number of training cameras")
@@ -237,7 +237,7 @@ def register(cli) -> None:
 
     p = cli.command("import-folder", group="data", group_help=GROUP_HELP, handler=cmd_import_folder,
                     help="Import recordings stored as FOLDER/<episode>/<camera>/*.png + joints.csv.",
-                    example="anyview data import-folder --folder recordings/ --rig rig.yaml --out data/real")
+                    example="anyview data import-folder --folder recordings/ --rig rig.yaml --task \"pick the cube\" --out data/real")
     p.add_argument("--folder", required=True, help="one sub-folder per episode")
     p.add_argument("--rig", required=True, help="rig file; its camera names are the view folders")
     p.add_argument("--task", required=True, help="instruction text")

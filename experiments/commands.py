@@ -312,7 +312,8 @@ def cmd_compare(args: argparse.Namespace) -> int:
         raise InputError(f"{exc} (were both evaluated on the same data?)", source=files[-1]) from None
     write_text_atomic(out, json.dumps(res, indent=1))
     o = res["overall"]
-    over = f"{o['mae']['n_episodes']} episodes" + ("" if one else f" and {len(a)} seeds")
+    n_eps = o['mae']['n_episodes']
+    over = f"{n_eps} episode{'' if n_eps == 1 else 's'}" + ("" if one else f" and {len(a)} seeds")
     print(f"MAE a-b {o['mae']['diff']:+.4f} [{o['mae']['low']:+.4f}, {o['mae']['high']:+.4f}], tau_a a-b "
           f"{o['tau_a']['diff']:+.4f} [{o['tau_a']['low']:+.4f}, {o['tau_a']['high']:+.4f}] (95 %, paired "
           f"{'trajectory ' if one else ''}bootstrap over {over}) -> {out}")
@@ -450,7 +451,7 @@ def register(cli) -> None:
     p = cli.command("eval", handler=cmd_eval, help="Evaluate a checkpoint on every test clip type: MAE, tau_a, sigma_view, VOC, "
                     "reward alignment, policy ranking, success AUPRC, per camera group and clip type, beside the "
                     "constant and clock baselines fitted on the training split.",
-                    example="anyview eval --checkpoint runs/p1/best --data data/pick_battery --out metrics/p1.json\n"
+                    example="anyview eval --checkpoint runs/p1/best --data data/pick_battery --out p1_battery.json\n"
                             "  anyview eval --checkpoint runs/p1/best --data data/pick --clip-types normal --out p1.json")
     from episodes.clips import TEST_MIX
     _eval_flags(p, clip_types=",".join(TEST_MIX))
@@ -524,8 +525,8 @@ def register(cli) -> None:
     p = cli.command("compare", handler=cmd_compare,
                     help="Paired trajectory-bootstrap 95 %% intervals of MAE and tau_a between two evaluations "
                          "(or two sets of training seeds: executions and seeds are resampled).",
-                    example="anyview compare --a metrics/p1.json --b metrics/r1_late.json --out metrics/p1_vs_r1.json\n"
-                            "  anyview compare --a metrics/p1.json --b baseline:clock --out metrics/p1_vs_clock.json\n"
+                    example="anyview compare --a p1.json --b r1_late.json --out p1_vs_r1.json\n"
+                            "  anyview compare --a p1.json --b baseline:clock --out p1_vs_clock.json\n"
                             "  anyview compare --a p1_s0.json p1_s1.json p1_s2.json --b r1_s0.json r1_s1.json "
                             "r1_s2.json --out p1_vs_r1.json")
     p.add_argument("--a", required=True, nargs="+",

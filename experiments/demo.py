@@ -513,6 +513,8 @@ def run_demo(out: str | Path, *, size: DemoSize = FULL) -> dict:
     with _Stage(report, "report", "8/8 report"):
         report["total_seconds"] = round(time.time() - t_start, 1)
         write_report(out, report, metrics)
+    # report.json again, now that the report stage has its own seconds (CONTRACT: every stage has them)
+    _write_report_json(out, report)
     print(f"\nreport: {out / 'report.html'} ({report['total_seconds']:.0f} s in all)")
     return report
 
@@ -620,13 +622,20 @@ def results_section(report: dict, metrics: dict) -> str:
             f"<table><tr><th>comparison</th><th>normal clips</th><th>whole test mix</th></tr>{''.join(lines)}</table>\n")
 
 
+def _write_report_json(out: Path, report: dict) -> None:
+    from rigtools.io import write_text_atomic
+
+    from .evaluate import json_safe
+
+    write_text_atomic(out / "report.json", json.dumps(json_safe(report), indent=1, default=float))
+
+
 def write_report(out: Path, report: dict, metrics: dict) -> None:
     from rigtools.io import write_text_atomic
 
     from .evaluate import results_table
 
-    from .evaluate import json_safe
-    write_text_atomic(out / "report.json", json.dumps(json_safe(report), indent=1, default=float))
+    _write_report_json(out, report)
     st = report["stages"]
     e = html.escape
     links = report.get("links", {})

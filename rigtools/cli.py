@@ -47,7 +47,8 @@ class CommandLine:
                 group: str | None = None, group_help: str = "") -> argparse.ArgumentParser:
         """Add a command; returns its parser for arguments. ``example`` goes into --help."""
         parent = self._top if group is None else self.group(group, group_help)
-        p = parent.add_parser(name, help=help, description=help, epilog=f"example:\n  {example}",
+        # ``help`` is %-formatted in the group's listing, the description is printed as written
+        p = parent.add_parser(name, help=help, description=help.replace("%%", "%"), epilog=f"example:\n  {example}",
                               formatter_class=argparse.RawDescriptionHelpFormatter)
         p.set_defaults(_handler=handler)
         return p

@@ -44,8 +44,8 @@ def test_report_shows_every_stage(demo):
         mae = stages["eval"][key]["overall"]["mae"]                # shaped as anyview compare writes them
         assert mae["low"] <= mae["diff"] <= mae["high"]
     assert "normal" in stages["eval"]["p1_vs_clock"]["clip_types"]
-    # the report stage is still running when report.json is written
-    assert all(st["cpu_seconds"] >= 0 for name, st in stages.items() if name != "report")
+    # every stage has its wall and CPU seconds, the report's own included (report.json is written again after it)
+    assert all(st["seconds"] >= 0 and st["cpu_seconds"] >= 0 for st in stages.values()), stages["report"]
     # the episodes were rendered at the model's input size, from the calibrated cameras
     eps = [json.loads(p.read_text()) for p in (demo / "data").glob("*/episode.json")]
     assert {(c["width"], c["height"]) for ep in eps for c in ep["cameras"].values()} == {(128, 128)}
