@@ -328,7 +328,7 @@ def _robot_joints(rig) -> list[str]:
 
 def bag_to_session(*, bag: str | Path, images: Mapping[str, str], joints_topic: str, rig: str | Path,
                    target: str | Path, board: str, out: str | Path, stamp: Stamp = "header",
-                   progress: bool = False) -> tuple[Path, BagCapture]:
+                   intrinsics_optional: bool = False, progress: bool = False) -> tuple[Path, BagCapture]:
     """Write a calibration session folder (CONTRACT.md "Calibration session") from a ROS bag.
 
     ``OUT/<camera>/<t>.png`` for every image message (``t`` its stamp in seconds), ``OUT/joints.csv``
@@ -345,6 +345,8 @@ def bag_to_session(*, bag: str | Path, images: Mapping[str, str], joints_topic: 
         board: ``fixed`` or the robot link the board rides on.
         out: the session folder to create (must not exist, or be empty).
         stamp: ``header`` (default: the message header stamp) or ``receive`` (the bag's record time).
+        intrinsics_optional: a camera of ``rig`` may come without ``K`` (``calib.session.session_rig``: a session
+            for ``calib rig --intrinsics calibrate``); its images' size is then not checked against the rig's.
         progress: a progress bar on stderr (when it is a terminal).
 
     Returns:
@@ -356,16 +358,20 @@ def bag_to_session(*, bag: str | Path, images: Mapping[str, str], joints_topic: 
     """
     import yaml
 
-    from rigtools.io import check_new_folder, staged_folder
-    from rigtools.rig import load_rig
+    from functools import partial
 
-    from .session import SESSION_VERSION, load_session, session_joints
+    from rigtools.io import check_new_folder, staged_folder
+
+    from .session import SESSION_VERSION, load_session, session_joints, session_rig
     from .targets import load_target
 
     bag, rig_path, target_path, out = Path(bag), Path(rig), Path(target), Path(out)
-    rig_obj = load_rig(rig_path)
-    load_target(target_path)
     cameras = list(images.values())
+    # a camera without K has no size before its images are read: a placeholder here, only for the
+    # rig's cameras and joints; the staged session read back (load_session) checks its images
+    rig_obj, without = session_rig(rig_path, cameras, board=board, intrinsics_optional=intrinsics_optional,
+                                   image_size=lambda c: (1, 1))
+    load_target(target_path)
     twice = [c for c in cameras if cameras.count(c) > 1]
     if twice:
         raise InputError(f"camera '{twice[0]}' is given for more than one topic", source=bag)
@@ -374,7 +380,8 @@ def bag_to_session(*, bag: str | Path, images: Mapping[str, str], joints_topic: 
     required, _ = session_joints(rig_obj, cameras, board, source=rig_path)
     wanted = list(dict.fromkeys([*required, *_robot_joints(rig_obj)]))
     check_new_folder(out, bag, what="the bag it reads")
-    sizes = {c: (rig_obj.cameras[c].camera.width, rig_obj.cameras[c].camera.height) for c in cameras}
+    sizes = {c: (rig_obj.cameras[c].camera.width, rig_obj.cameras[c].camera.height) for c in cameras
+             if c not in without}
     with staged_folder(out) as tmp:
         capture = read_bag_capture(bag, images=images, joints_topic=joints_topic, joint_names=wanted,
                                    required_joints=required, image_dir=tmp, sizes=sizes, stamp=stamp,
@@ -387,7 +394,7 @@ def bag_to_session(*, bag: str | Path, images: Mapping[str, str], joints_topic: 
                 "source": {"bag": str(bag.resolve()), "images": dict(images), "joints": joints_topic,
                            "stamp": stamp}}
         (tmp / "session.yaml").write_text(yaml.safe_dump(spec, sort_keys=False))
-        _check_written(tmp, out, load_session)
+        _check_written(tmp, out, partial(load_session, intrinsics_optional=intrinsics_optional))
     moved = {cam: [(t, out / p.relative_to(tmp)) for t, p in ims] for cam, ims in capture.images.items()}
     return out, BagCapture(moved, capture.joints, capture.topics, capture.stamp)
 

@@ -74,6 +74,18 @@ def _add_whole_procedure_option(p, what: str, default: str) -> None:
                         "calibrations without diagnostics)")
 
 
+def _intrinsics_lines(name: str, result) -> list[str]:
+    """What ``calib intrinsics`` prints of a calibration (``calib.intrinsics.IntrinsicsResult``): the camera
+    matrix with std, the distortion, the rms over the views and the image coverage."""
+    s, c = result.std, result.camera
+    return [f"camera '{name}' ({c.model}, {c.width}x{c.height}): fx {c.fx:.3f} +- {s['fx']:.3f}, "
+            f"fy {c.fy:.3f} +- {s['fy']:.3f}, cx {c.cx:.3f} +- {s['cx']:.3f}, cy {c.cy:.3f} +- {s['cy']:.3f} px",
+            f"distortion estimated: {', '.join(result.distortion_terms) or 'none'}; "
+            f"dist = {np.round(c.dist, 6).tolist()}",
+            f"rms {result.rms_px:.3f} px over {len(result.views_used)} views; coverage "
+            f"{100 * result.coverage_fraction:.0f} % of the image"]
+
+
 def cmd_intrinsics(args: argparse.Namespace) -> int:
     import sys
     from collections import Counter
@@ -117,14 +129,7 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
     report_dir.mkdir(parents=True, exist_ok=True)
     page = write_intrinsics_report(result, report_dir, camera_name=args.camera, images_not_found=missing)
     save_rig(new_rig, out)
-    s = result.std
-    c = result.camera
-    print(f"camera '{args.camera}' ({c.model}, {c.width}x{c.height}): fx {c.fx:.3f} +- {s['fx']:.3f}, "
-          f"fy {c.fy:.3f} +- {s['fy']:.3f}, cx {c.cx:.3f} +- {s['cx']:.3f}, cy {c.cy:.3f} +- {s['cy']:.3f} px")
-    print(f"distortion estimated: {', '.join(result.distortion_terms) or 'none'}; "
-          f"dist = {np.round(c.dist, 6).tolist()}")
-    print(f"rms {result.rms_px:.3f} px over {len(result.views_used)} views; coverage "
-          f"{100 * result.coverage_fraction:.0f} % of the image")
+    print("\n".join(_intrinsics_lines(args.camera, result)))
     if result.cross_validation:
         cv = result.cross_validation
         print(f"cross-validation diff (two halves of the views): median {cv['median_px']:.3f} px, "
@@ -707,7 +712,8 @@ def cmd_rig(args: argparse.Namespace) -> int:
     parent = Path(args.out).resolve().parent
     tmp = Path(tempfile.mkdtemp(prefix=".bag-session.", dir=parent))
     try:
-        session, _ = session_from_bag_args(args, tmp / "session", quiet=args.quiet)
+        session, _ = session_from_bag_args(args, tmp / "session", quiet=args.quiet,
+                                           intrinsics_optional=args.intrinsics == "calibrate")
         args.session = str(session)
         return _calib_rig(args)
     except InputError as e:
@@ -739,15 +745,14 @@ def _from_bag_error(e: InputError, *, staged: Path, args: argparse.Namespace) ->
 def _calib_rig(args: argparse.Namespace) -> int:
     import sys
 
+    from .pipeline import calibration_block
     from .rig_calib import RigCalibConfig, calibrate_rig, detect_views
     from .session import load_session, session_inputs
 
-    if args.intrinsics == "calibrate":
-        raise InputError("--intrinsics calibrate is not supported yet: calibrate each camera's intrinsics first "
-                         "(anyview calib intrinsics) and use --intrinsics keep or refine", source=args.session)
     out = check_output(args.out, *session_inputs(args.session))
     offset = args.time_offset if args.time_offset is not None else "auto"
-    session = load_session(args.session, time_offset_s=offset if isinstance(offset, float) else 0.0)
+    session = load_session(args.session, time_offset_s=offset if isinstance(offset, float) else 0.0,
+                           intrinsics_optional=args.intrinsics == "calibrate")
     if getattr(session.target, "symmetric", False):
         raise InputError("the target is 180-degree symmetric (a checkerboard with cols + rows even): calib rig needs "
                          "an asymmetric target (odd cols + rows, ChArUco or AprilGrid)",
@@ -763,6 +768,17 @@ def _calib_rig(args: argparse.Namespace) -> int:
         block = dict(sol.blocks[c])
         block["images_without_target"] = {k.split("/", 1)[1]: v for k, v in skipped.items() if k.startswith(c + "/")}
         calibration["handeye"] = block
+        if c in sol.intrinsics:
+            # recorded as calib intrinsics records it: the calibration the graph started from
+            res = sol.intrinsics[c]
+            intr = calibration_block(res, target=session.target, images=session.root / c,
+                                     images_not_found=block["images_without_target"])
+            intr["method"] += (" on the session's images (anyview calib rig --intrinsics calibrate); the rig's K is "
+                               "that start with fx, fy, cx, cy refined in the rig graph (calibration.handeye."
+                               "intrinsics_std)")
+            calibration["intrinsics"] = intr
+            calibration["covariance"] = _merge_covariance(calibration.get("covariance"), res.param_names,
+                                                          res.covariance, replaces_dist=True)
         calibration["covariance"] = _merge_covariance(calibration.get("covariance"),
                                                       ["rx", "ry", "rz", "tx", "ty", "tz"], sol.covariance[c])
         new = RigCamera(c, sol.cameras[c], mount=rc.mount, calibration=calibration,
@@ -774,6 +790,14 @@ def _calib_rig(args: argparse.Namespace) -> int:
     off = (f"{sol.time_offset_s * 1e3:+.2f} +- {sol.time_offset_std_s * 1e3:.2f} ms (estimated)"
            if sol.time_offset_source == "estimate" else f"{sol.time_offset_s * 1e3:+.2f} ms ({why})")
     print(f"clock offset (camera minus robot): {off}")
+    for c in session.cameras:
+        if c in sol.intrinsics:
+            lines = _intrinsics_lines(c, sol.intrinsics[c])
+            print(f"{lines[0]} (calibrated from the session's images; {lines[2]}), then refined in the graph")
+            for w in sol.intrinsics[c].warnings:
+                print(f"warning: camera '{c}' intrinsics: {w}", file=sys.stderr)
+        elif args.intrinsics == "calibrate":
+            print(f"camera '{c}': {sol.blocks[c]['intrinsics_source']}")
     check = sol.session.get("time_offset_check")
     if check is not None and check["consistent"] is False:
         # kept as given (the user decides), but never silently: a wrong offset on a moving arm fits a wrong rig
@@ -810,8 +834,12 @@ def _register_rig(cli) -> None:
     p.add_argument("--out", required=True, help="output rig file (every camera's pose, calibration.session)")
     add_bag_arguments(p, required=False)
     p.add_argument("--intrinsics", choices=("keep", "refine", "calibrate"), default="keep",
-                   help="keep the rig's intrinsics (default) or refine fx, fy, cx, cy in the graph (calibrate: not "
-                        "supported yet)")
+                   help="keep the rig's intrinsics (default); refine fx, fy, cx, cy in the graph; or calibrate "
+                        "each camera's intrinsics from its own images of the session first (as calib intrinsics "
+                        "does, the rig's model or opencv; recorded in calibration.intrinsics), then refine them: a "
+                        "wrist camera, or a fixed camera with the board on a link; a fixed camera looking at a fixed "
+                        "board sees one view and keeps the rig's intrinsics (refused without). The rig may omit K "
+                        "and dist (and the size) of a camera only with calibrate")
     p.add_argument("--time-offset", type=_time_offset_arg, default=None, metavar="estimate|S",
                    help="camera clock minus robot clock: 'estimate', or seconds (e.g. 0, 0.04); default: estimate "
                         "when the robot moves at the image times, else 0. Seconds given while the robot moves are "
@@ -847,20 +875,23 @@ def add_bag_arguments(p, *, required: bool = True) -> None:
                    help="image and joint times: header (default: each message's header.stamp, when it was "
                         "captured) or receive (the bag's record time, when the recorder got it)")
     # what the session.yaml written from the bag names (calib rig --bag: only with --bag)
-    p.add_argument("--rig", required=required, help="rig file (cameras with intrinsics; poses not needed)")
+    p.add_argument("--rig", required=required, help="rig file (cameras with intrinsics, or without for calib rig "
+                   "--intrinsics calibrate; poses not needed)")
     p.add_argument("--target", required=required, help="target file")
     p.add_argument("--board", required=required, help="'fixed' (board stays put) or the LINK the board rides on")
 
 
-def session_from_bag_args(args: argparse.Namespace, out: str | Path, *, quiet: bool = False):
+def session_from_bag_args(args: argparse.Namespace, out: str | Path, *, quiet: bool = False,
+                          intrinsics_optional: bool = True):
     """``bag_to_session`` from the flags of ``add_bag_arguments`` plus ``--rig``, ``--target``, ``--board``;
-    prints what was read unless ``quiet``. Returns (session folder, capture)."""
+    prints what was read unless ``quiet``. ``intrinsics_optional``: the rig's cameras may come without ``K``
+    (a session for ``calib rig --intrinsics calibrate``). Returns (session folder, capture)."""
     from .bag import bag_to_session, ns_text
 
     images = parse_topic_cameras(args.images)
     out, capture = bag_to_session(bag=args.bag, images=images, joints_topic=args.joints, rig=args.rig,
                                   target=args.target, board=args.board, out=out, stamp=args.stamp,
-                                  progress=not quiet)
+                                  intrinsics_optional=intrinsics_optional, progress=not quiet)
     if not quiet:
         j = capture.joints
         for topic, cam in images.items():

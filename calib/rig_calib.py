@@ -5,6 +5,14 @@ camera, the board pose (``T_world_board`` for a fixed board, ``T_link_board`` fo
 on a link), one link pose per capture that needs the robot (a wrist camera's image, or a fixed
 camera's image of a board on a link) under a prior from FK of the joints interpolated at the
 image's robot time ``t_cam - offset``, and with ``intrinsics: refine`` fx, fy, cx, cy per camera.
+With ``intrinsics: calibrate`` each camera's intrinsics are first calibrated from its own views of the
+session (``calib.intrinsics.calibrate_intrinsics``, as ``calib intrinsics`` does: outlier rejection,
+distortion selection, uncertainty; ``session_intrinsics``), then their fx, fy, cx, cy refined in the
+graph as with ``refine`` (the distortion stays the calibration's). That needs several poses of the board
+in the camera: a wrist camera, or a fixed camera with the board on a link. A fixed camera looking at a
+fixed board sees one view: it keeps the rig's intrinsics, held as with ``keep`` (one view of a plane
+neither calibrates nor usefully refines a lens: ``refine`` leaves such a camera's pose tens of mm
+uncertain), and is refused without them (``calib.session.one_pose_refusal``).
 Corner reprojection factors for every camera share the board pose: that is what locates the
 fixed cameras in the world when the board stays put (``through: board``); a camera whose pose
 follows from the robot's kinematics is ``through: fk``.
@@ -42,8 +50,8 @@ from rigtools.logs import joints_at
 from rigtools.se3 import compose, invert, rotvec_from_matrix, transform_points
 
 from . import handeye
-from .intrinsics import fit_T_cam_board
-from .session import Session
+from .intrinsics import IntrinsicsConfig, IntrinsicsResult, fit_T_cam_board
+from .session import Session, one_pose_refusal
 
 BIAS_FLOOR_PX = 0.05      # per-view corner bias of OpenCV's subpixel corners: a floor for an averaged view
 MIN_SIGMA_PX = 0.02
@@ -60,18 +68,22 @@ class RigCalibConfig:
     """Settings of ``calibrate_rig``.
 
     Attributes:
-        intrinsics: ``keep`` the rig's intrinsics, or ``refine`` fx, fy, cx, cy per camera.
+        intrinsics: ``keep`` the rig's intrinsics, ``refine`` fx, fy, cx, cy per camera, or ``calibrate`` them
+            from the session's own views first (``session_intrinsics``) and refine those; a camera the session
+            cannot calibrate keeps the rig's intrinsics, held as with ``keep`` (one view refines no lens either).
+        session_intrinsics: the settings of that calibration (its ``model`` is each camera's, from the rig).
         time_offset: ``auto`` (estimate when the robot moves at the image times, else 0), ``estimate``,
             or the camera-minus-robot offset in seconds.
         prior_rot_rad, prior_trans_m: 1-sigma per axis of a link pose from FK (encoder noise).
         leave_one_out: refit without each robot capture (prediction error and jackknife std).
     """
 
-    intrinsics: Literal["keep", "refine"] = "keep"
+    intrinsics: Literal["keep", "refine", "calibrate"] = "keep"
     time_offset: Literal["auto", "estimate"] | float = "auto"
     prior_rot_rad: float = 1.5e-4
     prior_trans_m: float = 5e-5
     leave_one_out: bool = True
+    session_intrinsics: IntrinsicsConfig = IntrinsicsConfig()
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,6 +96,8 @@ class View:
         obj: (M, 3) board points; uv: (M, 2) pixels (the mean over ``n_images`` images).
         t_cam_s: camera-clock time relative to the session's reference, or None when no link is needed.
         n_images: images averaged into this view (a fixed camera looking at a fixed board).
+        method: the detector that found the target (``calib.detect.Detection.method``; the first image's for
+            an averaged view).
     """
 
     camera: str
@@ -92,6 +106,7 @@ class View:
     uv: np.ndarray
     t_cam_s: float | None
     n_images: int = 1
+    method: str = ""
 
 
 @dataclass(eq=False)
@@ -107,6 +122,8 @@ class RigSolution:
         time_offset_source: ``estimated``, ``given`` or ``static`` (robot still at the images: 0).
         blocks: camera -> its ``calibration.handeye`` mapping; session: the ``calibration.session`` one
             (with ``time_offset_check`` when a given offset was checked: ``check_given_offset``).
+        intrinsics: camera -> its calibration from the session's views (``intrinsics: calibrate``), which the
+            graph started from; a camera that kept the rig's intrinsics has none.
     """
 
     T_parent_cam: dict[str, np.ndarray]
@@ -118,6 +135,7 @@ class RigSolution:
     time_offset_source: str
     blocks: dict[str, dict] = field(default_factory=dict)
     session: dict = field(default_factory=dict)
+    intrinsics: dict[str, IntrinsicsResult] = field(default_factory=dict)
 
 
 # ---- detection ----------------------------------------------------------------------------------
@@ -150,7 +168,7 @@ def detect_views(session: Session, *, progress: bool = False) -> tuple[list[View
         rc = session.rig.cameras[c]
         needs_link = rc.mount is not None or session.board_link is not None
         if needs_link:
-            views += [View(c, im.path.name, obj_all[d.ids], d.uv, im.t_cam_s) for im, d in found[c]]
+            views += [View(c, im.path.name, obj_all[d.ids], d.uv, im.t_cam_s, method=d.method) for im, d in found[c]]
         elif found[c]:
             ids = np.unique(np.concatenate([d.ids for _, d in found[c]]))
             acc = {int(i): [] for i in ids}
@@ -159,8 +177,73 @@ def detect_views(session: Session, *, progress: bool = False) -> tuple[list[View
                     acc[int(i)].append(p)
             keep = [i for i in acc if len(acc[i]) * 2 >= len(found[c])]
             uv = np.array([np.mean(acc[i], axis=0) for i in keep])
-            views.append(View(c, found[c][0][0].path.name, obj_all[keep], uv, None, len(found[c])))
+            views.append(View(c, found[c][0][0].path.name, obj_all[keep], uv, None, len(found[c]),
+                              method=found[c][0][1].method))
     return views, skipped
+
+
+# ---- intrinsics from the session (``intrinsics: calibrate``) ------------------------------------
+
+def session_intrinsics(session: Session, views: list[View], *, config: IntrinsicsConfig = IntrinsicsConfig()
+                       ) -> tuple[dict[str, IntrinsicsResult], dict[str, str]]:
+    """Each camera's intrinsics calibrated from its own views of the session.
+
+    ``calib.intrinsics.calibrate_intrinsics`` on the camera's detections, one view per image, with the rig's
+    model (``opencv`` where the rig gave none): outlier rejection, distortion selection and uncertainty as
+    ``calib intrinsics`` has them. A fixed camera looking at a fixed board sees one view (``detect_views``
+    averages its images: the board never moves in it) and is not calibrated, nor is a camera with too few
+    usable views; either keeps the rig's intrinsics, or is refused without them.
+
+    Args:
+        session: the loaded session (``load_session(intrinsics_optional=True)`` for cameras without intrinsics).
+        views: from ``detect_views``.
+        config: the calibration's settings; its ``model`` is replaced by each camera's.
+
+    Returns:
+        camera -> its calibration (``detection_methods`` filled), and camera -> why the rig's intrinsics are kept.
+
+    Raises:
+        InputError: a camera of ``Session.without_intrinsics`` that the session cannot calibrate.
+    """
+    from dataclasses import replace
+
+    from . import intrinsics as intr
+
+    results: dict[str, IntrinsicsResult] = {}
+    kept: dict[str, str] = {}
+    for c in session.cameras:
+        rc = session.rig.cameras[c]
+        if rc.mount is None and session.board_link is None:
+            if c in session.without_intrinsics:
+                raise one_pose_refusal(c, source=session.rig.source)
+            kept[c] = ("a fixed camera looking at a fixed board sees it from one pose only, from which no intrinsics "
+                       "follow")
+            continue
+        own = [v for v in views if v.camera == c]
+        cam = rc.camera
+        try:
+            res = intr.calibrate_intrinsics([intr.View(v.name, np.arange(len(v.obj)), v.obj, v.uv) for v in own],
+                                            width=cam.width, height=cam.height, config=replace(config, model=cam.model))
+        except ValueError as exc:
+            why = f"{exc} (the target found in {len(own)} of its {len(session.images[c])} images)"
+            if c in session.without_intrinsics:
+                raise InputError(f"camera '{c}': its intrinsics cannot be calibrated from this session: {why}; give "
+                                 "them in the rig or calibrate it first with anyview calib intrinsics",
+                                 source=session.root / c) from None
+            kept[c] = f"too few views to calibrate it from the session: {why}"
+            continue
+        res.detection_methods = {v.name: v.method for v in own}
+        results[c] = res
+    return results, kept
+
+
+def _intrinsics_source(mode: str, camera: str, calibrated: dict, kept: dict[str, str]) -> str:
+    """What a camera's intrinsics in the result came from (``calibration.handeye.intrinsics_source``)."""
+    if camera in calibrated:
+        return "calibrated from the session's images (calibration.intrinsics), then fx, fy, cx, cy refined in the graph"
+    if mode == "refine":
+        return "the rig's, then fx, fy, cx, cy refined in the graph"
+    return "the rig's, kept" + (f" ({kept[camera]})" if camera in kept else "")
 
 
 # ---- the graph ----------------------------------------------------------------------------------
@@ -224,10 +307,13 @@ def _factor(camera: Camera, view: View, *, form: str, keys: list, const_L: np.nd
 
 
 class _Problem:
-    """The session's graph at a given clock offset (views, link priors, noise model)."""
+    """The session's graph at a given clock offset (views, link priors, noise model); ``refined``: the cameras
+    whose fx, fy, cx, cy are variables."""
 
-    def __init__(self, session: Session, views: list[View], cameras: dict[str, Camera], cfg: RigCalibConfig):
+    def __init__(self, session: Session, views: list[View], cameras: dict[str, Camera], cfg: RigCalibConfig, *,
+                 refined: tuple[str, ...] = ()):
         self.session, self.views, self.cameras, self.cfg = session, views, dict(cameras), cfg
+        self.refined = tuple(refined)
         self.robot = session.rig.robot() if any(v.t_cam_s is not None for v in views) else None
         self.cam_key, self.k_key, self.b_key = _symbols(session)
         self.link_views = [i for i, v in enumerate(views) if v.t_cam_s is not None]
@@ -263,7 +349,6 @@ class _Problem:
     def graph(self, offset_s: float, skip: int | None = None):
         import gtsam
 
-        refine = self.cfg.intrinsics == "refine"
         links = self.link_poses(offset_s)
         prior = gtsam.noiseModel.Diagonal.Sigmas(np.r_[[self.cfg.prior_rot_rad] * 3, [self.cfg.prior_trans_m] * 3])
         g = gtsam.NonlinearFactorGraph()
@@ -277,15 +362,15 @@ class _Problem:
                 g.add(gtsam.PriorFactorPose3(keys[-1], gtsam.Pose3(links[i]), prior))
             else:
                 const = np.eye(4)
+            refine = v.camera in self.refined
             if refine:
                 keys.append(self.k_key[v.camera])
             g.add(_factor(self.cameras[v.camera], v, form=self.form(v), keys=keys, const_L=const, refine=refine,
                           sw=np.sqrt(self.weights[i]) / self.sigma_px[v.camera]))
-        if refine:
-            for c in self.session.cameras:
-                cam = self.cameras[c]
-                g.add(gtsam.PriorFactorVector(self.k_key[c], np.array([cam.fx, cam.fy, cam.cx, cam.cy]),
-                                              gtsam.noiseModel.Isotropic.Sigma(4, 0.05 * cam.fx)))
+        for c in self.refined:
+            cam = self.cameras[c]
+            g.add(gtsam.PriorFactorVector(self.k_key[c], np.array([cam.fx, cam.fy, cam.cx, cam.cy]),
+                                          gtsam.noiseModel.Isotropic.Sigma(4, 0.05 * cam.fx)))
         return g, links
 
     def values(self, T_parent_cam: dict, T_board: np.ndarray, links: dict):
@@ -297,10 +382,9 @@ class _Problem:
         vals.insert(self.b_key, gtsam.Pose3(T_board))
         for i, L in links.items():
             vals.insert(gtsam.symbol("l", i), gtsam.Pose3(L))
-        if self.cfg.intrinsics == "refine":
-            for c in self.session.cameras:
-                cam = self.cameras[c]
-                vals.insert(self.k_key[c], np.array([cam.fx, cam.fy, cam.cx, cam.cy]))
+        for c in self.refined:
+            cam = self.cameras[c]
+            vals.insert(self.k_key[c], np.array([cam.fx, cam.fy, cam.cx, cam.cy]))
         return vals
 
     def solve(self, offset_s: float, init, skip: int | None = None):
@@ -320,7 +404,7 @@ class _Problem:
         return res.atPose3(key).matrix()
 
     def camera_at(self, res, c) -> Camera:
-        if self.cfg.intrinsics != "refine":
+        if c not in self.refined:
             return self.cameras[c]
         k = res.atVector(self.k_key[c])
         return self.cameras[c].with_intrinsics(K=np.array([[k[0], 0, k[2]], [0, k[1], k[3]], [0, 0, 1.0]]))
@@ -607,6 +691,10 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
     """
     say = progress or (lambda msg: None)
     s = session
+    if s.without_intrinsics and config.intrinsics != "calibrate":
+        # their rig cameras hold placeholders (calib.session.session_rig): never a calibration's start
+        raise InputError(f"camera '{s.without_intrinsics[0]}' has no intrinsics: give them, or use --intrinsics "
+                         "calibrate", source=s.rig.source)
     for c in s.cameras:
         if not any(v.camera == c for v in views):
             raise InputError(f"camera '{c}': the target was found in none of its images", source=s.root / c)
@@ -614,7 +702,12 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
         raise InputError(f"board: {s.board_link} with a wrist camera is not supported yet (a camera and a board both "
                          "on the robot); calibrate the wrist camera with the board fixed",
                          source=s.root / "session.yaml")
-    cameras = {c: s.rig.cameras[c].camera for c in s.cameras}
+    calibrated, kept = {}, {}
+    if config.intrinsics == "calibrate":
+        say("calibrating each camera's intrinsics from its views of the session ...")
+        calibrated, kept = session_intrinsics(s, views, config=config.session_intrinsics)
+    cameras = {c: calibrated[c].camera if c in calibrated else s.rig.cameras[c].camera for c in s.cameras}
+    refined = tuple(s.cameras) if config.intrinsics == "refine" else tuple(calibrated)
     moving = robot_moving(s, views)
     if config.time_offset == "auto":
         mode = "estimate" if moving > MOVING_RAD_S else "static"
@@ -623,13 +716,13 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
     else:
         mode = "given"
     offset = 0.0 if mode != "given" else float(config.time_offset)
-    every = _Problem(s, views, cameras, config)
+    every = _Problem(s, views, cameras, config, refined=refined)
     if mode == "estimate":
         # the closed forms and their consistency gate need poses near the right clock: at 0 a true
         # offset of 0.15 s on a moving robot reads as an inconsistent session
         offset = start_offset(every, *_offset_bounds(s, views))
     views, rejected = _reject_captures(every, offset)
-    problem = _Problem(s, views, cameras, config)
+    problem = _Problem(s, views, cameras, config, refined=refined)
     try:
         T0, N0, tables = _initial(problem, offset)
     except InputError as exc:
@@ -688,10 +781,9 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
     N_out = problem.pose(res, problem.b_key)
     cov = {c: marg.marginalCovariance(keys[c]) for c in s.cameras}
     kstd = {}
-    if config.intrinsics == "refine":
-        for c in s.cameras:
-            kstd[c] = dict(zip(("fx", "fy", "cx", "cy"), np.sqrt(np.diag(marg.marginalCovariance(problem.k_key[c])))
-                               .tolist()))
+    for c in problem.refined:
+        kstd[c] = dict(zip(("fx", "fy", "cx", "cy"), np.sqrt(np.diag(marg.marginalCovariance(problem.k_key[c])))
+                           .tolist()))
     if mode == "estimate" and problem.link_views:
         h = OFFSET_STEP_S
         offset_std, rp, rm = _offset_std(problem, offset, err, res)
@@ -740,7 +832,8 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
                              "floor_px": BIAS_FLOOR_PX if through == "board" else MIN_SIGMA_PX,
                              "robot_pose_mm": 1e3 * config.prior_trans_m,
                              "robot_pose_deg": float(np.rad2deg(config.prior_rot_rad))},
-             "time_offset_included": bool(mode == "estimate")}
+             "time_offset_included": bool(mode == "estimate"),
+             "intrinsics_source": _intrinsics_source(config.intrinsics, c, calibrated, kept)}
         if through == "board":
             b["views"]["note"] = ("a fixed camera looking at a fixed board sees the same frame at every capture: its "
                                   "images are averaged into one view, with a per-view corner bias floor")
@@ -773,7 +866,7 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
                              for c in s.cameras},
             "cross_camera": consistency}
     return RigSolution(T_out, cov, N_out, {c: problem.camera_at(res, c) for c in s.cameras}, offset, offset_std,
-                       mode, blocks, sess)
+                       mode, blocks, sess, calibrated)
 
 
 def _cross_camera(problem: _Problem, res, links: dict[int, np.ndarray]) -> dict:

@@ -21,6 +21,13 @@ cameras, or a mapping camera -> number); an image stamped ``t_cam`` was taken at
 ``t_cam - offset``, where ``Session.joints_at_images`` interpolates the joints (linearly per joint,
 ``rigtools.logs.joints_at``). A later estimate of the offset only needs ``SessionImage.t_cam_s``
 and ``joints_at``.
+
+Intrinsics: the rig gives each camera's ``width``, ``height``, ``model``, ``K`` (and ``dist``). With
+``intrinsics_optional`` (``calib rig --intrinsics calibrate``) a session camera may come without ``K``
+and ``dist``: its size is then read from its images, its model is the rig's or ``opencv``, and its
+rig camera holds placeholder intrinsics until the session calibrates them (``Session.without_intrinsics``
+names it). A fixed camera looking at a fixed board is refused then: it sees one pose of the board, and
+no intrinsics follow from one view.
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ from rigtools.errors import InputError
 from rigtools.io import load_yaml
 from rigtools.logs import (TIMESTAMP_NAME, JointTable, absolute_time_text, first_outside_span, joints_at,
                            read_joint_log, relative_time_s)
-from rigtools.rig import Rig, load_rig
+from rigtools.rig import Rig, read_rig_file, rig_from_dict
 
 from .targets import Target, load_target
 
@@ -73,6 +80,9 @@ class Session:
         images: camera -> its images sorted by time.
         t_ref_s: whole seconds subtracted from every timestamp of the session.
         time_offset_s: camera -> camera clock minus robot clock, seconds.
+        without_intrinsics: the cameras the rig gave without ``K`` (``load_session(intrinsics_optional=True)``):
+            their ``rig`` camera has the images' size and model but placeholder ``K`` and no distortion, to be
+            calibrated from the session before use.
     """
 
     root: Path
@@ -84,6 +94,7 @@ class Session:
     images: dict[str, list[SessionImage]]
     t_ref_s: int
     time_offset_s: dict[str, float]
+    without_intrinsics: tuple[str, ...] = ()
 
     @property
     def board_link(self) -> str | None:
@@ -182,16 +193,26 @@ def _image_size(path: Path) -> tuple[int, int]:
         raise InputError("not a readable PNG image", source=path) from None
 
 
-def _camera_images(folder: Path, camera: str, t_ref_s: int, size: tuple[int, int]) -> list[SessionImage]:
+def _image_paths(folder: Path, camera: str) -> list[Path]:
+    """The images of a camera folder, sorted by name: each named by a timestamp, at least one."""
     if not folder.is_dir():
         raise InputError(f"camera folder missing (session.yaml lists camera '{camera}')", source=folder)
-    images, seen = [], {}
+    paths = []
     for path in sorted(folder.iterdir()):
         if path.name.startswith(".") or path.suffix.lower() != IMAGE_SUFFIX or not path.is_file():
             continue
         if not TIMESTAMP_NAME.fullmatch(path.stem):
             raise InputError(f"image name '{path.name}' is not a timestamp in seconds (e.g. 1712345678.123456.png)",
                              source=path)
+        paths.append(path)
+    if not paths:
+        raise InputError(f"no images named <t>{IMAGE_SUFFIX} for camera '{camera}'", source=folder)
+    return paths
+
+
+def _camera_images(folder: Path, camera: str, t_ref_s: int, size: tuple[int, int]) -> list[SessionImage]:
+    images, seen = [], {}
+    for path in _image_paths(folder, camera):
         t = relative_time_s(path.stem, t_ref_s)
         if t in seen:
             raise InputError(f"same time as {seen[t]}", source=path)
@@ -200,9 +221,70 @@ def _camera_images(folder: Path, camera: str, t_ref_s: int, size: tuple[int, int
         if wh != size:
             raise InputError(f"image is {wh[0]}x{wh[1]} but camera '{camera}' is {size[0]}x{size[1]}", source=path)
         images.append(SessionImage(camera, path, t))
-    if not images:
-        raise InputError(f"no images named <t>{IMAGE_SUFFIX} for camera '{camera}'", source=folder)
     return sorted(images, key=lambda im: im.t_cam_s)
+
+
+def one_pose_refusal(camera: str, *, source: str | Path | None) -> InputError:
+    """The refusal of a fixed camera without intrinsics looking at a fixed board: every image of it shows the
+    board in the same pose, one view, and a lens is not calibrated from one view of a plane."""
+    return InputError(f"camera '{camera}' sees the fixed board from one pose only: its intrinsics cannot be calibrated "
+                      "from this session; give them in the rig or calibrate it first with anyview calib intrinsics",
+                      source=source)
+
+
+def _lacks_intrinsics(entry) -> bool:
+    """A rig file's camera entry without ``K`` (``left:`` alone, or a mapping without it)."""
+    return entry is None or (isinstance(entry, dict) and "K" not in entry)
+
+
+def session_rig(path: str | Path, cameras: tuple[str, ...] | list[str], *, board: str, intrinsics_optional: bool,
+                image_size) -> tuple[Rig, tuple[str, ...]]:
+    """The rig of a session, its cameras without intrinsics completed or refused.
+
+    Args:
+        path: the rig file.
+        cameras: the session's cameras (another camera of the rig without ``K`` is refused as ``load_rig`` does).
+        board: ``"fixed"`` or the link the board rides on.
+        intrinsics_optional: accept a session camera without ``K`` and ``dist`` (``--intrinsics calibrate``).
+        image_size: callable camera -> (width, height) of its images, asked only for a camera without ``K``.
+
+    Returns:
+        The rig (a camera without intrinsics: the images' size, the rig's model or ``opencv``, placeholder ``K``,
+        zero distortion) and the cameras without intrinsics, in ``cameras``' order.
+
+    Raises:
+        InputError: a session camera without ``K`` unless ``intrinsics_optional``; one with ``dist`` but no
+            ``K``; a fixed camera without ``K`` looking at a fixed board (``one_pose_refusal``); whatever
+            ``load_rig`` refuses.
+    """
+    path = Path(path)
+    data = read_rig_file(path)
+    entries = data.get("cameras") if isinstance(data, dict) else None
+    key_of = {str(k): k for k in entries} if isinstance(entries, dict) else {}   # YAML may key a camera by a number
+    lacking = [c for c in cameras if c in key_of and _lacks_intrinsics(entries[key_of[c]])]
+    if not lacking:
+        return rig_from_dict(data, source=path), ()
+    if not intrinsics_optional:
+        raise InputError(f"camera '{lacking[0]}' has no intrinsics: give them, or use --intrinsics calibrate",
+                         source=path)
+    completed = dict(entries)
+    for c in lacking:
+        entry = dict(entries[key_of[c]] or {})
+        if "dist" in entry:
+            raise InputError(f"camera '{c}' has dist but no K: give both, or neither for --intrinsics calibrate",
+                             source=path)
+        if "mount" not in entry and "T_link_cam" not in entry and board == "fixed":
+            raise one_pose_refusal(c, source=path)
+        width, height = image_size(c)
+        entry.setdefault("width", width)
+        entry.setdefault("height", height)
+        model = entry.setdefault("model", "opencv")
+        f_px = float(max(width, height))
+        # placeholders: the session's calibration replaces them before anything projects (calib.rig_calib)
+        entry["K"] = [[f_px, 0.0, (width - 1) / 2], [0.0, f_px, (height - 1) / 2], [0.0, 0.0, 1.0]]
+        entry["dist"] = [] if model == "pinhole" else [0.0] * 4
+        completed[key_of[c]] = entry
+    return rig_from_dict({**data, "cameras": completed}, source=path), tuple(lacking)
 
 
 def session_inputs(root: str | Path) -> list[Path]:
@@ -214,12 +296,15 @@ def session_inputs(root: str | Path) -> list[Path]:
     return [root, *(root / spec[k] for k in ("rig", "target") if isinstance(spec.get(k), str))]
 
 
-def load_session(root: str | Path, *, time_offset_s: float | Mapping[str, float] = 0.0) -> Session:
+def load_session(root: str | Path, *, time_offset_s: float | Mapping[str, float] = 0.0,
+                 intrinsics_optional: bool = False) -> Session:
     """Read and check a calibration session folder.
 
     Args:
         root: the session folder.
         time_offset_s: camera clock minus robot clock, seconds: one number, or camera -> number.
+        intrinsics_optional: a camera may come without ``K`` and ``dist`` (``--intrinsics calibrate``; see
+            ``session_rig``).
 
     Returns:
         The session, every image's time relative to ``t_ref_s``.
@@ -232,14 +317,15 @@ def load_session(root: str | Path, *, time_offset_s: float | Mapping[str, float]
         raise InputError("session folder not found", source=root)
     spec_path = root / "session.yaml"
     spec = _read_session_yaml(spec_path)
-    rig = load_rig(root / spec["rig"])
-    target = load_target(root / spec["target"])
     cameras = tuple(spec["cameras"])
+    board = spec["board"]
+    rig, without = session_rig(root / spec["rig"], cameras, board=board, intrinsics_optional=intrinsics_optional,
+                               image_size=lambda c: _image_size(_image_paths(root / c, c)[0]))
+    target = load_target(root / spec["target"])
     lacking = [c for c in cameras if c not in rig.cameras]
     if lacking:
         raise InputError(f"camera '{lacking[0]}' is not in the rig {spec['rig']} (rig has: {', '.join(rig.cameras)})",
                          source=spec_path, key="cameras")
-    board = spec["board"]
     joint_names, limits = session_joints(rig, cameras, board, source=spec_path)
     joints = read_joint_log(root / "joints.csv", joint_names=joint_names, limits=limits)
     offsets = _offsets(time_offset_s, cameras, spec_path)
@@ -247,7 +333,7 @@ def load_session(root: str | Path, *, time_offset_s: float | Mapping[str, float]
     for c in cameras:
         cam = rig.cameras[c].camera
         images[c] = _camera_images(root / c, c, joints.t_ref_s, (cam.width, cam.height))
-    session = Session(root, rig, target, board, cameras, joints, images, joints.t_ref_s, offsets)
+    session = Session(root, rig, target, board, cameras, joints, images, joints.t_ref_s, offsets, without)
     lo, hi = joints.t_s[0], joints.t_s[-1]
     for c in cameras:
         if not _needs_joints(rig, c, board):

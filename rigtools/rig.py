@@ -358,6 +358,16 @@ def load_rig(path: str | Path) -> Rig:
         InputError: missing or unreadable file, invalid YAML, or any invalid value (naming the
             camera and key).
     """
+    return rig_from_dict(read_rig_file(path), source=path)
+
+
+def read_rig_file(path: str | Path) -> Any:
+    """The parsed YAML of a rig file, not yet validated (``rig_from_dict`` does that): for a reader that
+    completes entries first (a calibration session's cameras without intrinsics, ``calib.session``).
+
+    Raises:
+        InputError: missing or unreadable file, invalid YAML.
+    """
     path = Path(path)
     if not path.is_file():
         raise InputError("rig file not found", source=path)
@@ -369,7 +379,7 @@ def load_rig(path: str | Path) -> Rig:
         raise InputError(f"invalid YAML{where}: {getattr(exc, 'problem', None) or exc}", source=path) from None
     except UnicodeDecodeError:
         raise InputError("not a text file", source=path) from None
-    return rig_from_dict(data, source=path)
+    return data
 
 
 # ---- writing ---------------------------------------------------------------------------------

@@ -195,3 +195,26 @@ def test_image_outside_the_joint_log_names_the_session_not_the_staging_folder(tm
     rc, _, err = run_cli(_cli(bag, files, tmp_path / "s", images=("/wrist/image_raw=wrist",)), capsys)
     line = assert_one_line_error(rc, err, str(tmp_path / "s" / "wrist"), "outside joints.csv's span")
     assert ".writing" not in line and not (tmp_path / "s").exists() and not list(tmp_path.glob(".s.*"))
+
+
+def test_a_rig_without_intrinsics_makes_a_session_for_calibrate(tmp_path, files, capsys):
+    """A rig whose wrist camera has no K (a session for calib rig --intrinsics calibrate): the wrist's size
+    comes from its images; without ``intrinsics_optional`` it is refused before the bag is read."""
+    import yaml
+
+    rig = yaml.safe_load((files / "rig.yaml").read_text())
+    for key in ("K", "dist", "width", "height", "model"):
+        del rig["cameras"]["wrist"][key]
+    given = tmp_path / "files"
+    given.mkdir()
+    (given / "rig.yaml").write_text(yaml.safe_dump(rig))
+    (given / "target.yaml").write_text((files / "target.yaml").read_text())
+    bag, _ = _bag(tmp_path, 2, "mcap")
+    with pytest.raises(InputError, match="camera 'wrist' has no intrinsics: give them, or use --intrinsics calibrate"):
+        _session(bag, given, tmp_path / "refused")
+    assert not (tmp_path / "refused").exists()
+    rc, _, err = run_cli(_cli(bag, given, tmp_path / "s"), capsys)
+    assert rc == 0, err
+    s = load_session(tmp_path / "s", intrinsics_optional=True)
+    wrist = s.rig.cameras["wrist"].camera
+    assert s.without_intrinsics == ("wrist",) and (wrist.width, wrist.height) == (640, 480)

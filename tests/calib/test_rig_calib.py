@@ -29,6 +29,42 @@ def streaming_session(tmp_path_factory):
     return root, write_rig_session(root, streaming=True, time_offset_s=0.04, n_captures=12, seed=4)
 
 
+@pytest.fixture(scope="module")
+def hand_session(tmp_path_factory):
+    """The board on panda_hand, seen by the two fixed cameras only."""
+    root = tmp_path_factory.mktemp("hand") / "session"
+    return root, write_rig_session(root, streaming=False, n_captures=8, board="panda_hand", seed=1)
+
+
+def _without_intrinsics(root: Path, dest: Path, *cameras: str) -> Path:
+    """A copy of the session at ``dest`` whose rig gives ``cameras`` no intrinsics (no K, dist, size or model)."""
+    import shutil
+
+    shutil.copytree(root, dest)
+    rig = yaml.safe_load((dest / "rig.yaml").read_text())
+    for c in cameras:
+        for key in ("K", "dist", "width", "height", "model"):
+            del rig["cameras"][c][key]
+    (dest / "rig.yaml").write_text(yaml.safe_dump(rig))
+    return dest
+
+
+def _check_intrinsics(cam, K_true: list, dist_true: list) -> dict:
+    """A camera calibrated from the session: fx, fy, cx, cy and the distortion within 3 std (its
+    ``calibration.intrinsics`` std, as calib intrinsics records it) of the truth. Returns that block."""
+    intr = cam.calibration["intrinsics"]
+    std = intr["std"]
+    got = {"fx": cam.camera.fx, "fy": cam.camera.fy, "cx": cam.camera.cx, "cy": cam.camera.cy,
+           **{f"dist{i}": d for i, d in enumerate(cam.camera.dist)}}
+    true = {"fx": K_true[0][0], "fy": K_true[1][1], "cx": K_true[0][2], "cy": K_true[1][2],
+            **{f"dist{i}": d for i, d in enumerate(dist_true)}}
+    for k, s in std.items():
+        assert abs(got[k] - true[k]) <= 3 * s, (k, got[k], true[k], s)
+    assert cam.calibration["handeye"]["intrinsics_source"].startswith("calibrated from the session's images")
+    assert set(std) <= set(cam.calibration["covariance"]["names"])
+    return intr
+
+
 def _errors(T_est, T_true):
     """Rotation error (deg, about the camera's axes: gtsam local coordinates) and translation error (mm, parent)."""
     return (np.rad2deg(rotvec_from_matrix(T_true[:3, :3].T @ T_est[:3, :3])), 1e3 * (T_est[:3, 3] - T_true[:3, 3]))
@@ -176,8 +212,6 @@ def test_bad_session_exits_2_and_writes_nothing(tmp_path, capsys, spoil):
 def test_bad_options_one_line(tmp_path, capsys):
     root = write_session(tmp_path / "s")
     out = tmp_path / "rig.yaml"
-    rc, _, err = run_cli(["calib", "rig", "--session", root, "--out", out, "--intrinsics", "calibrate"], capsys)
-    assert_one_line_error(rc, err, "--intrinsics calibrate", "not supported yet")
     rc, _, err = run_cli(["calib", "rig", "--session", root, "--out", out, "--time-offset", "soon"], capsys)
     assert_one_line_error(rc, err, "--time-offset", "soon")
     assert not out.exists()
@@ -208,10 +242,9 @@ def test_help_has_an_example(capsys):
     assert rc == 0 and "anyview calib rig --session" in out
 
 
-def test_board_on_the_hand_locates_fixed_cameras_through_fk(tmp_path, capsys):
+def test_board_on_the_hand_locates_fixed_cameras_through_fk(hand_session, tmp_path, capsys):
     """board: panda_hand (eye-to-hand): both fixed cameras through FK of the board's link, one graph."""
-    root = tmp_path / "session"
-    truth = write_rig_session(root, streaming=False, n_captures=8, board="panda_hand", seed=1)
+    root, truth = hand_session
     out = tmp_path / "rig.yaml"
     rc, _, err = run_cli(["calib", "rig", "--session", root, "--out", out, "--quiet"], capsys)
     assert rc == 0, err
@@ -226,6 +259,83 @@ def test_board_on_the_hand_locates_fixed_cameras_through_fk(tmp_path, capsys):
         assert block["through"] == "fk" and block["views"]["counted"] >= 6
         s_mm = np.array([block["std"][k] for k in ("tx_mm", "ty_mm", "tz_mm")])
         assert np.all(np.abs(e_mm) <= 3 * s_mm), (name, e_mm, s_mm)
+
+
+def test_calibrate_intrinsics_of_a_wrist_camera_from_the_session(static_session, tmp_path, capsys):
+    """The rig gives the wrist camera no intrinsics (no K, dist, size or model): --intrinsics calibrate
+    calibrates them from its own views of the session (calib intrinsics' calibration: distortion
+    selection, rejection, std), the graph then refines fx, fy, cx, cy: K and dist within 3 std of the
+    truth, every pose within the bars of the runs given the true intrinsics. The fixed cameras see
+    the fixed board from one pose: they keep the rig's intrinsics, held."""
+    root, truth = static_session
+    session = _without_intrinsics(root, tmp_path / "session", "wrist")
+    given = yaml.safe_load((root / "rig.yaml").read_text())["cameras"]
+    out = tmp_path / "rig.yaml"
+    rc, stdout, err = run_cli(["calib", "rig", "--session", session, "--out", out, "--intrinsics", "calibrate",
+                               "--quiet"], capsys)
+    assert rc == 0, err
+    _check_rig(out, truth)
+    rig = load_rig(out)
+    wrist = rig.cameras["wrist"]
+    assert (wrist.camera.width, wrist.camera.height, wrist.camera.model) == (400, 300, "opencv")   # from the images
+    intr = _check_intrinsics(wrist, given["wrist"]["K"], given["wrist"]["dist"])
+    assert intr["model"] == "opencv" and intr["distortion_estimated"] == ["k1", "k2"]      # the true lens's terms
+    assert len(intr["views_used"]) >= 9 and intr["rms_px"] < 0.2
+    assert intr["images"] == str((session / "wrist").resolve())
+    assert "calibrated from the session's images" in stdout
+    for name in ("left", "right"):
+        cam = rig.cameras[name]
+        assert np.array_equal(cam.camera.K, given[name]["K"]) and "intrinsics" not in cam.calibration
+        assert cam.calibration["handeye"]["intrinsics_source"].startswith("the rig's, kept (a fixed camera")
+        assert "intrinsics_std" not in cam.calibration["handeye"]
+
+
+def test_calibrate_intrinsics_of_fixed_cameras_with_the_board_on_the_hand(hand_session, tmp_path, capsys):
+    """The board on the hand: each fixed camera sees it in many poses, so both are calibrated from the session
+    (left given no intrinsics at all, ``left:`` alone; right's given ones recalibrated) and located through FK."""
+    root, truth = hand_session
+    import shutil
+
+    session = tmp_path / "session"
+    shutil.copytree(root, session)
+    rig = yaml.safe_load((session / "rig.yaml").read_text())
+    given = dict(rig["cameras"])
+    rig["cameras"]["left"] = None
+    (session / "rig.yaml").write_text(yaml.safe_dump(rig))
+    out = tmp_path / "rig.yaml"
+    rc, _, err = run_cli(["calib", "rig", "--session", session, "--out", out, "--intrinsics", "calibrate", "--quiet"],
+                         capsys)
+    assert rc == 0, err
+    result = load_rig(out)
+    for name in ("left", "right"):
+        cam = result.cameras[name]
+        _check_intrinsics(cam, given[name]["K"], given[name]["dist"])
+        e_deg, e_mm = _errors(cam.T_world_cam, truth.T_parent_cam[name])
+        std = cam.calibration["handeye"]["std"]
+        s_deg = np.array([std[k] for k in ("rx_deg", "ry_deg", "rz_deg")])
+        s_mm = np.array([std[k] for k in ("tx_mm", "ty_mm", "tz_mm")])
+        assert np.linalg.norm(e_mm) < 2.0 and np.linalg.norm(e_deg) < 0.1, (name, e_mm, e_deg)
+        assert np.all(np.abs(e_mm) <= 3 * s_mm) and np.all(np.abs(e_deg) <= 3 * s_deg), (name, e_mm, s_mm, e_deg, s_deg)
+
+
+def test_missing_intrinsics_refused_in_one_line(static_session, tmp_path, capsys):
+    """A camera without intrinsics: refused with keep and refine (the default too), naming the camera and the way
+    out; with calibrate a fixed camera looking at the fixed board is refused (one pose of the board: no lens
+    from it). Nothing written, before any image is decoded."""
+    root, _ = static_session
+    session = _without_intrinsics(root, tmp_path / "wrist", "wrist")
+    out = tmp_path / "rig.yaml"
+    for mode in ([], ["--intrinsics", "keep"], ["--intrinsics", "refine"]):
+        rc, _, err = run_cli(["calib", "rig", "--session", session, "--out", out, *mode, "--quiet"], capsys)
+        assert_one_line_error(rc, err, session / "rig.yaml",
+                              "camera 'wrist' has no intrinsics: give them, or use --intrinsics calibrate")
+    session = _without_intrinsics(root, tmp_path / "left", "left")
+    rc, _, err = run_cli(["calib", "rig", "--session", session, "--out", out, "--intrinsics", "calibrate", "--quiet"],
+                         capsys)
+    assert_one_line_error(rc, err, session / "rig.yaml", "camera 'left' sees the fixed board from one pose only: its "
+                          "intrinsics cannot be calibrated from this session; give them in the rig or calibrate it "
+                          "first with anyview calib intrinsics")
+    assert not out.exists()
 
 
 def test_refine_intrinsics_recovers_a_wrong_focal_length(static_session, tmp_path, capsys):

@@ -145,3 +145,53 @@ def test_offset_moves_an_image_out_of_the_log(tmp_path):
                           board="panda_hand")
     with pytest.raises(InputError, match="outside joints.csv's span"):
         load_session(root3)
+
+
+def _drop_intrinsics(camera: str):
+    def edit(rig):
+        for key in ("K", "dist", "width", "height", "model"):
+            rig["cameras"][camera].pop(key)
+    return edit
+
+
+def test_a_camera_without_intrinsics_only_for_calibrate(tmp_path):
+    """A session camera without K: refused by default in one line naming the rig and the camera; with
+    ``intrinsics_optional`` (``--intrinsics calibrate``) its size comes from its images, its model from
+    the rig or opencv, and the session names it. dist without K is half the intrinsics: refused."""
+    root = write_session(tmp_path / "s", time_offset_s=OFFSET_S)
+    _edit_yaml(root / "rig.yaml", _drop_intrinsics("wrist"))
+    with pytest.raises(InputError) as err:
+        load_session(root, time_offset_s=OFFSET_S)
+    assert str(err.value) == (f"{root / 'rig.yaml'}: camera 'wrist' has no intrinsics: give them, or use "
+                              "--intrinsics calibrate")
+    s = load_session(root, time_offset_s=OFFSET_S, intrinsics_optional=True)
+    assert s.without_intrinsics == ("wrist",) and s.rig.cameras["wrist"].mount == "panda_hand"
+    cam = s.rig.cameras["wrist"].camera
+    assert (cam.width, cam.height, cam.model) == (640, 480, "opencv") and len(s.images["wrist"]) == 4
+    _edit_yaml(root / "rig.yaml", lambda d: d["cameras"]["wrist"].update(model="fisheye", width=320))
+    with pytest.raises(InputError, match="image is 640x480 but camera 'wrist' is 320x480"):
+        load_session(root, time_offset_s=OFFSET_S, intrinsics_optional=True)
+    _edit_yaml(root / "rig.yaml", lambda d: d["cameras"]["wrist"].update(width=640))
+    s = load_session(root, time_offset_s=OFFSET_S, intrinsics_optional=True)
+    assert s.rig.cameras["wrist"].camera.model == "fisheye"
+    _edit_yaml(root / "rig.yaml", lambda d: d["cameras"]["wrist"].update(dist=[0.1, 0.0, 0.0, 0.0]))
+    with pytest.raises(InputError, match="camera 'wrist' has dist but no K"):
+        load_session(root, time_offset_s=OFFSET_S, intrinsics_optional=True)
+
+
+@pytest.mark.parametrize("board", ["fixed", "panda_hand"])
+def test_a_fixed_camera_without_intrinsics_needs_the_board_to_move(tmp_path, board):
+    """A fixed camera looking at a fixed board sees one pose of it: no intrinsics from that, refused even for
+    calibrate; with the board on the hand it sees many, and ``fixed:`` alone (no entry) is accepted."""
+    root = write_session(tmp_path / "s", time_offset_s=OFFSET_S, board=board)
+    _edit_yaml(root / "rig.yaml", lambda d: d["cameras"].update(fixed=None))
+    if board == "fixed":
+        with pytest.raises(InputError) as err:
+            load_session(root, time_offset_s=OFFSET_S, intrinsics_optional=True)
+        assert str(err.value) == (f"{root / 'rig.yaml'}: camera 'fixed' sees the fixed board from one pose only: its "
+                                  "intrinsics cannot be calibrated from this session; give them in the rig or "
+                                  "calibrate it first with anyview calib intrinsics")
+    else:
+        s = load_session(root, time_offset_s=OFFSET_S, intrinsics_optional=True)
+        assert s.without_intrinsics == ("fixed",) and not s.rig.cameras["fixed"].has_pose
+        assert s.rig.cameras["fixed"].camera.width == 640
