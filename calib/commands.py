@@ -505,8 +505,8 @@ def _register_handeye(cli) -> None:
     p.add_argument("--pose-format", choices=tuple(POSE_FORMATS), default="xyzq",
                    help="layout of --poses: " + "; ".join(f"{k}: {v}" for k, v in POSE_FORMATS.items()))
     p.add_argument("--euler", default="xyz", help="axis order of the angles for --pose-format xyzeuler (default xyz)")
-    p.add_argument("--units", default=None, help="LENGTH,ANGLE of --poses, e.g. mm,deg (default m, and deg for "
-                   "xyzeuler, rad for xyzrotvec)")
+    p.add_argument("--units", default=None, help="LENGTH,ANGLE of --poses, e.g. mm,deg (default m, and rad for "
+                   "xyzrotvec; xyzeuler needs it: its angles may be either)")
     p.add_argument("--max-time-diff-s", type=float, default=0.05,
                    help="--pose-format tum: largest time between an image and its nearest pose (default 0.05)")
     p.add_argument("--time-offset", type=float, default=0.0, metavar="S",

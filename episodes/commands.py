@@ -153,8 +153,8 @@ def add_lerobot_flags(p) -> None:
     p.add_argument("--state-columns", help="with --state-format: the state entries holding the pose, in the format's "
                    "order (default for xyzq: x,y,z,qx,qy,qz,qw by name)")
     p.add_argument("--euler", default="xyz", help="axis order of the angles for --state-format xyzeuler")
-    p.add_argument("--units", default=None, help="LENGTH,ANGLE of a pose state, e.g. mm,deg (default m, and deg "
-                   "for xyzeuler, rad for xyzrotvec)")
+    p.add_argument("--units", default=None, help="LENGTH,ANGLE of a pose state, e.g. mm,deg (default m, and rad "
+                   "for xyzrotvec; xyzeuler needs it: its angles may be either)")
 
 
 def cmd_import_lerobot(args: argparse.Namespace) -> int:
@@ -173,7 +173,7 @@ def cmd_import_folder(args: argparse.Namespace) -> int:
     from .real import import_folder
 
     manifest = import_folder(args.folder, rig_path=args.rig, out=args.out, task=args.task, seed=args.seed,
-                             full_at=args.full_at, progress=_show_progress())
+                             full_at=args.full_at, cameras=args.cameras, progress=_show_progress())
     print(f"imported {len(manifest['episodes'])} episodes to {args.out}")
     return 0
 
@@ -240,6 +240,11 @@ def register(cli) -> None:
                     example="anyview data import-folder --folder recordings/ --rig rig.yaml --out data/real")
     p.add_argument("--folder", required=True, help="one sub-folder per episode")
     p.add_argument("--rig", required=True, help="rig file; its camera names are the view folders")
+    p.add_argument("--cameras", default=None,
+                   help="the rig cameras to import, comma separated, each CAMERA or FOLDER=CAMERA (a view folder "
+                        "named otherwise, e.g. Wrist=wrist); each in every episode, other folders ignored. Default: "
+                        "every episode sub-folder holding images, each named as a rig camera, the same in every "
+                        "episode")
     p.add_argument("--task", required=True, help="instruction text")
     p.add_argument("--seed", type=int, default=0, help="split seed")
     p.add_argument("--full-at", type=float, default=0.95, help="fraction of an episode where progress reaches 1")

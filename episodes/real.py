@@ -16,8 +16,10 @@ from the PNG bytes embedded in the data files. v2.1 datasets are refused with Le
 command.
 
 Nothing is guessed: joints are read from ``observation.state`` only by name (or ``--joint-columns``),
-a Cartesian state only through ``--state-format`` (the pose readers of ``calib handeye --poses``),
-else a mounted camera is refused in one line naming the state's columns. Each frame's task
+a Cartesian state only through ``--state-format`` (the pose readers of ``calib handeye --poses``,
+which refuse numbers that belie ``--units``: ``rigtools.logs.pose_units``, ``MAX_REACH_M``), else a
+mounted camera is refused in one line naming the state's columns. A plain folder's views are its
+sub-folders named as rig cameras, the same in every episode, or those of ``--cameras``. Each frame's task
 (``task_index``) is kept in ``meta.tasks`` with its frame range; the instruction follows a stated
 rule (``TASK_RULES``).
 """
@@ -33,7 +35,7 @@ import numpy as np
 
 from rigtools.episode import frame_files, stack_frames
 from rigtools.errors import InputError, first_repeated
-from rigtools.logs import POSE_COLUMNS, POSE_FORMATS, PoseFormat, poses_from_values
+from rigtools.logs import POSE_COLUMNS, POSE_FORMATS, PoseFormat, pose_units, poses_from_values
 from rigtools.io import (check_new_folder, decode_image, decoded_whole, read_image, staged_folder,
                          write_text_atomic)
 from rigtools.rig import Rig, load_rig
@@ -130,7 +132,8 @@ class StateSpec:
             libfranka's O_T_EE); it must be rigidly attached to the camera's mount.
         state_columns: the state entries holding the pose, in the format's order (default for
             xyzq: the entries named x, y, z, qx, qy, qz, qw).
-        euler, units: as ``calib handeye --euler / --units``.
+        euler, units: as ``calib handeye --euler / --units`` (``xyzeuler`` has no default units:
+            ``rigtools.logs.pose_units``).
     """
 
     joint_columns: tuple[str, ...] | None = None
@@ -232,6 +235,7 @@ def resolve_state(info: dict, source: Path, *, spec: StateSpec, mounted: list[st
         if not spec.state_link:
             raise InputError("--state-format needs --state-link LINK: the robot link whose pose the state holds (e.g. "
                              "panda_hand_tcp for libfranka's O_T_EE)", key="--state-link")
+        pose_units(spec.state_format, spec.units, format_flag="--state-format")     # before any frame is read
         columns = spec.state_columns or (XYZQ_NAMES if spec.state_format == "xyzq" else None)
         width = {"xyzq": 7, **POSE_COLUMNS}[spec.state_format]
         if columns is None or len(columns) != width:
@@ -550,6 +554,38 @@ def _require_columns(table: dict, names: list[str], *, source: Path) -> None:
         raise InputError(f"has no column {', '.join(missing)} (columns: {', '.join(table) or 'none'})", source=source)
 
 
+def _camera_pairs(text: str, rig: Rig, *, source_word: str, check_source=None, bare: bool = False) -> dict[str, str]:
+    """``--cameras`` of an import: ``source=rig_camera`` items, comma separated, as source -> rig camera.
+
+    Args:
+        text: the flag's value; rig: the rig whose cameras are named.
+        source_word: what a source is (``video_key``, ``folder``), for messages.
+        check_source: called with each source, raises when it is not one.
+        bare: whether ``camera`` alone stands for ``camera=camera``.
+
+    Raises:
+        InputError: an item without ``=`` (unless ``bare``), an unknown camera, a source or rig
+            camera given twice, no item.
+    """
+    pairs: dict[str, str] = {}
+    for item in [p.strip() for p in text.split(",") if p.strip()]:
+        if "=" not in item and not bare:
+            raise InputError(f"'{item}' is not {source_word}=rig_camera", key="--cameras")
+        k, v = (s.strip() for s in item.split("=", 1)) if "=" in item else (item, item)
+        if check_source is not None:
+            check_source(k)
+        rig.camera(v)
+        # one source read twice, or two into one rig camera, would lose a stream without a word
+        if k in pairs:
+            raise InputError(f"{source_word} '{k}' is given twice", key="--cameras")
+        if v in pairs.values():
+            raise InputError(f"rig camera '{v}' is given twice", key="--cameras")
+        pairs[k] = v
+    if not pairs:
+        raise InputError(f"needs at least one {source_word}=rig_camera pair", key="--cameras")
+    return pairs
+
+
 def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path, camera_map: str,
                    task: str | None = None, task_rule: TaskRule = "join", state: StateSpec = StateSpec(),
                    seed: int = 0, full_at: float = 0.95, frames: int | None = None, progress: bool = True) -> dict:
@@ -593,24 +629,13 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
     fps = _check_info(info, info_path)
     rig = load_rig(rig_path)
     features = info["features"]
-    pairs = {}
-    for item in [p for p in camera_map.split(",") if p.strip()]:
-        if "=" not in item:
-            raise InputError(f"'{item}' is not video_key=rig_camera", key="--cameras")
-        k, v = (s.strip() for s in item.split("=", 1))
+
+    def check_key(k: str) -> None:
         if features.get(k, {}).get("dtype") not in ("video", "image"):
             videos = [f for f, d in features.items() if d.get("dtype") in ("video", "image")]
             raise InputError(f"'{k}' is not a video or image feature (cameras: {', '.join(videos) or 'none'})",
                              source=info_path, key="features")
-        rig.camera(v)
-        # one key read twice, or two keys into one rig camera, would lose a stream without a word
-        if k in pairs:
-            raise InputError(f"'{k}' is given twice", key="--cameras")
-        if v in pairs.values():
-            raise InputError(f"rig camera '{v}' is given twice", key="--cameras")
-        pairs[k] = v
-    if not pairs:
-        raise InputError("needs at least one video_key=rig_camera pair", key="--cameras")
+    pairs = _camera_pairs(camera_map, rig, source_word="video_key", check_source=check_key)
     videos = [k for k in pairs if features[k]["dtype"] == "video"]
     _check_video_codecs(info, videos, info_path)
     mounted = [v for v in pairs.values() if rig.camera(v).is_mounted]
@@ -670,7 +695,8 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
                 else:
                     T_world_link = poses_from_values(values, fmt=state.state_format, euler=state.euler,
                                                      units=state.units, path=data_path, lines=keep,
-                                                     row_word=f"episode {ep}, frame")
+                                                     row_word=f"episode {ep}, frame", column="observation.state",
+                                                     link=state.state_link, format_flag="--state-format")
             images, poses = {}, {}
             for key, view in pairs.items():
                 if key in videos:
@@ -715,12 +741,68 @@ def import_lerobot(dataset: str | Path, *, rig_path: str | Path, out: str | Path
 
 # ---- plain folders ------------------------------------------------------------------------------
 
+def _holds_images(folder: Path) -> bool:
+    from rigtools.episode import FRAME_SUFFIXES
+
+    return any(p.suffix.lower() in FRAME_SUFFIXES and not p.name.startswith(".") for p in folder.iterdir())
+
+
+def _view_folders(episodes: list[Path], rig: Rig, cameras: str | None) -> dict[str, str]:
+    """Sub-folder -> the rig camera whose frames it holds, the same in every episode, decided before any
+    frame is read: the ``--cameras`` given (each in every episode, other folders ignored), else every
+    sub-folder that holds images, each named as a rig camera (``Wrist`` beside a camera ``wrist`` would
+    otherwise be dropped in silence) and the same set in every episode.
+
+    Raises:
+        InputError: naming the episode or folder and the ``--cameras`` value that resolves it.
+    """
+    if cameras is not None:
+        pairs = _camera_pairs(cameras, rig, source_word="folder", bare=True)
+        for ep in episodes:
+            lacking = next((f for f in pairs if not (ep / f).is_dir()), None)
+            if lacking is not None:
+                raise InputError(f"has no folder '{lacking}' for camera '{pairs[lacking]}' (--cameras: every episode "
+                                 "needs each)", source=ep)
+        return pairs
+    views = {}
+    for ep in episodes:
+        views[ep] = [v for v in rig.cameras if (ep / v).is_dir()]
+        for d in sorted(d for d in ep.iterdir() if d.is_dir() and not d.name.startswith(".")):
+            if d.name in rig.cameras or not _holds_images(d):
+                continue
+            same = next((c for c in rig.cameras if c.lower() == d.name.lower()), None)
+            if same is not None:
+                raise InputError(f"holds images but no rig camera is named '{d.name}' (rig cameras: "
+                                 f"{', '.join(rig.cameras)}; '{same}' differs only in case): give --cameras "
+                                 f"{','.join([v for v in views[ep] if v != same] + [f'{d.name}={same}'])} to read it "
+                                 f"as camera '{same}'", source=d)
+            raise InputError(f"holds images but no rig camera is named '{d.name}' (rig cameras: "
+                             f"{', '.join(rig.cameras)}): give --cameras {','.join(views[ep]) or 'CAMERA,...'} to "
+                             "import only those (other folders ignored), or --cameras FOLDER=CAMERA to read it as a "
+                             "rig camera", source=d)
+        if not views[ep]:
+            raise InputError(f"has no folder named like a rig camera ({', '.join(rig.cameras)})", source=ep)
+    first = episodes[0]
+    odd = next((ep for ep in episodes if views[ep] != views[first]), None)
+    if odd is not None:
+        # the same views in every episode: a camera missing from one is an export to finish, not a dataset
+        common = [v for v in views[first] if all(v in views[ep] for ep in episodes)]
+        fix = (f"give --cameras {','.join(common)} to import the views every episode has" if common else
+               "no view is in every episode")
+        raise InputError(f"has views {', '.join(views[odd])}, episode {first.name} has {', '.join(views[first])}: "
+                         f"{fix}", source=odd)
+    return {v: v for v in views[first]}
+
+
 def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, task: str, seed: int = 0,
-                  full_at: float = 0.95, progress: bool = True) -> dict:
+                  full_at: float = 0.95, cameras: str | None = None, progress: bool = True) -> dict:
     """Import ``FOLDER/<episode>/<camera>/*.png`` (+ ``joints.csv``, one row per frame, column ``t``).
 
-    Views are the rig cameras that have a sub-folder; every view needs the same number of frames.
-    A mounted camera needs ``joints.csv`` (CONTRACT.md "Robot logs").
+    Views are the rig cameras that have a sub-folder, the same in every episode, and every
+    sub-folder holding images must name one; or, with ``cameras`` (``camera`` or
+    ``folder=camera`` items, comma separated), just those, each in every episode. Every view of an
+    episode needs the same number of frames. A mounted camera needs ``joints.csv`` (CONTRACT.md
+    "Robot logs"; its ``t`` in seconds, ``rigtools.logs.check_seconds``).
     """
     import cv2
     from tqdm import tqdm
@@ -737,19 +819,19 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
     episodes = sorted(p for p in root.iterdir() if p.is_dir())
     if not episodes:
         raise InputError("has no episode sub-folders", source=root)
+    folders = _view_folders(episodes, rig, cameras)
+    views = list(folders.values())
     with _staged(out) as stage:
         entries = []
         for ep in tqdm(episodes, desc="import folder", unit="ep", disable=not progress):
-            views = [v for v in rig.cameras if (ep / v).is_dir()]
-            if not views:
-                raise InputError(f"has no folder named like a rig camera ({', '.join(rig.cameras)})", source=ep)
             images = {}
-            for v in views:
-                files = frame_files(ep / v)
+            for name, v in folders.items():
+                where = ep / name
+                files = frame_files(where)
                 imgs = [cv2.cvtColor(read_image(f, cv2.IMREAD_COLOR), cv2.COLOR_BGR2RGB) for f in files]
                 if not imgs:
-                    raise InputError("has no frames", source=ep / v)
-                images[v] = stack_frames(imgs, rig.camera(v).camera, view=v, source=ep / v,
+                    raise InputError("has no frames", source=where)
+                images[v] = stack_frames(imgs, rig.camera(v).camera, view=v, source=where,
                                          names=[f.name for f in files], what=f"rig camera '{v}'")
             counts = {v: len(x) for v, x in images.items()}
             if len(set(counts.values())) != 1:
@@ -772,6 +854,6 @@ def import_folder(folder: str | Path, *, rig_path: str | Path, out: str | Path, 
             write_episode_folder(stage / ep.name, record, images)
             entries.append({"name": ep.name, "kind": "demo", "outcome": "demo", "split": split, "execution": execution,
                             "labeled": True})
-        manifest = _manifest(stage, "real", entries, {"source": str(root), "rig": str(rig_path), "seed": seed,
-                                                      "full_at": full_at, "split": list(REAL_SPLIT)})
+        manifest = _manifest(stage, "real", entries, {"source": str(root), "rig": str(rig_path), "cameras": folders,
+                                                      "seed": seed, "full_at": full_at, "split": list(REAL_SPLIT)})
     return manifest

@@ -8,7 +8,7 @@ import numpy as np
 
 from .errors import InputError
 from .io import check_output, format_tum, save_npy_atomic, write_text_atomic
-from .logs import MAX_TIME_S, read_joint_log, read_joint_table
+from .logs import CONTINUOUS_LOG_MAX_STEP_S, MAX_TIME_S, read_joint_log, read_joint_table
 from .perturb import Perturbation, perturb_rig
 from .rig import Rig, load_rig, save_rig
 
@@ -37,7 +37,9 @@ def cmd_wrist_poses(args: argparse.Namespace) -> int:
     if not abs(args.time_offset) < MAX_TIME_S:                                   # NaN fails too
         raise InputError(f"--time-offset must be a number of seconds below {MAX_TIME_S:.0e}, got {args.time_offset}")
     robot = rig.robot()
-    log = read_joint_log(args.joints, joint_names=robot.joint_names(cam.mount), limits=robot.joint_limits(cam.mount))
+    # a trajectory, matched to images by time: a log in ms would put its rows 1000x too far apart
+    log = read_joint_log(args.joints, joint_names=robot.joint_names(cam.mount), limits=robot.joint_limits(cam.mount),
+                         max_median_step_s=CONTINUOUS_LOG_MAX_STEP_S)
     T_world_cam = rig.T_world_cam(args.camera, log.q)  # (N, 4, 4)
     # the pose of joint row t (robot clock) is the camera's at t + offset (camera clock)
     write_text_atomic(out, format_tum(log.t_s + args.time_offset, T_world_cam, t_ref_s=log.t_ref_s))
@@ -106,7 +108,8 @@ def register(cli) -> None:
                     example="anyview rig wrist-poses --rig rig.yaml --camera wrist --joints log.csv --out wrist.tum")
     p.add_argument("--rig", required=True, help="rig file (YAML)")
     p.add_argument("--camera", required=True, help="name of a mounted camera in the rig")
-    p.add_argument("--joints", required=True, help="joint log CSV: column t (s) and one column per joint")
+    p.add_argument("--joints", required=True, help="joint log CSV: column t (s) and one column per joint; a "
+                   "continuous log (rows a median 0.5 s apart or less; a capture CSV, with a column image, any rate)")
     p.add_argument("--out", required=True, help="output TUM file: 't x y z qx qy qz qw' per row (T_world_cam)")
     p.add_argument("--time-offset", type=float, default=0.0, metavar="S",
                    help="camera clock minus robot clock, seconds (default 0): each pose is written at the joint "

@@ -140,13 +140,14 @@ def read_joint_table(path: str | Path, *, joint_names: list[str], time_column: s
 def check_joint_rows(q: np.ndarray, *, joint_names, rows, t_s: np.ndarray | None = None, time_column: str | None = "t",
                      limits: np.ndarray | None = None, row_word: str = "line", source: str | Path | None = None) -> None:
     """The checks of recorded joint positions, shared by every reader of them (joint CSVs, LeRobot
-    states): finite numbers, strictly increasing times, positions within the joint limits.
+    states): finite numbers, times in seconds (``check_seconds``) that strictly increase, positions
+    within the joint limits.
 
     Args:
         q: (N, n) joint positions; joint_names: (n,) their column names, for messages.
         rows: (N,) each row's number in the source (a CSV line, a recording's frame index),
             named ``row_word`` (``line``; e.g. ``episode 3, frame`` in a recording).
-        t_s: (N,) times in seconds, or None; ``time_column`` their column's name.
+        t_s: (N,) times in seconds as written (not relative), or None; ``time_column`` their column's name.
         limits: optional (n, 2) joint limits; values beyond them by more than 1e-3 are rejected
             (a log in degrees lands there).
 
@@ -159,6 +160,10 @@ def check_joint_rows(q: np.ndarray, *, joint_names, rows, t_s: np.ndarray | None
             r, k = np.argwhere(~np.isfinite(values))[0]
             raise InputError(f"{where(r, names[k])}: value is {values[r, k]} (NaN or infinite)", source=source)
     if t_s is not None:
+        big = np.nonzero(np.abs(t_s) >= MAX_TIME_S)[0]
+        if len(big):
+            check_seconds(t_s[big[0]], text=np.format_float_positional(t_s[big[0]], trim="-"),
+                          where=where(big[0], time_column), source=source)
         bad = np.nonzero(np.diff(t_s) <= 0)[0]
         if len(bad):
             i = bad[0] + 1
@@ -189,9 +194,50 @@ def relative_time_s(text: str, t_ref_s: int) -> float:
     return float(Decimal(text) - t_ref_s)
 
 
-# Times and clock offsets are seconds below this: Unix time is 1.7e9 s; a log in nanoseconds is 1.7e18
-# and would pass every other check (decimal text keeps its digits) to fail late and unclearly.
+# Times and clock offsets are seconds below this: Unix time is 1.7e9 s (1e11 s is the year 5138); a log
+# in milliseconds, microseconds or nanoseconds is 1.7e12, 1.7e15 or 1.7e18 and would pass every other
+# check (decimal text keeps its digits) to be read 1e3-1e9 times too slow, or fail late and unclearly.
 MAX_TIME_S = 1e11
+# what a time of at least MAX_TIME_S is, by its size (Unix time now is 1.7e12 ms, 1.7e15 us, 1.7e18 ns)
+TIME_UNIT_HINTS = ((1e17, "nanoseconds? divide by 1e9"), (1e14, "microseconds? divide by 1e6"),
+                   (MAX_TIME_S, "milliseconds? divide by 1e3"))
+# A continuous joint log (the stream a trajectory is computed from, not one row per capture) has rows
+# at most this far apart, median: controllers stream at 100-1000 Hz (libfranka 1 kHz, UR RTDE 500 Hz,
+# KUKA RSI / ABB EGM 250 Hz), ROS joint_states at 30-1000 Hz, LeRobot at 10-30 fps: 1-100 ms. The same
+# log in milliseconds has rows 1-100 "s" apart, so 0.5 s catches every rate up to 2 kHz (libfranka's
+# 1 kHz is exactly 1 "s"), and refuses only a log in seconds slower than 2 Hz, which cannot follow a
+# moving arm (linear interpolation errs q'' dt^2 / 8: 0.03 rad at 1 rad/s^2). Capture logs, one row
+# per capture seconds apart, are never held to it.
+CONTINUOUS_LOG_MAX_STEP_S = 0.5
+
+
+def check_seconds(value, *, text: str, where: str, source: str | Path | None = None) -> None:
+    """Refuse a time of ``MAX_TIME_S`` or more (``value``, as written ``text``): not seconds.
+
+    Raises:
+        InputError: ``where`` (e.g. ``line 2, column t``) with the unit its size suggests.
+    """
+    size = abs(float(value))
+    if size >= MAX_TIME_S:
+        hint = next(h for bound, h in TIME_UNIT_HINTS if size >= bound)
+        raise InputError(f"{where}: {text} is not a time in seconds (at most {MAX_TIME_S:.0e} s; {hint})",
+                         source=source)
+
+
+def check_row_spacing(t_s: np.ndarray, *, max_median_step_s: float | None, column: str | None = "t",
+                      source: str | Path | None = None) -> None:
+    """Refuse a continuous log whose rows are a median more than ``max_median_step_s`` apart (None:
+    no bound), e.g. ``CONTINUOUS_LOG_MAX_STEP_S``: its times are milliseconds read as seconds.
+
+    The median, not the largest step: a log paused for a minute is still a continuous log.
+    """
+    if max_median_step_s is None or len(t_s) < 2:
+        return
+    step_s = float(np.median(np.diff(t_s)))
+    if step_s > max_median_step_s:
+        raise InputError(f"column {column}: rows are {step_s:g} s apart (median), more than the "
+                         f"{max_median_step_s:g} s of any continuous joint log (robots log at 10-1000 Hz): is "
+                         f"{column} in milliseconds? divide it by 1000 ({column} is in seconds)", source=source)
 
 
 def absolute_time_text(t_s: float, t_ref_s: int, *, digits: int = 9) -> str:
@@ -200,7 +246,8 @@ def absolute_time_text(t_s: float, t_ref_s: int, *, digits: int = 9) -> str:
 
 
 def read_joint_log(path: str | Path, *, joint_names: list[str], limits: np.ndarray | None = None,
-                   time_column: str = "t", t_ref_s: int | None = None) -> JointTable:
+                   time_column: str = "t", t_ref_s: int | None = None,
+                   max_median_step_s: float | None = None) -> JointTable:
     """Read a joint log (CONTRACT.md "Robot logs") with exact times.
 
     The time column is parsed as decimal text and ``t_ref_s`` (default: the whole seconds of the
@@ -212,12 +259,16 @@ def read_joint_log(path: str | Path, *, joint_names: list[str], limits: np.ndarr
         limits: optional (n, 2) joint limits (see ``read_joint_table``).
         time_column: the time column (seconds, strictly increasing).
         t_ref_s: the time reference to use (e.g. shared with a session's images).
+        max_median_step_s: for a continuous log (e.g. ``CONTINUOUS_LOG_MAX_STEP_S``), the largest
+            median time between rows (``check_row_spacing``); a file with a column ``image`` is a
+            capture log (one row per capture, seconds apart) and is not held to it. None: no bound.
 
     Returns:
         The table; ``t_s`` (N,) relative to ``t_ref_s``.
 
     Raises:
-        InputError: as ``read_joint_table``; a time that is not a number or does not increase.
+        InputError: as ``read_joint_table``; a time that is not a number, not in seconds
+            (``check_seconds``), does not increase, or (with ``max_median_step_s``) rows too far apart.
     """
     path = Path(path)
     table = read_joint_table(path, joint_names=joint_names, time_column=None, text_columns=(time_column,),
@@ -230,9 +281,7 @@ def read_joint_log(path: str | Path, *, joint_names: list[str], limits: np.ndarr
             ok = False
         if not ok:
             raise InputError(f"line {line}, column {time_column}: '{text}' is not a number", source=path)
-        if abs(Decimal(text)) >= MAX_TIME_S:
-            raise InputError(f"line {line}, column {time_column}: {text} is not a time in seconds (at most "
-                             f"{MAX_TIME_S:.0e} s; nanoseconds? divide by 1e9)", source=path)
+        check_seconds(Decimal(text), text=text, where=f"line {line}, column {time_column}", source=path)
     ref = reference_time_s(texts[:1]) if t_ref_s is None else int(t_ref_s)
     t_s = np.array([relative_time_s(x, ref) for x in texts])
     bad = np.nonzero(np.diff(t_s) <= 0)[0]
@@ -240,6 +289,8 @@ def read_joint_log(path: str | Path, *, joint_names: list[str], limits: np.ndarr
         i = bad[0] + 1
         raise InputError(f"line {table.rows[i]}, column {time_column}: time {texts[i]} s does not increase "
                          f"(previous row has {texts[i - 1]} s)", source=path)
+    if max_median_step_s is not None and "image" not in csv_header(path):     # a capture log may be seconds apart
+        check_row_spacing(t_s, max_median_step_s=max_median_step_s, column=time_column, source=path)
     return JointTable(table.joint_names, table.q, t_s, {}, table.rows, t_ref_s=ref, source=path)
 
 
@@ -339,13 +390,70 @@ def _rotation_from_matrix(M: np.ndarray, *, path: Path | None, line: int, fmt: s
     return out
 
 
-def _parse_units(units: tuple[str, str] | str) -> tuple[float, float]:
+def pose_units(fmt: str, units: tuple[str, str] | str | None, *,
+               format_flag: str = "--pose-format") -> tuple[str, str]:
+    """The (length, angle) unit names a pose log of layout ``fmt`` is read in: ``units`` checked,
+    else metres and, for ``xyzrotvec`` (a rotation vector is radians by definition), radians.
+
+    ``xyzeuler`` has no default angle unit: Euler angles are logged in degrees (KUKA, ABB) as often
+    as in radians (ROS), and the numbers cannot tell which (1.2 is either), so it must be given.
+
+    Args:
+        fmt: the layout (``POSE_FORMATS``); units: ``(length, angle)`` or ``"mm,deg"``, or None.
+        format_flag: the flag that chose ``fmt`` (``--pose-format``, ``--state-format``), for messages.
+
+    Raises:
+        InputError: units not LENGTH,ANGLE of ``TRANSLATION_UNITS``, ``ANGLE_UNITS``; none for xyzeuler.
+    """
+    if units is None:
+        if fmt == "xyzeuler":
+            raise InputError(f"{format_flag} xyzeuler needs --units m,deg or m,rad (mm,... for positions in mm): "
+                             "the angles' unit cannot be told from the numbers")
+        return "m", "rad" if fmt == "xyzrotvec" else "deg"
     if isinstance(units, str):
         units = tuple(u.strip() for u in units.split(","))
     if len(units) != 2 or units[0] not in TRANSLATION_UNITS or units[1] not in ANGLE_UNITS:
         raise InputError(f"--units must be LENGTH,ANGLE with LENGTH in {'|'.join(TRANSLATION_UNITS)} and ANGLE in "
                          f"{'|'.join(ANGLE_UNITS)} (e.g. mm,deg), got {','.join(units)!r}")
-    return TRANSLATION_UNITS[units[0]], ANGLE_UNITS[units[1]]
+    return units[0], units[1]
+
+
+# No link of a lab robot is this far from the world origin: a Panda reaches 0.855 m, the largest
+# industrial arms 3-4.7 m, and a rig's world frame (the robot base) lies within the room. Positions in
+# mm read as metres are 1000x too far: a TCP 0.1-1 m from the base lands 100-1000 m out, and any link
+# 10 mm or more from the origin beyond this bound, which is still twice the largest arm's reach.
+MAX_REACH_M = 10.0
+# Angles in radians are within a turn (robots report them wrapped); degrees read as radians exceed it
+# as soon as one angle is over 6.3 deg.
+MAX_ANGLE_RAD = 2 * np.pi + 1e-6
+
+
+def _check_pose_units(values: np.ndarray, T: np.ndarray, *, fmt: str, units: tuple[str, str], where,
+                      link: str | None, source: Path | None) -> None:
+    """Refuse poses whose numbers say the units are not ``units``: a position beyond ``MAX_REACH_M``
+    (mm read as m), a rotation in radians beyond a turn (degrees read as radians).
+
+    Args:
+        values: (N, k) the rows as given; T: (N, 4, 4) the poses read from them in ``units``.
+        where: row index -> its place for messages (``line 3``); link: whose pose, for messages.
+    """
+    length, angle = units
+    if angle == "rad" and fmt in ("xyzeuler", "xyzrotvec"):
+        size = np.abs(values[:, 3:6]) if fmt == "xyzeuler" else np.linalg.norm(values[:, 3:6], axis=1)[:, None]
+        beyond = np.argwhere(size > MAX_ANGLE_RAD)
+        if len(beyond):
+            r, k = beyond[0]
+            what = "an angle" if fmt == "xyzeuler" else "the rotation vector's angle"
+            raise InputError(f"{where(r)}: {what} is {size[r, k]:.4g} rad, more than a turn: are the angles in "
+                             f"degrees? give --units {length},deg", source=source)
+    distance_m = np.linalg.norm(T[:, :3, 3], axis=1)
+    if np.any(distance_m > MAX_REACH_M):
+        r = int(np.argmax(distance_m > MAX_REACH_M))
+        who = link or "the pose's position"
+        fix = (f"are the positions in mm? give --units mm,{angle}" if length == "m" else
+               f"is it in the robot base frame, and in {length} (--units {length},{angle})?")
+        raise InputError(f"{where(r)}: {who} is {distance_m[r]:.1f} m from the world origin, farther than any lab "
+                         f"robot reaches ({MAX_REACH_M:g} m): {fix}", source=source)
 
 
 def _check_euler(euler: str) -> str:
@@ -424,7 +532,8 @@ def _check_quaternion(q: np.ndarray, *, path: Path | None, line: int, column: st
 
 def read_pose_table(path: str | Path, *, fmt: PoseFormat = "xyzq", euler: str = "xyz",
                     units: tuple[str, str] | str | None = None, images: list[str] | None = None,
-                    max_dt_s: float = 0.05, time_offset_s: float = 0.0) -> PoseTable:
+                    max_dt_s: float = 0.05, time_offset_s: float = 0.0,
+                    format_flag: str = "--pose-format") -> PoseTable:
     """Read a hand-eye pose log: ``T_world_link`` per image.
 
     Args:
@@ -434,11 +543,12 @@ def read_pose_table(path: str | Path, *, fmt: PoseFormat = "xyzq", euler: str = 
             axes, upper case moving axes).
         units: (length unit of the translations: m | mm, angle unit: deg | rad) as a pair or
             ``"mm,deg"``; angles are used by ``xyzeuler`` and ``xyzrotvec`` only. Default: metres,
-            degrees for ``xyzeuler`` and radians for ``xyzrotvec``.
+            radians for ``xyzrotvec``; ``xyzeuler`` needs them (``pose_units``).
         images: image file names to match by timestamp (``tum`` only).
         max_dt_s: largest time between an image and its nearest pose sample (``tum`` only).
         time_offset_s: camera clock minus robot clock (``tum`` only): an image named ``t`` gets the
             pose logged at ``t - time_offset_s``.
+        format_flag: the flag that chose ``fmt``, for messages.
 
     Returns:
         The table; rotations are projected onto SO(3) after a 1e-3 check.
@@ -446,14 +556,16 @@ def read_pose_table(path: str | Path, *, fmt: PoseFormat = "xyzq", euler: str = 
     Raises:
         InputError: missing file or column, wrong field count, a value that is not a number, a
             quaternion that is not unit, a matrix that is not a rigid transform (with a hint when it
-            looks transposed), an image without a pose.
+            looks transposed), an image without a pose, numbers that belie the units
+            (``MAX_REACH_M``, ``MAX_ANGLE_RAD``), xyzeuler without units.
     """
     path = Path(path)
     if fmt not in POSE_FORMATS:
         raise InputError(f"unknown pose format {fmt!r} (known: {', '.join(POSE_FORMATS)})")
-    scale_m, _ = _parse_units(units or ("m", "rad" if fmt == "xyzrotvec" else "deg"))
+    length, _ = pose_units(fmt, units, format_flag=format_flag)
     if fmt == "tum":
-        return _read_tum(path, list(images or []), max_dt_s=max_dt_s, scale_m=scale_m, time_offset_s=time_offset_s)
+        return _read_tum(path, list(images or []), max_dt_s=max_dt_s, scale_m=TRANSLATION_UNITS[length],
+                         time_offset_s=time_offset_s)
     header, body = _read_csv(path)
     if "image" not in header:
         raise InputError(f"missing column image (header has: {', '.join(header)})", source=path)
@@ -472,13 +584,14 @@ def read_pose_table(path: str | Path, *, fmt: PoseFormat = "xyzq", euler: str = 
             _check_euler(euler)
     values, text = _columns(path, header, body, numeric, ("image",))
     rows = np.array([lineno for lineno, _ in body])
-    T = poses_from_values(values, fmt=fmt, euler=euler, units=units, path=path, lines=rows)
+    T = poses_from_values(values, fmt=fmt, euler=euler, units=units, path=path, lines=rows, format_flag=format_flag)
     return PoseTable(text["image"], T, rows)
 
 
 def poses_from_values(values: np.ndarray, *, fmt: PoseFormat, euler: str = "xyz",
                       units: tuple[str, str] | str | None = None, path: str | Path | None = None,
-                      lines: np.ndarray | None = None, row_word: str = "line") -> np.ndarray:
+                      lines: np.ndarray | None = None, row_word: str = "line", column: str | None = None,
+                      link: str | None = None, format_flag: str = "--pose-format") -> np.ndarray:
     """``T_world_link`` from rows of numbers laid out as a pose format (the parsing behind
     ``read_pose_table``, shared with pose-valued robot states such as a LeRobot
     ``observation.state`` holding x, y, z, qx, qy, qz, qw).
@@ -490,9 +603,15 @@ def poses_from_values(values: np.ndarray, *, fmt: PoseFormat, euler: str = "xyz"
         euler, units: as for ``read_pose_table``.
         path, lines, row_word: for messages: the file and each row's number (default 1..N),
             named ``row_word`` (``line`` in a CSV, ``frame`` in a recording).
+        column, link, format_flag: for messages: the column holding the rows, the link whose pose
+            they are, the flag that chose ``fmt``.
 
     Returns:
         (N, 4, 4) float64, rotations checked and projected onto SO(3).
+
+    Raises:
+        InputError: a row that is not a pose; numbers that belie the units (a position beyond
+            ``MAX_REACH_M``: mm read as m; radians beyond a turn: degrees read as radians).
     """
     from scipy.spatial.transform import Rotation
 
@@ -509,7 +628,8 @@ def poses_from_values(values: np.ndarray, *, fmt: PoseFormat, euler: str = "xyz"
         raise InputError(f"{row_word} {r if lines is None else int(lines[r])}: NaN or infinite value", source=path)
     if fmt == "xyzeuler":
         _check_euler(euler)
-    scale_m, scale_rad = _parse_units(units or ("m", "rad" if fmt == "xyzrotvec" else "deg"))
+    names = pose_units(fmt, units, format_flag=format_flag)
+    scale_m, scale_rad = TRANSLATION_UNITS[names[0]], ANGLE_UNITS[names[1]]
     path = None if path is None else Path(path)
     T = np.empty((len(values), 4, 4))
     for r, v in enumerate(values):
@@ -526,4 +646,7 @@ def poses_from_values(values: np.ndarray, *, fmt: PoseFormat, euler: str = "xyz"
             T[r] = make_transform(Rotation.from_euler(euler, v[3:6] * scale_rad).as_matrix(), v[:3] * scale_m)
         else:
             T[r] = make_transform(Rotation.from_rotvec(v[3:6] * scale_rad).as_matrix(), v[:3] * scale_m)
+    where = lambda r: (f"{row_word} {r if lines is None else int(lines[r])}"  # noqa: E731
+                       + (f", column {column}" if column else ""))
+    _check_pose_units(values, T, fmt=fmt, units=names, where=where, link=link, source=path)
     return T

@@ -699,3 +699,162 @@ def test_lerobot_missing_column_is_one_line(tmp_path, rig_path, capsys, file, co
     where = src / file if file.startswith("data") else src / "meta" / "episodes"
     assert_one_line_error(rc, err, where, f"has no column {column} (columns: ")
     assert not (tmp_path / "out").exists()
+
+
+# ---- units a state's numbers belie are asked for, never guessed -----------------------------------
+
+def _mm_pose_state(g: int) -> list[float]:
+    """``tcp_pose_state`` with the position in mm (as many robot SDKs log it)."""
+    s = tcp_pose_state(g)
+    return [*(np.array(s[:3]) * 1e3), *s[3:]]
+
+
+def _euler_state(*, degrees: bool, scale: float = 1.0):
+    """x, y, z (times ``scale``), fixed-axis xyz angles of T_world_panda_hand_tcp, then the gripper."""
+    from scipy.spatial.transform import Rotation
+
+    from rigtools.robot import load_robot
+
+    def state_at(g: int) -> list[float]:
+        T = load_robot().fk(joints_at(g), "panda_hand_tcp")
+        return [*(T[:3, 3] * scale), *Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=degrees), 0.0]
+    return state_at
+
+
+EULER_STATE = ["x", "y", "z", "a", "b", "c", "gripper"]
+EULER_FLAGS = ("--state-format", "xyzeuler", "--state-link", "panda_hand_tcp", "--state-columns", "x,y,z,a,b,c")
+
+
+def _check_tcp_poses(out: Path, rig_path: Path) -> None:
+    """The wrist poses of every episode are those of the joints through FK (float32 states: ~1e-7)."""
+    rig = load_rig(rig_path)
+    for e, n in enumerate(IMG_LENGTHS):
+        q = np.stack([joints_at(sum(IMG_LENGTHS[:e]) + k) for k in range(n)])
+        np.testing.assert_allclose(read_episode(out / f"episode-{e:06d}").cameras["wrist"].T_world_cam,
+                                   rig.T_world_cam("wrist", q), atol=2e-6)
+
+
+def test_lerobot_pose_state_in_mm_is_asked_for_units(tmp_path, rig_path, capsys):
+    """x, y, z in mm read as metres put the wrist camera 575 m from the base: refused naming
+    --units mm; given, the same poses as in metres."""
+    src = make_lerobot_images(tmp_path / "ds", state_names=POSE_STATE, state_at=_mm_pose_state)
+    path = src / "data" / "chunk-000" / "file-000.parquet"
+    flags = ("--state-format", "xyzq", "--state-link", "panda_hand_tcp")
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out", *flags), capsys)
+    d_m = np.linalg.norm(np.float32(_mm_pose_state(0)[:3]).astype(np.float64))
+    line = assert_one_line_error(rc, err, path)
+    assert line.endswith(f"{path}: episode 0, frame 0, column observation.state: panda_hand_tcp is {d_m:.1f} m from "
+                         "the world origin, farther than any lab robot reaches (10 m): are the positions in mm? give "
+                         "--units mm,deg"), line
+    assert not (tmp_path / "out").exists()
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out", *flags, "--units", "mm,deg"), capsys)
+    assert rc == 0, err
+    _check_tcp_poses(tmp_path / "out", rig_path)
+
+
+def test_lerobot_xyzeuler_state_needs_units(tmp_path, rig_path, capsys):
+    """Euler angles have no default unit (radians read as degrees were up to 177 deg off): refused
+    before any work without --units; in radians or degrees, given, the FK poses; positions in mm
+    read as metres refused as for xyzq."""
+    src = make_lerobot_images(tmp_path / "rad", state_names=EULER_STATE, state_at=_euler_state(degrees=False))
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out", *EULER_FLAGS), capsys)
+    line = assert_one_line_error(rc, err)
+    assert line.endswith("--state-format xyzeuler needs --units m,deg or m,rad (mm,... for positions in mm): the "
+                         "angles' unit cannot be told from the numbers"), line
+    assert not (tmp_path / "out").exists()
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out", *EULER_FLAGS, "--units", "m,rad"), capsys)
+    assert rc == 0, err
+    _check_tcp_poses(tmp_path / "out", rig_path)
+    src = make_lerobot_images(tmp_path / "deg", state_names=EULER_STATE, state_at=_euler_state(degrees=True))
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out2", *EULER_FLAGS, "--units", "m,deg"), capsys)
+    assert rc == 0, err
+    _check_tcp_poses(tmp_path / "out2", rig_path)
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out3", *EULER_FLAGS, "--units", "m,rad"), capsys)
+    assert_one_line_error(rc, err, "episode 0, frame 0, column observation.state", "more than a turn",
+                          "are the angles in degrees? give --units m,deg")
+    src = make_lerobot_images(tmp_path / "mm", state_names=EULER_STATE,
+                              state_at=_euler_state(degrees=True, scale=1e3))
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out3", *EULER_FLAGS, "--units", "m,deg"), capsys)
+    assert_one_line_error(rc, err, "episode 0, frame 0, column observation.state: panda_hand_tcp is",
+                          "are the positions in mm? give --units mm,deg")
+    assert not (tmp_path / "out3").exists()
+
+
+# ---- import-folder: a view folder no rig camera names, or views that differ, are asked about ----------
+
+def _folder_argv(src, rig_path, out, *extra):
+    return ["data", "import-folder", "--folder", src, "--rig", rig_path, "--task", "pick", *extra, "--out", out]
+
+
+def test_import_folder_view_folder_named_like_no_rig_camera_is_refused(tmp_path, rig_path, capsys):
+    """``Wrist`` beside the rig camera ``wrist`` was skipped in silence: refused naming the folder, the
+    rig's cameras and the --cameras value that reads it; with it, the wrist view is imported."""
+    src = make_folder(tmp_path / "rec")
+    (src / "ep0" / "wrist").rename(src / "ep0" / "Wrist")
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out"), capsys)
+    line = assert_one_line_error(rc, err)
+    assert line.endswith(f"{src / 'ep0' / 'Wrist'}: holds images but no rig camera is named 'Wrist' (rig cameras: "
+                         "front, wrist; 'wrist' differs only in case): give --cameras front,Wrist=wrist to read it as "
+                         "camera 'wrist'"), line
+    assert not (tmp_path / "out").exists()
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out", "--cameras", "front,Wrist=wrist"), capsys)
+    assert rc == 0, err
+    ep = read_episode(tmp_path / "out" / "ep0")
+    assert ep.views == ["front", "wrist"]
+    assert ep.frames("wrist")[:, 0, 0].tolist() == [[wrist_level(k), k, 255 - k] for k in range(5)]
+    q = np.stack([np.round(joints_at(k), 6) for k in range(5)])
+    np.testing.assert_allclose(ep.cameras["wrist"].T_world_cam, load_rig(rig_path).T_world_cam("wrist", q), atol=1e-12)
+    manifest = json.loads((tmp_path / "out" / "dataset.json").read_text())
+    assert manifest["settings"]["cameras"] == {"front": "front", "Wrist": "wrist"}
+
+
+def test_import_folder_other_image_folders_are_refused_unless_cameras_are_given(tmp_path, rig_path, capsys):
+    src = make_folder(tmp_path / "rec")
+    (src / "ep0" / "depth").mkdir()
+    assert cv2.imwrite(str(src / "ep0" / "depth" / "000000.png"), np.zeros((H, W), np.uint8))
+    (src / "ep0" / "notes").mkdir()                            # no images: not a view, never asked about
+    (src / "ep0" / "notes" / "a.txt").write_text("x")
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out"), capsys)
+    assert_one_line_error(rc, err, str(src / "ep0" / "depth"), "no rig camera is named 'depth'",
+                          "(rig cameras: front, wrist)", "--cameras front,wrist to import only those")
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out", "--cameras", "front,wrist"), capsys)
+    assert rc == 0, err
+    assert read_episode(tmp_path / "out" / "ep0").views == ["front", "wrist"]
+
+
+def test_import_folder_episodes_with_different_views_are_refused(tmp_path, rig_path, capsys):
+    """An episode without its wrist folder would give a dataset whose episodes have different views:
+    refused naming it and the --cameras that imports the views all share; given, every episode has
+    those; --cameras naming a folder an episode lacks is refused."""
+    import shutil
+
+    src = make_folder(tmp_path / "rec")
+    shutil.copytree(src / "ep0", src / "ep1")
+    shutil.rmtree(src / "ep1" / "wrist")
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out"), capsys)
+    line = assert_one_line_error(rc, err)
+    assert line.endswith(f"{src / 'ep1'}: has views front, episode ep0 has front, wrist: give --cameras front to "
+                         "import the views every episode has"), line
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out", "--cameras", "wrist"), capsys)
+    assert_one_line_error(rc, err, str(src / "ep1"), "no folder 'wrist' for camera 'wrist'")
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out", "--cameras", "front,front=wrist"), capsys)
+    assert_one_line_error(rc, err, "--cameras", "folder 'front' is given twice")
+    assert not (tmp_path / "out").exists()
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out", "--cameras", "front"), capsys)
+    assert rc == 0, err
+    assert [read_episode(tmp_path / "out" / e).views for e in ("ep0", "ep1")] == [["front"], ["front"]]
+
+
+def test_import_folder_joints_in_unix_milliseconds_are_refused(tmp_path, rig_path, capsys):
+    """joints.csv had no unit check: ``t`` in Unix ms was read as seconds; now refused as the other
+    joint-log readers refuse nanoseconds, naming the unit."""
+    src = make_folder(tmp_path / "rec")
+    log = src / "ep0" / "joints.csv"
+    lines = log.read_text().splitlines()
+    rows = [f"{1712345678000 + 200 * k}," + r.split(",", 1)[1] for k, r in enumerate(lines[1:])]
+    log.write_text("\n".join([lines[0], *rows]) + "\n")
+    rc, _, err = run_cli(_folder_argv(src, rig_path, tmp_path / "out"), capsys)
+    line = assert_one_line_error(rc, err)
+    assert line.endswith(f"{log}: line 2, column t: 1712345678000 is not a time in seconds (at most 1e+11 s; "
+                         "milliseconds? divide by 1e3)"), line
+    assert not (tmp_path / "out").exists()

@@ -105,7 +105,7 @@ def test_bad_rows_name_file_line_and_column(tmp_path, header, row, message):
 def test_bad_options(tmp_path):
     p = write(tmp_path, "e.csv", "image,x,y,z,a,b,c", [np.zeros(6)] * 4)
     with pytest.raises(InputError, match="--euler"):
-        read_pose_table(p, fmt="xyzeuler", euler="xxy")
+        read_pose_table(p, fmt="xyzeuler", euler="xxy", units="m,deg")
     with pytest.raises(InputError, match="--units"):
         read_pose_table(p, fmt="xyzeuler", units="inch,deg")
     with pytest.raises(InputError, match="image plus 16 numbers"):
@@ -145,3 +145,58 @@ def test_poses_from_values_is_the_row_parser_of_the_pose_logs():
         poses_from_values(xyzq[:, :6], fmt="xyzq")
     with pytest.raises(InputError, match="not a row layout"):
         poses_from_values(xyzq, fmt="tum")
+
+
+# ---- units the numbers belie are asked for, never guessed ----------------------------------------
+
+def test_xyzeuler_has_no_default_angle_unit(tmp_path):
+    """Euler angles are logged in degrees and in radians alike: without --units the log is refused
+    (a log in radians read as degrees was up to 177 deg off); given, either reads right."""
+    from rigtools.logs import poses_from_values
+
+    for degrees, units in ((True, "m,deg"), (False, "m,rad")):
+        rows = [np.r_[T[:3, 3], Rotation.from_matrix(T[:3, :3]).as_euler("xyz", degrees=degrees)] for T in POSES]
+        p = write(tmp_path, f"e{units[-3:]}.csv", "image,x,y,z,a,b,c", rows)
+        with pytest.raises(InputError, match=r"--pose-format xyzeuler needs --units m,deg or m,rad .*cannot be told"):
+            read_pose_table(p, fmt="xyzeuler")
+        check(read_pose_table(p, fmt="xyzeuler", units=units))
+    with pytest.raises(InputError, match=r"^--state-format xyzeuler needs --units"):
+        poses_from_values(np.zeros((1, 6)), fmt="xyzeuler", format_flag="--state-format")
+
+
+@pytest.mark.parametrize("fmt", ["xyzq", "matrix4x4", "xyzeuler", "xyzrotvec"])
+def test_positions_in_mm_read_as_metres_are_refused(tmp_path, fmt):
+    """A pose farther from the world origin than any lab robot reaches (10 m) is in mm: asked for."""
+    def row(T, scale):
+        if fmt == "xyzq":
+            return np.r_[T[:3, 3] * scale, Rotation.from_matrix(T[:3, :3]).as_quat()]
+        if fmt == "matrix4x4":
+            M = T.copy()
+            M[:3, 3] *= scale
+            return M.reshape(-1)
+        rot = Rotation.from_matrix(T[:3, :3])
+        return np.r_[T[:3, 3] * scale, rot.as_euler("xyz", degrees=True) if fmt == "xyzeuler" else rot.as_rotvec()]
+
+    head = {"xyzq": "image,x,y,z,qx,qy,qz,qw", "matrix4x4": "image," + ",".join(f"m{k}" for k in range(16)),
+            "xyzeuler": "image,x,y,z,a,b,c", "xyzrotvec": "image,x,y,z,rx,ry,rz"}[fmt]
+    angle = {"xyzeuler": "deg", "xyzrotvec": "rad"}.get(fmt, "deg")
+    p = write(tmp_path, "mm.csv", head, [row(T, 1e3) for T in POSES])
+    d_m = np.linalg.norm(POSES[0][:3, 3]) * 1e3
+    with pytest.raises(InputError) as exc:
+        read_pose_table(p, fmt=fmt, units=f"m,{angle}")
+    assert str(exc.value) == (f"{p}: line 2: the pose's position is {d_m:.1f} m from the world origin, farther than "
+                              f"any lab robot reaches (10 m): are the positions in mm? give --units mm,{angle}")
+    check(read_pose_table(p, fmt=fmt, units=f"mm,{angle}"), tol=1e-8)
+
+
+@pytest.mark.parametrize("fmt", ["xyzeuler", "xyzrotvec"])
+def test_degrees_read_as_radians_are_refused(tmp_path, fmt):
+    """Angles in radians stay within a turn; degrees given as radians (xyzrotvec's default) exceed it."""
+    rot = [Rotation.from_matrix(T[:3, :3]) for T in POSES]
+    rows = [np.r_[T[:3, 3], r.as_euler("xyz", degrees=True) if fmt == "xyzeuler" else np.degrees(r.as_rotvec())]
+            for T, r in zip(POSES, rot)]
+    p = write(tmp_path, "deg.csv", "image,x,y,z,a,b,c", rows)
+    with pytest.raises(InputError, match=r"deg\.csv: line 2: .* rad, more than a turn: are the angles in degrees\? "
+                                         r"give --units m,deg"):
+        read_pose_table(p, fmt=fmt, units="m,rad" if fmt == "xyzeuler" else None)
+    check(read_pose_table(p, fmt=fmt, units="m,deg"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from decimal import Decimal
 from pathlib import Path
 
@@ -90,3 +91,51 @@ def test_wrist_poses_refuses_a_camera_without_t_link_cam(tmp_path, capsys):
                          capsys)
     assert_one_line_error(rc, err, "rig.yaml", "no T_link_cam yet")
     assert not out.exists()
+
+
+# ---- times in another unit than seconds are asked for, never read as seconds --------------------
+
+def _log_text(t_texts, extra=None) -> str:
+    head = "t," + ",".join(JOINTS) + ("," + extra[0] if extra else "")
+    q = moving_q(np.arange(len(t_texts)) * 0.01)
+    return "\n".join([head] + [f"{t}," + ",".join(f"{v:.9f}" for v in row) + (f",{extra[1](k)}" if extra else "")
+                               for k, (t, row) in enumerate(zip(t_texts, q))]) + "\n"
+
+
+@pytest.mark.parametrize("scale, hint", [(10**3, "milliseconds? divide by 1e3"), (10**6, "microseconds? divide by 1e6"),
+                                         (10**9, "nanoseconds? divide by 1e9")], ids=["ms", "us", "ns"])
+def test_unix_times_in_ms_us_ns_are_refused_by_every_reader(tmp_path, scale, hint):
+    """Unix time is 1.7e9 s: 1.7e12 ms, 1.7e15 us, 1.7e18 ns. Each is refused, its unit named, by the
+    exact reader (read_joint_log) and the float one (read_joint_table: import-folder's joints.csv)."""
+    from rigtools.logs import read_joint_table
+
+    texts = [str(1_712_345_678_000 * scale // 1000 + k * 10 * scale // 1000) for k in range(5)]
+    path = tmp_path / "log.csv"
+    path.write_text(_log_text(texts))
+    for read in (read_joint_log, read_joint_table):
+        with pytest.raises(InputError, match=re.escape(f"log.csv: line 2, column t: {texts[0]} is not a time in "
+                                                       f"seconds (at most 1e+11 s; {hint})")):
+            read(path, joint_names=JOINTS)
+
+
+def test_wrist_poses_refuses_a_log_in_relative_milliseconds(tmp_path, capsys):
+    """t = 0, 100, 200 ... (ms at 10 Hz) read as seconds wrote TUM rows 100 s apart; the same log in
+    seconds, and a capture CSV (column image) whose rows are seconds apart, are read."""
+    out = tmp_path / "w.tum"
+    ms = tmp_path / "ms.csv"
+    ms.write_text(_log_text([str(100 * k) for k in range(6)]))
+    rc, _, err = run_cli(["rig", "wrist-poses", "--rig", EXAMPLE_RIG, "--camera", "wrist", "--joints", ms,
+                          "--out", out], capsys)
+    line = assert_one_line_error(rc, err, "ms.csv")
+    assert line.endswith("ms.csv: column t: rows are 100 s apart (median), more than the 0.5 s of any continuous joint "
+                         "log (robots log at 10-1000 Hz): is t in milliseconds? divide it by 1000 (t is in seconds)")
+    assert not out.exists()
+    s = tmp_path / "s.csv"
+    s.write_text(_log_text([f"{0.1 * k:.1f}" for k in range(6)]))
+    captures = tmp_path / "captures.csv"
+    captures.write_text(_log_text([str(5 * k) for k in range(6)], extra=("image", lambda k: f"{k}.png")))
+    for log in (s, captures):
+        rc, _, err = run_cli(["rig", "wrist-poses", "--rig", EXAMPLE_RIG, "--camera", "wrist", "--joints", log,
+                              "--out", out], capsys)
+        assert rc == 0, err
+        out.unlink()
