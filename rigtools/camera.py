@@ -83,6 +83,24 @@ class Camera:
             return "dist", "contains NaN or infinity"
         return None
 
+    def principal_point_problem(self) -> tuple[str, str] | None:
+        """("K", message) when the principal point lies outside the image, else None.
+
+        Not part of ``problem()``: a crop that leaves out the optical centre, or an optimiser's
+        step, legitimately builds such a camera. A camera read from a file has no such reason:
+        there it is a K written for another resolution (readers refuse it with this message).
+        """
+        w, h, cx, cy = self.width, self.height, self.cx, self.cy
+        tol = 1e-6                                  # float noise of a resize written to a file
+        if -0.5 - tol <= cx <= w - 0.5 + tol and -0.5 - tol <= cy <= h - 0.5 + tol:
+            return None
+        msg = (f"principal point ({float(round(cx, 3))!r}, {float(round(cy, 3))!r}) lies outside the "
+               f"{w}x{h} image")
+        size = _resolution_of_principal_point(cx, cy, width=w, height=h)
+        if size is None:
+            return "K", f"{msg} (cx must be in [-0.5, {w - 0.5:g}], cy in [-0.5, {h - 0.5:g}])"
+        return "K", f"{msg}: a K for another resolution ({size[0]}x{size[1]}?)"
+
     # -- accessors ----------------------------------------------------------------------------
     @property
     def fx(self) -> float:
@@ -240,6 +258,21 @@ class Camera:
         K[0, 2] -= x0
         K[1, 2] -= y0
         return replace(self, width=int(width), height=int(height), K=K)
+
+
+def _resolution_of_principal_point(cx: float, cy: float, *, width: int, height: int) -> tuple[int, int] | None:
+    """The image size (W', H') of the same aspect whose centre is near (cx, cy), or None.
+
+    A principal point lies near the image centre ``((W'-1)/2, (H'-1)/2)``: one scale k with
+    ``2cx + 1 ~ k W`` and ``2cy + 1 ~ k H`` names the resolution the K was calibrated at. k is
+    rounded to a quarter (2x, 3x, 2.5x are the usual mix-ups) and both axes must agree with it
+    within 5 %, else there is no suggestion.
+    """
+    kx, ky = (2 * cx + 1) / width, (2 * cy + 1) / height
+    k = round(2 * (kx + ky)) / 4                    # the mean of kx and ky, to a quarter
+    if k <= 1 or abs(kx - k) > 0.05 * k or abs(ky - k) > 0.05 * k:
+        return None
+    return int(round(k * width)), int(round(k * height))
 
 
 # ---- OpenCV rational / thin-prism / tilted model ----------------------------------------------

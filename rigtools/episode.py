@@ -15,7 +15,7 @@ import numpy as np
 from .camera import Camera
 from .errors import InputError, first_repeated
 from .io import read_image
-from .rig import positive_int
+from .rig import camera_from_file, positive_int
 from .se3 import transform_problem
 
 OUTCOMES = ("success", "recovery", "failure", "demo")
@@ -183,12 +183,14 @@ def read_episode(path: str | Path) -> Episode:
         if not isinstance(c, dict):
             raise InputError("must be a mapping (width, height, model, K, dist, T_world_cam)", source=meta_path,
                              camera=view)
-        try:
-            size = [positive_int(c[k], src=meta_path, camera=view, key=k) for k in ("width", "height")]
-            cam = Camera(*size, c["model"], np.asarray(c["K"], dtype=np.float64),
-                         np.asarray(c.get("dist") or [], dtype=np.float64))
-        except (KeyError, ValueError, TypeError) as exc:
-            raise InputError(f"invalid camera: {exc}", source=meta_path, camera=view) from None
+        for key in ("width", "height", "model", "K"):
+            if key not in c:
+                raise InputError("is missing", source=meta_path, camera=view, key=key)
+        width, height = (positive_int(c[k], src=meta_path, camera=view, key=k) for k in ("width", "height"))
+        K = _floats(c["K"], key="K", camera=view, source=meta_path)
+        dist = _floats(c.get("dist") or [], key="dist", camera=view, source=meta_path)
+        cam = camera_from_file(width=width, height=height, model=c["model"], K=K, dist=dist, src=meta_path,
+                               camera=view)
         T_ = _floats(c.get("T_world_cam"), key="T_world_cam", camera=view, source=meta_path)
         if T_.shape == (4, 4):
             T_ = np.broadcast_to(T_, (len(t), 4, 4)).copy()

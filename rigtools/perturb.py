@@ -75,9 +75,14 @@ def _apply(rc: RigCamera, *, R_delta: np.ndarray, dc_parent: np.ndarray, focal_s
     K[1, 2] += dpp[1]
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise ValueError(f"camera '{rc.name}': the perturbation makes a focal length non-positive")
+    camera = rc.camera.with_intrinsics(K=K)
+    if camera.principal_point_problem() is not None:
+        # no reader takes such a rig back (rig.camera_from_file); only absurd shifts get here
+        raise ValueError(f"camera '{rc.name}': principal_px {np.hypot(*dpp):g} moves the principal point to "
+                         f"({K[0, 2]:g}, {K[1, 2]:g}), outside the {camera.width}x{camera.height} image")
     calibration = dict(rc.calibration)
     calibration["perturbation"] = record
-    return replace(rc.with_pose(T_new), camera=rc.camera.with_intrinsics(K=K), calibration=calibration)
+    return replace(rc.with_pose(T_new), camera=camera, calibration=calibration)
 
 
 def perturb_camera(rc: RigCamera, p: Perturbation, rng: np.random.Generator) -> RigCamera:

@@ -217,6 +217,27 @@ def positive_int(value: Any, *, src, camera, key) -> int:
     return int(value)
 
 
+def camera_from_file(*, width: int, height: int, model: Any, K: np.ndarray, dist: np.ndarray, src,
+                     camera: str) -> Camera:
+    """A Camera given in a file (a rig, an episode.json), checked as one.
+
+    Besides what ``Camera`` itself refuses, a principal point outside the image is refused: it is
+    a K for another resolution, and rays from it are silently wrong.
+
+    Raises:
+        InputError: naming ``src``, ``camera`` and the key (width, height, model, K or dist).
+    """
+    try:
+        cam = Camera(width=width, height=height, model=model, K=K, dist=dist)
+    except ValueError as exc:
+        key, _, msg = str(exc).partition(": ")
+        raise InputError(msg, source=src, camera=camera, key=key) from None
+    problem = cam.principal_point_problem()
+    if problem is not None:
+        raise InputError(problem[1], source=src, camera=camera, key=problem[0])
+    return cam
+
+
 def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: bool = True) -> Rig:
     """Build and validate a Rig from parsed YAML (the layout of CONTRACT.md).
 
@@ -304,11 +325,7 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
         if not isinstance(dist_raw, list):
             raise InputError("must be a list of numbers", source=src, camera=name, key="dist")
         dist = _matrix(dist_raw, (len(dist_raw),), src=src, camera=name, key="dist")
-        try:
-            camera = Camera(width=width, height=height, model=model, K=K, dist=dist)
-        except ValueError as exc:
-            key, _, msg = str(exc).partition(": ")
-            raise InputError(msg, source=src, camera=name, key=key) from None
+        camera = camera_from_file(width=width, height=height, model=model, K=K, dist=dist, src=src, camera=name)
         fixed, mounted = "T_world_cam" in c, ("mount" in c or "T_link_cam" in c)
         if fixed and mounted:
             raise InputError("has both T_world_cam (a fixed camera) and mount/T_link_cam (a mounted one)",

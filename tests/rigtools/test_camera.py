@@ -120,3 +120,33 @@ def test_distortion_jacobian_matches_central_differences(n):
     J_num = np.stack([(_opencv_distort(xy + [h, 0], dist) - _opencv_distort(xy - [h, 0], dist)) / (2 * h),
                       (_opencv_distort(xy + [0, h], dist) - _opencv_distort(xy - [0, h], dist)) / (2 * h)], axis=-1)
     assert np.abs(_opencv_distort_jacobian(xy, dist) - J_num).max() < 1e-8
+
+
+@pytest.mark.parametrize("cx, cy, size", [
+    (640.0, 360.0, "1280x720"),          # a 1280x720 K given for 640x360
+    (959.5, 539.5, "1920x1080"),         # a 1920x1080 K
+    (649.372, 362.527, "1280x720"),      # a real, off-centre 1280x720 calibration
+    (640.0, 100.0, None),                # no one scale fits both axes: no guess
+    (-3.0, 180.0, None),
+])
+def test_principal_point_outside_the_image_is_a_problem(cx, cy, size):
+    cam = Camera(640, 360, "pinhole", [[500.0, 0, cx], [0, 500.0, cy], [0, 0, 1]])
+    key, msg = cam.principal_point_problem()
+    assert key == "K" and "lies outside the 640x360 image" in msg
+    assert (f"({size}?)" in msg) if size else ("cx must be in [-0.5, 639.5], cy in [-0.5, 359.5]" in msg)
+
+
+@pytest.mark.parametrize("cx, cy", [(-0.5, -0.5), (639.5, 359.5), (100.0, 300.0), (319.5, 179.5)])
+def test_principal_point_inside_the_image_even_far_off_centre(cx, cy):
+    assert Camera(640, 360, "pinhole", [[500.0, 0, cx], [0, 500.0, cy], [0, 0, 1]]).principal_point_problem() is None
+
+
+def test_crops_and_resizes_build_cameras_whatever_their_principal_point():
+    """Only readers of files refuse an outside principal point: a crop beside the optical centre
+    (a tile of a mosaic) is a real camera, and a resize keeps the point inside."""
+    cam = Camera(640, 480, "pinhole", K)
+    tile = cam.cropped(x0=400, y0=0, width=240, height=240)
+    assert tile.cx == -80 and tile.principal_point_problem() is not None
+    edge = Camera(641, 479, "pinhole", [[600.0, 0, 640.5], [0, 600.0, 478.5], [0, 0, 1]])
+    for w, h in [(256, 256), (100, 37), (1283, 958)]:
+        assert edge.resized(w, h).principal_point_problem() is None

@@ -261,6 +261,8 @@ BAD_RIGS = [
     ("height-zero", edit_rig("height: 480", "height: 0"), ["'fixed'", "height"]),
     ("nan-in-K", edit_rig("[615.0, 0.0, 321.5]", "[.nan, 0.0, 321.5]"), ["'fixed'", "'K'"]),
     ("nan-in-dist", edit_rig("dist: [-0.05, 0.08,", "dist: [-0.05, .nan,"), ["'fixed'", "dist"]),
+    ("principal-point-outside", edit_rig("width: 640\n    height: 480", "width: 320\n    height: 240"),
+     ["'fixed'", "'K'", "outside the 320x240 image", "640x480?"]),
     ("K-not-3x3", edit_rig("    - [0.0, 0.0, 1.0]\n", "", count=1), ["'fixed'", "'K'"]),
     ("dist-count", edit_rig("dist: [-0.05, 0.08, 0.0004, -0.0003, 0.0]", "dist: [-0.05, 0.08, 0.0004]"),
      ["'fixed'", "dist", "3"]),
@@ -564,4 +566,10 @@ def test_perturb_names_the_flag_it_refuses(dirs, capsys):
     assert "rig.yaml" not in assert_one_line_error(rc, err, "--seed must be a non-negative integer")
     rc, _, err = run_cli(["rig", "perturb", "--rig", rig, "--out", d_out / "a.yaml", "--rot-deg", 400], capsys)
     assert_one_line_error(rc, err, "--rot-deg must be at most 180")
+    # a shift that leaves the image writes a rig that no command would read back
+    rc, _, err = run_cli(["rig", "perturb", "--rig", rig, "--out", d_out / "a.yaml", "--principal-px", 1000], capsys)
+    assert_one_line_error(rc, err, "camera 'fixed'", "--principal-px 1000 moves the principal point", "outside the 640x480")
+    rc, _, err = run_cli(["rig", "perturb", "--rig", rig, "--out", d_out / "a.yaml", "--principal-px", 3], capsys)
+    assert rc == 0, err
+    (d_out / "a.yaml").unlink()
     assert not list(d_out.iterdir())

@@ -125,7 +125,15 @@ def _camera(**change):
     ({"cameras": {"cam0": [1, 2]}}, "camera 'cam0': must be a mapping"),
     ({"cameras": _camera(T_world_cam="eye")}, "camera 'cam0', key 'T_world_cam': must be numbers"),
     ({"cameras": _camera(T_world_cam=[[1, 0], [0, 1]])}, "camera 'cam0', key 'T_world_cam': must be one 4x4"),
-], ids=["text time", "time backwards", "cameras list", "camera list", "pose text", "pose shape"])
+    ({"cameras": _camera(K=CAM.resized(3 * W, 3 * H).K.tolist())},
+     f"camera 'cam0', key 'K': principal point \\(11.5, 8.5\\) lies outside the {W}x{H} image: a K for another "
+     f"resolution \\({3 * W}x{3 * H}\\?\\)"),
+    ({"cameras": _camera(K=[[0.0, 0, 3.5], [0, 6.0, 2.5], [0, 0, 1]])}, "camera 'cam0', key 'K': focal lengths"),
+    ({"cameras": _camera(K="eye")}, "camera 'cam0', key 'K': must be numbers"),
+    ({"cameras": {"cam0": {k: v for k, v in _camera()["cam0"].items() if k != "K"}}},
+     "camera 'cam0', key 'K': is missing"),
+], ids=["text time", "time backwards", "cameras list", "camera list", "pose text", "pose shape", "K for 3x",
+        "K focal zero", "K text", "K missing"])
 def test_bad_episode_json_is_one_line_naming_the_key(tmp_path, change, match):
     assert "episode.json" in refused(tmp_path, match, **change)
 

@@ -218,3 +218,32 @@ def test_a_rig_with_origin_offsets_draws_its_chain_from_the_base(tmp_path):
     assert robot.fk(np.zeros((3, 0)), robot.base_link).shape == (3, 4, 4)
     assert robot.fk(np.zeros(0), robot.base_link).shape == (4, 4)
     assert robot.nominal.fk(np.zeros(7), "panda_link8").shape == (4, 4)
+
+
+def _rays(rig, out, capsys):
+    from clitools import run_cli
+    return run_cli(["rig", "rays", "--rig", rig, "--camera", "fixed", "--out", out], capsys)
+
+
+def test_a_K_for_another_resolution_is_refused_by_rig_rays(tmp_path, capsys):
+    """A 1280x720 K in a 640x360 camera: exit 2 and one line naming file, camera and key, with the
+    resolution the K fits; no rays."""
+    from clitools import assert_one_line_error
+
+    def shrink(d):
+        d["cameras"]["fixed"].update(width=640, height=360, K=[[900.0, 0, 640.0], [0, 900.0, 360.0], [0, 0, 1]])
+    rig = mutate(tmp_path / "rig.yaml", shrink)
+    rc, _, err = _rays(rig, tmp_path / "rays.npy", capsys)
+    line = assert_one_line_error(rc, err, rig, "camera 'fixed'", "key 'K'")
+    assert line.endswith("principal point (640.0, 360.0) lies outside the 640x360 image: "
+                         "a K for another resolution (1280x720?)"), line
+    assert not (tmp_path / "rays.npy").exists()
+
+
+def test_an_off_centre_principal_point_inside_the_image_is_accepted(tmp_path, capsys):
+    def off_centre(d):
+        d["cameras"]["fixed"]["K"] = [[615.0, 0, 610.0], [0, 615.0, 12.0], [0, 0, 1]]
+    rig = mutate(tmp_path / "rig.yaml", off_centre)
+    rc, _, err = _rays(rig, tmp_path / "rays.npy", capsys)
+    assert rc == 0, err
+    assert load_rig(rig).cameras["fixed"].camera.cx == 610.0 and (tmp_path / "rays.npy").is_file()
