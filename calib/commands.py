@@ -100,7 +100,7 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
                              source=args.rig, camera=args.camera)
     result, missing = calibrate_folder(target, args.images,
                                        config=IntrinsicsConfig(model=args.model, whole_procedure_folds=folds),
-                                       progress=not args.quiet)
+                                       progress=not args.quiet, target_file=args.target)
     block = calibration_block(result, target=target, images=args.images, images_not_found=missing)
     old = rig.cameras.get(args.camera) if rig else None
     calibration = dict(old.calibration) if old else {}
@@ -312,7 +312,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     from .detect import NotFound, detect
     from .handeye import (KINEMATIC, TIED_MEAN, BoardScaleError, Capture, HandEyeConfig, HandEyeError,
                           calibrate_handeye, resolve_symmetric_views)
-    from .pipeline import SIZE_CHECK_IMAGES, check_checkerboard_size, read_gray
+    from .pipeline import TargetChecks, read_gray
     from .report import write_handeye_report
     from .targets import load_target, target_to_dict
 
@@ -329,7 +329,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         raise InputError("image folder not found", source=images)
     rows, skipped, source, timed = _handeye_rows(args, rig, images)
     captures, joints = [], {}
-    checked: list = []
+    checks = TargetChecks(target)
     robot = rig.robot() if any(r[3] is not None for r in rows) else None   # poses from joints: FK's Jacobian too
     if getattr(args, "link_origins", "auto") == "always" and robot is None:
         raise InputError("--link-origins frees the arm's joint origins, which needs joint angles (--captures with "
@@ -341,17 +341,16 @@ def cmd_handeye(args: argparse.Namespace) -> int:
             raise InputError(f"image is {img.shape[1]}x{img.shape[0]} but camera '{args.camera}' is "
                              f"{rc.camera.width}x{rc.camera.height}", source=images / name)
         det = detect(target, img)
+        checks.add(name, img, det)
         if isinstance(det, NotFound):
             skipped[name] = f"no target: {det.reason}"
             continue
-        if len(checked) < SIZE_CHECK_IMAGES:
-            checked.append((name, img, det.method))
         captures.append(Capture(name, T_world_link, target.object_points()[det.ids], det.uv,
                                 J_link_q=None if q is None else robot.body_jacobian(q, args.link),
                                 J_link_origins=None if q is None else robot.origin_jacobian(q, args.link)))
         if q is not None:
             joints[name] = q
-    check_checkerboard_size(target, checked, source=images)
+    checks.run(images=images, target_file=args.target)
     if not captures:
         if rows:
             # every paired image was read and none shows the target: the target file is the likely culprit

@@ -59,7 +59,16 @@ class Detection:
 
 @dataclass(frozen=True)
 class NotFound:
+    """No usable detection in an image.
+
+    Attributes:
+        reason: what was missing, for the user.
+        markers: ChArUco markers found nonetheless (too few corners interpolated from them: the
+            signature of a target file with the other ``legacyPattern``, ``calib.pipeline``).
+    """
+
     reason: str
+    markers: int = 0
 
 
 DetectResult = Union[Detection, NotFound]
@@ -261,7 +270,7 @@ def detect_charuco(target: Charuco, gray: np.ndarray) -> DetectResult:
     if ids is None or len(ids) < MIN_POINTS:
         n = 0 if ids is None else len(ids)
         hint = "" if n else " (markers found but no corners: check legacyPattern and the dictionary)"
-        return NotFound(f"only {n} ChArUco corners found, need {MIN_POINTS}{hint}")
+        return NotFound(f"only {n} ChArUco corners found, need {MIN_POINTS}{hint}", markers=len(marker_ids))
     uv = corners.reshape(-1, 2).astype(np.float64)
     # CharucoDetector's interpolated corners sit ~0.5 px off on exact renders: re-locate each
     # on its chessboard X-junction

@@ -1,4 +1,5 @@
 import shutil
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -7,7 +8,7 @@ import yaml
 
 from calib.render import RenderSettings
 from calib.synthetic import synthetic_intrinsics_session, write_session
-from calib.targets import target_to_dict
+from calib.targets import Charuco, target_to_dict
 from rigtools.cli import main
 from rigtools.rig import load_rig
 
@@ -165,3 +166,42 @@ def test_a_checkerboard_target_one_column_short_is_refused(tmp_path, capsys):
     right = load_target(f"{data}/target.yaml")
     gray = cv2.imread(f"{data}/images/left01.jpg", cv2.IMREAD_GRAYSCALE)
     assert larger_checkerboard(right, gray, method=detect(right, gray).method) is None
+
+
+# a board with an even number of rows: OpenCV's legacy (< 4.6) layout and today's differ
+CHARUCO_LEGACY = Charuco(11, 8, 0.028, 0.018, "DICT_5X5_100", legacy=True)
+
+
+@pytest.fixture(scope="module")
+def charuco_shots(tmp_path_factory):
+    """Images of the same board printed in each layout: {legacy: folder}."""
+    return {legacy: write_session(synthetic_intrinsics_session(
+        replace(CHARUCO_LEGACY, legacy=legacy), TRUE_OPENCV, 8, seed=2,
+        settings=RenderSettings(supersample=2, noise_sigma=2.0)), tmp_path_factory.mktemp(f"legacy_{legacy}"))
+        for legacy in (True, False)}
+
+
+@pytest.mark.parametrize("printed, given", [(True, None), (True, False), (False, True)])
+def test_a_charuco_target_of_the_other_layout_is_refused(charuco_shots, tmp_path, capsys, printed, given):
+    """A legacy board with legacyPattern missing or false (or the reverse): its markers are found, its
+    corners mostly not, and in some poses under wrong ids; the other layout finds them all, so exit 2 with one
+    line naming the target file, the key and the value that fits, and nothing written."""
+    data = target_to_dict(replace(CHARUCO_LEGACY, legacy=bool(given)))
+    if given is None:
+        del data["legacyPattern"]
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(data))
+    code, err = run(["calib", "intrinsics", "--target", str(tmp_path / "t.yaml"), "--images",
+                     str(charuco_shots[printed]), "--camera", "c", "--out", str(tmp_path / "r.yaml"), "--quiet"], capsys)
+    assert code == 2 and len(err) == 1, err
+    layout = "legacy" if printed else "OpenCV >= 4.6"
+    assert "t.yaml" in err[0] and "key 'legacyPattern'" in err[0]
+    assert f"images show the {layout} ChArUco layout: set legacyPattern: {str(printed).lower()}" in err[0], err
+    assert not (tmp_path / "r.yaml").exists()
+
+
+@pytest.mark.parametrize("printed", [True, False])
+def test_a_charuco_target_of_the_right_layout_is_not_refused(charuco_shots, printed):
+    from calib.pipeline import detect_images, list_images
+    found, missing, _ = detect_images(replace(CHARUCO_LEGACY, legacy=printed), list_images(charuco_shots[printed]),
+                                      progress=False, target_file="t.yaml")
+    assert len(found) == 8 and not missing

@@ -57,6 +57,12 @@ def test_legacy_pattern_mismatch_is_reported():
     assert isinstance(detect(old, img), Detection)
     miss = detect(new, img)
     assert isinstance(miss, NotFound) and "legacyPattern" in miss.reason
+    assert miss.markers > 0                     # what calib.pipeline's layout check counts
+
+
+def test_a_charuco_miss_without_markers_counts_none():
+    miss = detect(TARGETS["charuco"], np.full((480, 640), 128, np.uint8))
+    assert isinstance(miss, NotFound) and miss.markers == 0
 
 
 def test_nothing_found_gives_a_reason():

@@ -229,3 +229,22 @@ def test_cli_refuses_an_image_paired_twice_with_other_joints(tmp_path, capsys):
     assert code == 2 and len(err) == 1, err
     assert csv.name in err[0] and f"line {len(lines) + 1}: {name} is paired again" in err[0] and "line 3" in err[0]
     assert not (tmp_path / "he.yaml").exists()
+
+
+def test_cli_refuses_a_charuco_target_of_the_other_layout(tmp_path, capsys):
+    """A legacy ChArUco board with legacyPattern false: exit 2 before any fit, one line naming the target
+    file and the value that fits, nothing written."""
+    from dataclasses import replace
+
+    from calib.targets import Charuco
+    board = Charuco(11, 8, 0.03, 0.02, "DICT_5X5_100", legacy=True)
+    session = synthetic_handeye_session(board, TRUE_OPENCV, mode="eye-in-hand", n_captures=6, seed=7)
+    images, csv = write_handeye_session(session, tmp_path / "s")
+    (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(replace(board, legacy=False))))
+    save_rig(Rig({"wrist": RigCamera("wrist", TRUE_OPENCV)}), tmp_path / "rig.yaml")
+    code, _, err = run(["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "wrist", "--mode",
+                        "eye-in-hand", "--target", str(tmp_path / "t.yaml"), "--captures", str(csv), "--images",
+                        str(images), "--out", str(tmp_path / "he.yaml"), "--quiet"], capsys)
+    assert code == 2 and len(err) == 1, err
+    assert "t.yaml" in err[0] and "key 'legacyPattern'" in err[0] and "set legacyPattern: true" in err[0], err
+    assert not (tmp_path / "he.yaml").exists()
