@@ -3,13 +3,18 @@
 from __future__ import annotations
 
 import argparse
+from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rigtools.errors import InputError
 from rigtools.io import check_output
 from rigtools.rig import Rig, RigCamera, check_camera_name, load_rig, save_rig
+
+if TYPE_CHECKING:
+    from rigtools.logs import JointTable, PoseTable
 
 GROUP_HELP = "Calibration: camera intrinsics and hand-eye."
 
@@ -204,13 +209,42 @@ def register(cli) -> None:
 
 
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
+DEFAULT_LINK = "panda_link8"      # --link when not given: the Panda's flange
+CLOCK_PROBE_S = 0.01              # the clock offset whose effect the moving-robot warning states
+
+
+@dataclass(frozen=True, eq=False)
+class _HandEyeRows:
+    """What ``_handeye_rows`` read from --captures or --poses.
+
+    Attributes:
+        rows: (image, line, T_world_link, joint positions or None) per usable row.
+        skipped: row or image -> why it was skipped.
+        source: the file the rows came from.
+        timed: whether images were matched to the log by time (a joint log as --captures, or
+            --pose-format tum).
+        timed_images: the image files matched by time (every one, used or not), else [].
+        log: the joint log given as --captures, else None.
+        t_robot_s: image -> its robot-clock time in ``log``'s reference, with ``log``.
+        poses: the pose table of --poses (its numbers as written, for the units hint), else None.
+    """
+
+    rows: list
+    skipped: dict[str, str]
+    source: str
+    timed: bool
+    timed_images: list[str] = field(default_factory=list)
+    log: JointTable | None = None
+    t_robot_s: dict[str, float] = field(default_factory=dict)
+    poses: PoseTable | None = None
 
 
 def _timed_captures(args, robot, images: Path, skipped: dict[str, str]):
     """--captures as a joint log (column t, no column image): every image named by its timestamp
     (camera clock) gets the joints interpolated at ``t - --time-offset`` (robot clock).
 
-    Returns (names, line numbers of the nearest rows, (M, n) joints)."""
+    Returns (names, line numbers of the nearest rows, (M, n) joints, every image file, the log,
+    the robot-clock time of each of names)."""
     from rigtools.logs import TIMESTAMP_NAME, joints_at, read_joint_log, relative_time_s
 
     log = read_joint_log(args.captures, joint_names=robot.joint_names(args.link),
@@ -230,18 +264,17 @@ def _timed_captures(args, robot, images: Path, skipped: dict[str, str]):
     names = [n for n, ok in zip(files, inside) if ok]
     q = joints_at(log, t_robot[inside]) if names else np.zeros((0, len(log.joint_names)))
     nearest = np.abs(log.t_s[None, :] - t_robot[inside][:, None]).argmin(axis=1) if names else []
-    return names, [int(log.rows[k]) for k in nearest], q
+    return names, [int(log.rows[k]) for k in nearest], q, files, log, dict(zip(names, t_robot[inside]))
 
 
-def _handeye_rows(args, rig, images: Path
-                  ) -> tuple[list[tuple[str, int, np.ndarray, np.ndarray | None]], dict[str, str], str, bool]:
-    """(image, line, T_world_link, joint positions or None) per usable row of --captures (through FK)
-    or --poses; the rows skipped with the reason; the file they came from; whether images were
-    matched to the log by time (a joint log as --captures, or --pose-format tum)."""
+def _handeye_rows(args, rig, images: Path) -> _HandEyeRows:
+    """The usable rows of --captures (through FK) or --poses, what was skipped and why, and how the
+    images were paired (``_HandEyeRows``)."""
     from rigtools.logs import csv_header, read_joint_table, read_pose_table
 
     skipped: dict[str, str] = {}
     timed = bool(args.poses) and args.pose_format == "tum"
+    timed_images, log, t_robot, table = [], None, {}, None
     if args.captures:
         robot = rig.robot()
         if args.link not in robot.links:
@@ -249,7 +282,7 @@ def _handeye_rows(args, rig, images: Path
         header = csv_header(args.captures)
         timed = "image" not in header and "t" in header
         if timed:
-            names, lines, q = _timed_captures(args, robot, images, skipped)
+            names, lines, q, timed_images, log, t_robot = _timed_captures(args, robot, images, skipped)
             same = "same joint positions as an earlier image (the robot stood still: one image per station kept)"
         else:
             table = read_joint_table(args.captures, joint_names=robot.joint_names(args.link), time_column=None,
@@ -266,6 +299,7 @@ def _handeye_rows(args, rig, images: Path
             if args.link not in robot.links:
                 raise InputError(f"link '{args.link}' is not in the robot {robot.path.name}", source=args.rig)
         listing = sorted(p.name for p in images.iterdir() if p.is_file()) if args.pose_format == "tum" else None
+        timed_images = listing or []
         table = read_pose_table(args.poses, fmt=args.pose_format, euler=args.euler, units=args.units,
                                 images=listing, max_dt_s=args.max_time_diff_s, time_offset_s=args.time_offset)
         names, lines, poses = table.images, [int(r) for r in table.rows], table.T_world_link
@@ -301,7 +335,58 @@ def _handeye_rows(args, rig, images: Path
         raise InputError("--time-offset needs images matched by time: a joint log as --captures (column t, no column "
                          "image; images named by their timestamps) or --poses LOG.tum --pose-format tum; a captures "
                          "file with a column image pairs each image with its row", source=source)
-    return rows, skipped, source, timed
+    return _HandEyeRows(rows, skipped, source, timed, timed_images, log, t_robot, table)
+
+
+def _radians_hint(args, table: PoseTable | None, names: list[str], *, min_rotation_deg: float) -> str:
+    """The note a small-rotation refusal adds when --poses' angles were read in degrees (the xyzeuler
+    default, or --units L,deg) but look like radians: every angle within +-2 pi and, read as radians,
+    a motion ``check_motion`` accepts. Else ``""``.
+
+    Args:
+        args: the command's arguments (--pose-format, --euler, --units).
+        table: the pose table read (``rigtools.logs.PoseTable``), or None.
+        names: the images of the captures refused.
+        min_rotation_deg: the rotation ``check_motion`` asked for.
+    """
+    from rigtools.logs import poses_from_values
+
+    from .handeye import HandEyeError, check_motion
+
+    if table is None or table.values is None or args.pose_format not in ("xyzeuler", "xyzrotvec"):
+        return ""
+    # the units parsed already (read_pose_table refuses bad ones): only the angle's default is needed
+    length, angle = ([u.strip() for u in args.units.split(",")] if args.units
+                     else ["m", "rad" if args.pose_format == "xyzrotvec" else "deg"])
+    used = set(names)
+    values = table.values[[i for i, n in enumerate(table.images) if n in used]]
+    if angle != "deg" or not len(values) or np.abs(values[:, 3:6]).max() > 2 * np.pi + 1e-9:
+        return ""
+    T = poses_from_values(values, fmt=args.pose_format, euler=args.euler, units=(length, "rad"))
+    try:
+        check_motion(list(T), min_rotation_deg=min_rotation_deg)
+    except HandEyeError:
+        return ""
+    R = T[:, :3, :3]
+    cos = (np.einsum("nij,mij->nm", R, R) - 1) / 2         # trace(R_n^T R_m) = 1 + 2 cos(angle)
+    most_deg = float(np.rad2deg(np.arccos(np.clip(cos, -1, 1))).max())
+    return (f"; the angle columns look like radians (all within +-2 pi; read as radians the link rotates by up to "
+            f"{most_deg:.0f} deg between captures): give --units {length},rad")
+
+
+def _clock_shift_mm(robot, read: _HandEyeRows, names: list[str], *, link: str, mode: str, T: np.ndarray,
+                    T_nuisance: np.ndarray, centre: np.ndarray) -> float:
+    """How far a clock offset of CLOCK_PROBE_S moves what it displaces at the image times, at most (mm):
+    the camera's centre (eye-in-hand, ``T`` = T_link_cam) or the board's centre (eye-to-hand,
+    ``T_nuisance`` = T_link_board, ``centre`` in the board's frame), through FK of the joint log."""
+    from rigtools.logs import joints_at
+
+    log = read.log
+    t0 = np.clip([read.t_robot_s[n] for n in names], log.t_s[0], max(log.t_s[-1] - CLOCK_PROBE_S, log.t_s[0]))
+    t1 = np.minimum(t0 + CLOCK_PROBE_S, log.t_s[-1])
+    p_link = np.append(T[:3, 3] if mode == "eye-in-hand" else T_nuisance[:3, :3] @ centre + T_nuisance[:3, 3], 1.0)
+    moved = (robot.fk(joints_at(log, t1), link) - robot.fk(joints_at(log, t0), link)) @ p_link
+    return 1e3 * float(np.linalg.norm(moved[:, :3], axis=1).max())
 
 
 def cmd_handeye(args: argparse.Namespace) -> int:
@@ -309,13 +394,22 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     import sys
     from dataclasses import replace
 
+    from rigtools.logs import frame_index_hint
+
     from .detect import NotFound, detect
     from .handeye import (KINEMATIC, TIED_MEAN, BoardScaleError, Capture, HandEyeConfig, HandEyeError,
-                          calibrate_handeye, resolve_symmetric_views)
+                          InconsistentSessionError, SmallRotationError, calibrate_handeye, clock_caveat,
+                          resolve_symmetric_views)
     from .pipeline import SIZE_CHECK_IMAGES, check_checkerboard_size, read_gray
     from .report import write_handeye_report
+    from .rig_calib import MOVING_RAD_S, joint_speeds_rad_s
     from .targets import load_target, target_to_dict
 
+    # --link and --time-offset default to None so that the guesses made without them are known: both
+    # fit a wrong answer as well as the right one (the data cannot tell), so they are recorded and said
+    link_given, time_offset_given = args.link is not None, args.time_offset is not None
+    args.link = DEFAULT_LINK if args.link is None else args.link
+    args.time_offset = 0.0 if args.time_offset is None else args.time_offset
     if not np.isfinite(args.time_offset):
         raise InputError(f"--time-offset must be a number of seconds, got {args.time_offset}")
     folds = _whole_procedure_folds(args, HandEyeConfig)
@@ -327,7 +421,8 @@ def cmd_handeye(args: argparse.Namespace) -> int:
     images = Path(args.images)
     if not images.is_dir():
         raise InputError("image folder not found", source=images)
-    rows, skipped, source, timed = _handeye_rows(args, rig, images)
+    read = _handeye_rows(args, rig, images)
+    rows, skipped, source, timed = read.rows, read.skipped, read.source, read.timed
     captures, joints = [], {}
     checked: list = []
     robot = rig.robot() if any(r[3] is not None for r in rows) else None   # poses from joints: FK's Jacobian too
@@ -362,6 +457,14 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         raise InputError(f"no capture has both an image and a detected target ({len(skipped)} skipped: "
                          + "; ".join(f"{k}: {v}" for k, v in list(skipped.items())[:2])
                          + ("; ..." if len(skipped) > 2 else "") + ")", source=source)
+    speeds = None if read.log is None else joint_speeds_rad_s(read.log, [read.t_robot_s[c.name] for c in captures])
+    # moving as calib rig's auto mode decides it (the median image's speed): then a clock offset moves every pose.
+    # Warned whenever no offset was given, not checked against an estimate as calib rig checks a given one
+    # (rig_calib.check_given_offset): that search re-solves calib rig's session graph (a Session and its views,
+    # which this command does not build) some 20-30 times, several times this command's own cost; the warning
+    # costs nothing, and --time-offset 0 silences it where the clocks are known to agree
+    moving = speeds is not None and float(np.median(speeds)) > MOVING_RAD_S
+    unchecked_clock_rad_s = float(speeds.max()) if moving and not time_offset_given else None
     intr = rc.calibration.get("intrinsics", {}) if isinstance(rc.calibration, dict) else {}
     cfg = HandEyeConfig(refine_intrinsics=args.refine_intrinsics, estimator=args.estimator,
                         whole_procedure_folds=folds, rejected_lens=getattr(args, "rejected_lens", "refit-radial"),
@@ -376,11 +479,37 @@ def cmd_handeye(args: argparse.Namespace) -> int:
                   "model estimated from the session, then leave-one-capture-out) ...", file=sys.stderr, flush=True)
         res = calibrate_handeye(rc.camera, captures, mode=args.mode, config=cfg,
                                 intrinsics_rms_px=intr.get("rms_px"), poses_from_log=bool(args.poses),
-                                intrinsics_covariance=_intrinsics_covariance(rc.calibration))
+                                intrinsics_covariance=_intrinsics_covariance(rc.calibration),
+                                unchecked_clock_rad_s=unchecked_clock_rad_s)
     except BoardScaleError as exc:
         raise InputError(str(exc), source=args.target) from None
+    except SmallRotationError as exc:
+        hint = _radians_hint(args, read.poses, [c.name for c in captures], min_rotation_deg=cfg.min_rotation_deg)
+        raise InputError(f"{exc}{hint}", source=source) from None
+    except InconsistentSessionError as exc:
+        raise InputError(f"{exc}{clock_caveat(unchecked_clock_rad_s)}{frame_index_hint(read.timed_images)}",
+                         source=source) from None
     except HandEyeError as exc:
         raise InputError(str(exc), source=source) from None
+    notes = []      # the command's own warnings: what the inputs leave to a guess the data cannot check
+    if args.poses and not link_given and args.mode == "eye-in-hand":
+        # eye-in-hand writes T_<link>_cam: poses of another link (libfranka's O_T_EE is panda_hand_tcp, 10 cm
+        # and 45 deg from the flange) give a transform off by that offset at the same rms. Eye-to-hand is not
+        # warned: poses of another link only change the board's pose on it (T_link_board absorbs the constant
+        # offset), T_world_cam is the same
+        notes.append(f"--poses read as T_world_{DEFAULT_LINK} (the flange; the default --link): libfranka's O_T_EE "
+                     "is panda_hand_tcp's pose, give --link panda_hand_tcp for it (or --link LINK for the link the "
+                     "log records)")
+    shift_mm = None
+    if moving:
+        shift_mm = _clock_shift_mm(rig.robot(), read, res.captures_used, link=args.link, mode=args.mode, T=res.T,
+                                   T_nuisance=res.T_nuisance, centre=target.object_points().mean(axis=0))
+    if unchecked_clock_rad_s is not None:
+        what = "camera" if args.mode == "eye-in-hand" else "board"
+        notes.append(f"the robot moves up to {unchecked_clock_rad_s:.2f} rad/s at the image times and --time-offset "
+                     f"was not given (0 used): a clock offset of {1e3 * CLOCK_PROBE_S:.0f} ms moves the {what} by "
+                     f"about {shift_mm:.1f} mm; estimate it with anyview calib rig --time-offset estimate, or give "
+                     "--time-offset S")
     calibration = dict(rc.calibration)
     std = res.std_deg_mm
     calibration["handeye"] = {
@@ -390,18 +519,21 @@ def cmd_handeye(args: argparse.Namespace) -> int:
                    else f"{res.method} closed form, then T, the board pose and the joints' constant offsets refined "
                    f"(Levenberg-Marquardt, {KINEMATIC})" if res.estimator == KINEMATIC
                    else f"{res.method} closed form, then gtsam joint refinement ({res.estimator})"),
-        "mode": args.mode, "link": args.link,
+        "mode": args.mode, "link": args.link, "link_given": link_given,
         "date": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
         ("captures" if args.captures else "poses"): str(Path(source).resolve()),
         **({} if args.captures else {"pose_format": args.pose_format}),
-        **({"time_offset_s": args.time_offset} if timed else {}),
+        **({"time_offset_s": args.time_offset, "time_offset_given": time_offset_given} if timed else {}),
+        **({} if speeds is None else {"max_joint_speed_rad_s": float(speeds.max()), "robot_moves_at_images": moving}),
+        **({} if shift_mm is None else {"camera_shift_per_10ms_mm" if args.mode == "eye-in-hand"
+                                        else "board_shift_per_10ms_mm": shift_mm}),
         "target": target_to_dict(target),
         "rms_px": res.rms_px, "per_capture_rms_px": res.per_capture_rms_px, "std": std,
         **res.summary(),
         "closed_forms": res.closed_forms, "captures_used": res.captures_used,
         "captures_rejected": res.captures_rejected, "captures_skipped": skipped,
         **({"symmetric_views_flipped": flipped} if getattr(target, "symmetric", False) else {}),
-        "refined_intrinsics": res.intrinsics_std is not None, "warnings": res.warnings,
+        "refined_intrinsics": res.intrinsics_std is not None, "warnings": [*notes, *res.warnings],
         "T_nuisance": {"name": "T_world_board" if args.mode == "eye-in-hand" else "T_link_board",
                        "matrix": res.T_nuisance.tolist()},
     }
@@ -478,7 +610,7 @@ def cmd_handeye(args: argparse.Namespace) -> int:
         print(f"symmetric board: the robot's motion fixed the corner order; reversed in {', '.join(flipped)}")
     for name, reason in sorted({**skipped, **res.captures_rejected}.items()):
         print(f"skipped: {name}: {reason}")
-    for w in res.warnings:
+    for w in [*notes, *res.warnings]:
         print(f"warning: {w}", file=sys.stderr)
     print(f"wrote {out} and the report {page}")
     return 0
@@ -509,13 +641,15 @@ def _register_handeye(cli) -> None:
                    "xyzeuler, rad for xyzrotvec)")
     p.add_argument("--max-time-diff-s", type=float, default=0.05,
                    help="--pose-format tum: largest time between an image and its nearest pose (default 0.05)")
-    p.add_argument("--time-offset", type=float, default=0.0, metavar="S",
+    p.add_argument("--time-offset", type=float, default=None, metavar="S",
                    help="images matched by time (a joint log as --captures, or --pose-format tum): camera clock minus "
                         "robot clock, seconds (default 0); the image named t gets the joints or pose logged at t - S "
-                        "(e.g. 0.04: image 10.040.png, joints at 10.000)")
+                        "(e.g. 0.04: image 10.040.png, joints at 10.000). Not given while the joint log shows the "
+                        "robot moving at the image times: a warning (calibration.handeye.time_offset_given false)")
     p.add_argument("--images", required=True, help="folder of the capture images")
-    p.add_argument("--link", default="panda_link8", help="the link the camera (or board) rides on (with --poses: "
-                   "the link whose pose is logged, e.g. panda_hand_tcp for libfranka's O_T_EE)")
+    p.add_argument("--link", default=None, help=f"the link the camera (or board) rides on (default {DEFAULT_LINK}; "
+                   "with --poses: the link whose pose is logged, e.g. panda_hand_tcp for libfranka's O_T_EE; --poses "
+                   "eye-in-hand without it: a warning, calibration.handeye.link_given false)")
     p.add_argument("--out", required=True, help="output rig file")
     p.add_argument("--refine-intrinsics", action="store_true", help="also refine fx, fy, cx, cy")
     p.add_argument("--rejected-lens", choices=("refit-radial", "inflate"), default="refit-radial",

@@ -106,6 +106,16 @@ class BoardScaleError(HandEyeError):
     """The target's size disagrees with the robot's motion beyond any print scaling (``board_scale``)."""
 
 
+class SmallRotationError(HandEyeError):
+    """The link barely rotates between captures (``check_motion``): also what a pose log's angles read
+    in the wrong unit (radians as degrees) look like, so a caller that knows the unit can say so."""
+
+
+class InconsistentSessionError(HandEyeError):
+    """No consistent model fits the session (a convention, pairing, units, mode or clock error): a
+    caller that paired images with the robot by time can add what it knows about the clock."""
+
+
 @dataclass(frozen=True)
 class HandEyeConfig:
     """Settings of ``calibrate_handeye``.
@@ -396,8 +406,8 @@ def check_motion(T_world_link: list[np.ndarray], *, min_rotation_deg: float = 10
     angles = np.rad2deg(rotation_angle(rel))
     pair = [np.rad2deg(rotation_angle(R[i].T @ R[j])) for i in range(n) for j in range(i + 1, n)]
     if max(pair) < min_rotation_deg:
-        raise HandEyeError(f"the link rotates by at most {max(pair):.1f} deg between captures; rotate it by "
-                           f"{min_rotation_deg:g}-40 deg about two different axes (tilt the wrist, turn joint 7)")
+        raise SmallRotationError(f"the link rotates by at most {max(pair):.1f} deg between captures; rotate it by "
+                                 f"{min_rotation_deg:g}-40 deg about two different axes (tilt the wrist, turn joint 7)")
     axes = []
     for i in range(n):
         for j in range(i + 1, n):
@@ -2078,7 +2088,7 @@ def _with_radial_covariance(intrinsics_covariance: tuple[list[str], np.ndarray] 
 
 
 def _refit_radial(camera: Camera, captures, *, mode: HandEyeMode, config: HandEyeConfig, poses_from_log: bool,
-                  intrinsics_covariance, bias: dict) -> HandEyeResult:
+                  intrinsics_covariance, bias: dict, unchecked_clock_rad_s: float | None = None) -> HandEyeResult:
     """The calibration redone with k1, k2 at the values the hand-eye data want (``rejected_lens="refit-radial"``).
 
     A lens given wrong biases T by about the shift that freeing its distortion makes
@@ -2098,7 +2108,8 @@ def _refit_radial(camera: Camera, captures, *, mode: HandEyeMode, config: HandEy
     try:
         res = calibrate_handeye(cam, captures, mode=mode, config=replace(config, rejected_lens="inflate"),
                                 poses_from_log=poses_from_log,
-                                intrinsics_covariance=_with_radial_covariance(intrinsics_covariance, C))
+                                intrinsics_covariance=_with_radial_covariance(intrinsics_covariance, C),
+                                unchecked_clock_rad_s=unchecked_clock_rad_s)
     except HandEyeError:
         return None
     given = np.zeros(2) if camera.model == "pinhole" else np.array(camera.dist[:2], dtype=float)
@@ -2110,8 +2121,18 @@ def _refit_radial(camera: Camera, captures, *, mode: HandEyeMode, config: HandEy
                f"so it was redone with k1 {refit['k1']:+.4f} +- "
                f"{refit['k1_std']:.4f}, k2 {refit['k2']:+.4f} +- {refit['k2_std']:.4f} (given {given[0]:+.4f}, "
                f"{given[1]:+.4f}; the result's camera carries them and its std their uncertainty); recalibrate the "
-               "intrinsics (with distortion) or pass --refine-intrinsics")
+               "intrinsics (with distortion) or pass --refine-intrinsics" + clock_caveat(unchecked_clock_rad_s))
     return replace(res, warnings=[warning, *res.warnings], intrinsics_bias=out)
+
+
+def clock_caveat(unchecked_clock_rad_s: float | None) -> str:
+    """What a warning that blames the robot's noise or the intrinsics adds when the images were paired
+    with a moving robot by time under an unchecked clock offset (``""`` otherwise): the offset's pose
+    errors look like both (60 ms at 0.3 rad/s: 12 mm, read as a noisy but consistent session)."""
+    if unchecked_clock_rad_s is None:
+        return ""
+    return (f"; or the camera's clock: the robot moves up to {unchecked_clock_rad_s:.2f} rad/s at the image times "
+            "and no --time-offset was given, and a clock offset reads as this too")
 
 
 def _lens_rejection(bias: dict) -> str:
@@ -2164,7 +2185,8 @@ def _resolve_link_origins(camera: Camera, mode: HandEyeMode, captures, config: H
 def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeMode,
                       config: HandEyeConfig = HandEyeConfig(), intrinsics_rms_px: float | None = None,
                       poses_from_log: bool = False,
-                      intrinsics_covariance: tuple[list[str], np.ndarray] | None = None) -> HandEyeResult:
+                      intrinsics_covariance: tuple[list[str], np.ndarray] | None = None,
+                      unchecked_clock_rad_s: float | None = None) -> HandEyeResult:
     """Hand-eye calibration (see the module docstring).
 
     Args:
@@ -2180,6 +2202,9 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             fx fy cx cy dist0 dist1 ...): its uncertainty is propagated into the reported
             covariance (``T`` refitted at each parameter +- 1 sigma: first order), unless the
             intrinsics are refined here. Without it the std holds the intrinsics exact.
+        unchecked_clock_rad_s: the robot's largest joint speed at the image times when the images were
+            paired with a moving robot by time and no clock offset was given (None otherwise): the
+            warnings that blame the robot's noise or the intrinsics name the clock too.
 
     Raises:
         HandEyeError: degenerate motion, too few captures, or a session no consistent model fits
@@ -2242,7 +2267,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
                 raise wrong_size
             hint = ("check --link, that each image is paired with its own row, the units (joints in rad, poses in m: "
                     "--units), the target's size, and that the poses are T_world_<link> (not inverted)")
-        raise HandEyeError(f"{got}; {hint}")
+        raise InconsistentSessionError(f"{got}; {hint}")
     _, method, T, N = best
     table = d["table"]
     meas = meas_for(captures)
@@ -2296,7 +2321,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         # the refit decides the link origins again, under its own lens: a missing distortion's residuals hid the link
         # errors of 8 in 9 simulated sessions with both (bench/RESULTS.md, session 17)
         refit = _refit_radial(camera, captures_all, mode=mode, config=replace(config, link_origins=link_origins_asked),
-                              poses_from_log=poses_from_log, intrinsics_covariance=intrinsics_covariance, bias=bias)
+                              poses_from_log=poses_from_log, intrinsics_covariance=intrinsics_covariance, bias=bias,
+                              unchecked_clock_rad_s=unchecked_clock_rad_s)
         if refit is not None:
             return refit
         bias["refit_failed"] = True
@@ -2384,7 +2410,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
             "which the reported std now includes"
             + ("; redoing it with k1, k2 where the corners put them failed (a radial map that folds back inside the "
                "image, or a session no model fits with it), so the given lens is kept" if bias.get("refit_failed")
-               else "") + "; recalibrate the intrinsics (with distortion) or pass --refine-intrinsics")
+               else "") + "; recalibrate the intrinsics (with distortion) or pass --refine-intrinsics"
+            + clock_caveat(unchecked_clock_rad_s))
     noisy = (noise.sigma_px > NOISY_SIGMA_PX or noise.prior_trans_m > NOISY_PRIOR_FACTOR * config.prior_trans_m
              or noise.prior_rot_rad > NOISY_PRIOR_FACTOR * config.prior_rot_rad)
     if noisy:
@@ -2392,7 +2419,8 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         warnings.append(f"a consistent session with real-robot noise: rms {rms:.2f} px, the board's pose scatters by "
                         f"{scatter_mm:.1f} mm / {scatter_deg:.2f} deg across captures{held}; estimated from the session: "
                         f"corner noise {noise.sigma_px:.2f} px, robot-pose noise {1e3 * noise.prior_trans_m:.2f} mm / "
-                        f"{np.rad2deg(noise.prior_rot_rad):.3f} deg per capture (the reported std includes it)")
+                        f"{np.rad2deg(noise.prior_rot_rad):.3f} deg per capture (the reported std includes it)"
+                        + clock_caveat(unchecked_clock_rad_s))
     if kstd is None:
         # the consistency check: would fx, fy, cx, cy move if they were free? (a 1 % focal error
         # barely raises the residuals but moves the translation by millimetres). Under the noise
@@ -2406,7 +2434,7 @@ def calibrate_handeye(camera: Camera, captures: list[Capture], *, mode: HandEyeM
         if big:
             warnings.append(f"these images want {', '.join(f'{n} {moved[n]:+.2f} px' for n in big)} (more than "
                             "4 sigma): the intrinsics look inconsistent with the hand-eye data; refine them "
-                            "(--refine-intrinsics) or recalibrate")
+                            "(--refine-intrinsics) or recalibrate" + clock_caveat(unchecked_clock_rad_s))
     else:
         moved = {n: (getattr(cam, n) - getattr(camera, n)) for n in ("fx", "fy", "cx", "cy")}
         big = [n for n, dv in moved.items() if abs(dv) > 3 * kstd[n]]

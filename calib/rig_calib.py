@@ -38,7 +38,7 @@ import numpy as np
 
 from rigtools.camera import Camera
 from rigtools.errors import InputError
-from rigtools.logs import joints_at
+from rigtools.logs import JointTable, frame_index_hint, joints_at
 from rigtools.se3 import compose, invert, rotvec_from_matrix, transform_points
 
 from . import handeye
@@ -395,7 +395,8 @@ def _initial(problem: _Problem, offset_s: float) -> tuple[dict, np.ndarray, dict
             kind = "wrist" if mode == "eye-in-hand" else "fixed"
             raise InputError(f"camera '{c}': the session does not fit a {kind} "
                              f"camera: {handeye._describe(d, mode)}; check the camera's mount, the board setting and "
-                             "that joints.csv belongs to these images", source=s.root)
+                             "that joints.csv belongs to these images"
+                             + frame_index_hint([im.path.name for im in s.images[c]]), source=s.root)
         _, method, T, N = d["best"]
         wrong_size = handeye._board_scale_refusal(cam, mode, caps, meas, T)
         if wrong_size is not None:
@@ -441,20 +442,25 @@ def _reject_captures(problem: _Problem, offset_s: float) -> tuple[list[View], di
 
 # ---- the clock offset ---------------------------------------------------------------------------
 
-def robot_moving(session: Session, views: list[View], offset_s: float = 0.0) -> float:
-    """Median over the images that need the robot of the largest joint speed (rad/s) at their times."""
-    t = np.array([v.t_cam_s - offset_s for v in views if v.t_cam_s is not None])
-    if not len(t):
-        return 0.0
-    log = session.joints
-    # central differences over +- SPEED_WINDOW_S (relative times: exact differences), so that encoder
-    # noise of a still robot (5e-5 rad per row at 200 Hz) reads as ~1e-3 rad/s, not as motion
+def joint_speeds_rad_s(log: JointTable, t_robot_s: np.ndarray) -> np.ndarray:
+    """(M,) the largest joint speed (rad/s) at each of the robot-clock times ``t_robot_s`` (M,).
+
+    Central differences over +- SPEED_WINDOW_S (clipped to the log's span; relative times: exact
+    differences), so that encoder noise of a still robot (5e-5 rad per row at 200 Hz) reads as
+    ~1e-3 rad/s, not as motion. ``calib handeye`` decides with it, as ``robot_moving`` does, whether
+    an unchecked clock offset matters."""
+    t = np.asarray(t_robot_s, dtype=np.float64).reshape(-1)
     lo = np.clip(t - SPEED_WINDOW_S, log.t_s[0], log.t_s[-1])
     hi = np.clip(t + SPEED_WINDOW_S, log.t_s[0], log.t_s[-1])
-    q_lo, q_hi = (np.stack([np.interp(x, log.t_s, log.q[:, j]) for j in range(log.q.shape[1])], axis=1)
-                  for x in (lo, hi))
-    speed = (q_hi - q_lo) / np.maximum(hi - lo, 1e-9)[:, None]
-    return float(np.median(np.abs(speed).max(axis=1)))
+    speed = (joints_at(log, hi) - joints_at(log, lo)) / np.maximum(hi - lo, 1e-9)[:, None]
+    return np.abs(speed).max(axis=1) if speed.size else np.zeros(len(t))
+
+
+def robot_moving(session: Session, views: list[View], offset_s: float = 0.0) -> float:
+    """Median over the images that need the robot of the largest joint speed (rad/s) at their times;
+    above MOVING_RAD_S the robot moves during the captures."""
+    t = np.array([v.t_cam_s - offset_s for v in views if v.t_cam_s is not None])
+    return float(np.median(joint_speeds_rad_s(session.joints, t))) if len(t) else 0.0
 
 
 def start_offset(problem: _Problem, lo: float, hi: float) -> float:

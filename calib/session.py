@@ -34,8 +34,8 @@ import yaml
 
 from rigtools.errors import InputError
 from rigtools.io import load_yaml
-from rigtools.logs import (TIMESTAMP_NAME, JointTable, absolute_time_text, first_outside_span, joints_at,
-                           read_joint_log, relative_time_s)
+from rigtools.logs import (TIMESTAMP_NAME, JointTable, absolute_time_text, first_outside_span, frame_index_hint,
+                           joints_at, read_joint_log, relative_time_s)
 from rigtools.rig import Rig, load_rig
 
 from .targets import Target, load_target
@@ -259,5 +259,6 @@ def load_session(root: str | Path, *, time_offset_s: float | Mapping[str, float]
                              f"(robot clock {absolute_time_text(t_robot[k], joints.t_ref_s, digits=6)} s with clock "
                              f"offset {offsets[c]:+g} s) is outside joints.csv's span "
                              f"[{absolute_time_text(lo, joints.t_ref_s, digits=6)}, "
-                             f"{absolute_time_text(hi, joints.t_ref_s, digits=6)}] s", source=images[c][k].path)
+                             f"{absolute_time_text(hi, joints.t_ref_s, digits=6)}] s"
+                             + frame_index_hint([im.path.name for im in images[c]]), source=images[c][k].path)
     return session

@@ -179,6 +179,25 @@ def check_joint_rows(q: np.ndarray, *, joint_names, rows, t_s: np.ndarray | None
 TIMESTAMP_NAME = re.compile(r"[0-9]+(\.[0-9]+)?")   # an image named by its time in seconds: 12.345678.png
 
 
+def frame_index_hint(names: list[str]) -> str:
+    """A refusal's note when image file names look like frame indices (``000000.png``, ``000001.png``,
+    ...: whole numbers, consecutive) rather than capture times, else ``""``: such names parse as
+    times (0 s, 1 s, ...) and pair each image with the joints at the wrong moment.
+
+    Args:
+        names: image file names (with their suffix).
+    """
+    if len(names) < 2 or not all(re.fullmatch(r"[0-9]+", Path(n).stem) for n in names):
+        return ""
+    named = sorted(names, key=lambda n: int(Path(n).stem))
+    index = np.array([int(Path(n).stem) for n in named])
+    # small: a frame counter, not whole seconds of Unix time (1.7e9) or of a relative clock's long run
+    if np.any(np.diff(index) != 1) or index[-1] >= 1_000_000:
+        return ""
+    return (f"; the image names look like frame indices ({named[0]} to {named[-1]}: consecutive whole numbers), "
+            "not capture times in seconds: name each image by its capture time (camera clock)")
+
+
 def reference_time_s(texts) -> int:
     """The whole seconds of the earliest of ``texts`` (decimal numbers): the time reference."""
     return int(min(Decimal(t) for t in texts).to_integral_value(rounding=ROUND_FLOOR))
@@ -308,11 +327,14 @@ class PoseTable:
         images: (N,) image file names.
         T_world_link: (N, 4, 4) link poses in the robot base frame (metres), float64.
         rows: (N,) 1-based line numbers in the file, for messages.
+        values: (N, k) the numbers as written, in the layout's column order (``poses_from_values``),
+            so a caller can read them again in other units; None for ``tum``.
     """
 
     images: list[str]
     T_world_link: np.ndarray
     rows: np.ndarray
+    values: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.images)
@@ -473,7 +495,7 @@ def read_pose_table(path: str | Path, *, fmt: PoseFormat = "xyzq", euler: str = 
     values, text = _columns(path, header, body, numeric, ("image",))
     rows = np.array([lineno for lineno, _ in body])
     T = poses_from_values(values, fmt=fmt, euler=euler, units=units, path=path, lines=rows)
-    return PoseTable(text["image"], T, rows)
+    return PoseTable(text["image"], T, rows, values)
 
 
 def poses_from_values(values: np.ndarray, *, fmt: PoseFormat, euler: str = "xyz",

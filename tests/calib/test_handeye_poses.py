@@ -20,7 +20,7 @@ from rigtools.rig import Rig, RigCamera, load_rig, save_rig
 from rigtools.robot import load_robot
 from rigtools.se3 import invert, rotvec_from_matrix, se3_exp, tum_row_from_transform
 
-from clitools import realdata_root, run_cli_anyview_lines
+from clitools import assert_one_line_error, realdata_root, run_cli, run_cli_anyview_lines
 from conftest import TRUE_OPENCV
 
 DATA = Path(__file__).parent / "data"
@@ -135,6 +135,8 @@ def test_kuka_cli_with_pose_log_on_real_images(tmp_path, capsys, kuka):
 
 
 def test_joints_and_equivalent_poses_give_the_same_answer(tmp_path, capsys):
+    from scipy.spatial.transform import Rotation
+
     session = synthetic_handeye_session(GRID, TRUE_OPENCV, mode="eye-in-hand", n_captures=10, seed=7)
     images, csv = write_handeye_session(session, tmp_path / "s")
     (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(GRID)))
@@ -148,9 +150,19 @@ def test_joints_and_equivalent_poses_give_the_same_answer(tmp_path, capsys):
             "--target", str(tmp_path / "t.yaml"), "--images", str(images), "--link", "panda_hand_tcp", "--quiet"]
     code, _, err = run(base + ["--captures", str(csv), "--out", str(tmp_path / "j.yaml")], capsys)
     assert code == 0, err
-    code, _, err = run(base + ["--poses", str(tmp_path / "o_t_ee.csv"), "--pose-format", "libfranka",
-                               "--out", str(tmp_path / "p.yaml")], capsys)
+    code, _, err = run_cli(base + ["--poses", str(tmp_path / "o_t_ee.csv"), "--pose-format", "libfranka",
+                                   "--out", str(tmp_path / "p.yaml")], capsys)
     assert code == 0, err
+    assert "--poses read as" not in err            # --link given: nothing guessed
+    assert load_rig(tmp_path / "p.yaml").cameras["wrist"].calibration["handeye"]["link_given"] is True
+    # the same poses as x y z and xyz Euler angles in radians, read in the default degrees: each rotation
+    # 57 times too small is refused as too little motion, and the refusal names the unit
+    rpy_rad = [Rotation.from_matrix(T[:3, :3]).as_euler("xyz") for T in L]
+    (tmp_path / "rad.csv").write_text("image,x,y,z,a,b,c\n" + "\n".join(
+        v.name + "," + ",".join(f"{x:.9f}" for x in np.r_[T[:3, 3], e]) for v, T, e in zip(session.views, L, rpy_rad)))
+    code, _, err = run_cli(base + ["--poses", str(tmp_path / "rad.csv"), "--pose-format", "xyzeuler",
+                                   "--out", str(tmp_path / "r.yaml")], capsys)
+    assert_one_line_error(code, err, "rad.csv", "rotates by at most", "look like radians", "give --units m,rad")
     # a pose log has no joints to free the arm's origins with: refused by name, not silently ignored
     code, _, err = run(base + ["--poses", str(tmp_path / "o_t_ee.csv"), "--pose-format", "libfranka",
                                "--link-origins", "--out", str(tmp_path / "o.yaml")], capsys)
@@ -299,12 +311,14 @@ def test_cli_eye_to_hand_symmetric_board_from_an_industrial_pose_log(tmp_path, c
     (tmp_path / "poses.csv").write_text("image,X,Y,Z,A,B,C\n" + "\n".join(rows) + "\n")
     (tmp_path / "t.yaml").write_text(yaml.safe_dump(target_to_dict(SYM)))
     save_rig(Rig({"fixed": RigCamera("fixed", TRUE_OPENCV)}), tmp_path / "rig.yaml")
-    code, out, err = run(["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "fixed", "--mode",
-                          "eye-to-hand", "--target", str(tmp_path / "t.yaml"), "--images", str(images),
-                          "--poses", str(tmp_path / "poses.csv"), "--pose-format", "xyzeuler", "--euler", "ZYX",
-                          "--units", "mm,deg", "--out", str(tmp_path / "he.yaml"), "--quiet"], capsys)
+    code, out, err = run_cli(["calib", "handeye", "--rig", str(tmp_path / "rig.yaml"), "--camera", "fixed", "--mode",
+                              "eye-to-hand", "--target", str(tmp_path / "t.yaml"), "--images", str(images),
+                              "--poses", str(tmp_path / "poses.csv"), "--pose-format", "xyzeuler", "--euler", "ZYX",
+                              "--units", "mm,deg", "--out", str(tmp_path / "he.yaml"), "--quiet"], capsys)
     assert code == 0, err
     rc = load_rig(tmp_path / "he.yaml").cameras["fixed"]
+    # eye-to-hand: poses of another link than the default only move the board on it, so no --link warning
+    assert "--poses read as" not in err and rc.calibration["handeye"]["link_given"] is False
     assert np.linalg.norm(rc.T_world_cam[:3, 3] - session.T_true[:3, 3]) < 5e-3
     assert "symmetric_views_flipped" in rc.calibration["handeye"]
 

@@ -348,3 +348,25 @@ def test_bag_and_session_together_or_neither_is_one_line(tmp_path, capsys):
     assert_one_line_error(rc, err, "--session", "--bag")
     rc, _, err = run_cli(["calib", "rig", "--bag", tmp_path / "x.bag", "--out", tmp_path / "r.yaml"], capsys)
     assert_one_line_error(rc, err, "--images", "--rig")
+
+
+def test_images_named_by_frame_index_are_named_in_the_refusal(static_session, tmp_path, capsys):
+    """Images named 000000.png, 000001.png, ... with a joint log in relative times parse as captures at
+    0 s, 1 s, ...: the session does not fit, and the refusal says the names look like frame indices."""
+    import shutil
+    from decimal import Decimal
+
+    root = tmp_path / "session"
+    shutil.copytree(static_session[0], root, ignore=shutil.ignore_patterns("left", "right"))
+    spec = yaml.safe_load((root / "session.yaml").read_text())
+    (root / "session.yaml").write_text(yaml.safe_dump({**spec, "cameras": ["wrist"]}))
+    for k, png in enumerate(sorted((root / "wrist").iterdir(), key=lambda p: Decimal(p.stem))):
+        png.rename(png.with_name(f"{k:06d}.png"))
+    head, *rows = (root / "joints.csv").read_text().splitlines()
+    t0 = Decimal(rows[0].split(",", 1)[0])
+    (root / "joints.csv").write_text("\n".join([head] + [f"{Decimal(t) - t0},{q}" for t, q in
+                                                         (r.split(",", 1) for r in rows)]) + "\n")
+    rc, _, err = run_cli(["calib", "rig", "--session", root, "--out", tmp_path / "rig.yaml", "--quiet"], capsys)
+    assert_one_line_error(rc, err, "does not fit a wrist camera", "look like frame indices",
+                          "000000.png to 000011.png")
+    assert not (tmp_path / "rig.yaml").exists()

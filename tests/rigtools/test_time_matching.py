@@ -11,7 +11,7 @@ from clitools import assert_one_line_error, run_cli
 
 from rigtools.errors import InputError
 from rigtools.io import read_tum
-from rigtools.logs import absolute_time_text, joints_at, read_joint_log
+from rigtools.logs import absolute_time_text, frame_index_hint, joints_at, read_joint_log
 from rigtools.rig import load_rig
 
 REPO = Path(__file__).resolve().parents[2]
@@ -90,3 +90,12 @@ def test_wrist_poses_refuses_a_camera_without_t_link_cam(tmp_path, capsys):
                          capsys)
     assert_one_line_error(rc, err, "rig.yaml", "no T_link_cam yet")
     assert not out.exists()
+
+
+def test_frame_index_names_are_told_from_capture_times():
+    """``frame_index_hint``: consecutive whole numbers (000000.png, ...) are named; times are not."""
+    hint = frame_index_hint([f"{k:06d}.png" for k in (2, 0, 1)])
+    assert "look like frame indices (000000.png to 000002.png" in hint
+    for names in (["1712345678.100000.png", "1712345679.100000.png"], ["0.png", "2.png"], ["000007.png"],
+                  ["1712345678.png", "1712345679.png"]):
+        assert frame_index_hint(names) == "", names
