@@ -155,13 +155,13 @@ def test_joints_and_equivalent_poses_give_the_same_answer(tmp_path, capsys):
     assert code == 0, err
     assert "--poses read as" not in err            # --link given: nothing guessed
     assert load_rig(tmp_path / "p.yaml").cameras["wrist"].calibration["handeye"]["link_given"] is True
-    # the same poses as x y z and xyz Euler angles in radians, read in the default degrees: each rotation
-    # 57 times too small is refused as too little motion, and the refusal names the unit
+    # the same poses as x y z and xyz Euler angles in radians, given as degrees (--units m,deg): each
+    # rotation 57 times too small is refused as too little motion, and the refusal names the unit
     rpy_rad = [Rotation.from_matrix(T[:3, :3]).as_euler("xyz") for T in L]
     (tmp_path / "rad.csv").write_text("image,x,y,z,a,b,c\n" + "\n".join(
         v.name + "," + ",".join(f"{x:.9f}" for x in np.r_[T[:3, 3], e]) for v, T, e in zip(session.views, L, rpy_rad)))
     code, _, err = run_cli(base + ["--poses", str(tmp_path / "rad.csv"), "--pose-format", "xyzeuler",
-                                   "--out", str(tmp_path / "r.yaml")], capsys)
+                                   "--units", "m,deg", "--out", str(tmp_path / "r.yaml")], capsys)
     assert_one_line_error(code, err, "rad.csv", "rotates by at most", "look like radians", "give --units m,rad")
     # a pose log has no joints to free the arm's origins with: refused by name, not silently ignored
     code, _, err = run(base + ["--poses", str(tmp_path / "o_t_ee.csv"), "--pose-format", "libfranka",
