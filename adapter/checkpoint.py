@@ -6,12 +6,15 @@ A checkpoint folder holds ``adapter_config.json`` (the AdapterConfig) and
 re-read). It may hold ``tokenizer/``: the base model's tokenizer for a backbone folder that has
 none (Robometer's and LeRobot's checkpoints), given to ``model init --tokenizer``.
 
-For the builtin ``tiny`` backbone ``adapter_config.json`` also records ``backbone_fingerprint``:
-the frozen weights' sha256, norm and a few projections (``backbone_fingerprint()``; another CPU
-may round their initialisation differently, so the same weights are recognised to float rounding)
-and the torch and transformers versions that built them. The backbone is rebuilt from its seed on every load, and a torch or transformers
-release that initialises differently would otherwise give another model, silently. Checkpoints
-without it (written before it existed, or of other backbones) load as before.
+For a backbone of at most ``FINGERPRINT_MAX_PARAMS`` (the builtin ``tiny``, the project's bases such
+as ``tiny-base``) ``adapter_config.json`` also records ``backbone_fingerprint``: the frozen weights'
+sha256, norm and a few projections (``backbone_fingerprint()``; another CPU may round a rebuilt
+initialisation differently, so the same weights are recognised to float rounding) and the torch and
+transformers versions that built them. The frozen backbone is rebuilt from its seed or re-read from
+its folder on every load, and a torch or transformers release that initialises differently, or a
+base folder pretrained again under the same name, would otherwise give another model, silently.
+Checkpoints without it (written before it existed, or of the 4B backbones, whose billions of values
+are not hashed on every load) load as before.
 """
 
 from __future__ import annotations
@@ -34,9 +37,9 @@ CONFIG_NAME = "adapter_config.json"
 WEIGHTS_NAME = "adapter.safetensors"
 TOKENIZER_DIR = "tokenizer"
 FINGERPRINT_KEY = "backbone_fingerprint"
-# only the builtin tiny backbone is hashed: qwen3-vl-4b's random weights are billions of values (and
-# only used for counts and benchmarks), and a folder backbone is re-read from its files, not rebuilt
-FINGERPRINTED = ("tiny",)
+# backbones up to this size are fingerprinted (about 0.03 s per million values); the 4B ones are not:
+# hashing 4e9 values on every load would cost more than the load
+FINGERPRINT_MAX_PARAMS = 50_000_000
 
 
 def trainable_state(model: AnyviewMeter) -> dict[str, torch.Tensor]:
@@ -91,9 +94,10 @@ def backbone_fingerprint(backbone: torch.nn.Module) -> dict:
 
 
 def fingerprint_record(model: AnyviewMeter) -> dict | None:
-    """What ``save_checkpoint`` records under ``backbone_fingerprint``; None for a backbone that is
-    not rebuilt from a seed cheaply (``FINGERPRINTED``)."""
-    if model.config.backbone not in FINGERPRINTED:
+    """What ``save_checkpoint`` records under ``backbone_fingerprint``; None for a backbone of more
+    than ``FINGERPRINT_MAX_PARAMS`` values."""
+    n = sum(t.numel() for name, t in model.backbone.state_dict().items() if "lora_" not in name)
+    if n > FINGERPRINT_MAX_PARAMS:
         return None
     import transformers
 
@@ -127,8 +131,8 @@ def check_backbone_fingerprint(data: dict, backbone: torch.nn.Module, *, config:
         InputError: a recorded fingerprint that is malformed or not the rebuilt backbone's.
     """
     record = data.get(FINGERPRINT_KEY)
-    if record is None or config.backbone not in FINGERPRINTED:
-        return  # written before fingerprints existed, or a backbone that is never hashed
+    if record is None:
+        return  # written before fingerprints existed, or a backbone too large to hash
     numbers = record.get("projections") if isinstance(record, dict) else None
     if not (isinstance(record, dict) and isinstance(record.get("sha256"), str)
             and isinstance(record.get("structure_sha256"), str) and isinstance(record.get("norm"), (int, float))
@@ -140,6 +144,14 @@ def check_backbone_fingerprint(data: dict, backbone: torch.nn.Module, *, config:
         return
     import transformers
 
+    from .backbone import backbone_folder
+
+    folder = backbone_folder(config.backbone)
+    if folder is not None:
+        raise InputError(f"its backbone {config.backbone} ({folder}) no longer holds the weights it was trained with "
+                         "(the folder was replaced, e.g. a base pretrained again under the same name), so its "
+                         "predictions would be wrong; give it the backbone it was trained on, or retrain it",
+                         source=source)
     then = f"torch {record.get('torch', '?')}, transformers {record.get('transformers', '?')}"
     now = f"torch {torch.__version__}, transformers {transformers.__version__}"
     raise InputError(f"the builtin {config.backbone} backbone rebuilt from seed {config.seed} no longer matches the "
@@ -227,8 +239,8 @@ def parse_config(folder: str | Path, data: dict) -> AdapterConfig:
 
 def load_checkpoint(folder: str | Path, *, meta: bool = False) -> AnyviewMeter:
     """Rebuild the model of a checkpoint and load its trainable weights (strictly): floating-point
-    tensors of the config's shapes, every value finite, and a rebuilt tiny backbone that is the
-    one it was saved with (``check_backbone_fingerprint``)."""
+    tensors of the config's shapes, every value finite, and a rebuilt or re-read backbone that is
+    the one it was saved with (``check_backbone_fingerprint``)."""
     from .backbone import load_tensors
 
     folder = Path(folder)

@@ -80,8 +80,7 @@ def cmd_summary(args) -> int:
 
 def cmd_inspect(args) -> int:
     from .backbone import describe_folder
-    from .checkpoint import (CONFIG_NAME, FINGERPRINT_KEY, FINGERPRINTED, WEIGHTS_NAME, check_backbone_fingerprint,
-                             parse_config, read_config)
+    from .checkpoint import CONFIG_NAME, FINGERPRINT_KEY, WEIGHTS_NAME, load_checkpoint, read_config
 
     folder = Path(args.checkpoint)
     if (folder / CONFIG_NAME).is_file():
@@ -103,12 +102,10 @@ def cmd_inspect(args) -> int:
                 raise InputError(f"{WEIGHTS_NAME} is missing", source=folder)
             with open_safetensors(weights) as sf:
                 info["tensors"] = len(list(sf.keys()))      # the header only: nothing is loaded
-            if data.get(FINGERPRINT_KEY) is not None and backbone in FINGERPRINTED:
-                # the tiny backbone is rebuilt (cheap) to tell whether it is still the one trained with
-                from .backbone import build_backbone
-                config = parse_config(folder, data)
-                check_backbone_fingerprint(data, build_backbone(config.backbone, seed=config.seed)[0],
-                                           config=config, source=folder)
+            if data.get(FINGERPRINT_KEY) is not None:
+                # a fingerprinted backbone is small (FINGERPRINT_MAX_PARAMS): the checkpoint is loaded to
+                # tell whether its backbone is still the one trained with
+                load_checkpoint(folder)
             info["usable"] = True
         except InputError as exc:                          # a diagnosis reports what it finds
             info["usable"], info["refused"] = False, str(exc)

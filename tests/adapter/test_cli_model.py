@@ -1,6 +1,9 @@
 import json
 
+import pytest
+
 from rigtools.cli import main
+from rigtools.errors import InputError
 
 
 def test_model_summary_4b_matches_paper_counts(capsys):
@@ -48,9 +51,38 @@ def test_model_init_reads_a_base_at_its_pretraining_size(tmp_path, capsys):
     assert resolve_image_size(cfg, "tiny-base").image_size == 128
     assert resolve_image_size(cfg, "tiny").image_size == 256
     assert resolve_image_size(load_config("r1", image_size=64), "tiny-base").image_size == 64
-    # a folder backbone is re-read from its files, not rebuilt from a seed: no fingerprint to record
-    assert "backbone_fingerprint" not in read_config(tmp_path / "base")
+    # both small backbones are fingerprinted: one rebuilt from its seed, one re-read from its folder
+    assert "backbone_fingerprint" in read_config(tmp_path / "base")
     assert "backbone_fingerprint" in read_config(tmp_path / "tiny")
+
+
+def test_a_checkpoint_whose_backbone_folder_was_replaced_is_refused(tmp_path, capsys):
+    """A base folder pretrained again under the same name: a checkpoint trained on the old weights
+    would read the new ones with exit 0. Refused on load (predict) and reported by inspect; the same
+    weights copied elsewhere (another folder, other file times) still load."""
+    import shutil
+
+    from safetensors.torch import load_file, save_file
+
+    from adapter.backbone import backbone_folder
+    from adapter.checkpoint import load_checkpoint
+
+    base = tmp_path / "my-base"
+    shutil.copytree(backbone_folder("tiny-base"), base)
+    ck = tmp_path / "ck"
+    assert main(["model", "init", "--backbone", str(base), "--out", str(ck)]) == 0
+    capsys.readouterr()
+    shutil.copytree(base, tmp_path / "copy")
+    load_checkpoint(ck)                                           # unchanged: loads
+    weights = load_file(base / "model.safetensors")
+    name = sorted(k for k in weights if weights[k].ndim == 2 and "layers" in k)[0]
+    weights[name] = weights[name] * 1.01                           # one matrix moved by 1 %: another base
+    save_file(weights, str(base / "model.safetensors"))
+    with pytest.raises(InputError, match=r"ck: its backbone .*my-base.* no longer holds the weights it was trained"):
+        load_checkpoint(ck)
+    assert main(["model", "inspect", "--checkpoint", str(ck)]) == 0
+    info = json.loads(capsys.readouterr().out)
+    assert info["usable"] is False and "no longer holds the weights" in info["refused"]
 
 
 def _one_line(capsys) -> str:
