@@ -143,6 +143,14 @@ class StateSpec:
     euler: str = "xyz"
     units: str | None = None
 
+    def __post_init__(self):
+        # flags of a pose state without --state-format would be ignored: the state is then read as joints
+        given = [flag for flag, v in (("--units", self.units), ("--state-link", self.state_link),
+                                      ("--state-columns", self.state_columns)) if v]
+        if self.state_format is None and given:
+            raise InputError(f"{', '.join(given)} describe{'s' if len(given) == 1 else ''} a pose state: give "
+                             "--state-format too (without it the state is read as joint positions)", key=given[0])
+
 
 @dataclass(frozen=True)
 class StatePlan:

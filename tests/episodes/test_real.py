@@ -598,6 +598,16 @@ def test_lerobot_bad_joints_or_timestamps_are_refused_naming_file_episode_frame_
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.parametrize("extra, flag", [(["--units", "mm,deg"], "--units"),
+                                         (["--state-link", "panda_hand_tcp"], "--state-link")])
+def test_lerobot_pose_state_flags_without_state_format_are_refused(tmp_path, rig_path, capsys, extra, flag):
+    """--units (or --state-link) without --state-format would be ignored: the state read as joints."""
+    src = make_lerobot_images(tmp_path / "ds", state_names=JOINTS + ["gripper"], state_at=lambda g: [*joints_at(g), 0])
+    rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out", *extra), capsys)
+    assert_one_line_error(rc, err, f"key '{flag}'", "describes a pose state: give --state-format too")
+    assert not (tmp_path / "out").exists()
+
+
 def _rig_with_urdf(tmp_path: Path, rename: dict[str, str]) -> Path:
     """RIG_YAML with the builtin Franka URDF copied beside it, names replaced as in ``rename``."""
     from rigtools.robot import resolve_urdf
