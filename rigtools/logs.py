@@ -584,10 +584,15 @@ def read_pose_table(path: str | Path, *, fmt: PoseFormat = "xyzq", euler: str = 
     path = Path(path)
     if fmt not in POSE_FORMATS:
         raise InputError(f"unknown pose format {fmt!r} (known: {', '.join(POSE_FORMATS)})")
-    length, _ = pose_units(fmt, units, format_flag=format_flag)
+    length, angle = pose_units(fmt, units, format_flag=format_flag)
     if fmt == "tum":
-        return _read_tum(path, list(images or []), max_dt_s=max_dt_s, scale_m=TRANSLATION_UNITS[length],
-                         time_offset_s=time_offset_s)
+        table = _read_tum(path, list(images or []), max_dt_s=max_dt_s, scale_m=TRANSLATION_UNITS[length],
+                          time_offset_s=time_offset_s)
+        # the poses at the images (interpolated): mm read as m lands them hundreds of metres out
+        _check_pose_units(np.zeros((len(table.images), 8)), table.T_world_link, fmt=fmt, units=(length, angle),
+                          where=lambda r: f"the pose at image {table.images[r]} (line {table.rows[r]})", link=None,
+                          source=path)
+        return table
     header, body = _read_csv(path)
     if "image" not in header:
         raise InputError(f"missing column image (header has: {', '.join(header)})", source=path)

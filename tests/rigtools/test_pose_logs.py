@@ -71,6 +71,22 @@ def test_tum_matched_to_image_timestamps(tmp_path):
         read_pose_table(tmp_path / "p.tum", fmt="tum", images=["shot1.png"])
 
 
+def test_tum_positions_in_mm_are_refused_naming_the_units(tmp_path):
+    """TUM is metres; a log in mm puts the link hundreds of metres out: refused, --units named."""
+    from rigtools.se3 import tum_row_from_transform
+    t = 100.0 + np.arange(4) * 0.5
+    rows = [np.r_[ti, tum_row_from_transform(T)] for ti, T in zip(t, POSES)]
+    for r in rows:
+        r[1:4] *= 1e3
+    (tmp_path / "mm.tum").write_text("\n".join(" ".join(f"{v:.9f}" for v in r) for r in rows) + "\n")
+    images = [f"{ti:.6f}.png" for ti in t]
+    with pytest.raises(InputError, match=r"mm\.tum: the pose at image 100\.000000\.png \(line 1\): the pose's position "
+                                         r"is .* m from the world origin.*give --units mm,"):
+        read_pose_table(tmp_path / "mm.tum", fmt="tum", images=images, max_dt_s=0.01)
+    table = read_pose_table(tmp_path / "mm.tum", fmt="tum", images=images, max_dt_s=0.01, units="mm,rad")
+    np.testing.assert_allclose(table.T_world_link[:, :3, 3], np.stack(POSES)[:, :3, 3], atol=1e-9)
+
+
 def test_tum_time_offset_matches_images_in_the_robot_clock(tmp_path):
     """Camera clock 40 ms ahead of the robot's: image 't' gets the pose logged at 't - 0.04'; Unix
     times are differenced exactly (a 3 us gap survives, float64 of 1.3e9 s alone resolves 2.4e-7 s)."""
