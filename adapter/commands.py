@@ -101,7 +101,7 @@ def cmd_inspect(args) -> int:
             if not weights.is_file():
                 raise InputError(f"{WEIGHTS_NAME} is missing", source=folder)
             with open_safetensors(weights) as sf:
-                info["tensors"] = len(list(sf.keys()))      # the header only: nothing is loaded
+                info["tensors"] = len(list(sf.keys()))      # the header only
             if data.get(FINGERPRINT_KEY) is not None:
                 # a fingerprinted backbone is small (FINGERPRINT_MAX_PARAMS): the checkpoint is loaded to
                 # tell whether its backbone is still the one trained with
@@ -133,8 +133,8 @@ def register(cli) -> None:
     _add_model_flags(p, required=False)
     p = cli.command("inspect", group="model", group_help=GROUP_HELP, handler=cmd_inspect,
                     help="Say what a folder is (adapter checkpoint, Robometer / LeRobot / Qwen3-VL / base model), its "
-                         "layout, head and tokenizer, and the settings it will be read with, as JSON; nothing is "
-                         "loaded.",
+                         "layout, head and tokenizer, and the settings it will be read with, as JSON; no weights are "
+                         "loaded, but for a checkpoint whose small backbone is fingerprinted (loaded to check it).",
                     example="anyview model inspect --checkpoint /models/robometer-4b")
     p.add_argument("--checkpoint", required=True, help="adapter checkpoint or backbone folder")
 

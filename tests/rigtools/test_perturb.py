@@ -114,6 +114,17 @@ def test_bad_covariance_is_refused(rig, cov, words):
         sample_camera_from_covariance(rc, np.random.default_rng(0))
 
 
+def test_a_covariance_sample_beyond_the_image_is_refused(rig):
+    """A sample at many sigmas that puts the principal point outside the image would write a rig no
+    reader takes back: refused, the camera and the scale named."""
+    rc = rig.cameras["fixed"]
+    rc = type(rc)(**{**rc.__dict__, "calibration": {"covariance": {"names": ["cx", "cy"],
+                                                                   "matrix": [[4.0, 0.0], [0.0, 4.0]]}}})
+    sample_camera_from_covariance(rc, np.random.default_rng(0), scale=1.0)          # 2 px: fine
+    with pytest.raises(ValueError, match=r"camera 'fixed': the sample at --scale 10000 moves the principal point"):
+        sample_camera_from_covariance(rc, np.random.default_rng(0), scale=1e4)
+
+
 def test_no_covariance_is_refused(rig):
     with pytest.raises(ValueError, match="no calibration.covariance"):
         perturb_rig(rig, seed=0, from_covariance=True)
