@@ -147,7 +147,7 @@ def detect_views(session: Session, *, progress: bool = False) -> tuple[list[View
         The views and, per image without a target (``camera/name``), the reason.
     """
     from .detect import NotFound, detect
-    from .pipeline import read_gray
+    from .pipeline import TargetChecks, read_gray
 
     target = session.target
     obj_all = target.object_points()
@@ -158,12 +158,17 @@ def detect_views(session: Session, *, progress: bool = False) -> tuple[list[View
         import tqdm
         it = tqdm.tqdm(todo, desc="detecting", unit="image", leave=False)
     found: dict[str, list] = {c: [] for c in session.cameras}
+    checks = {c: TargetChecks(target) for c in session.cameras}   # a board one corner short, the other ChArUco layout
     for im in it:
-        det = detect(target, read_gray(im.path))
+        gray = read_gray(im.path)
+        det = detect(target, gray)
+        checks[im.camera].add(im.path.name, gray, det)
         if isinstance(det, NotFound):
             skipped[f"{im.camera}/{im.path.name}"] = det.reason
             continue
         found[im.camera].append((im, det))
+    for c in session.cameras:
+        checks[c].run(images=session.root / c, target_file=session.target_file)
     for c in session.cameras:
         rc = session.rig.cameras[c]
         needs_link = rc.mount is not None or session.board_link is not None

@@ -83,6 +83,7 @@ class Session:
         without_intrinsics: the cameras the rig gave without ``K`` (``load_session(intrinsics_optional=True)``):
             their ``rig`` camera has the images' size and model but placeholder ``K`` and no distortion, to be
             calibrated from the session before use.
+        target_file: the target's file (named by a refusal of its values), or None.
     """
 
     root: Path
@@ -95,6 +96,7 @@ class Session:
     t_ref_s: int
     time_offset_s: dict[str, float]
     without_intrinsics: tuple[str, ...] = ()
+    target_file: Path | None = None
 
     @property
     def board_link(self) -> str | None:
@@ -333,7 +335,8 @@ def load_session(root: str | Path, *, time_offset_s: float | Mapping[str, float]
     for c in cameras:
         cam = rig.cameras[c].camera
         images[c] = _camera_images(root / c, c, joints.t_ref_s, (cam.width, cam.height))
-    session = Session(root, rig, target, board, cameras, joints, images, joints.t_ref_s, offsets, without)
+    session = Session(root, rig, target, board, cameras, joints, images, joints.t_ref_s, offsets, without,
+                      target_file=root / spec["target"])
     lo, hi = joints.t_s[0], joints.t_s[-1]
     for c in cameras:
         if not _needs_joints(rig, c, board):

@@ -209,6 +209,37 @@ def test_bad_session_exits_2_and_writes_nothing(tmp_path, capsys, spoil):
     assert not out.exists() and not list(tmp_path.glob(".rig.yaml*"))
 
 
+def test_a_charuco_target_of_the_other_layout_is_refused_by_calib_rigs_detection(tmp_path):
+    """calib rig's detection runs the target checks calib intrinsics / handeye run (TargetChecks):
+    images of a legacy-layout ChArUco board with legacyPattern false are refused naming the key, not
+    calibrated on the few images whose corners come out under wrong ids."""
+    from dataclasses import replace
+
+    from conftest import TRUE_OPENCV
+
+    from calib.render import RenderSettings
+    from calib.rig_calib import detect_views
+    from calib.session import Session, SessionImage
+    from calib.synthetic import synthetic_intrinsics_session, write_session as write_images
+    from calib.targets import Charuco
+    from rigtools.errors import InputError
+    from rigtools.rig import Rig, RigCamera
+
+    legacy = Charuco(11, 8, 0.028, 0.018, "DICT_5X5_100", legacy=True)    # an even row count: the layouts differ
+    shots = write_images(synthetic_intrinsics_session(legacy, TRUE_OPENCV, 6, seed=2,
+                                                      settings=RenderSettings(supersample=2, noise_sigma=2.0)),
+                         tmp_path / "wrist")
+    rig = Rig({"wrist": RigCamera("wrist", TRUE_OPENCV, mount="panda_hand")})
+    images = {"wrist": [SessionImage("wrist", p, float(k)) for k, p in enumerate(sorted(shots.glob("*.png")))]}
+    session = Session(tmp_path, rig, replace(legacy, legacy=False), "fixed", ("wrist",), None, images, 0,
+                      {"wrist": 0.0}, target_file=tmp_path / "target.yaml")
+    with pytest.raises(InputError, match=r"target\.yaml, key 'legacyPattern': images show the legacy ChArUco "
+                                         r"layout: set legacyPattern: true"):
+        detect_views(session)
+    views, _ = detect_views(replace(session, target=legacy))            # the right layout: every image a view
+    assert len(views) == 6
+
+
 def test_bad_options_one_line(tmp_path, capsys):
     root = write_session(tmp_path / "s")
     out = tmp_path / "rig.yaml"
