@@ -215,21 +215,22 @@ def test_a_charuco_target_of_the_other_layout_is_refused_by_calib_rigs_detection
     calibrated on the few images whose corners come out under wrong ids."""
     from dataclasses import replace
 
-    from conftest import TRUE_OPENCV
-
     from calib.render import RenderSettings
     from calib.rig_calib import detect_views
     from calib.session import Session, SessionImage
     from calib.synthetic import synthetic_intrinsics_session, write_session as write_images
     from calib.targets import Charuco
     from rigtools.errors import InputError
+    from rigtools.camera import Camera
     from rigtools.rig import Rig, RigCamera
 
+    # conftest's camera, written out: imported at run time, 'conftest' may be another folder's in a whole-suite run
+    camera = Camera(640, 480, "opencv", [[600.0, 0, 320.5], [0, 602.0, 239.5], [0, 0, 1]], [-0.1, 0.05, 0.001, -0.0005, 0.0])
     legacy = Charuco(11, 8, 0.028, 0.018, "DICT_5X5_100", legacy=True)    # an even row count: the layouts differ
-    shots = write_images(synthetic_intrinsics_session(legacy, TRUE_OPENCV, 6, seed=2,
+    shots = write_images(synthetic_intrinsics_session(legacy, camera, 6, seed=2,
                                                       settings=RenderSettings(supersample=2, noise_sigma=2.0)),
                          tmp_path / "wrist")
-    rig = Rig({"wrist": RigCamera("wrist", TRUE_OPENCV, mount="panda_hand")})
+    rig = Rig({"wrist": RigCamera("wrist", camera, mount="panda_hand")})
     images = {"wrist": [SessionImage("wrist", p, float(k)) for k, p in enumerate(sorted(shots.glob("*.png")))]}
     session = Session(tmp_path, rig, replace(legacy, legacy=False), "fixed", ("wrist",), None, images, 0,
                       {"wrist": 0.0}, target_file=tmp_path / "target.yaml")
