@@ -102,7 +102,8 @@ def cmd_intrinsics(args: argparse.Namespace) -> int:
 
     folds = _whole_procedure_folds(args, IntrinsicsConfig)
     target = load_target(args.target)
-    rig = load_rig(args.rig) if args.rig else None
+    # the camera calibrated here may hold a K of another resolution: it is what this run replaces
+    rig = load_rig(args.rig, replacing=args.camera) if args.rig else None
     report_dir = _report_dir(args, "intrinsics")
     out = check_output(args.out, args.rig, args.target)
     if report_dir.exists() and not report_dir.is_dir():

@@ -740,6 +740,8 @@ def calibrate_rig(session: Session, views: list[View], *, config: RigCalibConfig
         if mode == "given" and moving > MOVING_RAD_S and "does not fit" in str(exc):
             # a given offset far off on a moving arm fails here, before any check: say where the motion fits
             best = start_offset(every, *_offset_bounds(s, views))
+            if abs(best - offset) <= 2 * OFFSET_STEP_S:
+                raise       # the motion fits best at the given offset: the clock is not what fails
             raise InputError(f"{exc.detail}, or that --time-offset {offset * 1e3:+.0f} ms is the camera's clock offset "
                              f"(the robot moves at the images and its motion matches the board's best at "
                              f"{best * 1e3:+.0f} ms: try --time-offset estimate)", source=s.root) from None

@@ -96,6 +96,14 @@ def cmd_perturb(args: argparse.Namespace) -> int:
         for field in ("rot_deg", "trans_mm", "focal_pct", "principal_px"):
             msg = msg.replace(field, "--" + field.replace("_", "-"))
         raise InputError(msg, source=args.rig) from None
+    for name in cameras or list(rig.cameras):
+        # in memory (a sweep) such a camera is usable; written, no reader takes it back (rig.camera_from_file)
+        cam = new.cameras[name].camera
+        if cam.principal_point_problem() is not None:
+            how = (f"--scale {args.scale:g}'s sample" if args.from_covariance else f"--principal-px {args.principal_px:g}")
+            raise InputError(f"{how} moves the principal point to ({cam.K[0, 2]:g}, {cam.K[1, 2]:g}), outside the "
+                             f"{cam.width}x{cam.height} image: a rig no command reads back", source=args.rig,
+                             camera=name)
     save_rig(new, out)
     print(f"wrote perturbed rig ({', '.join(cameras or list(rig.cameras))}; seed {args.seed}) to {out}")
     return 0

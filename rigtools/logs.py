@@ -246,15 +246,17 @@ def check_seconds(value, *, text: str, where: str, source: str | Path | None = N
 def check_row_spacing(t_s: np.ndarray, *, max_median_step_s: float | None, column: str | None = "t",
                       source: str | Path | None = None) -> None:
     """Refuse a continuous log whose rows are a median more than ``max_median_step_s`` apart (None:
-    no bound), e.g. ``CONTINUOUS_LOG_MAX_STEP_S``: its times are milliseconds read as seconds.
+    no bound), e.g. ``CONTINUOUS_LOG_MAX_STEP_S``, in whole numbers only: its times are milliseconds
+    read as seconds. A slow log in seconds has fractional times and is read.
 
     The median, not the largest step: a log paused for a minute is still a continuous log.
     """
     if max_median_step_s is None or len(t_s) < 2:
         return
     step_s = float(np.median(np.diff(t_s)))
-    if step_s > max_median_step_s:
-        raise InputError(f"column {column}: rows are {step_s:g} s apart (median), more than the "
+    whole = bool(np.all(np.asarray(t_s) == np.round(t_s)))
+    if step_s > max_median_step_s and whole:
+        raise InputError(f"column {column}: rows are {step_s:g} s apart (median), in whole numbers, more than the "
                          f"{max_median_step_s:g} s of any continuous joint log (robots log at 10-1000 Hz): is "
                          f"{column} in milliseconds? divide it by 1000 ({column} is in seconds)", source=source)
 
@@ -441,10 +443,10 @@ def pose_units(fmt: str, units: tuple[str, str] | str | None, *,
 
 
 # No link of a lab robot is this far from the world origin: a Panda reaches 0.855 m, the largest
-# industrial arms 3-4.7 m, and a rig's world frame (the robot base) lies within the room. Positions in
-# mm read as metres are 1000x too far: a TCP 0.1-1 m from the base lands 100-1000 m out, and any link
-# 10 mm or more from the origin beyond this bound, which is still twice the largest arm's reach.
-MAX_REACH_M = 10.0
+# industrial arms 3-4.7 m, and a world frame that is not the robot base (a motion-capture room's origin)
+# lies within the building. Positions in mm read as metres are 1000x too far: a TCP 0.1-1 m from the
+# base lands 100-1000 m out, and any link 50 mm or more from the origin lands beyond this bound.
+MAX_REACH_M = 50.0
 # Angles in radians are within a turn (robots report them wrapped); degrees read as radians exceed it
 # as soon as one angle is over 6.3 deg.
 MAX_ANGLE_RAD = 2 * np.pi + 1e-6
@@ -474,8 +476,9 @@ def _check_pose_units(values: np.ndarray, T: np.ndarray, *, fmt: str, units: tup
         who = link or "the pose's position"
         fix = (f"are the positions in mm? give --units mm,{angle}" if length == "m" else
                f"is it in the robot base frame, and in {length} (--units {length},{angle})?")
-        raise InputError(f"{where(r)}: {who} is {distance_m[r]:.1f} m from the world origin, farther than any lab "
-                         f"robot reaches ({MAX_REACH_M:g} m): {fix}", source=source)
+        raise InputError(f"{where(r)}: {who} is {distance_m[r]:.1f} m from the world origin, more than "
+                         f"{MAX_REACH_M:g} m: {fix} (poses in a world frame that far from the robot are not "
+                         "supported: give them in the robot base frame)", source=source)
 
 
 def _check_euler(euler: str) -> str:

@@ -76,10 +76,6 @@ def _apply(rc: RigCamera, *, R_delta: np.ndarray, dc_parent: np.ndarray, focal_s
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise ValueError(f"camera '{rc.name}': the perturbation makes a focal length non-positive")
     camera = rc.camera.with_intrinsics(K=K)
-    if camera.principal_point_problem() is not None:
-        # no reader takes such a rig back (rig.camera_from_file); only absurd shifts get here
-        raise ValueError(f"camera '{rc.name}': principal_px {np.hypot(*dpp):g} moves the principal point to "
-                         f"({K[0, 2]:g}, {K[1, 2]:g}), outside the {camera.width}x{camera.height} image")
     calibration = dict(rc.calibration)
     calibration["perturbation"] = record
     return replace(rc.with_pose(T_new), camera=camera, calibration=calibration)
@@ -159,10 +155,6 @@ def sample_camera_from_covariance(rc: RigCamera, rng: np.random.Generator, *, sc
     if K[0, 0] <= 0 or K[1, 1] <= 0:
         raise ValueError(f"camera '{rc.name}': the sample at --scale {scale:g} makes a focal length non-positive")
     camera = Camera(rc.camera.width, rc.camera.height, rc.camera.model, K, dist)
-    if camera.principal_point_problem() is not None:
-        # no reader takes such a rig back (rig.camera_from_file): only a scale of many sigmas gets here
-        raise ValueError(f"camera '{rc.name}': the sample at --scale {scale:g} moves the principal point to "
-                         f"({K[0, 2]:g}, {K[1, 2]:g}), outside the {camera.width}x{camera.height} image")
     calibration = dict(rc.calibration)
     calibration["perturbation"] = {"mode": "covariance", "scale": float(scale),
                                    "delta": {n: float(v) for n, v in by_name.items()}}

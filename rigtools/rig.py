@@ -218,11 +218,12 @@ def positive_int(value: Any, *, src, camera, key) -> int:
 
 
 def camera_from_file(*, width: int, height: int, model: Any, K: np.ndarray, dist: np.ndarray, src,
-                     camera: str) -> Camera:
+                     camera: str, check_principal: bool = True) -> Camera:
     """A Camera given in a file (a rig, an episode.json), checked as one.
 
-    Besides what ``Camera`` itself refuses, a principal point outside the image is refused: it is
-    a K for another resolution, and rays from it are silently wrong.
+    Besides what ``Camera`` itself refuses, a principal point outside the image is refused (unless
+    ``check_principal`` is False: a camera about to be calibrated again): it is a K for another
+    resolution, and rays from it are silently wrong.
 
     Raises:
         InputError: naming ``src``, ``camera`` and the key (width, height, model, K or dist).
@@ -232,14 +233,19 @@ def camera_from_file(*, width: int, height: int, model: Any, K: np.ndarray, dist
     except ValueError as exc:
         key, _, msg = str(exc).partition(": ")
         raise InputError(msg, source=src, camera=camera, key=key) from None
-    problem = cam.principal_point_problem()
+    problem = cam.principal_point_problem() if check_principal else None
     if problem is not None:
         raise InputError(problem[1], source=src, camera=camera, key=problem[0])
     return cam
 
 
-def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: bool = True) -> Rig:
+def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: bool = True,
+                  replacing: str | None = None) -> Rig:
     """Build and validate a Rig from parsed YAML (the layout of CONTRACT.md).
+
+    ``replacing``: a camera whose intrinsics the caller is about to calibrate again (``calib
+    intrinsics --rig``): its principal point is not checked against its image (an old K of another
+    resolution is what the calibration replaces).
 
     Raises:
         InputError: naming the file, the camera and the key of the first problem found.
@@ -325,7 +331,8 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
         if not isinstance(dist_raw, list):
             raise InputError("must be a list of numbers", source=src, camera=name, key="dist")
         dist = _matrix(dist_raw, (len(dist_raw),), src=src, camera=name, key="dist")
-        camera = camera_from_file(width=width, height=height, model=model, K=K, dist=dist, src=src, camera=name)
+        camera = camera_from_file(width=width, height=height, model=model, K=K, dist=dist, src=src, camera=name,
+                                  check_principal=name != replacing)
         fixed, mounted = "T_world_cam" in c, ("mount" in c or "T_link_cam" in c)
         if fixed and mounted:
             raise InputError("has both T_world_cam (a fixed camera) and mount/T_link_cam (a mounted one)",
@@ -368,14 +375,14 @@ def rig_from_dict(data: Any, *, source: str | Path | None = None, check_mounts: 
                origin_offsets_m=origin_offsets)
 
 
-def load_rig(path: str | Path) -> Rig:
-    """Read and validate a rig file.
+def load_rig(path: str | Path, *, replacing: str | None = None) -> Rig:
+    """Read and validate a rig file (``replacing``: see ``rig_from_dict``).
 
     Raises:
         InputError: missing or unreadable file, invalid YAML, or any invalid value (naming the
             camera and key).
     """
-    return rig_from_dict(read_rig_file(path), source=path)
+    return rig_from_dict(read_rig_file(path), source=path, replacing=replacing)
 
 
 def read_rig_file(path: str | Path) -> Any:

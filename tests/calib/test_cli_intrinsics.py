@@ -43,16 +43,26 @@ def run(argv, capsys):
 
 
 def test_calibrates_into_a_rig_and_keeps_the_pose(shots, target_file, tmp_path, capsys):
+    """The camera's pose is kept and its K replaced, even a K of another resolution (principal point
+    outside the image: refused by every other reader of the rig, but it is what this run replaces)."""
     out = tmp_path / "rig.yaml"
-    before = open("examples/franka_rig.yaml", "rb").read()
+    data = yaml.safe_load(open("examples/franka_rig.yaml").read())
+    data["cameras"]["fixed"]["K"] = [[1200.0, 0.0, 641.0], [0.0, 1204.0, 479.0], [0.0, 0.0, 1.0]]    # 1280x960's
+    given = tmp_path / "stale.yaml"
+    given.write_text(yaml.safe_dump(data))
+    before = given.read_bytes()
+    code, err = run(["rig", "rays", "--rig", str(given), "--camera", "fixed", "--out", str(tmp_path / "r.npy")],
+                    capsys)
+    assert code == 2 and "a K for another resolution" in err[0], err
     code, err = run(["calib", "intrinsics", "--target", str(target_file), "--images", str(shots), "--camera", "fixed",
-                     "--rig", "examples/franka_rig.yaml", "--out", str(out), "--quiet"], capsys)
+                     "--rig", str(given), "--out", str(out), "--quiet"], capsys)
     assert code == 0, err
-    assert open("examples/franka_rig.yaml", "rb").read() == before
+    assert given.read_bytes() == before
     rig = load_rig(out)
     cam = rig.cameras["fixed"]
     assert abs(cam.camera.fx / 600 - 1) < 2e-3 and abs(cam.camera.cx - 320.5) < 1.0
     assert np.array_equal(cam.T_world_cam, load_rig("examples/franka_rig.yaml").cameras["fixed"].T_world_cam)
+    assert load_rig(out, replacing=None).cameras["fixed"].camera.principal_point_problem() is None
     block = cam.calibration["intrinsics"]
     for key in ("rms_px", "per_view_rms_px", "std", "views_used", "views_rejected", "coverage_fraction",
                 "cross_validation_diff_px", "images_without_target", "detection_methods", "warnings",

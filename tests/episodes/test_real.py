@@ -754,8 +754,9 @@ def test_lerobot_pose_state_in_mm_is_asked_for_units(tmp_path, rig_path, capsys)
     d_m = np.linalg.norm(np.float32(_mm_pose_state(0)[:3]).astype(np.float64))
     line = assert_one_line_error(rc, err, path)
     assert line.endswith(f"{path}: episode 0, frame 0, column observation.state: panda_hand_tcp is {d_m:.1f} m from "
-                         "the world origin, farther than any lab robot reaches (10 m): are the positions in mm? give "
-                         "--units mm,deg"), line
+                         "the world origin, more than 50 m: are the positions in mm? give --units mm,deg (poses in a "
+                         "world frame that far from the robot are not supported: give them in the robot base "
+                         "frame)"), line
     assert not (tmp_path / "out").exists()
     rc, _, err = run_cli(_import_argv(src, rig_path, tmp_path / "out", *flags, "--units", "mm,deg"), capsys)
     assert rc == 0, err

@@ -211,3 +211,17 @@ def test_sweep_refuses_nan_magnitudes_its_rig_as_output_a_foreign_folder_and_a_m
     assert main(base + ["--out", str(tmp_path / "s"), "--rig", "examples/franka_rig.yaml", "--covariance-scale",
                         "0,1"]) == 2
     one_line("franka_rig.yaml", "no camera has a calibration covariance")
+
+
+def test_the_largest_default_principal_point_shifts_sweep_small_images():
+    """The default magnitudes reach principal_px 100: on a 128 px camera that moves the principal point
+    outside the image in most directions. In memory that camera is a usable (if absurd) lens, and the
+    sweep evaluates it; refusing it (as a written rig is refused) stopped the whole sweep."""
+    from experiments.sweep import perturbation_fn
+
+    cam = Camera(128, 128, "pinhole", [[100.0, 0, 63.5], [0, 100.0, 63.5], [0, 0, 1]], [])
+    T = np.broadcast_to(np.eye(4), (3, 4, 4))
+    for seed in range(3):
+        moved, _ = perturbation_fn("principal_px", 100, seed)("front", cam, T)
+        assert np.hypot(moved.K[0, 2] - 63.5, moved.K[1, 2] - 63.5) == pytest.approx(100)
+        assert moved.principal_point_problem() is not None        # outside the image: evaluated anyway

@@ -114,15 +114,28 @@ def test_bad_covariance_is_refused(rig, cov, words):
         sample_camera_from_covariance(rc, np.random.default_rng(0))
 
 
-def test_a_covariance_sample_beyond_the_image_is_refused(rig):
-    """A sample at many sigmas that puts the principal point outside the image would write a rig no
-    reader takes back: refused, the camera and the scale named."""
+def test_a_sample_beyond_the_image_is_kept_in_memory_and_refused_when_written(rig, tmp_path, capsys):
+    """A perturbation that puts the principal point outside the image is a usable camera in memory (the
+    sweep's, at its largest magnitudes on small images) but a rig no reader takes back: rig perturb
+    refuses to write it, naming the camera and the flag."""
+    import yaml
+    from clitools import assert_one_line_error, run_cli
+
     rc = rig.cameras["fixed"]
     rc = type(rc)(**{**rc.__dict__, "calibration": {"covariance": {"names": ["cx", "cy"],
                                                                    "matrix": [[4.0, 0.0], [0.0, 4.0]]}}})
-    sample_camera_from_covariance(rc, np.random.default_rng(0), scale=1.0)          # 2 px: fine
-    with pytest.raises(ValueError, match=r"camera 'fixed': the sample at --scale 10000 moves the principal point"):
-        sample_camera_from_covariance(rc, np.random.default_rng(0), scale=1e4)
+    far = sample_camera_from_covariance(rc, np.random.default_rng(0), scale=1e4)    # in memory: kept
+    assert far.camera.principal_point_problem() is not None
+    path = tmp_path / "rig.yaml"
+    data = yaml.safe_load(open(RIG).read())
+    data["cameras"]["fixed"]["calibration"] = {"covariance": {"names": ["cx", "cy"], "matrix": [[4.0, 0.0], [0.0, 4.0]]}}
+    path.write_text(yaml.safe_dump(data))
+    for flags, words in ((["--from-covariance", "--scale", "10000"], "--scale 10000's sample moves the principal point"),
+                         (["--principal-px", "5000"], "--principal-px 5000 moves the principal point")):
+        out = tmp_path / "out.yaml"
+        code, _, err = run_cli(["rig", "perturb", "--rig", path, "--camera", "fixed", *flags, "--out", out], capsys)
+        assert_one_line_error(code, err, "rig.yaml", "camera 'fixed'", words, "no command reads back")
+        assert not out.exists()
 
 
 def test_no_covariance_is_refused(rig):

@@ -182,7 +182,7 @@ def test_xyzeuler_has_no_default_angle_unit(tmp_path):
 
 @pytest.mark.parametrize("fmt", ["xyzq", "matrix4x4", "xyzeuler", "xyzrotvec"])
 def test_positions_in_mm_read_as_metres_are_refused(tmp_path, fmt):
-    """A pose farther from the world origin than any lab robot reaches (10 m) is in mm: asked for."""
+    """A pose farther from the world origin than any lab robot's world frame puts it (50 m) is in mm: asked for."""
     def row(T, scale):
         if fmt == "xyzq":
             return np.r_[T[:3, 3] * scale, Rotation.from_matrix(T[:3, :3]).as_quat()]
@@ -200,8 +200,9 @@ def test_positions_in_mm_read_as_metres_are_refused(tmp_path, fmt):
     d_m = np.linalg.norm(POSES[0][:3, 3]) * 1e3
     with pytest.raises(InputError) as exc:
         read_pose_table(p, fmt=fmt, units=f"m,{angle}")
-    assert str(exc.value) == (f"{p}: line 2: the pose's position is {d_m:.1f} m from the world origin, farther than "
-                              f"any lab robot reaches (10 m): are the positions in mm? give --units mm,{angle}")
+    assert str(exc.value) == (f"{p}: line 2: the pose's position is {d_m:.1f} m from the world origin, more than "
+                              f"50 m: are the positions in mm? give --units mm,{angle} (poses in a world frame that "
+                              "far from the robot are not supported: give them in the robot base frame)")
     check(read_pose_table(p, fmt=fmt, units=f"mm,{angle}"), tol=1e-8)
 
 

@@ -127,14 +127,17 @@ def test_wrist_poses_refuses_a_log_in_relative_milliseconds(tmp_path, capsys):
     rc, _, err = run_cli(["rig", "wrist-poses", "--rig", EXAMPLE_RIG, "--camera", "wrist", "--joints", ms,
                           "--out", out], capsys)
     line = assert_one_line_error(rc, err, "ms.csv")
-    assert line.endswith("ms.csv: column t: rows are 100 s apart (median), more than the 0.5 s of any continuous joint "
-                         "log (robots log at 10-1000 Hz): is t in milliseconds? divide it by 1000 (t is in seconds)")
+    assert line.endswith("ms.csv: column t: rows are 100 s apart (median), in whole numbers, more than the 0.5 s of any "
+                         "continuous joint log (robots log at 10-1000 Hz): is t in milliseconds? divide it by 1000 (t "
+                         "is in seconds)")
     assert not out.exists()
     s = tmp_path / "s.csv"
     s.write_text(_log_text([f"{0.1 * k:.1f}" for k in range(6)]))
+    slow = tmp_path / "slow.csv"                 # a slow log in seconds (0.8 Hz): fractional times, read
+    slow.write_text(_log_text([f"{1712345678.25 + 1.25 * k:.2f}" for k in range(6)]))
     captures = tmp_path / "captures.csv"
     captures.write_text(_log_text([str(5 * k) for k in range(6)], extra=("image", lambda k: f"{k}.png")))
-    for log in (s, captures):
+    for log in (s, slow, captures):
         rc, _, err = run_cli(["rig", "wrist-poses", "--rig", EXAMPLE_RIG, "--camera", "wrist", "--joints", log,
                               "--out", out], capsys)
         assert rc == 0, err
