@@ -58,8 +58,7 @@ N_PROJECTIONS = 8
 def _frozen_state(backbone: torch.nn.Module) -> dict[str, torch.Tensor]:
     """The backbone's weights without LoRA (peft's ``.base_layer`` dropped from the names), so a
     backbone gives the same fingerprint with or without LoRA injected."""
-    return {n.replace(".base_layer", ""): t.detach().to("cpu", torch.float64)
-            for n, t in backbone.state_dict().items() if "lora_" not in n}
+    return {n.replace(".base_layer", ""): t.detach() for n, t in backbone.state_dict().items() if "lora_" not in n}
 
 
 def backbone_fingerprint(backbone: torch.nn.Module) -> dict:
@@ -75,7 +74,7 @@ def backbone_fingerprint(backbone: torch.nn.Module) -> dict:
     exact, structure = hashlib.sha256(), hashlib.sha256()
     norm_sq, proj = 0.0, np.zeros(N_PROJECTIONS)
     for t_index, name in enumerate(sorted(state)):
-        t = state[name]
+        t = state[name].to("cpu", torch.float64)       # one tensor at a time: no float64 copy of the whole model
         head = f"{name}\0{tuple(t.shape)}\0".encode()
         exact.update(head)
         structure.update(head)
@@ -96,8 +95,7 @@ def backbone_fingerprint(backbone: torch.nn.Module) -> dict:
 def fingerprint_record(model: AnyviewMeter) -> dict | None:
     """What ``save_checkpoint`` records under ``backbone_fingerprint``; None for a backbone of more
     than ``FINGERPRINT_MAX_PARAMS`` values."""
-    n = sum(t.numel() for name, t in model.backbone.state_dict().items() if "lora_" not in name)
-    if n > FINGERPRINT_MAX_PARAMS:
+    if sum(t.numel() for t in _frozen_state(model.backbone).values()) > FINGERPRINT_MAX_PARAMS:
         return None
     import transformers
 
